@@ -1,0 +1,27 @@
+"""Core types and protocols.  Imports numpy only."""
+
+from splam_filter.core.errors import *  # noqa: F401,F403
+from splam_filter.core.events import Event, EventHub
+from splam_filter.core.protocols import SlamBackend, SlamOutput, Step, StepScorer, TrajectoryGenerator
+from splam_filter.core.types import (
+    CameraModel,
+    Direction,
+    Goal,
+    OccupancyGrid,
+    PerceptionState,
+    Plan,
+    PlanningRequest,
+    PlanStatus,
+    Pose2D,
+    TrackingState,
+    Trajectory,
+    camera_mount,
+    se2_to_se3,
+    wrap_angle,
+)
+
+__all__ = [
+    "CameraModel", "Direction", "Event", "EventHub", "Goal", "OccupancyGrid", "PerceptionState", "Plan",
+    "PlanningRequest", "PlanStatus", "Pose2D", "SlamBackend", "SlamOutput", "Step", "StepScorer",
+    "TrackingState", "Trajectory", "TrajectoryGenerator", "camera_mount", "se2_to_se3", "wrap_angle",
+]

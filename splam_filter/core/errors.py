@@ -1,0 +1,171 @@
+"""Every typed error of the project, in one module.
+
+Each error names the problem and, where there is one, the fix.  Planning
+errors carry a :class:`~splam_filter.core.types.PlanStatus` so a navigator can
+map them to result codes (as Nav2 does) without string matching.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class SplamError(Exception):
+    """Base class of every error raised on purpose by splam_filter."""
+
+
+class ConfigError(SplamError, ValueError):
+    """A configuration value is out of range or inconsistent."""
+
+
+class DependencyNotInstalled(SplamError, ImportError):
+    """An optional backend is missing; the message names the pip command."""
+
+    def __init__(self, package: str, extra: str, purpose: str) -> None:
+        super().__init__(
+            f"{purpose} needs the optional package '{package}', which is not installed. "
+            f"Install it with: pip install 'splam_filter[{extra}]'"
+        )
+        self.package = package
+        self.extra = extra
+
+
+# --------------------------------------------------------------------- data
+class InvalidInputError(SplamError, ValueError):
+    """An input value is malformed (NaN, wrong shape, wrong type)."""
+
+
+class InvalidTrajectoryError(InvalidInputError):
+    """A trajectory is empty, has mismatched shapes, non-finite values or non-monotone time."""
+
+
+class QTableError(InvalidInputError):
+    """A Q table has the wrong shape, non-finite entries or a malformed file."""
+
+
+class MapFileError(SplamError, ValueError):
+    """A map file is malformed. Carries the file, the field and the fix."""
+
+    def __init__(self, file: str, field: str, problem: str, fix: str) -> None:
+        super().__init__(f"{file}: field '{field}': {problem}. Fix: {fix}")
+        self.file = file
+        self.field = field
+        self.problem = problem
+        self.fix = fix
+
+
+# ----------------------------------------------------------------- planning
+class PlanningError(SplamError):
+    """A trajectory generator could not produce a valid trajectory.
+
+    ``status`` is a :class:`~splam_filter.core.types.PlanStatus`.
+    """
+
+    status: Any = None
+
+    def __init__(self, message: str, *, generator: str = "") -> None:
+        super().__init__(f"[{generator}] {message}" if generator else message)
+        self.generator = generator
+
+
+def _status(name: str):
+    from splam_filter.core.types import PlanStatus
+
+    return PlanStatus[name]
+
+
+class StartInvalidError(PlanningError):
+    """The start pose is in collision, outside the map or not finite."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("START_INVALID")
+
+
+class GoalInvalidError(PlanningError):
+    """The goal is in collision, outside the map or not finite."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("GOAL_INVALID")
+
+
+class NoPathError(PlanningError):
+    """No exact solution was found (an approximate one is not success)."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("NO_PATH")
+
+
+class PlannerTimeoutError(PlanningError):
+    """The generator exceeded its time budget."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("TIMEOUT")
+
+
+class SolverFailedError(PlanningError):
+    """A numerical solver (IPOPT, ruckig) failed to converge or returned an error."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("SOLVER_FAILED")
+
+
+class InnerGeneratorError(PlanningError):
+    """A wrapped generator raised an unexpected exception or returned invalid output."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("INNER_FAILED")
+
+
+class ScorerError(PlanningError):
+    """A scorer returned NaN, the wrong number of scores or raised."""
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("SCORER_FAILED")
+
+
+class NoSafeActionError(PlanningError):
+    """The filter vetoed the next step and no recovery candidate is safe.
+
+    ``decision`` holds the full :class:`FilterDecision` (every candidate and its score).
+    """
+
+    def __init__(self, message: str, *, generator: str = "", decision: Any = None) -> None:
+        super().__init__(message, generator=generator)
+        self.decision = decision
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("NO_SAFE_ACTION")
+
+
+# --------------------------------------------------------------------- SLAM
+class SlamError(SplamError):
+    """A SLAM backend failed as a program (not as tracking)."""
+
+
+class SlamCrashedError(SlamError):
+    """The SLAM child process died (segfault, abort); the caller is unharmed."""
+
+
+class SlamTimeoutError(SlamError):
+    """The SLAM child process did not answer in time and was killed."""
+
+
+class VocabularyError(SlamError):
+    """The ORB vocabulary file is missing or malformed."""
+
+
+# --------------------------------------------------------------- simulation
+class SimulationError(SplamError):
+    """The simulated world was asked for something impossible."""
+
+
+class CollisionError(SimulationError):
+    """A commanded pose puts the robot in collision."""

@@ -1,0 +1,50 @@
+"""Logging through hooks: algorithms emit events, loggers subscribe.
+
+Algorithms never import rerun.  They receive an :class:`EventHub` (or None)
+and call ``emit``; the rerun logger (``splam_filter.logging_rerun``) and tests
+subscribe to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+
+@dataclass(frozen=True, eq=False)
+class Event:
+    """An event: a ``kind`` (e.g. ``"filter.decision"``, ``"slam.frame"``), a time, a payload."""
+
+    kind: str
+    time_s: float = 0.0
+    payload: dict[str, Any] = field(default_factory=dict)
+
+
+Listener = Callable[[Event], None]
+
+
+class EventHub:
+    """A synchronous publish/subscribe hub.  Listeners run in subscription order."""
+
+    def __init__(self) -> None:
+        self._listeners: list[tuple[str, Listener]] = []
+
+    def subscribe(self, listener: Listener, prefix: str = "") -> Callable[[], None]:
+        """Call ``listener`` for every event whose kind starts with ``prefix``.  Returns an unsubscribe function."""
+        entry = (prefix, listener)
+        self._listeners.append(entry)
+        return lambda: self._listeners.remove(entry)
+
+    def emit(self, kind: str, time_s: float = 0.0, **payload: Any) -> None:
+        if not self._listeners:
+            return
+        ev = Event(kind, time_s, payload)
+        for prefix, fn in list(self._listeners):
+            if ev.kind.startswith(prefix):
+                fn(ev)
+
+
+def emit(hub: EventHub | None, kind: str, time_s: float = 0.0, **payload: Any) -> None:
+    """Emit on ``hub`` if there is one (algorithms take ``hub=None`` by default)."""
+    if hub is not None:
+        hub.emit(kind, time_s, **payload)

@@ -1,0 +1,90 @@
+"""The small protocols everything plugs into.
+
+* :class:`TrajectoryGenerator`: one method, ``plan``.  Planners, time
+  parametrisers and the :class:`~splam_filter.core.filter.SlamSafetyFilter`
+  all implement it, so they stack.
+* :class:`StepScorer`: judges candidate steps (Q table, SVM, N3D, NBV).
+* :class:`SlamBackend`: a monocular SLAM system fed frame by frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from splam_filter.core.types import (
+    Direction,
+    PerceptionState,
+    Plan,
+    PlanningRequest,
+    TrackingState,
+    Trajectory,
+)
+
+
+@runtime_checkable
+class TrajectoryGenerator(Protocol):
+    """Turns a :class:`PlanningRequest` into a :class:`Plan`.
+
+    Must raise a :class:`~splam_filter.core.errors.PlanningError` subclass on
+    failure (never return None).  ``repr()`` names the generator (and, for
+    wrappers, the stack: ``<SlamSafetyFilter<Ruckig<Bernstein>>>``).
+    """
+
+    def plan(self, request: PlanningRequest) -> Plan: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Step:
+    """One candidate motion the robot may execute next (about 1 m).
+
+    ``trajectory``: the world-frame motion.  Features are the paper's
+    state-action parametrisation: ``direction`` (eta), ``heading_change_rad``
+    (|delta theta| between start and end pose) and ``n3d`` (map points of the
+    current frame predicted visible from the end pose).
+    """
+
+    trajectory: Trajectory
+    direction: Direction
+    heading_change_rad: float
+    n3d: int
+
+
+@runtime_checkable
+class StepScorer(Protocol):
+    """Scores candidate steps; higher is safer.  Returns (len(steps),) floats.
+
+    The filter compares scores to its threshold.  A scorer must not return NaN.
+    """
+
+    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray: ...
+
+
+@dataclass(frozen=True, eq=False)
+class SlamOutput:
+    """What a SLAM backend reports after a frame.
+
+    ``slam_from_camera``: 4x4 camera pose in the SLAM frame (None unless
+    tracking is OK/RELOCALIZED).  ``points_slam``: (N, 3) map points tracked
+    in this frame, SLAM frame.  ``timestamp_s``: the frame's time.
+    """
+
+    timestamp_s: float
+    tracking: TrackingState
+    slam_from_camera: np.ndarray | None
+    points_slam: np.ndarray
+    n_keyframes: int = 0
+    map_id: int = 0
+
+
+@runtime_checkable
+class SlamBackend(Protocol):
+    """A monocular SLAM system.  ``track`` takes an RGB (H, W, 3) uint8 image."""
+
+    def track(self, image_rgb: np.ndarray, timestamp_s: float) -> SlamOutput: ...
+
+    def reset(self) -> None: ...
+
+    def close(self) -> None: ...

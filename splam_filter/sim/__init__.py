@@ -1,0 +1,1 @@
+"""The simulated world: map files, MuJoCo scene, robot, camera and sensors."""
