@@ -48,3 +48,25 @@ def emit(hub: EventHub | None, kind: str, time_s: float = 0.0, **payload: Any) -
     """Emit on ``hub`` if there is one (algorithms take ``hub=None`` by default)."""
     if hub is not None:
         hub.emit(kind, time_s, **payload)
+
+
+class Kinds:
+    """The event kinds emitted across the project and their payloads (one place).
+
+    * ``sim.frame``: frame_index, image (H,W,3) uint8 or None, gt_world_from_camera (4x4),
+      gt_pose (Pose2D), odom_pose (Pose2D)
+    * ``slam.frame``: backend (str), frame_index, tracking (TrackingState),
+      world_from_camera (4x4 or None, the SLAM pose mapped to the world frame),
+      points_world ((N,3), may be empty)
+    * ``plan.trajectory``: generator (str), trajectory (Trajectory)
+    * ``filter.decision``: decision (FilterDecision)
+    * ``run.metric``: name (str), value (float)
+    * ``run.text``: text (str), level ("info" | "warn" | "error")
+    """
+
+    SIM_FRAME = "sim.frame"
+    SLAM_FRAME = "slam.frame"
+    PLAN = "plan.trajectory"
+    FILTER_DECISION = "filter.decision"
+    METRIC = "run.metric"
+    TEXT = "run.text"

@@ -1,0 +1,114 @@
+"""The ``splam-filter`` command line.
+
+    splam-filter demo [--out DIR] [--map NAME|FILE] [--backends own,orbslam3] [--profile default|fast]
+    splam-filter maps list
+    splam-filter maps show NAME|FILE [--png OUT.png]
+    splam-filter maps validate FILE
+
+Errors go to stderr as one clear message with a non-zero exit, never a traceback
+(``--debug`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from splam_filter.core.errors import SplamError
+
+
+def _cmd_maps_list(args) -> int:
+    from splam_filter.sim.maps import list_maps, load_map
+
+    for name in list_maps():
+        spec = load_map(name)
+        print(f"{name:10s} {spec.size_x_m:g} m x {spec.size_y_m:g} m  {spec.description}")
+    return 0
+
+
+def _cmd_maps_show(args) -> int:
+    from splam_filter.sim.maps import describe_map, load_map
+    from splam_filter.sim.topdown import draw_map_png
+
+    spec = load_map(args.map)
+    print(describe_map(spec))
+    out = Path(args.png) if args.png else Path(f"{spec.name}.png")
+    draw_map_png(spec, out)
+    print(f"top-down picture written to {out}")
+    return 0
+
+
+def _cmd_maps_validate(args) -> int:
+    from splam_filter.sim.maps import validate_map
+
+    spec = validate_map(args.file)
+    print(f"{args.file}: OK ({spec.name}: {len(spec.walls)} walls, {len(spec.boxes)} boxes, {len(spec.tasks)} tasks)")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from splam_filter.demo import DemoConfig, run_demo
+
+    cfg = DemoConfig(
+        map=args.map,
+        backends=tuple(b.strip() for b in args.backends.split(",") if b.strip()),
+        profile=args.profile,
+        out_dir=args.out,
+        seed=args.seed,
+        runs=args.runs,
+    )
+    run_demo(cfg)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="splam-filter", description=__doc__.split("\n\n")[0])
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
+    d.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
+    d.add_argument("--backends", default="own,orbslam3", help="comma-separated: own, orbslam3")
+    d.add_argument("--profile", default="default", choices=["default", "fast"], help="camera profile")
+    d.add_argument("--out", default="runs/demo", help="output folder")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--runs", type=int, default=1, help="repetitions per backend")
+    d.set_defaults(func=_cmd_demo)
+
+    m = sub.add_parser("maps", help="list, show and validate map files")
+    msub = m.add_subparsers(dest="maps_command", required=True)
+    ml = msub.add_parser("list", help="list the built-in maps")
+    ml.set_defaults(func=_cmd_maps_list)
+    ms = msub.add_parser("show", help="describe a map and draw it top-down to a PNG")
+    ms.add_argument("map", help="built-in map name or path to a .toml file")
+    ms.add_argument("--png", default=None, help="output PNG (default: <name>.png)")
+    ms.set_defaults(func=_cmd_maps_show)
+    mv = msub.add_parser("validate", help="validate a map file")
+    mv.add_argument("file")
+    mv.set_defaults(func=_cmd_maps_validate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SplamError as e:
+        if args.debug:
+            raise
+        print(f"splam-filter: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("splam-filter: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug, not bad input: still one line, with the way to see more
+        if args.debug:
+            raise
+        print(f"splam-filter: internal error: {type(e).__name__}: {e} (rerun with --debug for the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
