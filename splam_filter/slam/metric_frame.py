@@ -1,0 +1,189 @@
+"""The metric frame for the filter: ``world_from_slam`` from SLAM and wheel odometry.
+
+Monocular SLAM lives in an arbitrary, scale-free frame.  The filter needs map
+points in metres in the world (odometry) frame, so we estimate the Sim(3)
+``world_from_slam`` from two trajectories of the same camera: SLAM's
+``slam_from_camera`` poses and wheel odometry's ``world_from_base`` poses
+composed with the known mounting ``base_from_camera``.  Ground truth is not
+used.
+
+A straight drive leaves a position-only Sim(3) under-determined (any rotation
+about the line of motion fits).  We use what is known instead:
+
+* ``method="rotation_average"`` (default): the rotation is the chordal mean
+  over frames of ``R_world_cam(odom)_i @ R_slam_cam_i^T`` — every frame
+  constrains all three rotation axes, no baseline needed; then scale and
+  translation by linear least squares on the camera centres.
+* ``method="planar_umeyama"``: the camera's up axis in the SLAM frame is
+  taken from the mounting (the camera's up vector ``-y`` expressed in the base
+  frame and its world counterpart +z), averaged over frames; then the yaw
+  about world z, the scale and the translation come from positions
+  (:func:`~splam_filter.core.alignment.umeyama_planar`).
+
+Quality: RMS position residual [m], number of poses, odometry path length
+[m] and ``trustworthy`` (enough poses and path, small residual).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from splam_filter.core.alignment import Sim3, project_to_so3, rotation_average, umeyama_planar
+from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.types import CameraModel, PerceptionState, Pose2D, TrackingState
+
+
+@dataclass(frozen=True)
+class MetricFrameConfig:
+    """Trust criteria for ``world_from_slam``.
+
+    * ``min_poses = 10``: fewer pose pairs are too noisy.
+    * ``min_path_m = 0.5``: the scale needs baseline (half of a paper step).
+    * ``max_residual_m = 0.1`` and ``max_residual_fraction = 0.1`` (of the
+      path length): the fit must be good in absolute and relative terms.
+    """
+
+    min_poses: int = 10
+    min_path_m: float = 0.5
+    max_residual_m: float = 0.1
+    max_residual_fraction: float = 0.1
+    method: str = "rotation_average"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.min_poses, int) and self.min_poses >= 2):
+            raise ConfigError(f"MetricFrameConfig.min_poses must be an int >= 2, got {self.min_poses!r}")
+        for name in ("min_path_m", "max_residual_m", "max_residual_fraction"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"MetricFrameConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.method not in ("rotation_average", "planar_umeyama"):
+            raise ConfigError(
+                f"MetricFrameConfig.method must be 'rotation_average' or 'planar_umeyama', got {self.method!r}"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class MetricFrameEstimate:
+    """``world_from_slam`` and how far to trust it."""
+
+    world_from_slam: Sim3
+    rms_residual_m: float
+    n_poses: int
+    path_length_m: float
+    trustworthy: bool
+    method: str
+
+
+def _odom_world_from_camera(odom: Sequence, base_from_camera: np.ndarray) -> np.ndarray:
+    out = []
+    for p in odom:
+        if isinstance(p, Pose2D):
+            T = p.world_from_base()
+        else:
+            a = np.asarray(p, dtype=float)
+            if a.shape == (3,):
+                T = Pose2D.from_array(a).world_from_base()
+            elif a.shape == (4, 4):
+                T = a
+            else:
+                raise InvalidInputError(f"odometry poses must be Pose2D, (3,) x/y/yaw or 4x4, got shape {a.shape}")
+        out.append(T @ base_from_camera)
+    return np.asarray(out)
+
+
+def estimate_world_from_slam(
+    slam_from_camera: Sequence[np.ndarray],
+    odom_world_from_base: Sequence,
+    base_from_camera,
+    config: MetricFrameConfig | None = None,
+) -> MetricFrameEstimate:
+    """Estimate the Sim(3) ``world_from_slam`` from paired SLAM and odometry poses.
+
+    ``slam_from_camera``: N 4x4 SLAM camera poses; ``odom_world_from_base``: N
+    odometry poses (Pose2D, (3,) arrays or 4x4) of the same frames;
+    ``base_from_camera``: 4x4 mounting.  Raises InvalidInputError for fewer
+    than 2 pairs or degenerate input (all SLAM positions identical).
+    """
+    cfg = config or MetricFrameConfig()
+    bfc = np.asarray(base_from_camera, dtype=float)
+    if bfc.shape != (4, 4):
+        raise InvalidInputError(f"base_from_camera must be 4x4, got {bfc.shape}")
+    S = np.asarray([np.asarray(T, dtype=float) for T in slam_from_camera])
+    if S.ndim != 3 or S.shape[1:] != (4, 4):
+        raise InvalidInputError(f"slam_from_camera must be a sequence of 4x4 matrices, got shape {S.shape}")
+    W = _odom_world_from_camera(odom_world_from_base, bfc)
+    if len(S) != len(W):
+        raise InvalidInputError(f"need as many SLAM poses as odometry poses, got {len(S)} and {len(W)}")
+    n = len(S)
+    if n < 2:
+        raise InvalidInputError(f"estimate_world_from_slam needs at least 2 pose pairs, got {n}")
+    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(W))):
+        raise InvalidInputError("estimate_world_from_slam: poses contain NaN or infinite values")
+    ps, pw = S[:, :3, 3], W[:, :3, 3]
+    if cfg.method == "rotation_average":
+        R = rotation_average(np.einsum("nij,nkj->nik", W[:, :3, :3], S[:, :3, :3]))
+        q = ps @ R.T
+        qc = q - q.mean(axis=0)
+        den = float((qc**2).sum())
+        if den <= 1e-300:
+            raise InvalidInputError("estimate_world_from_slam: the SLAM camera never moved; scale is undefined")
+        s = float((qc * (pw - pw.mean(axis=0))).sum()) / den
+        if not s > 0:
+            raise InvalidInputError(
+                "estimate_world_from_slam: SLAM and odometry trajectories disagree (negative scale); "
+                "check that the poses are paired frame by frame"
+            )
+        T = Sim3(s, R, pw.mean(axis=0) - s * q.mean(axis=0))
+    else:
+        # camera up axis (-y_cam) in the world is the mounting's -y column rotated by the odometry yaw;
+        # in SLAM it is -y of each SLAM camera.  Average the implied up of the SLAM frame.
+        up_world_in_cam = np.einsum("nji,j->ni", W[:, :3, :3], np.array([0.0, 0.0, 1.0]))  # R_wc^T z
+        up_slam = np.einsum("nij,nj->ni", S[:, :3, :3], up_world_in_cam).mean(axis=0)
+        T = umeyama_planar(ps, pw, up_src=up_slam, up_dst=(0.0, 0.0, 1.0))
+    res = np.linalg.norm(T.apply(ps) - pw, axis=1)
+    rms = float(np.sqrt(np.mean(res**2)))
+    path = float(np.linalg.norm(np.diff(pw, axis=0), axis=1).sum())
+    trust = (
+        n >= cfg.min_poses
+        and path >= cfg.min_path_m
+        and rms <= cfg.max_residual_m
+        and rms <= cfg.max_residual_fraction * path
+    )
+    return MetricFrameEstimate(T, rms, n, path, bool(trust), cfg.method)
+
+
+def perception_from_slam(
+    slam_output: SlamOutput,
+    world_from_slam: Sim3 | MetricFrameEstimate,
+    camera: CameraModel,
+) -> PerceptionState:
+    """Map a SLAM output's points and camera pose into the world frame.
+
+    Raises InvalidInputError when the output has no pose (tracking not OK):
+    the caller decides what perception means without SLAM.
+    """
+    residual = 0.0
+    if isinstance(world_from_slam, MetricFrameEstimate):
+        residual = world_from_slam.rms_residual_m
+        world_from_slam = world_from_slam.world_from_slam
+    if not isinstance(world_from_slam, Sim3):
+        raise InvalidInputError(f"world_from_slam must be a Sim3 or MetricFrameEstimate, got {type(world_from_slam).__name__}")
+    if slam_output.slam_from_camera is None or slam_output.tracking not in (TrackingState.OK, TrackingState.RELOCALIZED):
+        raise InvalidInputError(
+            f"perception_from_slam needs a tracked frame (OK/RELOCALIZED with a pose), got {slam_output.tracking.name}"
+        )
+    pts = np.asarray(slam_output.points_slam, dtype=float).reshape(-1, 3)
+    T = world_from_slam.transform_pose(slam_output.slam_from_camera)
+    T[:3, :3] = project_to_so3(T[:3, :3])
+    return PerceptionState(
+        points_world=world_from_slam.apply(pts) if len(pts) else np.zeros((0, 3)),
+        world_from_camera=T,
+        camera=camera,
+        tracking=slam_output.tracking,
+        alignment_residual_m=residual,
+    )

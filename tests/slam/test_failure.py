@@ -1,0 +1,130 @@
+"""Tests of the failure judgement on synthetic sequences."""
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.alignment import Sim3, project_to_so3
+from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.types import TrackingState, camera_mount, se2_to_se3
+from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureReason
+
+MOUNT = camera_mount(0.0, 0.0, 0.3)
+
+
+def gt_poses(n=60, turn=0.0, speed=0.05):
+    """Ground-truth world_from_camera along an arc (speed m/frame, turn rad/frame)."""
+    out, x, y, th = [], 0.0, 0.0, 0.0
+    for _ in range(n):
+        out.append(se2_to_se3(x, y, th) @ MOUNT)
+        x += speed * math.cos(th)
+        y += speed * math.sin(th)
+        th += turn
+    return out
+
+
+# an arbitrary slam_from_world similarity
+SLAM_FROM_WORLD = Sim3(0.37, project_to_so3(np.random.default_rng(0).normal(size=(3, 3))), [0.5, -1.0, 2.0])
+
+
+def to_slam(T_wc):
+    return SLAM_FROM_WORLD.transform_pose(T_wc)
+
+
+def out(i, T=None, state=TrackingState.OK, map_id=0):
+    return SlamOutput(i * 0.1, state, T, np.zeros((0, 3)), 2, map_id)
+
+
+def test_a_perfect_slam_never_fails():
+    mon = FailureMonitor()
+    for i, T in enumerate(gt_poses(turn=0.02)):
+        v = mon.update(out(i, to_slam(T)), T)
+        assert not v.failed, v
+    assert v.aligned and v.position_error_m < 1e-6 and v.angle_error_deg < 1e-4
+    assert mon.first_failure is None
+
+
+def test_not_initialized_at_start_is_not_a_failure_but_after_init_it_is():
+    mon = FailureMonitor()
+    gts = gt_poses(30)
+    for i in range(5):
+        v = mon.update(out(i, None, TrackingState.NOT_INITIALIZED), gts[i])
+        assert not v.failed and not v.initialized
+    for i in range(5, 20):
+        assert not mon.update(out(i, to_slam(gts[i])), gts[i]).failed
+    v = mon.update(out(20, None, TrackingState.NOT_INITIALIZED), gts[20])
+    assert v.failed and v.reason is FailureReason.NOT_INITIALIZED
+    assert mon.first_failure.frame_index == 20
+
+
+def test_never_initialising_fails_when_a_limit_is_set():
+    mon = FailureMonitor(FailureConfig(max_frames_to_initialize=3))
+    gts = gt_poses(5)
+    verdicts = [mon.update(out(i, None, TrackingState.NOT_INITIALIZED), gts[i]) for i in range(5)]
+    assert [v.failed for v in verdicts] == [False, False, False, True, True]
+
+
+def test_lost_is_a_failure_and_tolerance_is_configurable():
+    gts = gt_poses(30)
+    for tol, expect in ((0, [True, True]), (1, [False, True])):
+        mon = FailureMonitor(FailureConfig(max_consecutive_lost_frames=tol))
+        for i in range(20):
+            mon.update(out(i, to_slam(gts[i])), gts[i])
+        got = [mon.update(out(i, None, TrackingState.LOST), gts[i]).failed for i in (20, 21)]
+        assert got == expect
+        assert mon.first_failure.reason is FailureReason.LOST
+
+
+def test_drift_beyond_the_threshold_is_a_position_error():
+    mon = FailureMonitor(FailureConfig(max_position_error_m=0.3))
+    gts = gt_poses(80, speed=0.05)
+    first = None
+    for i, T in enumerate(gts):
+        Ts = T.copy()
+        if i >= 40:  # the estimate slides sideways by 5 cm per frame
+            Ts[:3, 3] += (i - 39) * 0.05 * T[:3, 0]
+        v = mon.update(out(i, to_slam(Ts)), T)
+        if v.failed and first is None:
+            first = v
+    assert first is not None and first.reason is FailureReason.POSITION_ERROR
+    assert 40 < first.frame_index < 60
+    assert first.position_error_m > 0.3
+
+
+def test_a_wrong_heading_is_an_angle_error_even_without_baseline():
+    # in-place turn: no baseline, so only the angle can be judged
+    mon = FailureMonitor()
+    gts = gt_poses(40, turn=0.05, speed=0.0)
+    reasons = []
+    for i, T in enumerate(gts):
+        Ts = T.copy()
+        if i >= 20:  # SLAM thinks the turn stopped
+            Ts[:3, :3] = gts[19][:3, :3]
+        v = mon.update(out(i, to_slam(Ts)), T)
+        assert not v.aligned
+        reasons.append(v.reason)
+    assert reasons[:20] == [FailureReason.NONE] * 20
+    assert FailureReason.ANGLE_ERROR in reasons
+
+
+def test_a_new_map_after_initialisation_is_a_failure():
+    mon = FailureMonitor()
+    gts = gt_poses(30)
+    for i in range(15):
+        mon.update(out(i, to_slam(gts[i])), gts[i])
+    v = mon.update(out(15, to_slam(gts[15]), map_id=1), gts[15])
+    assert v.failed and v.reason is FailureReason.NOT_INITIALIZED
+
+
+def test_config_and_input_validation():
+    with pytest.raises(ConfigError):
+        FailureConfig(max_position_error_m=0)
+    with pytest.raises(ConfigError):
+        FailureConfig(min_frames_for_alignment=1)
+    mon = FailureMonitor()
+    with pytest.raises(InvalidInputError):
+        mon.update(out(0, None, TrackingState.OK), np.eye(4))
+    with pytest.raises(InvalidInputError):
+        mon.update(out(0, np.eye(4)), np.eye(3))

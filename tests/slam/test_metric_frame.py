@@ -1,0 +1,92 @@
+"""Tests of the SLAM-to-world metric frame estimated from SLAM and wheel odometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.alignment import Sim3, project_to_so3, rotation_angle_rad
+from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.types import CameraModel, Pose2D, TrackingState, camera_mount
+from splam_filter.slam.metric_frame import MetricFrameConfig, estimate_world_from_slam, perception_from_slam
+
+
+def odometry(n, speed=0.05, turn=0.0):
+    out, x, y, th = [], 1.0, 2.0, 0.3
+    for _ in range(n):
+        out.append(Pose2D(x, y, th))
+        x += speed * math.cos(th)
+        y += speed * math.sin(th)
+        th += turn
+    return out
+
+
+def make_case(seed, turn, pitch=0.0, noise_m=0.0, noise_rad=0.0):
+    rng = np.random.default_rng(seed)
+    mount = camera_mount(0.1, 0.0, 0.3, pitch)
+    world_from_slam = Sim3(float(rng.uniform(0.5, 5.0)), project_to_so3(rng.normal(size=(3, 3))), rng.normal(size=3))
+    slam_from_world = world_from_slam.inverse()
+    odo = odometry(60, turn=turn)
+    slam = []
+    for p in odo:
+        T = slam_from_world.transform_pose(p.world_from_base() @ mount)
+        T[:3, 3] += rng.normal(scale=noise_m / world_from_slam.scale, size=3)
+        w = rng.normal(scale=noise_rad, size=3)
+        th = np.linalg.norm(w)
+        if th > 0:
+            k = w / th
+            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            T[:3, :3] = (np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K) @ T[:3, :3]
+        slam.append(T)
+    return world_from_slam, slam, odo, mount
+
+
+@pytest.mark.parametrize("method", ["rotation_average", "planar_umeyama"])
+@pytest.mark.parametrize("turn", [0.0, 0.03])
+@pytest.mark.parametrize("seed", range(3))
+def test_recovers_the_sim3_straight_and_curved(method, turn, seed):
+    truth, slam, odo, mount = make_case(seed, turn, pitch=0.1, noise_m=0.005, noise_rad=0.003)
+    est = estimate_world_from_slam(slam, odo, mount, MetricFrameConfig(method=method))
+    assert rotation_angle_rad(est.world_from_slam.R.T @ truth.R) < math.radians(1.0)
+    assert est.world_from_slam.scale == pytest.approx(truth.scale, rel=0.03)
+    assert est.rms_residual_m < 0.02
+    assert est.n_poses == 60 and est.path_length_m == pytest.approx(2.95, rel=0.01)
+    assert est.trustworthy
+
+
+def test_short_or_bad_fits_are_not_trustworthy():
+    truth, slam, odo, mount = make_case(0, 0.0)
+    est = estimate_world_from_slam(slam[:5], odo[:5], mount)
+    assert not est.trustworthy  # 5 poses, 0.2 m
+    # the SLAM trajectory wobbles by 30 cm: residual too large
+    rng = np.random.default_rng(1)
+    bad = [T.copy() for T in slam]
+    for T in bad:
+        T[:3, 3] += rng.normal(scale=0.3 / truth.scale, size=3)
+    assert not estimate_world_from_slam(bad, odo, mount).trustworthy
+
+
+def test_input_validation():
+    truth, slam, odo, mount = make_case(0, 0.0)
+    with pytest.raises(InvalidInputError):
+        estimate_world_from_slam(slam[:3], odo[:4], mount)
+    with pytest.raises(InvalidInputError):
+        estimate_world_from_slam([slam[0]] * 10, odo[:10], mount)
+    with pytest.raises(ConfigError):
+        MetricFrameConfig(method="magic")
+
+
+def test_perception_from_slam_maps_points_and_pose():
+    truth, slam, odo, mount = make_case(2, 0.03)
+    cam = CameraModel.from_fovy(640, 480, 60.0, mount)
+    pts_world = np.array([[3.0, 2.0, 0.5], [4.0, 1.0, 1.0]])
+    pts_slam = truth.inverse().apply(pts_world)
+    o = SlamOutput(1.0, TrackingState.OK, slam[10], pts_slam, 3, 0)
+    ps = perception_from_slam(o, truth, cam)
+    assert np.allclose(ps.points_world, pts_world)
+    assert np.allclose(ps.world_from_camera, odo[10].world_from_base() @ mount, atol=1e-9)
+    est = estimate_world_from_slam(slam, odo, mount)
+    assert perception_from_slam(o, est, cam).alignment_residual_m == est.rms_residual_m
+    with pytest.raises(InvalidInputError):
+        perception_from_slam(SlamOutput(1.0, TrackingState.LOST, None, np.zeros((0, 3))), truth, cam)
