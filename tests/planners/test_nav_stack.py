@@ -1,0 +1,112 @@
+"""NavStack<InformedRRT*, TEB> end to end on small grids (and on an online costmap)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.errors import ConfigError, NoPathError
+from splam_filter.core.protocols import TrajectoryGenerator
+from splam_filter.core.types import Goal, OccupancyGrid, Pose2D, PlanningRequest
+from splam_filter.planners._common import DistanceField
+from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+from splam_filter.planners.informed_rrt import InformedRRTConfig, InformedRRTPlanner
+from splam_filter.planners.nav_stack import NavStack, NavStackConfig
+from splam_filter.teb import TebConfig, TebOptimizer
+
+
+def box_grid() -> OccupancyGrid:
+    """8 m x 4 m room (walls on the border), a 0.6 m box in the middle of the way."""
+    occ = np.zeros((40, 80), dtype=bool)
+    occ[0, :] = occ[-1, :] = True
+    occ[:, 0] = occ[:, -1] = True
+    occ[14:26, 37:43] = True  # x in [3.7, 4.3), y in [1.4, 2.6)
+    return OccupancyGrid(occ, 0.1)
+
+
+@pytest.fixture(scope="module")
+def teb():
+    return TebOptimizer(TebConfig(n_poses=20, min_obstacle_dist_m=0.3))
+
+
+def rrt(max_iterations=400):
+    return InformedRRTPlanner(InformedRRTConfig(max_iterations=max_iterations, isolation="in_process", turning_radius_m=0.4))
+
+
+def test_repr_and_protocol(teb):
+    ns = NavStack(rrt(), teb)
+    assert repr(ns) == "NavStack<InformedRRT*, TEB>"
+    assert isinstance(ns, TrajectoryGenerator)
+    with pytest.raises(TypeError):
+        NavStack(object(), teb)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        NavStack(rrt(), TebOptimizer(TebConfig(n_poses=5, goal_fixed=False)))
+
+
+def test_end_to_end_reaches_the_goal_with_a_refined_clear_horizon(teb):
+    grid = box_grid()
+    ns = NavStack(rrt(), teb, NavStackConfig(horizon_m=2.0))
+    req = PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=grid, seed=2)
+    plan = ns.plan(req)
+    tr = plan.trajectory
+    assert plan.generator == "NavStack<InformedRRT*, TEB>"
+    assert np.allclose(tr.poses[0], [1.0, 2.0, 0.0], atol=1e-6)
+    assert req.goal.reached_by(tr.end)
+    assert np.all(np.diff(tr.t_s) > 0)
+    gp = plan.info["global_path"]
+    assert gp.shape[1] == 3 and np.allclose(gp[0], tr.poses[0], atol=1e-6)
+    n_h = plan.info["horizon_samples"]
+    assert n_h == teb.config.n_poses
+    # the TEB part respects the forward speed limit and keeps clear of the walls and the box
+    h = tr.poses[:n_h]
+    v = np.hypot(*np.diff(h[:, :2], axis=0).T) / np.diff(tr.t_s[:n_h])
+    assert v.max() <= teb.config.max_vel_x * 1.01
+    assert DistanceField.from_grid(grid).query(tr.poses[:, :2]).min() > 0.15
+    assert plan.info["teb"]["min_clearance_m"] >= 0.25
+
+
+def test_horizon_only_mode_and_replanning_warm(teb):
+    grid = box_grid()
+    ns = NavStack(rrt(), teb, NavStackConfig(horizon_m=1.5, append_remaining=False))
+    p1 = ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=grid, seed=2))
+    assert len(p1.trajectory) == teb.config.n_poses
+    assert 1.0 < p1.trajectory.length_m < 2.5
+    # next cycle from a little further on: TEB warm-starts from the previous band
+    p2 = ns.plan(PlanningRequest(Pose2D.from_array(p1.trajectory.poses[3]), Goal(7.0, 2.0), world=grid, seed=3))
+    assert p2.info["teb"]["warm"]
+
+
+def test_global_failure_propagates(teb):
+    occ = np.zeros((40, 80), dtype=bool)
+    occ[:, 50] = True  # a wall across the room
+    ns = NavStack(rrt(max_iterations=100), teb)
+    with pytest.raises(NoPathError):
+        ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=OccupancyGrid(occ, 0.1)))
+
+
+def fake_scan(grid: OccupancyGrid, pose, n=180, max_range=4.0):
+    """A FakeRangeSensor in a function: ray-march the true grid."""
+    a = np.linspace(-math.pi, math.pi, n, endpoint=False)
+    t = np.arange(0.0, max_range, 0.02)
+    ang = pose[2] + a
+    pts = np.stack([pose[0] + t[None, :] * np.cos(ang)[:, None], pose[1] + t[None, :] * np.sin(ang)[:, None]], -1)
+    hit = grid.is_occupied(pts)
+    first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
+    r = np.where(first >= 0, t[np.maximum(first, 0)], np.inf)
+    return a, r
+
+
+def test_plans_on_an_online_costmap_built_from_scans(teb):
+    truth = box_grid()
+    cm = OnlineCostmap(CostmapConfig(resolution_m=0.1, origin_xy=(0.0, 0.0), width_m=8.0, height_m=4.0, max_range_m=4.0))
+    start = (1.0, 2.0, 0.0)
+    a, r = fake_scan(truth, start)
+    cm.integrate(start, a, r)
+    grid = cm.grid()
+    assert grid.unknown.any() and grid.occupied.any()
+    ns = NavStack(rrt(), teb, NavStackConfig(horizon_m=2.0))
+    plan = ns.plan(PlanningRequest(Pose2D(*start), Goal(7.0, 2.0), world=grid, seed=4))
+    # the box was seen (its front face): the plan clears it in the true map
+    assert DistanceField.from_grid(truth).query(plan.trajectory.poses[: plan.info["horizon_samples"], :2]).min() > 0.15
