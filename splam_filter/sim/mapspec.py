@@ -8,6 +8,7 @@ in the file (start yaw); in memory angles are radians.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 #: texture classes a surface may have; anything else must be a path to an image file
@@ -38,6 +39,26 @@ class Wall:
     height_m: float
     texture: Texture
 
+    @property
+    def length_m(self) -> float:
+        """Length of the centre-line segment."""
+        return math.hypot(self.x1 - self.x0, self.y1 - self.y0)
+
+    def footprint(self) -> tuple[float, float, float, float, float]:
+        """The solid's floor rectangle: (cx, cy, half_length_m, half_thickness_m, yaw_rad).
+
+        The solid extends ``thickness_m / 2`` past each end point (square caps), so two
+        walls that share an end point close the corner.  This is the geometry the
+        occupancy grid, the distance function and the MuJoCo world all use.
+        """
+        return (
+            0.5 * (self.x0 + self.x1),
+            0.5 * (self.y0 + self.y1),
+            0.5 * (self.length_m + self.thickness_m),
+            0.5 * self.thickness_m,
+            math.atan2(self.y1 - self.y0, self.x1 - self.x0),
+        )
+
 
 @dataclass(frozen=True)
 class Box:
@@ -50,6 +71,10 @@ class Box:
     height_m: float
     yaw_rad: float
     texture: Texture
+
+    def footprint(self) -> tuple[float, float, float, float, float]:
+        """The floor rectangle: (cx, cy, half_size_x_m, half_size_y_m, yaw_rad)."""
+        return (self.x, self.y, 0.5 * self.size_x_m, 0.5 * self.size_y_m, self.yaw_rad)
 
 
 @dataclass(frozen=True)
