@@ -115,14 +115,15 @@ def map_to_grid(spec: MapSpec, resolution_m: float = 0.05, inflate_m: float = 0.
     rects = obstacle_rectangles(spec)
     r = 0.5 * res
     eps = 1e-9
+    pad = float(inflate_m)
     for cx, cy, hx, hy, yaw in rects:
         c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
         ex = hx * c + hy * s  # half extent of the rectangle along world x
         ey = hx * s + hy * c
-        j0 = max(0, int(math.floor((cx - ex) / res)) - 1)
-        j1 = min(w, int(math.ceil((cx + ex) / res)) + 1)
-        i0 = max(0, int(math.floor((cy - ey) / res)) - 1)
-        i1 = min(h, int(math.ceil((cy + ey) / res)) + 1)
+        j0 = max(0, int(math.floor((cx - ex - pad) / res)) - 1)
+        j1 = min(w, int(math.ceil((cx + ex + pad) / res)) + 1)
+        i0 = max(0, int(math.floor((cy - ey - pad) / res)) - 1)
+        i1 = min(h, int(math.ceil((cy + ey + pad) / res)) + 1)
         if j0 >= j1 or i0 >= i1:
             continue
         px = (np.arange(j0, j1) + 0.5) * res
@@ -130,17 +131,16 @@ def map_to_grid(spec: MapSpec, resolution_m: float = 0.05, inflate_m: float = 0.
         PX, PY = np.meshgrid(px, py)
         dx, dy = PX - cx, PY - cy
         cu, su = math.cos(yaw), math.sin(yaw)
+        lx, ly = dx * cu + dy * su, -dx * su + dy * cu  # cell centres in the rectangle's frame
         hit = (
             (np.abs(dx) < r + ex - eps)
             & (np.abs(dy) < r + ey - eps)
-            & (np.abs(dx * cu + dy * su) < hx + r * (c + s) - eps)
-            & (np.abs(-dx * su + dy * cu) < hy + r * (c + s) - eps)
+            & (np.abs(lx) < hx + r * (c + s) - eps)
+            & (np.abs(ly) < hy + r * (c + s) - eps)
         )
+        if pad > 0:
+            qx, qy = np.abs(lx) - hx, np.abs(ly) - hy
+            d = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+            hit |= d < pad
         occ[i0:i1, j0:j1] |= hit
-    if inflate_m > 0 and len(rects):
-        px = (np.arange(w) + 0.5) * res
-        py = (np.arange(h) + 0.5) * res
-        PX, PY = np.meshgrid(px, py)
-        d, _ = rectangles_distance_m(rects, np.stack([PX, PY], axis=-1))
-        occ |= d < inflate_m
     return OccupancyGrid(occupied=occ, resolution_m=res, origin_xy=(0.0, 0.0))

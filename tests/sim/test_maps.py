@@ -357,3 +357,27 @@ def test_draw_map_png_colours_walls_by_texture_class(tmp_path):
     colours = {tuple(c) for c in img.reshape(-1, 3)}
     for kind in ("rich", "sparse", "plain"):
         assert TEXTURE_COLOURS[kind] in colours
+
+
+def test_the_example_in_docs_maps_md_is_a_valid_map(tmp_path):
+    import re
+
+    from PIL import Image
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "MAPS.md"
+    if not doc.is_file():
+        pytest.skip("docs/MAPS.md not present")
+    block = re.search(r"```toml\n(.*?)```", doc.read_text(), re.S)
+    assert block is not None
+    (tmp_path / "images").mkdir()
+    Image.new("RGB", (16, 16), (200, 10, 10)).save(tmp_path / "images" / "poster.png")
+    spec = load_map(write(tmp_path, block.group(1), "lab.toml"))
+    assert spec.name == "lab" and len(spec.walls) == 5 and spec.walls[2].texture.kind == "image"
+
+
+def test_an_explicit_empty_light_list_means_no_lights(tmp_path):
+    spec = load_map(write(tmp_path, "lights = []\n" + GOOD))
+    assert spec.lights == ()
+    e = bad(tmp_path, GOOD + "\n[[lights]]\nposition = [1.0, 1.0, 0.0]\n", "lights[0].position[2]")
+    assert "> 0" in e.problem
+    bad(tmp_path, GOOD + "\n[[lights]]\nposition = [1.0, 1.0, 2.0]\nintensity = 1.5\n", "lights[0].intensity")
