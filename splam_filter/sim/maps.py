@@ -158,7 +158,7 @@ def _load_file(path: Path) -> MapSpec:
     file = str(path)
     if not path.is_file():
         raise MapFileError(
-            file, "<file>", "the map file does not exist", f"check the path, or use a built-in map name ({', '.join(list_maps())})"
+            file, "<file>", "the map file does not exist (or is not a file)", f"check the path, or use a built-in map name ({', '.join(list_maps())})"
         )
     try:
         raw = path.read_bytes()
@@ -247,7 +247,10 @@ class _Parser:
     def number(self, v: Any, field: str, *, positive: bool = False, nonneg: bool = False) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.err(field, f"expected a number, got {_kind(v)} {v!r}", "write a plain number such as 1.5 (no quotes)")
-        x = float(v)
+        try:
+            x = float(v)
+        except OverflowError:
+            x = math.inf
         if not math.isfinite(x):
             raise self.err(field, f"must be finite, got {v!r}", "replace nan/inf with a finite number")
         if positive and x <= 0:
@@ -433,7 +436,9 @@ class _Parser:
         return tuple(out)
 
     def tasks(self, v: Any, d: dict, walls, boxes) -> tuple[tuple[Task, ...], dict[str, str]]:
-        tab = self.table(v, "tasks")
+        if not isinstance(v, dict):
+            raise self.err("tasks", f"expected a table of named tasks, got {_kind(v)}", "write each task as a [tasks.<name>] table")
+        tab = v
         rects = np.asarray([w.footprint() for w in walls] + [b.footprint() for b in boxes], dtype=float).reshape(-1, 5)
         out, descriptions = [], {}
         for name, t in tab.items():

@@ -174,10 +174,6 @@ def _shortest_path(free: np.ndarray, a, b) -> list[tuple[int, int]] | None:
     return None
 
 
-def _all_tasks():
-    return [(m, t.name) for m in list_maps() for t in load_map(m).tasks]
-
-
 def test_every_built_in_task_has_clearance_for_the_robot():
     for m in list_maps():
         spec = load_map(m)

@@ -381,3 +381,10 @@ def test_an_explicit_empty_light_list_means_no_lights(tmp_path):
     e = bad(tmp_path, GOOD + "\n[[lights]]\nposition = [1.0, 1.0, 0.0]\n", "lights[0].position[2]")
     assert "> 0" in e.problem
     bad(tmp_path, GOOD + "\n[[lights]]\nposition = [1.0, 1.0, 2.0]\nintensity = 1.5\n", "lights[0].intensity")
+
+
+def test_tasks_written_as_an_array_and_huge_integers_are_reported(tmp_path):
+    text = GOOD.replace("[tasks.default]", "[[tasks]]")
+    e = bad(tmp_path, text, "tasks")
+    assert "[tasks.<name>]" in e.fix
+    bad(tmp_path, GOOD.replace("yaw_deg = 30.0", "yaw_deg = " + "9" * 400), "boxes[0].yaw_deg")
