@@ -143,3 +143,33 @@ def test_world_config_validation():
         WorldConfig(max_texture_px=10)
     with pytest.raises(ConfigError):
         dataclasses.replace(WorldConfig(), msaa_samples=3)
+
+
+def test_range_sensor_distance_to_known_walls(fast_world):
+    from splam_filter.sim.sensors import RangeSensor, RangeSensorConfig
+
+    sensor = RangeSensor(fast_world, RangeSensorConfig(n_rays=360, max_range_m=6.0))
+    scan = sensor.scan(Pose2D(1.0, 8.0, math.pi / 2))  # 1.95 m below the north wall, 0.95 m from the west wall
+    assert scan.ranges_m.shape == (360,) and scan.points_world.shape == (360, 3)
+    # ray 0 points along the robot's x axis (north): wall inner face at y = 9.95
+    assert scan.ranges_m[0] == pytest.approx(9.95 - 8.0, abs=1e-6)
+    assert scan.ranges_m[90] == pytest.approx(1.0 - 0.05, abs=1e-6)  # left = west wall at x = 0.05
+    np.testing.assert_allclose(scan.points_world[0], (1.0, 9.95, 0.2), atol=1e-6)
+    # the robot's own body (radius 0.18) is never hit, no ray is shorter than the nearest wall
+    assert np.nanmin(scan.ranges_m) >= 0.95 - 1e-6
+    # rays towards the far south-east corner run out of range: inf, end point at max range
+    far = ~scan.hit
+    assert far.any() and np.all(np.isinf(scan.ranges_m[far]))
+    np.testing.assert_allclose(np.linalg.norm(scan.points_world[far] - scan.origin_world, axis=1), 6.0)
+
+
+def test_range_sensor_noise_needs_rng(fast_world):
+    from splam_filter.core.errors import InvalidInputError
+    from splam_filter.sim.sensors import RangeSensor, RangeSensorConfig
+
+    sensor = RangeSensor(fast_world, RangeSensorConfig(range_noise_std_m=0.01))
+    with pytest.raises(InvalidInputError):
+        sensor.scan(Pose2D(3.0, 3.0, 0.0))
+    a = sensor.scan(Pose2D(3.0, 3.0, 0.0), np.random.default_rng(3)).ranges_m
+    b = sensor.scan(Pose2D(3.0, 3.0, 0.0), np.random.default_rng(3)).ranges_m
+    np.testing.assert_array_equal(a, b)
