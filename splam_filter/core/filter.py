@@ -1,0 +1,486 @@
+"""The SLAM safety filter: a trajectory generator that wraps any trajectory generator.
+
+The paper's action filter (Prasad et al. 2018, "Navigation Overview"): the
+immediate next part of the planned trajectory is parametrised as a
+state-action pair and scored; if the score (the Q value) is below a
+threshold the step is vetoed, recovery arcs (1 m, forward or backward, up to
+30 deg to either side) are scored, the safe one that best aligns the robot
+with the global path is executed -- unless it is too close to an unsafe one,
+then the safe one with the best score -- and the planner replans from the
+recovery's end.
+
+:class:`SlamSafetyFilter` *is* a :class:`~splam_filter.core.protocols.TrajectoryGenerator`,
+so filters stack (``SlamSafetyFilter<SlamSafetyFilter<Ruckig<Bernstein>>>``).
+Every intervention is recorded: each call appends one :class:`FilterDecision`
+to ``Plan.decisions`` and emits it on the hub as ``filter.decision``.
+
+Alignment with the global path (our definition; the paper gives none):
+``cost = distance(candidate end, path) + w * |wrap(candidate end yaw - path yaw
+at alignment_lookahead_m)|``, with the path the inner generator's (vetoed)
+trajectory up to ``2 * alignment_lookahead_m + recovery length`` of arc length
+and ``w = alignment_heading_weight_m_per_rad`` (1 m per rad by default).
+"Too close to an unsafe candidate": an unsafe candidate in the same direction
+whose deviation differs by at most ``unsafe_margin_rad`` (2 deg, i.e. an
+adjacent arc, by default).
+
+Imports numpy only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from splam_filter.core.errors import (
+    ConfigError,
+    InnerGeneratorError,
+    NoSafeActionError,
+    PlanningError,
+    ScorerError,
+)
+from splam_filter.core.events import EventHub, emit
+from splam_filter.core.features import HeadingMode, N3DConfig, StepFeatures, next_step, step_features
+from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
+from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
+from splam_filter.core.types import (
+    Direction,
+    PerceptionState,
+    Plan,
+    PlanningRequest,
+    TrackingState,
+    Trajectory,
+    wrap_angle,
+)
+
+EVENT_DECISION = "filter.decision"
+EVENT_REPLAN_FAILED = "filter.replan_failed"
+
+
+class Verdict(Enum):
+    SAFE = "safe"  # the inner plan's next step scored at or above the threshold: returned unchanged
+    VETOED_RECOVERED = "vetoed_recovered"  # vetoed; a safe recovery arc then a replan
+    VETOED_NO_SAFE = "vetoed_no_safe"  # vetoed and no safe recovery (raised, or best effort executed)
+    UNSCORED = "unscored"  # no perception state: passed through without a score
+
+
+class NoSafePolicy(Enum):
+    """What to do when the step is vetoed and no recovery candidate is safe."""
+
+    RAISE = "raise"  # default: raise NoSafeActionError carrying the decision (the robot should stop)
+    BEST_EFFORT = "best_effort"  # execute the highest-scoring candidate, verdict VETOED_NO_SAFE
+
+
+class NoPerceptionPolicy(Enum):
+    """What to do without a perception state (None, or SLAM not initialised yet)."""
+
+    PASS_THROUGH = "pass_through"  # default: return the inner plan, recorded as UNSCORED
+    RAISE = "raise"  # raise ScorerError
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Configuration of :class:`SlamSafetyFilter`.
+
+    ``threshold``: a step is safe iff its score >= threshold.  -10 is the
+    paper's value for PTAM with its learned table (it was tuned per SLAM
+    system; with :class:`~splam_filter.core.scorers.N3DScorer` use a point count).
+    ``step_length_m``: 1.0, the paper's step.  ``recovery``: the paper's arcs.
+    ``heading_mode``: which heading change is scored (see
+    :mod:`splam_filter.core.features`; default the maximum deviation within the step).
+    ``max_step_heading_change_rad``: None by default (the scorer decides:
+    :class:`~splam_filter.core.scorers.QTableScorer` scores turns beyond the
+    table's 30 deg as -inf, i.e. the worst score, and so keeps the rule "a
+    filter whose scorer accepts everything changes nothing").  Set it (e.g.
+    ``radians(30)``, the paper's "detrimental for SLAM" limit) to veto larger
+    turns whatever the scorer says -- useful with the N3D baseline.
+    ``unsafe_margin_rad``, ``alignment_lookahead_m``,
+    ``alignment_heading_weight_m_per_rad``: the choice rule (module docstring).
+    ``no_safe_policy``: RAISE by default.  ``no_perception_policy``:
+    PASS_THROUGH by default (recorded as UNSCORED).
+    ``check_recovery_collisions``: drop recovery arcs that collide in the
+    request's grid (robot radius + clearance from ``recovery``).
+    ``start_tolerance_m`` / ``start_tolerance_rad``: how far the inner
+    trajectory may start from the request's start (at most the splice
+    tolerance of ``Trajectory.then``: 1 cm, 1 deg).
+    """
+
+    threshold: float = -10.0
+    step_length_m: float = 1.0
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    n3d: N3DConfig = field(default_factory=N3DConfig)
+    heading_mode: HeadingMode = HeadingMode.MAX_DEVIATION
+    max_step_heading_change_rad: float | None = None
+    unsafe_margin_rad: float = math.radians(2.0)
+    alignment_lookahead_m: float = 1.0
+    alignment_heading_weight_m_per_rad: float = 1.0
+    no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
+    no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
+    check_recovery_collisions: bool = True
+    start_tolerance_m: float = 0.01
+    start_tolerance_rad: float = math.radians(1.0)
+
+    def __post_init__(self) -> None:
+        def num(name: str, lo: float, strict: bool) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (v <= lo if strict else v < lo):
+                raise ConfigError(f"FilterConfig.{name} must be a finite number {'>' if strict else '>='} {lo}, got {v!r}")
+
+        num("threshold", -math.inf, True)
+        num("step_length_m", 0.0, True)
+        if self.max_step_heading_change_rad is not None:
+            num("max_step_heading_change_rad", 0.0, True)
+        num("unsafe_margin_rad", 0.0, False)
+        num("alignment_lookahead_m", 0.0, True)
+        num("alignment_heading_weight_m_per_rad", 0.0, False)
+        num("start_tolerance_m", 0.0, False)
+        num("start_tolerance_rad", 0.0, False)
+        for name, typ in (("recovery", RecoveryConfig), ("n3d", N3DConfig), ("heading_mode", HeadingMode),
+                          ("no_safe_policy", NoSafePolicy), ("no_perception_policy", NoPerceptionPolicy)):
+            if not isinstance(getattr(self, name), typ):
+                raise ConfigError(f"FilterConfig.{name} must be a {typ.__name__}, got {getattr(self, name)!r}")
+        if (self.max_step_heading_change_rad is not None
+                and self.recovery.max_deviation_rad > self.max_step_heading_change_rad + 1e-12):
+            raise ConfigError(
+                "FilterConfig.recovery.max_deviation_rad exceeds max_step_heading_change_rad: such recovery arcs "
+                "would always be vetoed; lower the recovery deviation or raise the step limit"
+            )
+        if self.start_tolerance_m > 0.01 or self.start_tolerance_rad > math.radians(1.0) + 1e-12:
+            raise ConfigError("FilterConfig start tolerances must not exceed Trajectory.then's splice tolerance (1 cm, 1 deg)")
+
+
+@dataclass(frozen=True)
+class CandidateRecord:
+    """One scored recovery candidate in a :class:`FilterDecision`."""
+
+    direction: Direction
+    deviation_rad: float
+    features: StepFeatures
+    score: float
+    safe: bool
+    chosen: bool
+    alignment_cost: float
+    near_unsafe: bool
+
+
+@dataclass(frozen=True, eq=False)
+class FilterDecision:
+    """The record of one filter call (also the ``decision`` of a NoSafeActionError).
+
+    ``step`` / ``step_score``: the inner plan's next step and its score (None
+    when UNSCORED).  ``candidates``: every scored recovery candidate;
+    ``rejected``: candidates dropped before scoring (collision, curvature).
+    ``choice_rule``: "alignment", "best_score" (the aligned choice was too
+    close to an unsafe candidate), "best_effort" or "".  ``splice_time_s``:
+    where the recovery arc ends and the replanned trajectory begins.
+    """
+
+    verdict: Verdict
+    generator: str
+    threshold: float
+    step: StepFeatures | None = None
+    step_score: float | None = None
+    candidates: tuple[CandidateRecord, ...] = ()
+    rejected: tuple[RejectedCandidate, ...] = ()
+    chosen_index: int | None = None
+    recovery: Trajectory | None = None
+    splice_time_s: float | None = None
+    choice_rule: str = ""
+    reason: str = ""
+    elapsed_s: float = 0.0
+
+    @property
+    def chosen(self) -> CandidateRecord | None:
+        return None if self.chosen_index is None else self.candidates[self.chosen_index]
+
+    @property
+    def vetoed(self) -> bool:
+        return self.verdict in (Verdict.VETOED_RECOVERED, Verdict.VETOED_NO_SAFE)
+
+
+class SlamSafetyFilter:
+    """Vetoes unsafe next steps of ``inner``'s plans and splices in recovery arcs.
+
+    ``inner``: any :class:`TrajectoryGenerator` (TypeError otherwise).
+    ``scorer``: a :class:`StepScorer`.  ``validity``: optional extra check of
+    recovery arcs ((P, 3) poses -> (P,) bool), on top of the request's grid.
+    The wrapped generator is available as :attr:`inner` (no attribute forwarding).
+    """
+
+    def __init__(
+        self,
+        inner: TrajectoryGenerator,
+        scorer: StepScorer,
+        config: FilterConfig | None = None,
+        hub: EventHub | None = None,
+        *,
+        validity: Validity | None = None,
+    ) -> None:
+        if not isinstance(inner, TrajectoryGenerator) or isinstance(inner, type):
+            hint = " (wrap a plain function with FunctionGenerator or @slam_safety_filter)" if callable(inner) else ""
+            raise TypeError(f"SlamSafetyFilter needs a TrajectoryGenerator (an object with plan(request) -> Plan), "
+                            f"got {type(inner).__name__}{hint}")
+        if not isinstance(scorer, StepScorer):
+            raise TypeError(f"SlamSafetyFilter needs a StepScorer (an object with score(steps, perception)), got {type(scorer).__name__}")
+        if config is not None and not isinstance(config, FilterConfig):
+            raise TypeError(f"config must be a FilterConfig, got {type(config).__name__}")
+        if validity is not None and not callable(validity):
+            raise TypeError("validity must be a callable (P, 3) poses -> (P,) bool")
+        self._inner = inner
+        self.scorer = scorer
+        self.config = config or FilterConfig()
+        self.hub = hub
+        self.validity = validity
+
+    @property
+    def inner(self) -> TrajectoryGenerator:
+        """The wrapped generator."""
+        return self._inner
+
+    @property
+    def unwrapped(self) -> Any:
+        """The innermost generator below any stack of filters."""
+        g: Any = self._inner
+        while isinstance(g, SlamSafetyFilter):
+            g = g.inner
+        return g
+
+    def __repr__(self) -> str:
+        return f"SlamSafetyFilter<{self._inner!r}>"
+
+    def __call__(self, request: PlanningRequest) -> Plan:
+        return self.plan(request)
+
+    # ------------------------------------------------------------------ calls
+    def _call_inner(self, request: PlanningRequest) -> Plan:
+        try:
+            out = self._inner.plan(request)
+        except PlanningError:
+            raise
+        except Exception as e:  # noqa: BLE001 - any other failure of the inner generator is wrapped, with its cause
+            raise InnerGeneratorError(f"inner generator {self._inner!r} raised {type(e).__name__}: {e}",
+                                      generator=repr(self)) from e
+        if not isinstance(out, Plan):
+            raise InnerGeneratorError(f"inner generator {self._inner!r} returned {type(out).__name__}, not a Plan; "
+                                      "generators must return a Plan or raise a PlanningError", generator=repr(self))
+        tr = out.trajectory
+        if not isinstance(tr, Trajectory):
+            raise InnerGeneratorError(f"inner generator {self._inner!r} returned a Plan whose trajectory is a "
+                                      f"{type(tr).__name__}, not a Trajectory", generator=repr(self))
+        p0 = tr.poses[0]
+        s = request.start
+        gap = math.hypot(p0[0] - s.x, p0[1] - s.y)
+        dyaw = abs(float(wrap_angle(p0[2] - s.yaw)))
+        if gap > self.config.start_tolerance_m or dyaw > self.config.start_tolerance_rad:
+            raise InnerGeneratorError(
+                f"inner generator {self._inner!r} returned a trajectory starting {gap:.3f} m / {math.degrees(dyaw):.2f} deg "
+                f"from the request's start (tolerance {self.config.start_tolerance_m} m / "
+                f"{math.degrees(self.config.start_tolerance_rad):.2f} deg); it must start at request.start",
+                generator=repr(self))
+        return out
+
+    def _score(self, steps: list[Step], perception: PerceptionState | None) -> np.ndarray:
+        try:
+            raw = self.scorer.score(steps, perception)
+        except Exception as e:  # noqa: BLE001 - a failing scorer is a typed error, never a silent pass
+            raise ScorerError(f"scorer {self.scorer!r} raised {type(e).__name__}: {e}", generator=repr(self)) from e
+        try:
+            arr = np.asarray(raw, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ScorerError(f"scorer {self.scorer!r} returned non-numeric scores ({type(raw).__name__})",
+                              generator=repr(self)) from e
+        if arr.shape != (len(steps),):
+            raise ScorerError(f"scorer {self.scorer!r} returned shape {arr.shape} for {len(steps)} steps; "
+                              f"it must return one score per step", generator=repr(self))
+        if np.any(np.isnan(arr)):
+            raise ScorerError(f"scorer {self.scorer!r} returned NaN for step(s) {np.flatnonzero(np.isnan(arr)).tolist()}",
+                              generator=repr(self))
+        return arr
+
+    def _features(self, steps: list[Trajectory], perception: PerceptionState) -> list[StepFeatures]:
+        return step_features(steps, perception.points_world, perception.camera, self.config.n3d, self.config.heading_mode,
+                             world_from_camera_now=perception.world_from_camera)
+
+    def _safe(self, scores: np.ndarray, feats: Sequence[StepFeatures]) -> np.ndarray:
+        ok = scores >= self.config.threshold
+        if self.config.max_step_heading_change_rad is not None:
+            lim = self.config.max_step_heading_change_rad + 1e-9
+            ok &= np.fromiter((f.heading_change_rad <= lim for f in feats), dtype=bool, count=len(feats))
+        return ok
+
+    def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision, extra: tuple = ()) -> Plan:
+        emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=repr(self))
+        return Plan(trajectory, repr(self), tuple(plan_in.decisions) + tuple(extra) + (decision,), dict(plan_in.info))
+
+    # ------------------------------------------------------------------- plan
+    def plan(self, request: PlanningRequest) -> Plan:
+        t_begin = time.perf_counter()
+        cfg = self.config
+        inner_plan = self._call_inner(request)
+        traj = inner_plan.trajectory
+        perception = request.perception
+        me = repr(self)
+        if perception is None or perception.tracking is TrackingState.NOT_INITIALIZED:
+            why = "no perception state" if perception is None else "SLAM not initialised"
+            if cfg.no_perception_policy is NoPerceptionPolicy.RAISE:
+                raise ScorerError(f"cannot score the next step: {why}; pass request.perception or set "
+                                  "FilterConfig.no_perception_policy=PASS_THROUGH", generator=me)
+            d = FilterDecision(Verdict.UNSCORED, me, cfg.threshold, reason=why, elapsed_s=time.perf_counter() - t_begin)
+            return self._record(inner_plan, traj, d)
+
+        step_traj = next_step(traj, cfg.step_length_m)
+        (feat,) = self._features([step_traj], perception)
+        step = Step(step_traj, feat.direction, feat.heading_change_rad, feat.n3d)
+        score = float(self._score([step], perception)[0])
+        if self._safe(np.array([score]), [feat])[0]:
+            d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=time.perf_counter() - t_begin)
+            return self._record(inner_plan, traj, d)
+
+        # ---- vetoed: score the recovery arcs in one batch
+        reason = (f"step score {score:.3g} < threshold {cfg.threshold:.3g}" if score < cfg.threshold else
+                  f"step heading change {math.degrees(feat.heading_change_rad):.1f} deg > "
+                  f"{math.degrees(cfg.max_step_heading_change_rad):.1f} deg")
+        rs = recovery_set(request.start, cfg.recovery, t0_s=float(traj.t_s[0]), validity=self.validity,
+                          grid=request.world if cfg.check_recovery_collisions else None)
+        cands = rs.candidates
+        if cands:
+            cfeats = self._features([c.trajectory for c in cands], perception)
+            csteps = [Step(c.trajectory, f.direction, f.heading_change_rad, f.n3d) for c, f in zip(cands, cfeats)]
+            cscores = self._score(csteps, perception)
+            csafe = self._safe(cscores, cfeats)
+            cost = self._alignment_cost(traj, cands)
+            near = self._near_unsafe(cands, csafe)
+        else:
+            cfeats, cscores = [], np.zeros(0)
+            csafe = cost = near = np.zeros(0, dtype=bool)
+        chosen, rule = self._choose(cscores, csafe, cost, near)
+        if chosen is None and cands and cfg.no_safe_policy is NoSafePolicy.BEST_EFFORT:
+            best = np.flatnonzero(cscores == cscores.max())
+            chosen, rule = int(best[np.argmin(cost[best])]), "best_effort"
+        records = tuple(
+            CandidateRecord(c.direction, c.deviation_rad, f, float(s), bool(ok), i == chosen, float(a), bool(n))
+            for i, (c, f, s, ok, a, n) in enumerate(zip(cands, cfeats, cscores, csafe, cost, near))
+        )
+        if chosen is None:
+            d = FilterDecision(Verdict.VETOED_NO_SAFE, me, cfg.threshold, feat, score, records, rs.rejected,
+                               reason=reason + ("; no recovery candidate is safe" if cands else
+                                                f"; all {len(rs.rejected)} recovery candidates were rejected (collision/limits)"),
+                               elapsed_s=time.perf_counter() - t_begin)
+            emit(self.hub, EVENT_DECISION, float(traj.t_s[0]), decision=d, generator=me)
+            raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
+
+        rec: RecoveryCandidate = cands[chosen]
+        rec_end = rec.trajectory.end
+        replan_request = dataclasses.replace(request, start=rec_end, start_direction=rec.direction)
+        try:
+            replan = self._call_inner(replan_request)
+        except PlanningError as e:
+            emit(self.hub, EVENT_REPLAN_FAILED, float(traj.t_s[0]), error=e, recovery=rec.trajectory, generator=me)
+            raise
+        spliced = rec.trajectory.then(replan.trajectory)
+        verdict = Verdict.VETOED_RECOVERED if csafe[chosen] else Verdict.VETOED_NO_SAFE
+        d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
+                           float(rec.trajectory.t_s[-1]), rule,
+                           reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
+                           time.perf_counter() - t_begin)
+        out = Plan(spliced, me, tuple(inner_plan.decisions) + tuple(replan.decisions) + (d,), dict(replan.info))
+        emit(self.hub, EVENT_DECISION, float(spliced.t_s[0]), decision=d, generator=me)
+        return out
+
+    # ------------------------------------------------------------ choice rule
+    def _alignment_cost(self, path: Trajectory, cands: Sequence[RecoveryCandidate]) -> np.ndarray:
+        cfg = self.config
+        s = path.arc_length_m()
+        horizon = 2.0 * cfg.alignment_lookahead_m + cfg.recovery.length_m
+        n = int(np.searchsorted(s, horizon, side="right"))
+        n = min(max(n + 1, 2), len(path))
+        P = path.poses[:n, :2]
+        # reference heading: the path's yaw at the lookahead arc length (its end if shorter)
+        la = min(cfg.alignment_lookahead_m, float(s[-1]))
+        i = int(np.clip(np.searchsorted(s, la, side="right") - 1, 0, len(path) - 2))
+        ds = s[i + 1] - s[i]
+        a = 0.0 if ds <= 0 else (la - s[i]) / ds
+        y0, y1 = path.poses[i, 2], path.poses[i + 1, 2]
+        yaw_ref = y0 + min(a, 1.0) * float(wrap_angle(y1 - y0))
+        ends = np.array([c.trajectory.poses[-1] for c in cands])
+        # distance from each end to the polyline P (point-to-segment)
+        A, B = P[:-1], P[1:]
+        AB = B - A
+        L2 = np.einsum("ij,ij->i", AB, AB)
+        E = ends[:, None, :2]
+        tt = np.einsum("mij,ij->mi", E - A[None], AB) / np.where(L2 > 0, L2, 1.0)[None]
+        tt = np.clip(np.where(L2[None] > 0, tt, 0.0), 0.0, 1.0)
+        C = A[None] + tt[..., None] * AB[None]
+        dist = np.sqrt(((E - C) ** 2).sum(-1)).min(axis=1)
+        dyaw = np.abs(wrap_angle(ends[:, 2] - yaw_ref))
+        return dist + cfg.alignment_heading_weight_m_per_rad * dyaw
+
+    def _near_unsafe(self, cands: Sequence[RecoveryCandidate], safe: np.ndarray) -> np.ndarray:
+        dev = np.array([c.deviation_rad for c in cands])
+        dr = np.array([int(c.direction) for c in cands])
+        same = dr[:, None] == dr[None, :]
+        close = np.abs(dev[:, None] - dev[None, :]) <= self.config.unsafe_margin_rad + 1e-9
+        return (same & close & ~safe[None, :]).any(axis=1)
+
+    @staticmethod
+    def _choose(scores: np.ndarray, safe: np.ndarray, cost: np.ndarray, near: np.ndarray) -> tuple[int | None, str]:
+        idx = np.flatnonzero(safe)
+        if idx.size == 0:
+            return None, ""
+        aligned = int(idx[np.argmin(cost[idx])])
+        if not near[aligned]:
+            return aligned, "alignment"
+        best = idx[scores[idx] == scores[idx].max()]
+        return int(best[np.argmin(cost[best])]), "best_score"
+
+
+# ------------------------------------------------------------ function adapter
+class FunctionGenerator:
+    """Adapts a plain function ``f(request) -> Trajectory | Plan`` to a TrajectoryGenerator."""
+
+    def __init__(self, function: Callable[[PlanningRequest], Any], name: str | None = None) -> None:
+        if not callable(function):
+            raise TypeError(f"FunctionGenerator needs a callable, got {type(function).__name__}")
+        self.function = function
+        self.name = name or getattr(function, "__name__", type(function).__name__)
+
+    def plan(self, request: PlanningRequest) -> Plan:
+        out = self.function(request)
+        if isinstance(out, Plan):
+            return out
+        if isinstance(out, Trajectory):
+            return Plan(out, repr(self))
+        raise InnerGeneratorError(f"{self.name} returned {type(out).__name__}; it must return a Trajectory or a Plan "
+                                  "(or raise a PlanningError)", generator=repr(self))
+
+    def __repr__(self) -> str:
+        return f"FunctionGenerator({self.name})"
+
+
+def slam_safety_filter(
+    scorer: StepScorer,
+    config: FilterConfig | None = None,
+    *,
+    hub: EventHub | None = None,
+    name: str | None = None,
+    validity: Validity | None = None,
+) -> Callable[[Callable[[PlanningRequest], Any]], SlamSafetyFilter]:
+    """Decorator: ``@slam_safety_filter(scorer, config)`` over ``def f(request) -> Trajectory``
+    gives a :class:`SlamSafetyFilter` over ``FunctionGenerator(f)``; call it
+    like the function (``f(request)``) or use ``f.plan(request)``.  It returns a Plan.
+    """
+    def wrap(function: Callable[[PlanningRequest], Any]) -> SlamSafetyFilter:
+        return SlamSafetyFilter(FunctionGenerator(function, name), scorer, config, hub, validity=validity)
+
+    return wrap
+
+
+__all__ = [
+    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "CandidateRecord", "FilterConfig", "FilterDecision", "FunctionGenerator",
+    "NoPerceptionPolicy", "NoSafePolicy", "SlamSafetyFilter", "Verdict", "slam_safety_filter",
+]

@@ -1,0 +1,420 @@
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from splam_filter.core.errors import (
+    ConfigError,
+    InnerGeneratorError,
+    NoPathError,
+    NoSafeActionError,
+    PlannerTimeoutError,
+    ScorerError,
+)
+from splam_filter.core.events import EventHub
+from splam_filter.core.features import next_step, step_features
+from splam_filter.core.filter import (
+    EVENT_DECISION,
+    EVENT_REPLAN_FAILED,
+    FilterConfig,
+    FunctionGenerator,
+    NoPerceptionPolicy,
+    NoSafePolicy,
+    SlamSafetyFilter,
+    Verdict,
+    slam_safety_filter,
+)
+from splam_filter.core.qtable import QTable
+from splam_filter.core.recovery import RecoveryConfig
+from splam_filter.core.scorers import N3DScorer, QTableScorer
+from splam_filter.core.types import (
+    Direction,
+    Goal,
+    OccupancyGrid,
+    PerceptionState,
+    Plan,
+    PlanningRequest,
+    Pose2D,
+    TrackingState,
+    Trajectory,
+    wrap_angle,
+)
+from splam_filter.testing.fakes import (
+    FakeConstantScorer,
+    FakeFailOnCallGenerator,
+    FakeFunctionScorer,
+    FakeNaNScorer,
+    FakeOffsetStartGenerator,
+    FakeRaisingGenerator,
+    FakeRaisingScorer,
+    FakeRandomGenerator,
+    FakeReturningGenerator,
+    FakeSlowGenerator,
+    FakeStraightLineGenerator,
+    FakeWrongLengthScorer,
+    fake_wall_perception,
+)
+
+PER = fake_wall_perception()
+DEG = math.pi / 180
+
+
+def req(goal=(3.0, 0.0), start=Pose2D(0.0, 0.0, 0.0), perception=PER, **kw):
+    return PlanningRequest(start, Goal(*goal), perception=perception, **kw)
+
+
+def heading_scorer(limit_deg=10.0):
+    """Safe (score 1) iff the step turns at most limit_deg; else -1.  Threshold 0."""
+    return FakeFunctionScorer(lambda s: 1.0 if s.heading_change_rad <= limit_deg * DEG + 1e-9 else -1.0)
+
+
+CFG0 = FilterConfig(threshold=0.0)
+
+
+def assert_continuous(tr: Trajectory, at_index: int):
+    p = tr.poses
+    assert np.hypot(*(p[at_index + 1, :2] - p[at_index, :2])) < 0.1
+    assert abs(float(wrap_angle(p[at_index + 1, 2] - p[at_index, 2]))) < 10 * DEG
+
+
+# ---------------------------------------------------------------- basics
+def test_repr_type_checks_and_explicit_inner():
+    inner = FakeStraightLineGenerator()
+    f = SlamSafetyFilter(inner, FakeConstantScorer(0.0))
+    assert repr(f) == "SlamSafetyFilter<FakeStraightLine>"
+    assert f.inner is inner and f.unwrapped is inner
+    ff = SlamSafetyFilter(f, N3DScorer())
+    assert repr(ff) == "SlamSafetyFilter<SlamSafetyFilter<FakeStraightLine>>" and ff.unwrapped is inner
+    assert not hasattr(f, "speed_mps")  # no attribute forwarding
+    with pytest.raises(TypeError, match="FunctionGenerator"):
+        SlamSafetyFilter(lambda r: None, N3DScorer())  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        SlamSafetyFilter(object(), N3DScorer())  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        SlamSafetyFilter(FakeStraightLineGenerator, N3DScorer())  # a class, not an instance
+    with pytest.raises(TypeError):
+        SlamSafetyFilter(inner, object())  # type: ignore[arg-type]
+
+
+def test_config_validation():
+    for bad in (dict(threshold=float("nan")), dict(step_length_m=0.0), dict(unsafe_margin_rad=-1.0),
+                dict(start_tolerance_m=0.5), dict(max_step_heading_change_rad=10 * DEG),
+                dict(no_safe_policy="raise")):
+        with pytest.raises(ConfigError):
+            FilterConfig(**bad)
+    assert FilterConfig().threshold == -10.0 and FilterConfig().no_safe_policy is NoSafePolicy.RAISE
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3.1, 3.1), st.integers(0, 10_000))
+def test_accept_everything_changes_nothing(gx, gy, yaw, seed):
+    inner = FakeRandomGenerator()
+    hub = EventHub()
+    seen = []
+    hub.subscribe(seen.append, prefix="filter.")
+    f = SlamSafetyFilter(inner, FakeConstantScorer(1e9), FilterConfig(threshold=0.0), hub)
+    r = req((gx + 0.01, gy), Pose2D(0.0, 0.0, yaw), seed=seed)
+    base = inner.plan(r)
+    out = f.plan(r)
+    np.testing.assert_array_equal(out.trajectory.poses, base.trajectory.poses)
+    np.testing.assert_array_equal(out.trajectory.t_s, base.trajectory.t_s)
+    (d,) = out.decisions
+    assert d.verdict is Verdict.SAFE and d.step_score == 1e9 and d.threshold == 0.0
+    assert [e.kind for e in seen] == [EVENT_DECISION] and seen[0].payload["decision"] is d
+
+
+def test_safe_returns_the_same_trajectory_object():
+    traj = FakeStraightLineGenerator().plan(req()).trajectory
+    f = SlamSafetyFilter(FunctionGenerator(lambda r: traj, "fixed"), FakeConstantScorer(5.0), CFG0)
+    out = f.plan(req())
+    assert out.trajectory is traj and out.generator == "SlamSafetyFilter<FunctionGenerator(fixed)>"
+
+
+# ---------------------------------------------------------------- vetoes
+def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
+    inner = FakeStraightLineGenerator()
+    sc = heading_scorer(10.0)
+    f = SlamSafetyFilter(inner, sc, CFG0)
+    r = req(goal=(0.0, 3.0))  # the inner plan turns 90 deg in place first
+    out = f.plan(r)
+    d = out.decisions[-1]
+    assert d.verdict is Verdict.VETOED_RECOVERED and d.step.heading_change_rad == pytest.approx(math.pi / 2)
+    assert d.step_score == -1.0 and "threshold" in d.reason
+    assert len(sc.batches) == 2 and len(sc.batches[1]) == 62  # one batched call for all candidates
+    rec = d.recovery
+    assert rec is not None and d.chosen.safe and d.chosen.chosen
+    assert sum(c.chosen for c in d.candidates) == 1
+    assert abs(d.chosen.deviation_rad) <= 10 * DEG + 1e-9
+    # the output starts with the recovery arc, then continues from its end
+    k = len(rec)
+    np.testing.assert_allclose(out.trajectory.poses[:k], rec.poses)
+    assert out.trajectory.t_s[k - 1] == pytest.approx(d.splice_time_s)
+    assert_continuous(out.trajectory, k - 1)
+    assert Goal(0.0, 3.0).reached_by(out.trajectory.end)
+    assert inner.calls == 2
+    # the replanned part is what inner plans from the recovery's end
+    again = inner.plan(dataclasses.replace(r, start=rec.end))
+    np.testing.assert_allclose(out.trajectory.poses[k - 1:], again.trajectory.poses, atol=1e-12)
+    # the best-aligned safe arc (+10 deg, towards the goal) is adjacent to the unsafe +12 deg one, so the rule
+    # falls back to the best score; all safe scores tie, and ties go to the best-aligned: +10 deg again
+    assert d.choice_rule == "best_score" and d.chosen.deviation_rad == pytest.approx(10 * DEG)
+    assert d.chosen.alignment_cost == min(c.alignment_cost for c in d.candidates if c.safe)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-4, 4), st.floats(-4, 4), st.floats(-3.1, 3.1), st.floats(2.0, 30.0), st.booleans())
+def test_filtered_trajectory_never_starts_with_a_vetoed_step(gx, gy, yaw, limit_deg, backward_only):
+    if math.hypot(gx, gy) < 0.5:
+        gx += 1.0
+    sc = heading_scorer(limit_deg)
+    rc = RecoveryConfig(directions=(Direction.BACKWARD,)) if backward_only else RecoveryConfig()
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, FilterConfig(threshold=0.0, recovery=rc))
+    out = f.plan(req((gx, gy), Pose2D(0.0, 0.0, yaw)))
+    d = out.decisions[-1]
+    tr = out.trajectory
+    np.testing.assert_allclose(tr.poses[0], [0.0, 0.0, yaw], atol=1e-9)
+    if d.verdict is Verdict.SAFE:
+        (feat,) = step_features([next_step(tr, 1.0)], None, None)
+        assert feat.heading_change_rad <= limit_deg * DEG + 1e-9
+    else:
+        assert d.verdict is Verdict.VETOED_RECOVERED
+        k = len(d.recovery)
+        np.testing.assert_array_equal(tr.poses[:k], d.recovery.poses)
+        assert d.chosen.safe and d.chosen.features.heading_change_rad <= limit_deg * DEG + 1e-9
+        assert d.recovery.length_m == pytest.approx(1.0, abs=1e-3)
+        assert np.all(np.abs(wrap_angle(d.recovery.poses[:, 2] - yaw)) <= 30 * DEG + 1e-9)
+        assert_continuous(tr, k - 1)
+        if backward_only:
+            assert d.chosen.direction is Direction.BACKWARD
+
+
+def test_stacked_filters_record_both_decisions():
+    inner = FakeStraightLineGenerator()
+    f1 = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)
+    f2 = SlamSafetyFilter(f1, FakeConstantScorer(1.0), CFG0)
+    out = f2.plan(req(goal=(0.0, 3.0)))
+    assert [d.generator for d in out.decisions] == [repr(f1), repr(f2)]
+    assert [d.verdict for d in out.decisions] == [Verdict.VETOED_RECOVERED, Verdict.SAFE]
+    assert out.generator == repr(f2)
+
+
+def test_stacked_outer_veto_keeps_inner_decisions_of_both_calls():
+    inner = FakeStraightLineGenerator()
+    f1 = SlamSafetyFilter(inner, FakeConstantScorer(1.0), CFG0)
+    # outer vetoes anything turning > 10 deg
+    f2 = SlamSafetyFilter(f1, heading_scorer(10.0), CFG0)
+    out = f2.plan(req(goal=(0.0, 3.0)))
+    assert [d.generator for d in out.decisions] == [repr(f1), repr(f1), repr(f2)]
+    assert out.decisions[-1].verdict is Verdict.VETOED_RECOVERED
+
+
+def test_too_close_to_unsafe_takes_the_best_score_instead():
+    # safe iff deviation in [4, 30] deg to the left, forward; score grows with deviation.
+    def score(s):
+        if s.direction is Direction.BACKWARD or s.heading_change_rad > 30 * DEG + 1e-9:
+            return -1.0
+        yaw_end = s.trajectory.poses[-1, 2]
+        return yaw_end / DEG if yaw_end >= 4 * DEG - 1e-9 else -1.0
+
+    # goal straight ahead with a tiny left offset: the best-aligned safe arc is +4 deg, adjacent to unsafe +2 deg
+    inner = FunctionGenerator(lambda r: _with_kink(r), "kinked")
+    f = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0))
+    d = f.plan(req(goal=(4.0, 0.0))).decisions[-1]
+    assert d.verdict is Verdict.VETOED_RECOVERED
+    assert d.choice_rule == "best_score" and d.chosen.deviation_rad == pytest.approx(30 * DEG)
+    near = [c for c in d.candidates if c.safe and c.near_unsafe]
+    assert [round(c.deviation_rad / DEG) for c in near] == [4]
+    # with the margin off, alignment wins: +4 deg
+    f0 = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0, unsafe_margin_rad=0.0))
+    d0 = f0.plan(req(goal=(4.0, 0.0))).decisions[-1]
+    assert d0.choice_rule == "alignment" and d0.chosen.deviation_rad == pytest.approx(4 * DEG)
+
+
+def _with_kink(r: PlanningRequest) -> Trajectory:
+    """A straight path to the goal with a 90 deg in-place wiggle at the start (vetoed by any sane scorer)."""
+    base = FakeStraightLineGenerator().plan(r).trajectory
+    s = r.start
+    wig = np.array([[s.x, s.y, s.yaw], [s.x, s.y, s.yaw + math.pi / 2], [s.x, s.y, s.yaw]])
+    return Trajectory(np.concatenate([[0.0, 1.0], 2.0 + base.t_s]), np.vstack([wig[:2], base.poses]),
+                      np.ones(len(base) + 2))
+
+
+def test_no_safe_action_raises_with_the_decision_by_default():
+    hub = EventHub()
+    seen = []
+    hub.subscribe(seen.append)
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(-5.0), CFG0, hub)
+    with pytest.raises(NoSafeActionError) as ei:
+        f.plan(req())
+    d = ei.value.decision
+    assert d.verdict is Verdict.VETOED_NO_SAFE and d.chosen is None and d.recovery is None
+    assert len(d.candidates) == 62 and not any(c.safe for c in d.candidates)
+    assert ei.value.status.name == "NO_SAFE_ACTION"
+    assert seen[-1].kind == EVENT_DECISION and seen[-1].payload["decision"] is d
+
+
+def test_no_safe_best_effort_executes_the_best_candidate_and_marks_it():
+    def score(s):  # all unsafe (< 0); backward arcs turning right score best
+        return -1.0 - (0.0 if s.direction is Direction.BACKWARD and s.trajectory.poses[-1, 2] < -25 * DEG else 1.0)
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeFunctionScorer(score),
+                         FilterConfig(threshold=0.0, no_safe_policy=NoSafePolicy.BEST_EFFORT))
+    out = f.plan(req())
+    d = out.decisions[-1]
+    assert d.verdict is Verdict.VETOED_NO_SAFE and d.choice_rule == "best_effort" and "best effort" in d.reason
+    assert d.chosen.direction is Direction.BACKWARD and d.chosen.deviation_rad < -25 * DEG and not d.chosen.safe
+    np.testing.assert_array_equal(out.trajectory.poses[: len(d.recovery)], d.recovery.poses)
+
+
+def test_all_candidates_in_collision_raise_even_with_best_effort():
+    occ = np.ones((100, 100), dtype=bool)
+    occ[45:55, 45:55] = False  # a 0.5 m free box around the robot at (0, 0)
+    g = OccupancyGrid(occ, 0.05, (-2.5, -2.5))
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(-5.0),
+                         FilterConfig(threshold=0.0, no_safe_policy=NoSafePolicy.BEST_EFFORT))
+    r = PlanningRequest(Pose2D(0.0, 0.0, 0.0), Goal(0.1, 0.0), world=None, perception=PER)
+    r = dataclasses.replace(r, world=g)
+    with pytest.raises(NoSafeActionError, match="rejected") as ei:
+        f.plan(r)
+    assert len(ei.value.decision.rejected) == 62 and ei.value.decision.candidates == ()
+
+
+def test_recovery_respects_the_request_grid():
+    occ = np.zeros((100, 100), dtype=bool)
+    occ[:, 60:] = True  # wall at x >= 0.5
+    g = OccupancyGrid(occ, 0.05, (-2.5, -2.5))
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0)
+    out = f.plan(PlanningRequest(Pose2D(0.0, 0.0, 0.0), Goal(0.0, 1.5), world=g, perception=PER))
+    d = out.decisions[-1]
+    assert d.chosen.direction is Direction.BACKWARD and len(d.rejected) > 0
+    assert all(c.direction is Direction.BACKWARD for c in d.candidates)
+
+
+# ---------------------------------------------------------------- faults
+@pytest.mark.parametrize("inner, cause", [
+    (FakeRaisingGenerator(RuntimeError("boom")), RuntimeError),
+    (FakeRaisingGenerator(ZeroDivisionError()), ZeroDivisionError),
+    (FakeReturningGenerator(None), None),
+    (FakeReturningGenerator("a plan"), None),
+    (FakeReturningGenerator(Plan(trajectory=np.zeros((3, 3)), generator="x")), None),  # type: ignore[arg-type]
+    (FakeOffsetStartGenerator(0.5), None),
+])
+def test_inner_failures_become_inner_generator_error(inner, cause):
+    f = SlamSafetyFilter(inner, FakeConstantScorer(1.0), CFG0)
+    with pytest.raises(InnerGeneratorError) as ei:
+        f.plan(req())
+    assert repr(inner) in str(ei.value) and ei.value.status.name == "INNER_FAILED"
+    if cause is not None:
+        assert isinstance(ei.value.__cause__, cause)
+
+
+def test_planning_errors_propagate_unchanged():
+    for exc in (NoPathError("no path"), PlannerTimeoutError("too slow")):
+        f = SlamSafetyFilter(FakeRaisingGenerator(exc), FakeConstantScorer(1.0), CFG0)
+        with pytest.raises(type(exc)) as ei:
+            f.plan(req())
+        assert ei.value is exc
+    f = SlamSafetyFilter(FakeSlowGenerator(0.05), FakeConstantScorer(1.0), CFG0)
+    with pytest.raises(PlannerTimeoutError):
+        f.plan(req(time_budget_s=0.01))
+
+
+def test_replan_failure_propagates_and_is_emitted():
+    hub = EventHub()
+    seen = []
+    hub.subscribe(seen.append)
+    exc = NoPathError("blocked after recovery")
+    f = SlamSafetyFilter(FakeFailOnCallGenerator(exc, fail_on=[2]), heading_scorer(10.0), CFG0, hub)
+    with pytest.raises(NoPathError) as ei:
+        f.plan(req(goal=(0.0, 3.0)))
+    assert ei.value is exc and seen[-1].kind == EVENT_REPLAN_FAILED
+
+
+@pytest.mark.parametrize("scorer, match", [
+    (FakeNaNScorer(), "NaN"),
+    (FakeWrongLengthScorer(), "shape"),
+    (FakeRaisingScorer(), "raised RuntimeError"),
+    (FakeFunctionScorer(lambda s: "x"), "non-numeric|raised"),
+])
+def test_scorer_failures_become_scorer_error(scorer, match):
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), scorer, CFG0)
+    with pytest.raises(ScorerError, match=match) as ei:
+        f.plan(req())
+    assert ei.value.status.name == "SCORER_FAILED"
+
+
+def test_scorer_failing_only_on_candidates_is_caught_too():
+    class FakeStepThenNaN:
+        n = 0
+
+        def score(self, steps, perception):
+            self.n += 1
+            return np.full(len(steps), -1.0 if self.n == 1 else np.nan)
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeStepThenNaN(), CFG0)
+    with pytest.raises(ScorerError, match="NaN"):
+        f.plan(req())
+
+
+# ---------------------------------------------------------------- perception
+def test_no_perception_passes_through_recorded_unscored_or_raises():
+    inner = FakeStraightLineGenerator()
+    sc = FakeConstantScorer(-100.0)
+    f = SlamSafetyFilter(inner, sc, CFG0)
+    out = f.plan(req(perception=None))
+    (d,) = out.decisions
+    assert d.verdict is Verdict.UNSCORED and d.step is None and "no perception" in d.reason and sc.calls == 0
+    pre = PerceptionState(np.zeros((0, 3)), PER.world_from_camera, PER.camera, TrackingState.NOT_INITIALIZED)
+    assert f.plan(req(perception=pre)).decisions[-1].verdict is Verdict.UNSCORED
+    fr = SlamSafetyFilter(inner, sc, FilterConfig(threshold=0.0, no_perception_policy=NoPerceptionPolicy.RAISE))
+    with pytest.raises(ScorerError, match="perception"):
+        fr.plan(req(perception=None))
+
+
+def test_qtable_prior_vetoes_a_turn_away_from_the_wall_and_recovers_towards_it():
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(QTable.from_reward_prior()))
+    # the goal is behind: the inner plan turns 180 deg in place -> out of the table's range -> -inf
+    out = f.plan(req(goal=(-3.0, 0.0)))
+    d = out.decisions[-1]
+    assert d.step_score == -math.inf and d.verdict is Verdict.VETOED_RECOVERED
+    assert d.chosen.features.n3d > 0 and d.chosen.score >= -10.0
+    # a straight step towards the wall is safe and unchanged
+    assert f.plan(req(goal=(2.0, 0.0))).decisions[-1].verdict is Verdict.SAFE
+
+
+def test_n3d_scorer_counts_points_and_uses_a_point_threshold():
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), N3DScorer(), FilterConfig(threshold=100.0))
+    d = f.plan(req(goal=(2.0, 0.0))).decisions[-1]
+    assert d.verdict is Verdict.SAFE and d.step_score == d.step.n3d > 100
+    empty = PerceptionState(np.zeros((0, 3)), PER.world_from_camera, PER.camera)
+    with pytest.raises(NoSafeActionError):
+        f.plan(req(goal=(2.0, 0.0), perception=empty))
+
+
+def test_max_step_heading_option_vetoes_large_turns_whatever_the_score():
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(1.0),
+                         FilterConfig(threshold=0.0, max_step_heading_change_rad=30 * DEG))
+    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    assert d.verdict is Verdict.VETOED_RECOVERED and "heading change" in d.reason
+
+
+# ---------------------------------------------------------------- decorator
+def test_decorator_wraps_a_plain_function():
+    @slam_safety_filter(heading_scorer(10.0), FilterConfig(threshold=0.0))
+    def my_planner(request):
+        return FakeStraightLineGenerator().plan(request).trajectory
+
+    assert isinstance(my_planner, SlamSafetyFilter)
+    assert repr(my_planner) == "SlamSafetyFilter<FunctionGenerator(my_planner)>"
+    out = my_planner(req(goal=(0.0, 3.0)))
+    assert isinstance(out, Plan) and out.decisions[-1].verdict is Verdict.VETOED_RECOVERED
+
+    @slam_safety_filter(FakeConstantScorer(1.0), FilterConfig(threshold=0.0))
+    def bad(request):
+        return [1, 2, 3]
+
+    with pytest.raises(InnerGeneratorError, match="Trajectory or a Plan"):
+        bad.plan(req())

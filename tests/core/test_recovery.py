@@ -1,0 +1,102 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.recovery import (
+    RecoveryConfig,
+    grid_validity,
+    recovery_candidates,
+    recovery_set,
+)
+from splam_filter.core.types import Direction, OccupancyGrid, Pose2D, Trajectory, wrap_angle
+
+
+def test_default_count_and_deviations():
+    cfg = RecoveryConfig()
+    d = np.degrees(cfg.deviations_rad())
+    np.testing.assert_allclose(d, np.arange(-30, 31, 2), atol=1e-9)
+    assert cfg.n_candidates == 62
+    assert RecoveryConfig(max_deviation_rad=math.radians(28)).n_candidates == 58
+    assert len(recovery_candidates(Pose2D(0, 0, 0))) == 62
+    assert RecoveryConfig(directions=(Direction.FORWARD,)).n_candidates == 31
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi - 1e-6))
+def test_arcs_are_one_metre_within_30_deg_and_circular(x, y, yaw):
+    start = Pose2D(x, y, yaw)
+    rs = recovery_set(start, t0_s=2.0)
+    for c in rs.candidates:
+        tr = c.trajectory
+        assert isinstance(tr, Trajectory)
+        np.testing.assert_allclose(tr.poses[0], start.as_array(), atol=1e-12)
+        assert tr.length_m == pytest.approx(1.0, abs=1e-3)  # chords of a 1 m arc
+        dyaw = wrap_angle(tr.poses[:, 2] - yaw)
+        assert np.max(np.abs(dyaw)) <= math.radians(30) + 1e-9
+        assert float(dyaw[-1]) == pytest.approx(c.deviation_rad, abs=1e-9)
+        assert np.all(np.diff(np.abs(dyaw)) >= -1e-12)  # monotone heading
+        assert set(tr.direction.tolist()) == {int(c.direction)}
+        assert tr.t_s[0] == 2.0 and tr.duration_s == pytest.approx(1.0 / 0.3)
+        # moving along the heading: forward arcs move ahead, backward arcs behind
+        d = tr.poses[-1, :2] - tr.poses[0, :2]
+        along = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
+        assert np.sign(along) == int(c.direction)
+        # the motion is tangent to the heading (car-like): velocity direction = +-heading
+        v = np.diff(tr.poses[:, :2], axis=0)
+        mid_yaw = tr.poses[:-1, 2] + 0.5 * wrap_angle(np.diff(tr.poses[:, 2]))
+        cross = v[:, 0] * np.sin(mid_yaw) - v[:, 1] * np.cos(mid_yaw)
+        assert np.max(np.abs(cross)) < 1e-9
+
+
+def test_left_is_positive_deviation():
+    rs = recovery_set(Pose2D(0, 0, 0))
+    c = next(c for c in rs.candidates if c.direction is Direction.FORWARD and c.deviation_rad > 0.5)
+    assert c.trajectory.poses[-1, 1] > 0.2  # turning left moves to +y
+
+
+def test_grid_collisions_and_curvature_limits_drop_candidates():
+    occ = np.zeros((80, 80), dtype=bool)
+    occ[:, 50:] = True  # a wall at x >= 0.5 m (grid from -2 m, 5 cm cells)
+    g = OccupancyGrid(occ, 0.05, (-2.0, -2.0))
+    rs = recovery_set(Pose2D(0.0, 0.0, 0.0), RecoveryConfig(robot_radius_m=0.2, min_clearance_m=0.05), grid=g)
+    assert all(c.direction is Direction.BACKWARD for c in rs.candidates)
+    assert len(rs.candidates) == 31 and len(rs.rejected) == 31
+    assert {r.reason for r in rs.rejected} == {"collision"}
+    cfg = RecoveryConfig(max_curvature_per_m=math.radians(10.0))  # only |dev| <= 10 deg
+    rs = recovery_set(Pose2D(0, 0, 0), cfg)
+    assert all(abs(c.deviation_rad) <= math.radians(10) + 1e-9 for c in rs.candidates)
+    assert len(rs.candidates) == 2 * 11 and {r.reason for r in rs.rejected} == {"curvature"}
+
+
+def test_validity_callable_is_batched_and_checked():
+    calls = []
+
+    def no_left(poses):
+        calls.append(len(poses))
+        return poses[:, 1] < 0.1
+
+    rs = recovery_set(Pose2D(0, 0, 0), validity=no_left)
+    assert len(calls) == 2  # one batch per direction
+    assert all(c.trajectory.poses[:, 1].max() < 0.1 for c in rs.candidates)
+    with pytest.raises(InvalidInputError, match="one bool per pose"):
+        recovery_set(Pose2D(0, 0, 0), validity=lambda p: np.ones(3, dtype=bool))
+
+
+def test_grid_validity_footprint():
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[20, 20] = True  # cell centre (0.025, 0.025) with origin (-1, -1)
+    g = OccupancyGrid(occ, 0.05, (-1.0, -1.0))
+    v = grid_validity(g, 0.2)
+    res = v(np.array([[0.0, 0.0, 0.0], [0.26, 0.0, 0.0], [0.0, 0.2, 0.0], [5.0, 5.0, 0.0]]))
+    assert res.tolist() == [False, True, False, False]  # off-grid counts as occupied
+
+
+def test_config_validation():
+    for bad in (dict(length_m=0), dict(deviation_step_rad=-1), dict(max_deviation_rad=2.0), dict(directions=()),
+                dict(speed_mps=float("nan")), dict(directions=(Direction.FORWARD, Direction.FORWARD))):
+        with pytest.raises(ConfigError):
+            RecoveryConfig(**bad)

@@ -1,0 +1,44 @@
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.errors import ConfigError
+from splam_filter.core.protocols import Step, StepScorer
+from splam_filter.core.qtable import SHAPE, QTable
+from splam_filter.core.scorers import N3DScorer, QTableScorer
+from splam_filter.core.types import Direction, Trajectory
+
+TR = Trajectory([0.0, 1.0], [[0, 0, 0], [1, 0, 0]], [1, 1])
+
+
+def step(n3d, d, th):
+    return Step(TR, Direction(d), th, n3d)
+
+
+def test_qtable_scorer_returns_the_table_values():
+    t = QTable(np.random.default_rng(0).normal(size=SHAPE))
+    sc = QTableScorer(t)
+    assert isinstance(sc, StepScorer)
+    steps = [step(100, 1, 0.1), step(700, -1, math.radians(29)), step(0, 1, 0.0)]
+    np.testing.assert_array_equal(sc.score(steps, None), [t.value(100, 1, 0.1), t.array[19, 1, 19], t.array[0, 0, 0]])
+    assert sc.score([], None).shape == (0,)
+
+
+def test_beyond_30_deg_is_the_worst_score_or_clipped():
+    t = QTable.from_reward_prior()
+    s = [step(600, 1, math.radians(30.0)), step(600, 1, math.radians(31.0))]
+    q = QTableScorer(t).score(s, None)
+    assert q[0] == t.array[19, 0, 19] and q[1] == -math.inf
+    q = QTableScorer(t, beyond_range_score=None).score(s, None)
+    assert q[1] == t.array[19, 0, 19]
+    with pytest.raises(ConfigError):
+        QTableScorer(t, beyond_range_score=float("nan"))
+    with pytest.raises(ConfigError):
+        QTableScorer(np.zeros(SHAPE))  # type: ignore[arg-type]
+
+
+def test_n3d_scorer():
+    sc = N3DScorer()
+    assert isinstance(sc, StepScorer)
+    np.testing.assert_array_equal(sc.score([step(5, 1, 0.0), step(300, -1, 0.4)], None), [5.0, 300.0])
