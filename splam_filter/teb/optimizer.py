@@ -101,6 +101,7 @@ class TebOptimizer:
         self._ca = ca
         self._build()
         self._prev: dict | None = None
+        self._obs_cache: tuple | None = None
 
     def __repr__(self) -> str:
         return "TEB"
@@ -250,14 +251,10 @@ class TebOptimizer:
         c = self.config
         n, k = c.n_poses, c.obstacles_per_pose
         band, dt = self.initial_band(initial_poses)
-        pts, offset = self._obstacle_array(obstacles)
+        pts, offset, tree = self._obstacles(obstacles)
         # association: k nearest obstacle points to each initial pose
         obs = np.full((2, max(n * k, 1)), _FAR_M)
-        tree = None
-        if k > 0 and pts.shape[0] > 0:
-            from scipy.spatial import cKDTree
-
-            tree = cKDTree(pts)
+        if k > 0 and tree is not None:
             kk = min(k, pts.shape[0])
             dist, idx = tree.query(band[:, :2], k=kk, distance_upper_bound=c.obstacle_cutoff_m)
             dist, idx = np.asarray(dist).reshape(n, kk), np.asarray(idx).reshape(n, kk)
@@ -324,6 +321,21 @@ class TebOptimizer:
                          clearance, viol, dts)
 
     # ------------------------------------------------------------ helpers
+    def _obstacles(self, obstacles):
+        """(points, offset, KD-tree or None); the tree of the last grid is cached (grids are immutable)."""
+        cached = self._obs_cache
+        if cached is not None and cached[0] is obstacles and obstacles is not None:
+            return cached[1], cached[2], cached[3]
+        pts, offset = self._obstacle_array(obstacles)
+        tree = None
+        if pts.shape[0] > 0:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(pts)
+        if isinstance(obstacles, OccupancyGrid):
+            self._obs_cache = (obstacles, pts, offset, tree)  # holds the grid, so its id cannot be reused
+        return pts, offset, tree
+
     def _obstacle_array(self, obstacles) -> tuple[np.ndarray, float]:
         """(points (M, 2), offset): grid cells become centres, offset = half a cell (centre to edge)."""
         if obstacles is None:
