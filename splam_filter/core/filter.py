@@ -44,7 +44,7 @@ from splam_filter.core.errors import (
     PlanningError,
     ScorerError,
 )
-from splam_filter.core.events import EventHub, emit
+from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.features import HeadingMode, N3DConfig, StepFeatures, next_step, step_features
 from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
 from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
@@ -58,7 +58,7 @@ from splam_filter.core.types import (
     wrap_angle,
 )
 
-EVENT_DECISION = "filter.decision"
+EVENT_DECISION = Kinds.FILTER_DECISION
 EVENT_REPLAN_FAILED = "filter.replan_failed"
 
 
