@@ -279,12 +279,7 @@ class TebOptimizer:
         args = dict(x0=z0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
         if warm:
             prev = self._prev
-            zw = prev["x"].copy()
-            # keep the previous band, on the yaw branch of the new start, with the new fixed ends
-            zw[2 : 3 * n : 3] += 2 * math.pi * round((band[0, 2] - zw[2]) / (2 * math.pi))
-            zw[0:3] = band[0]
-            if c.goal_fixed:
-                zw[3 * (n - 1) : 3 * n] = band[-1]
+            zw = self._shifted_guess(prev["x"], band, initial_poses)
             args.update(x0=np.clip(zw, lbx, ubx), lam_x0=prev["lam_x"], lam_g0=prev["lam_g"])
             solver = self._solver_warm
         else:
@@ -321,6 +316,32 @@ class TebOptimizer:
                          clearance, viol, dts)
 
     # ------------------------------------------------------------ helpers
+    def _shifted_guess(self, z_prev: np.ndarray, band: np.ndarray, initial_poses) -> np.ndarray:
+        """Warm primal: the previous band pruned behind the new start (as teb does), extended by the new path."""
+        c = self.config
+        n = c.n_poses
+        prev = z_prev[: 3 * n].reshape(n, 3).copy()
+        prev[:, 2] += 2 * math.pi * round((band[0, 2] - prev[0, 2]) / (2 * math.pi))
+        m = int(np.argmin(np.hypot(prev[:, 0] - band[0, 0], prev[:, 1] - band[0, 1])))
+        kept = prev[m:].copy()
+        kept[0] = band[0]
+        P = np.asarray(initial_poses, dtype=float).copy()
+        P[:, 2] = np.unwrap(P[:, 2])  # the branch of band[0]
+        # new path beyond the previous band's end
+        j = int(np.argmin(np.hypot(P[:, 0] - kept[-1, 0], P[:, 1] - kept[-1, 1])))
+        tail = P[j + 1 :]
+        if tail.shape[0]:
+            tail = tail.copy()
+            tail[:, 2] += 2 * math.pi * np.round((kept[-1, 2] - tail[0, 2]) / (2 * math.pi))
+        guess_path = np.vstack([kept, tail]) if tail.shape[0] else kept
+        if guess_path.shape[0] < 2:
+            guess_path = band
+        gb, gdt = self.initial_band(guess_path)
+        gb[0] = band[0]
+        if c.goal_fixed:
+            gb[-1] = band[-1]
+        return np.concatenate([gb.ravel(), gdt])
+
     def _obstacles(self, obstacles):
         """(points, offset, KD-tree or None); the tree of the last grid is cached (grids are immutable)."""
         cached = self._obs_cache
