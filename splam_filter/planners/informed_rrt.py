@@ -156,8 +156,9 @@ class InformedRRTConfig:
 class RRTResult:
     """What one OMPL solve returned (plain data, picklable).
 
-    ``status``: ``"exact"``, ``"approximate"``, ``"none"``, ``"invalid_start"``,
-    ``"invalid_goal"`` or ``"seed_ignored"``-free OMPL status names.
+    ``status``: ``"exact"``, ``"approximate"``, ``"none"`` (no solution at all),
+    ``"invalid_start"``, ``"invalid_goal"`` or another OMPL status name, lower case.
+    ``seeded``: whether ``RNG.setSeed`` took effect in the solving process.
     ``poses``: (M, 3) interpolated solution (empty unless exact).
     """
 
