@@ -111,18 +111,25 @@ def test_training_map_has_one_plain_and_one_sparse_wall_and_the_named_tasks():
     assert 2 <= len(spec.boxes) <= 6
 
 
-def test_plain_wall_turn_starts_facing_the_plain_wall_from_one_to_one_and_a_half_metres():
-    spec = load_map("training")
-    t = get_task(spec, "plain_wall_turn")
-    o = np.array([t.start_x, t.start_y])
-    u = np.array([math.cos(t.start_yaw_rad), math.sin(t.start_yaw_rad)])
+def _ray_hit(spec, o, yaw):
+    u = np.array([math.cos(yaw), math.sin(yaw)])
     travelled = 0.0
     for _ in range(200):  # sphere tracing along the heading
         d, idx = nearest_obstacle(spec, o + travelled * u)
         if d < 1e-6:
             break
         travelled += float(d)
-    assert int(idx) < len(spec.walls) and spec.walls[int(idx)].texture.kind == "plain"
+    return int(idx), travelled
+
+
+def test_plain_wall_turn_faces_rich_and_has_the_plain_wall_one_to_one_and_a_half_metres_to_its_left():
+    spec = load_map("training")
+    t = get_task(spec, "plain_wall_turn")
+    o = np.array([t.start_x, t.start_y])
+    idx, _ = _ray_hit(spec, o, t.start_yaw_rad)
+    assert idx < len(spec.walls) and spec.walls[idx].texture.kind == "rich"  # SLAM can initialise here
+    idx, travelled = _ray_hit(spec, o, t.start_yaw_rad + math.pi / 2)  # after a 90 deg left turn in place
+    assert idx < len(spec.walls) and spec.walls[idx].texture.kind == "plain"
     assert 1.0 <= travelled <= 1.5
 
 
