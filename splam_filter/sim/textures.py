@@ -8,12 +8,13 @@ twice, or it mismatches and relocalises in the wrong place.
 Kinds (see :data:`splam_filter.sim.mapspec.TEXTURE_CLASSES`):
 
 * ``rich``: dense, high-contrast, non-repetitive structure at many scales
-  (a low-frequency colour field, then ellipses, convex polygons, lines and
-  dots with random colours, sizes log-uniform from ~3 px to ~1/6 of the
-  image), lightly blurred so it does not alias when minified.  ORB finds
-  hundreds of well-spread corners in it.
-* ``sparse``: a uniform colour with a few dozen scattered features
-  (about 100 per megapixel, at least 6).
+  (two crossing patterns of narrow iso-bands of multi-scale noise, so every
+  crossing is a corner, then ellipses, convex polygons, lines and rings with
+  random colours, sizes log-uniform from 3 px to 80 px), lightly blurred so
+  it does not alias when minified.  ORB finds hundreds of well-spread
+  corners in it.
+* ``sparse``: a uniform colour with scattered small features (about 60
+  per megapixel, at least 6; radius 4-30 px).
 * ``plain``: a uniform colour with very faint low-frequency shading
   (amplitude ~1.5 grey levels): practically featureless.
 * ``image``: an image file (anything cv2 reads), resized to the requested size.
@@ -74,12 +75,12 @@ _KIND_SALT = {"rich": 11, "sparse": 23, "plain": 37}
 
 
 # ---------------------------------------------------------------- helpers
-def _smooth_field(rng: np.random.Generator, w: int, h: int, cell_px: float, channels: int) -> np.ndarray:
-    """Low-frequency noise in [0, 1]: random values on a coarse grid, bicubically upsampled."""
+def _smooth_field(rng: np.random.Generator, w: int, h: int, cell_px: float, channels: int, clip: bool = True) -> np.ndarray:
+    """Low-frequency noise in [0, 1] (about, if not ``clip``): a random coarse grid, bicubically upsampled."""
     gw, gh = max(2, int(math.ceil(w / cell_px)) + 1), max(2, int(math.ceil(h / cell_px)) + 1)
     coarse = rng.random((gh, gw, channels), dtype=np.float32)
-    up = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
-    return np.clip(up.reshape(h, w, channels), 0.0, 1.0)
+    up = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC).reshape(h, w, channels)
+    return np.clip(up, 0.0, 1.0, out=up) if clip else up
 
 
 def _random_colours(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -140,30 +141,34 @@ def _draw_shapes(img: np.ndarray, rng: np.random.Generator, n: int, r_min: float
 
 # ------------------------------------------------------------------ kinds
 def _band_index(rng: np.random.Generator, w: int, h: int, bands: int) -> np.ndarray:
-    """(h, w) int band index of a multi-scale noise field cut into many narrow iso-bands.
+    """(h, w) uint8 band index of a multi-scale noise field cut into many narrow iso-bands.
 
     Bands of a smooth field are non-repeating, curvy regions with sharp
     borders; where two such band patterns cross, every crossing is a corner.
     """
     f = np.zeros((h, w), dtype=np.float32)
     for cell, amp in ((24.0, 0.3), (110.0, 1.0)):
-        f += amp * _smooth_field(rng, w, h, cell_px=cell, channels=1)[:, :, 0]
-    f -= f.min()
-    f *= bands / max(float(f.max()), 1e-6)
-    return f.astype(np.int32)
+        f += amp * _smooth_field(rng, w, h, cell_px=cell, channels=1, clip=False)[:, :, 0]
+    lo, hi = float(f.min()), float(f.max())
+    f -= lo
+    f *= (bands - 1e-3) / max(hi - lo, 1e-6)
+    return f.astype(np.uint8)
 
 
 def _rich(rng: np.random.Generator, w: int, h: int) -> np.ndarray:
-    palette = _random_colours(rng, 64).astype(np.uint8)
+    palette = np.zeros((1, 256, 3), dtype=np.uint8)
+    palette[0, :64] = _random_colours(rng, 64)
     a = _band_index(rng, w, h, bands=18)
     b = _band_index(rng, w, h, bands=18)
-    lut_a = rng.integers(0, 8, 64)
-    lut_b = rng.integers(0, 8, 64)
-    img = palette[lut_a[a % 64] * 8 + lut_b[b % 64]]
+    lut_a = np.zeros(256, np.uint8)
+    lut_b = np.zeros(256, np.uint8)
+    lut_a[:64] = rng.integers(0, 8, 64) * 8
+    lut_b[:64] = rng.integers(0, 8, 64)
+    idx = cv2.add(cv2.LUT(a, lut_a), cv2.LUT(b, lut_b))  # 0..63: palette entry
+    img = cv2.LUT(cv2.merge([idx, idx, idx]), palette)
     # a sprinkling of polygons, ellipses and lines for crisp corners at every scale
-    side = min(w, h)
-    n = int(np.clip(w * h / 4000.0, 10, 3000))
-    _draw_shapes(img, rng, n, 3.0, max(4.0, side / 8.0))
+    n = int(np.clip(w * h / 4000.0, 10, 5000))
+    _draw_shapes(img, rng, n, 3.0, max(4.0, min(min(w, h) / 8.0, 80.0)))
     img = cv2.GaussianBlur(img, (0, 0), 0.7)
     return np.ascontiguousarray(img)
 
@@ -188,8 +193,8 @@ def _sparse(rng: np.random.Generator, w: int, h: int) -> np.ndarray:
     colour = _background_colour(rng)
     img = np.clip(np.round(colour[None, None, :] + _faint_shading(rng, w, h, 1.5)), 0, 255).astype(np.uint8)
     n = int(max(6, round(60.0 * w * h / 1e6)))
-    side = min(w, h)
-    _draw_shapes(img, rng, n, max(3.0, side / 60.0), max(5.0, side / 12.0))
+    # feature size in pixels (2.5-20 cm at the world's ~100-160 px/m), independent of the surface size
+    _draw_shapes(img, rng, n, 4.0, max(5.0, min(min(w, h) / 4.0, 30.0)))
     img = cv2.GaussianBlur(img, (0, 0), 0.7)
     return np.ascontiguousarray(img)
 
