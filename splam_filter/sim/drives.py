@@ -1,0 +1,103 @@
+"""Scripted reference drives used by the demo, the SLAM results and the tests.
+
+Each drive starts with the monocular initialisation manoeuvre (a short slow
+translation forward and back) and is built from the robot's primitive
+trajectories, so it is exactly reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from splam_filter.core.errors import CollisionError
+from splam_filter.core.types import Pose2D, Trajectory
+from splam_filter.sim.grid import obstacle_distance_m
+from splam_filter.sim.mapspec import MapSpec
+from splam_filter.sim.maps import get_task
+from splam_filter.sim.robot import arc, init_manoeuvre, straight, turn_in_place
+
+
+@dataclass(frozen=True, eq=False)
+class ScriptedDrive:
+    """A named drive: the trajectory, and the times of its notable events (trajectory time, s)."""
+
+    name: str
+    trajectory: Trajectory
+    events_s: dict[str, float]
+
+
+def _join(parts: list[Trajectory]) -> Trajectory:
+    tr = parts[0]
+    for p in parts[1:]:
+        tr = tr.then(p)
+    return tr
+
+
+def _check_clear(spec: MapSpec, tr: Trajectory, name: str, radius_m: float = 0.18, margin_m: float = 0.1) -> None:
+    d = obstacle_distance_m(spec, tr.poses[:, :2])
+    i = int(d.argmin())
+    if d[i] < radius_m + margin_m:
+        x, y = tr.poses[i, :2]
+        raise CollisionError(
+            f"drive {name!r} passes {d[i]:.2f} m from an obstacle at ({x:.2f}, {y:.2f}) in map {spec.name!r} "
+            f"(needs {radius_m + margin_m:.2f} m); the map is not the one the drive was designed for"
+        )
+
+
+def reference_loop(spec: MapSpec, *, inset_m: tuple[float, float] = (1.1, 1.2), corner_radius_m: float = 1.8,
+                   speed_mps: float = 0.3) -> ScriptedDrive:
+    """A counter-clockwise rounded-rectangle loop with gentle turns, back to the start.
+
+    Starts at the ``reference`` task's pose (bottom middle, heading +x).  On
+    ``training`` (7 m x 10 m): 21.7 m, turns of 90 deg over 2.8 m (32 deg/m).
+    """
+    task = get_task(spec, "reference")
+    x0, x1 = inset_m[0], spec.size_x_m - inset_m[0]
+    y0, y1 = inset_m[1], spec.size_y_m - inset_m[1]
+    R = corner_radius_m
+    start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+    init = init_manoeuvre(start)
+    parts = [init]
+    p = init.end
+    legs = [(y1 - y0) - 2 * R, (x1 - x0) - 2 * R, (y1 - y0) - 2 * R, (start.x - x0) - R]
+    first = (x1 - start.x) - R
+    if min(legs + [first]) <= 0:
+        raise CollisionError(f"map {spec.name!r} is too small for a loop with corner radius {R} m")
+    parts.append(straight(p, first, speed_mps))
+    p = parts[-1].end
+    for leg in legs:
+        parts.append(arc(p, R * math.pi / 2, math.pi / 2, speed_mps))
+        p = parts[-1].end
+        parts.append(straight(p, leg, speed_mps))
+        p = parts[-1].end
+    tr = _join(parts)
+    _check_clear(spec, tr, "reference_loop")
+    return ScriptedDrive("reference_loop", tr, {"init_end": float(init.t_s[-1] - init.t_s[0])})
+
+
+def plain_wall_turn(spec: MapSpec, *, turn_rad: float = math.pi, rate_radps: float = 1.0,
+                    pause_s: float = 1.0) -> ScriptedDrive:
+    """Initialise facing a textured wall, settle (~0.6 s), then turn sharply in place past a plain wall.
+
+    Starts at the ``plain_wall_turn`` task (on ``training``: facing the rich
+    east wall with the plain north wall 1.25 m to the left) and turns left by
+    ``turn_rad`` (default 180 deg) at ``rate_radps``: the camera sweeps onto
+    the featureless wall, the case the paper's filter exists to prevent.
+    ``events_s["turn_start"]``: when the turn begins.
+    """
+    task = get_task(spec, "plain_wall_turn")
+    start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+    init = init_manoeuvre(start)
+    # stand still for pause_s: a zero-length "arc" is not a trajectory, so use a tiny in-place turn and back
+    settle_a = turn_in_place(init.end, math.radians(0.5), rate_radps=math.radians(0.5) / (pause_s / 2) * 2)
+    settle_b = turn_in_place(settle_a.end, -math.radians(0.5), rate_radps=math.radians(0.5) / (pause_s / 2) * 2)
+    t_turn = float(init.duration_s + settle_a.duration_s + settle_b.duration_s)
+    turn = turn_in_place(settle_b.end, turn_rad, rate_radps=rate_radps, accel_radps2=3.0)
+    tr = _join([init, settle_a, settle_b, turn])
+    _check_clear(spec, tr, "plain_wall_turn")
+    return ScriptedDrive("plain_wall_turn", tr, {"init_end": float(init.duration_s), "turn_start": t_turn,
+                                                  "turn_end": t_turn + float(turn.duration_s)})
+
+
+DRIVES = {"reference_loop": reference_loop, "plain_wall_turn": plain_wall_turn}
