@@ -131,15 +131,16 @@ def _training_spec(map_seed: int, rng: np.random.Generator):
 
 def rendered_frames(n_frames: int, seed: int) -> list[np.ndarray]:
     """Frames rendered by the MuJoCo world from random free poses in seeded training rooms."""
-    from splam_filter.core.types import CameraModel, Pose2D, camera_mount
-    from splam_filter.sim.world import World
+    from splam_filter.core.types import Pose2D
+    from splam_filter.sim.world import CameraConfig, World
 
     rng = np.random.default_rng(seed)
     per_map = int(math.ceil(n_frames / len(TRAINING_MAP_SEEDS)))
     frames: list[np.ndarray] = []
-    for ms in TRAINING_MAP_SEEDS:
+    for j, ms in enumerate(TRAINING_MAP_SEEDS):
         spec, boxes = _training_spec(ms, rng)
-        camera = CameraModel.from_fovy(WIDTH_PX, HEIGHT_PX, FOVY_DEG, camera_mount(0.0, 0.0, 0.3))
+        # the robot's camera (45 deg fovy, 0.3 m high) and a wider, higher, slightly pitched one
+        camera = CameraConfig() if j % 2 == 0 else CameraConfig(fovy_deg=60.0, mount_height_m=0.6, pitch_rad=0.15)
         world = World.from_spec(spec, camera=camera)
         got = 0
         while got < per_map and len(frames) < n_frames:

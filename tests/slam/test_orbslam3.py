@@ -234,3 +234,81 @@ def _world_or_skip():
     except ImportError as e:
         pytest.skip(f"the MuJoCo world is not available ({e})")
     return World
+
+
+def _room(seed: int, north: str = "rich", floor: str = "sparse", sx: float = 6.0, sy: float = 4.0):
+    """A 6 m x 4 m room, walls textured ``rich`` except the north one (test seeds, not a built-in map)."""
+    from splam_filter.sim.mapspec import Light, MapSpec, Texture, Wall
+
+    def tex(i: int, kind: str = "rich") -> Texture:
+        return Texture(kind, seed=seed * 65536 + i)
+
+    walls = (
+        Wall(0, 0, sx, 0, 0.15, 2.5, tex(2)),
+        Wall(sx, 0, sx, sy, 0.15, 2.5, tex(3)),
+        Wall(sx, sy, 0, sy, 0.15, 2.5, tex(4, north)),
+        Wall(0, sy, 0, 0, 0.15, 2.5, tex(5)),
+    )
+    lights = (Light(sx / 3, sy / 2, 2.4), Light(2 * sx / 3, sy / 2, 2.4))
+    return MapSpec(f"orbslam3_test_{seed}", sx, sy, walls, (), lights, (), tex(0, floor), seed=seed)
+
+
+def _drive(start, segments, dt_s: float):
+    """Unicycle poses from ``start`` (x, y, yaw) through (v m/s, omega rad/s, duration s) segments."""
+    from splam_filter.core.types import Pose2D
+
+    x, y, th = start
+    poses = [Pose2D(x, y, th)]
+    for v, w, T in segments:
+        for _ in range(int(round(T / dt_s))):
+            x, y, th = x + v * math.cos(th) * dt_s, y + v * math.sin(th) * dt_s, th + w * dt_s
+            poses.append(Pose2D(x, y, th))
+    return poses
+
+
+def _run_world(spec, poses):
+    World = _world_or_skip()
+    from splam_filter.sim.world import CameraConfig
+
+    cam = CameraConfig()
+    with World.from_spec(spec, camera=cam) as world, O.OrbSlam3Backend(cam.camera_model(), O.OrbSlam3Config(fps=cam.rate_hz)) as b:
+        outs, gt = [], []
+        for i, p in enumerate(poses):
+            outs.append(b.track(world.render(p), i * cam.dt_s))
+            gt.append(world.world_from_camera(p))
+    return outs, np.array(gt)
+
+
+def _states(outs) -> str:
+    return "".join({"ok": "o", "lost": "L", "not_initialized": "n", "relocalized": "R"}[o.tracking.value] for o in outs)
+
+
+@needs_orbslam3
+@pytest.mark.slow
+def test_tracks_a_rendered_drive_in_a_rich_room():
+    from splam_filter.core.alignment import ate_rmse
+
+    poses = _drive((1.0, 1.2, 0.25), [(0.3, 0.1, 4.0)], 1 / 30)  # a 1.2 m gentle left arc at 0.3 m/s
+    outs, gt = _run_world(_room(9101), poses)
+    s = _states(outs)
+    print("rich room drive:", s)
+    first = s.find("o")
+    assert 0 <= first < 60, f"ORB-SLAM3 did not initialise within 2 s: {s}"
+    ok = [i for i, o in enumerate(outs) if o.slam_from_camera is not None]
+    assert len(ok) >= 0.9 * (len(outs) - first)
+    ate = ate_rmse(np.array([outs[i].slam_from_camera[:3, 3] for i in ok]), gt[ok, :3, 3], align="sim3")
+    print(f"tracked {len(ok)}/{len(outs)}, Sim(3) ATE {ate.rmse_m:.3f} m")
+    assert ate.rmse_m < 0.1
+
+
+@needs_orbslam3
+@pytest.mark.slow
+def test_loses_track_turning_in_place_towards_a_plain_wall():
+    # drive 0.45 m east along a plain north wall 1.2 m away, then turn 90 deg in place at 0.5 rad/s to face it
+    poses = _drive((1.0, 2.8, 0.0), [(0.3, 0.0, 1.5), (0.0, 0.5, math.pi / 2 / 0.5)], 1 / 30)
+    outs, _ = _run_world(_room(9102, north="plain", floor="plain"), poses)
+    s = _states(outs)
+    print("in-place turn to a plain wall:", s)
+    assert "o" in s[:46], f"ORB-SLAM3 should initialise during the drive: {s}"
+    assert "o" not in s[-15:] and "R" not in s[-15:], f"tracking should be gone facing the plain wall: {s}"
+    assert "L" in s or outs[-1].map_id > 0
