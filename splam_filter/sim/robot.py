@@ -48,8 +48,9 @@ import numpy as np
 from splam_filter.core.errors import ConfigError, InvalidInputError, InvalidTrajectoryError, SimulationError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.types import Direction, Pose2D, Trajectory, wrap_angle
+from splam_filter.sim.grid import obstacle_rectangles, rectangles_distance_m
 from splam_filter.sim.mapspec import MapSpec
-from splam_filter.sim.world import World, obstacle_prisms
+from splam_filter.sim.world import World
 
 
 # ------------------------------------------------------------------ config
@@ -218,34 +219,24 @@ def check_feasibility(traj: Trajectory, config: RobotConfig) -> tuple[LimitViola
 class DiscCollisionChecker:
     """Exact clearance of a disc robot to a map's walls and boxes.
 
-    Uses the same footprints as the MuJoCo world (walls extended by half their
-    thickness past both ends).  ``clearance_m(xy)`` is the signed distance from
-    the disc's edge to the nearest obstacle (negative = penetrating); leaving the
-    world rectangle counts as a collision with ``"boundary"``.
+    Uses the map's footprints (:func:`splam_filter.sim.grid.obstacle_rectangles`:
+    walls extended by half their thickness past both ends, as in the MuJoCo
+    world).  ``clearance_m(xy)`` is the signed distance from the disc's edge to
+    the nearest obstacle (negative = penetrating); leaving the world rectangle
+    counts as a collision with ``"boundary"``.
     """
 
     def __init__(self, spec: MapSpec, radius_m: float) -> None:
-        prisms = obstacle_prisms(spec)
-        self.names = [p.name for p in prisms]
+        self.names = [f"wall_{i}" for i in range(len(spec.walls))] + [f"box_{i}" for i in range(len(spec.boxes))]
         self.radius_m = float(radius_m)
-        self._rects = np.array([(p.cx, p.cy, p.size_a_m / 2, p.size_b_m / 2, p.yaw_rad) for p in prisms]).reshape(-1, 5)
+        self._rects = obstacle_rectangles(spec)
         self._size = (spec.size_x_m, spec.size_y_m)
 
     def clearance_m(self, xy) -> tuple[np.ndarray, np.ndarray]:
         """(signed clearance (N,), index of the nearest obstacle (N,), -1 = boundary) for points (N, 2)."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-        r = self._rects
         boundary = np.minimum.reduce([pts[:, 0], pts[:, 1], self._size[0] - pts[:, 0], self._size[1] - pts[:, 1]])
-        if len(r) == 0:
-            return boundary - self.radius_m, np.full(len(pts), -1)
-        c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
-        dx = pts[:, :1] - r[None, :, 0]
-        dy = pts[:, 1:2] - r[None, :, 1]
-        qx = np.abs(dx * c + dy * s) - r[None, :, 2]
-        qy = np.abs(-dx * s + dy * c) - r[None, :, 3]
-        d = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
-        i = np.argmin(d, axis=1)
-        dmin = d[np.arange(len(pts)), i]
+        dmin, i = rectangles_distance_m(self._rects, pts)
         use_boundary = boundary < dmin
         return np.where(use_boundary, boundary, dmin) - self.radius_m, np.where(use_boundary, -1, i)
 

@@ -189,3 +189,31 @@ def test_disc_collision_checker_distances():
 def test_robot_config_validation(bad):
     with pytest.raises(ConfigError):
         RobotConfig(**bad)
+
+
+def test_collision_checker_agrees_with_the_map_grid_distance():
+    from splam_filter.sim.grid import obstacle_distance_m
+    from splam_filter.sim.maps import load_map
+
+    spec = load_map("training")
+    chk = DiscCollisionChecker(spec, 0.18)
+    xy = np.random.default_rng(0).uniform((0.3, 0.3), (spec.size_x_m - 0.3, spec.size_y_m - 0.3), (500, 2))
+    clearance, _ = chk.clearance_m(xy)
+    expect = np.minimum(obstacle_distance_m(spec, xy), np.min(np.c_[xy, spec.size_x_m - xy[:, 0], spec.size_y_m - xy[:, 1]], axis=1))
+    np.testing.assert_allclose(clearance, expect - 0.18, atol=1e-12)
+    for task in spec.tasks:  # every task starts collision-free
+        assert chk.clearance_m([[task.start_x, task.start_y]])[0][0] > 0, task.name
+
+
+def test_drive_on_the_training_map():
+    from splam_filter.sim.maps import load_map
+
+    spec = load_map("training")
+    task = spec.tasks[0]
+    with World.from_spec(spec, CameraConfig.fast()) as w:
+        robot = DiffDriveRobot(w, RobotConfig(), start=Pose2D(task.start_x, task.start_y, task.start_yaw_rad))
+        frames, result = robot.run(init_manoeuvre(robot.pose, 0.3), np.random.default_rng(0))
+    assert result.ok, result.message
+    assert len(frames) > 30
+    gray = frames[0].image.mean(axis=2)
+    assert gray.std() > 15  # a textured view, not a blank wall or black sky

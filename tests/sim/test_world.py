@@ -91,7 +91,6 @@ def _wall_keypoints(kind: str) -> np.ndarray:
     return xy[xy[:, 1] < 320]  # the wall is everything above the wall-floor line (row ~327)
 
 
-@pytest.mark.slow
 def test_rich_wall_gives_hundreds_of_spread_keypoints_plain_almost_none():
     rich, sparse, plain = (_wall_keypoints(k) for k in ("rich", "sparse", "plain"))
     assert len(rich) > 300, len(rich)
@@ -173,3 +172,29 @@ def test_range_sensor_noise_needs_rng(fast_world):
     a = sensor.scan(Pose2D(3.0, 3.0, 0.0), np.random.default_rng(3)).ranges_m
     b = sensor.scan(Pose2D(3.0, 3.0, 0.0), np.random.default_rng(3)).ranges_m
     np.testing.assert_array_equal(a, b)
+
+
+def test_rendered_solids_match_the_map_footprints():
+    from splam_filter.sim.grid import obstacle_rectangles
+    from splam_filter.sim.maps import load_map
+    from splam_filter.sim.world import obstacle_prisms
+
+    spec = load_map("training")
+    rects = obstacle_rectangles(spec)
+    prisms = obstacle_prisms(spec)
+    assert len(prisms) == len(rects)
+    for p, r in zip(prisms, rects):
+        np.testing.assert_allclose([p.cx, p.cy, p.size_a_m / 2, p.size_b_m / 2], r[:4], atol=1e-12)
+        assert math.isclose(math.cos(p.yaw_rad - r[4]), 1.0, abs_tol=1e-12) or p.size_a_m == p.size_b_m
+
+
+def test_every_builtin_map_builds_and_renders():
+    from splam_filter.sim.maps import list_maps, load_map
+
+    cfg = WorldConfig(texture_px_per_m=32, floor_px_per_m=16)  # low density: this checks structure, not looks
+    for name in list_maps():
+        spec = load_map(name)
+        with World.from_spec(spec, CameraConfig(width_px=64, height_px=48), cfg) as w:
+            t = spec.tasks[0]
+            img = w.render(Pose2D(t.start_x, t.start_y, t.start_yaw_rad))
+            assert img.shape == (48, 64, 3) and img.std() > 5, name
