@@ -198,3 +198,19 @@ def test_every_builtin_map_builds_and_renders():
             t = spec.tasks[0]
             img = w.render(Pose2D(t.start_x, t.start_y, t.start_yaw_rad))
             assert img.shape == (48, 64, 3) and img.std() > 5, name
+
+
+def test_orb_matches_between_consecutive_frames_of_a_rich_wall():
+    """Trackability, not just corners: ORB matches survive a 5 cm move with geometric consistency."""
+    room = make_room(("rich",) * 4, floor="sparse")
+    with World.from_spec(room, CameraConfig.default()) as w:
+        a = cv2.cvtColor(w.render(Pose2D(3.5, 7.0, math.pi / 2 + 0.1)), cv2.COLOR_RGB2GRAY)
+        b = cv2.cvtColor(w.render(Pose2D(3.5, 7.05, math.pi / 2 + 0.12)), cv2.COLOR_RGB2GRAY)
+    orb = cv2.ORB_create(nfeatures=1500)
+    ka, da = orb.detectAndCompute(a, None)
+    kb, db = orb.detectAndCompute(b, None)
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
+    pa = np.float32([ka[m.queryIdx].pt for m in matches])
+    pb = np.float32([kb[m.trainIdx].pt for m in matches])
+    _, inliers = cv2.findFundamentalMat(pa, pb, cv2.FM_RANSAC, 1.0, 0.999)
+    assert int(inliers.sum()) > 300, int(inliers.sum())
