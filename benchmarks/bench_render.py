@@ -49,7 +49,8 @@ def _fps(fn, poses) -> float:
 def main() -> dict:
     spec = load_map("training")
     results: dict = {"map": spec.name, "n_frames": N_FRAMES, "machine": platform.processor() or platform.machine(),
-                     "mujoco_gl": os.environ.get("MUJOCO_GL"), "world_config": asdict(WorldConfig())}
+                     "mujoco_gl": os.environ.get("MUJOCO_GL"), "world_config": asdict(WorldConfig()),
+                     "load_average_1min_before": os.getloadavg()[0]}
     poses = _poses(spec, N_FRAMES)
     for profile, cam in (("default_640x480", CameraConfig.default()), ("fast_320x240", CameraConfig.fast())):
         t = time.perf_counter()
@@ -79,12 +80,14 @@ def main() -> dict:
             make_texture(kind, seed, 1616, 816)  # a 10 m x 2.5 m wall atlas at 160 px/m
         tex[kind] = (time.perf_counter() - t) / 5 * 1e3
     results["texture_ms_1616x816"] = tex
+    results["load_average_1min_after"] = os.getloadavg()[0]
     return results
 
 
 if __name__ == "__main__":
     r = main()
-    print(f"map {r['map']}: {r['n_frames']} frames per measurement")
+    print(f"map {r['map']}: {r['n_frames']} frames per measurement; load average {r['load_average_1min_before']:.1f}"
+          f" -> {r['load_average_1min_after']:.1f} (other processes slow everything down)")
     print(f"{'profile':<18}{'build s':>9}{'rgb fps':>10}{'depth fps':>11}{'drive fps':>11}")
     for p in ("default_640x480", "fast_320x240"):
         row = r[p]

@@ -13,7 +13,10 @@ Surfaces and textures
     exceed ``max_texture_px``).  The floor is a slab whose top face carries one
     large unique texture (``floor_px_per_m``).
     Walls are the segment (x0, y0)-(x1, y1) extended by half the thickness at
-    both ends (square caps), so walls meeting at a corner close it.
+    both ends (square caps), so walls meeting at a corner close it.  An
+    ``image`` texture is stretched over the whole atlas too, so each face
+    shows a different part of the image.  Texture patterns are defined in
+    pixels, so changing the densities changes their metric scale.
 
 The robot
     A mocap body ``robot`` (cylinder radius 0.18 m, height 0.3 m, geom group
