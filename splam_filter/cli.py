@@ -1,6 +1,7 @@
 """The ``splam-filter`` command line.
 
-    splam-filter demo [--out DIR] [--map NAME|FILE] [--backends own,orbslam3] [--profile default|fast]
+    splam-filter demo [--out DIR] [--map NAME|FILE] [--drive reference_loop|plain_wall_turn]
+                      [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -52,6 +53,8 @@ def _cmd_demo(args) -> int:
 
     cfg = DemoConfig(
         map=args.map,
+        drive=args.drive,
+        rrd=not args.no_rrd,
         backends=tuple(b.strip() for b in args.backends.split(",") if b.strip()),
         profile=args.profile,
         out_dir=args.out,
@@ -69,7 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
     d.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
+    d.add_argument("--drive", default="reference_loop", help="scripted drive: reference_loop, plain_wall_turn")
     d.add_argument("--backends", default="own,orbslam3", help="comma-separated: own, orbslam3")
+    d.add_argument("--no-rrd", action="store_true", help="do not write the rerun log")
     d.add_argument("--profile", default="default", choices=["default", "fast"], help="camera profile")
     d.add_argument("--out", default="runs/demo", help="output folder")
     d.add_argument("--seed", type=int, default=0)

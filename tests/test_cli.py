@@ -1,0 +1,62 @@
+"""The command line: one clear message and a non-zero exit for bad input, never a traceback."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from splam_filter.cli import main
+
+
+def _run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "splam_filter.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_maps_list_names_every_builtin(capsys):
+    assert main(["maps", "list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("training", "map1", "map2", "map3", "map5", "map6", "map7"):
+        assert name in out
+
+
+def test_maps_show_writes_png(tmp_path, capsys):
+    png = tmp_path / "t.png"
+    assert main(["maps", "show", "training", "--png", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "7" in capsys.readouterr().out
+
+
+def test_maps_validate_bad_file_is_one_line_on_stderr(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[map]\nname = "x"\nsize = [5.0, 5.0]\nsize_z = 3\n')
+    r = _run("maps", "validate", str(bad))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert str(bad) in r.stderr and "size_z" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_unknown_map_name_lists_the_known_ones():
+    r = _run("maps", "show", "no_such_map")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "training" in r.stderr
+
+
+def test_demo_rejects_unknown_backend():
+    r = _run("demo", "--backends", "ptam", "--no-rrd")
+    assert r.returncode == 2 and "ptam" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_demo_short_drive_writes_results_and_rrd(tmp_path):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "demo"
+    r = _run("demo", "--drive", "plain_wall_turn", "--backends", "own", "--profile", "fast", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "results.json").read_text())
+    run = res["runs"]["own"][0]
+    assert run["n_frames"] > 200 and run["init_frame"] is not None
+    assert res["config"]["drive"] == "plain_wall_turn"
+    paths = {str(c.entity_path) for c in RrdReader(out / "demo.rrd").stream()}
+    assert any("slam/own" in p for p in paths) and any("camera" in p for p in paths)
