@@ -68,7 +68,7 @@ class BernsteinConfig:
     degree: int = 7
     max_curvature_per_m: float = 2.0
     robot_radius_m: float = 0.2
-    clearance_margin_m: float = 0.05
+    clearance_margin_m: float = 0.08
     curvature_safety: float = 0.05
     n_samples: int = 20
     check_samples: int = 400
