@@ -1,0 +1,783 @@
+"""Our own keyframe monocular SLAM (PTAM-like), in OpenCV and numpy.
+
+Pipeline, frame by frame (:meth:`OwnSlam.track`):
+
+1. **Features**: ORB (``cv2.ORB``), ``n_features`` per frame.
+2. **Initialisation** (two views): the first frame with enough features is the
+   reference; later frames are matched to it (guided by where each reference
+   feature was last seen), an essential matrix is fitted with RANSAC and
+   decomposed (``recoverPose``); the inliers are triangulated and the pair is
+   accepted only if enough points survive the cheirality/reprojection checks
+   and their median triangulation angle is at least ``init_min_parallax_deg``
+   (pure rotation and featureless views never pass).  The scale is normalised
+   so that the median depth seen from the reference is 1.  Both views become
+   keyframes and a bundle adjustment refines them.
+3. **Tracking** by projection: a constant-velocity model predicts the pose;
+   the local map (points of the last ``local_keyframes`` keyframes) is
+   projected and matched within a window; the pose comes from
+   ``solvePnPRansac`` + Levenberg–Marquardt refinement, then a second,
+   narrower projection pass and a final refinement.  When projection matching
+   is weak it falls back to brute-force matching against the last keyframe.
+4. **Keyframes** are inserted when the tracked fraction of the last
+   keyframe's points drops or the camera has moved far relative to the scene
+   depth; new points are triangulated against the neighbouring keyframes
+   (epipolar, parallax, cheirality and reprojection checks), then a windowed
+   bundle adjustment (last ``ba_window`` keyframes, the oldest
+   ``ba_fixed_keyframes`` fixed) refines poses and points.
+5. **Lost**: after ``lost_after_frames`` consecutive frames with too few PnP
+   inliers the system is LOST.  With relocalisation on it matches each frame
+   against the stored keyframes' points (PnP RANSAC) and reports RELOCALIZED
+   on the first frame back; with relocalisation off (or after
+   ``reloc_give_up_frames`` failures) it starts a new map (``map_id`` + 1).
+
+Every frame without a pose is reported as LOST (or NOT_INITIALIZED before the
+first map): the system never reports a pose it could not verify.
+
+Deterministic for a seed: ORB and matching are deterministic, and OpenCV's
+RANSAC RNG is reseeded from ``(seed, frame index)`` before every call.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from splam_filter.core.errors import ConfigError, DependencyNotInstalled, InvalidInputError
+from splam_filter.core.events import EventHub, emit
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.types import CameraModel, TrackingState
+from splam_filter.slam.own_ba import bundle_adjust, parallax_deg, project, triangulate
+from splam_filter.slam.own_match import match_brute_force, match_in_window
+
+try:
+    import cv2
+except ImportError as e:  # pragma: no cover - opencv is a core dependency
+    raise DependencyNotInstalled("opencv-python-headless", "core", "the own SLAM backend") from e
+
+
+@dataclass(frozen=True)
+class OwnSlamConfig:
+    """Configuration of :class:`OwnSlam`.  Defaults (not from the paper, which used ORB-SLAM):
+
+    Features: ``n_features=1000`` ORB features, ``scale_factor=1.2``, ``n_levels=8``
+    (ORB-SLAM's values), ``fast_threshold=12``; ``detect_oversample=1`` (set >1 to detect that many times more
+    and keep the strongest round-robin over ``grid_cell_px=40`` cells
+    to spread features; on KITTI it did not help).
+    Initialisation: ``init_min_parallax_deg=1.0`` median triangulation angle,
+    ``init_min_points=60`` triangulated inliers, ``init_max_frames=60`` frames
+    before the reference frame is replaced.
+    Tracking: ``search_radius_px=15`` projection window (doubled on a retry),
+    ``max_descriptor_distance=64`` Hamming, ``match_ratio=0.9``, PnP
+    threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
+    Keyframes: a new keyframe when at least ``kf_min_frames=2`` frames passed and
+    the tracked fraction of the last keyframe's points is below
+    ``kf_tracked_fraction=0.7`` or the baseline exceeds ``kf_baseline_ratio=0.1``
+    of the median depth, or after ``kf_max_frames=20`` frames.
+    New points need ``min_point_parallax_deg=1.0`` and ``max_reprojection_px=2.5``.
+    Bundle adjustment: window ``ba_window=5`` keyframes, oldest
+    ``ba_fixed_keyframes=2`` fixed, ``ba_max_iterations=5``, Huber ``ba_huber_px=2.0``.
+    Lost after ``lost_after_frames=2`` consecutive failures; relocalisation
+    needs ``reloc_min_inliers=40`` inliers and gives up (new map) after
+    ``reloc_give_up_frames=60`` frames.
+    """
+
+    n_features: int = 1000
+    scale_factor: float = 1.2
+    n_levels: int = 8
+    fast_threshold: int = 12
+    detect_oversample: float = 1.0
+    grid_cell_px: int = 40
+    init_min_parallax_deg: float = 1.0
+    init_min_points: int = 60
+    init_max_frames: int = 60
+    init_search_radius_fraction: float = 0.15
+    search_radius_px: float = 15.0
+    max_descriptor_distance: int = 64
+    match_ratio: float = 0.9
+    pnp_reprojection_px: float = 3.0
+    pnp_iterations: int = 100
+    min_inliers: int = 30
+    local_keyframes: int = 8
+    kf_min_frames: int = 2
+    kf_max_frames: int = 20
+    kf_tracked_fraction: float = 0.7
+    kf_baseline_ratio: float = 0.1
+    triangulation_neighbors: int = 2
+    min_point_parallax_deg: float = 1.0
+    max_reprojection_px: float = 2.5
+    ba_window: int = 5
+    ba_fixed_keyframes: int = 2
+    ba_max_iterations: int = 5
+    ba_huber_px: float = 2.0
+    lost_after_frames: int = 2
+    relocalization: bool = True
+    reloc_min_inliers: int = 40
+    reloc_max_keyframes: int = 30
+    reloc_give_up_frames: int = 60
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        pos_int = (
+            "n_features", "n_levels", "init_min_points", "init_max_frames", "pnp_iterations", "min_inliers",
+            "local_keyframes", "kf_min_frames", "kf_max_frames", "triangulation_neighbors", "ba_window",
+            "lost_after_frames", "reloc_min_inliers", "reloc_max_keyframes", "reloc_give_up_frames",
+        )
+        for name in pos_int:
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 1, got {v!r}")
+        for name in ("ba_fixed_keyframes", "ba_max_iterations", "fast_threshold", "seed"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 0, got {v!r}")
+        pos_float = (
+            "init_min_parallax_deg", "search_radius_px", "pnp_reprojection_px", "min_point_parallax_deg",
+            "max_reprojection_px", "ba_huber_px", "kf_baseline_ratio", "init_search_radius_fraction",
+            "grid_cell_px",
+        )
+        for name in pos_float:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"OwnSlamConfig.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.detect_oversample, (int, float)) and 1.0 <= self.detect_oversample <= 10.0):
+            raise ConfigError(f"OwnSlamConfig.detect_oversample must be in [1, 10], got {self.detect_oversample!r}")
+        if not 1.0 < self.scale_factor < 2.0:
+            raise ConfigError(f"OwnSlamConfig.scale_factor must be in (1, 2), got {self.scale_factor}")
+        for name in ("match_ratio", "kf_tracked_fraction"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ConfigError(f"OwnSlamConfig.{name} must be in (0, 1], got {v}")
+        if not 0 < self.max_descriptor_distance <= 256:
+            raise ConfigError("OwnSlamConfig.max_descriptor_distance must be in (0, 256]")
+        if self.ba_fixed_keyframes >= self.ba_window:
+            raise ConfigError(
+                f"OwnSlamConfig.ba_fixed_keyframes ({self.ba_fixed_keyframes}) must be < ba_window ({self.ba_window})"
+            )
+        if self.kf_max_frames < self.kf_min_frames:
+            raise ConfigError("OwnSlamConfig.kf_max_frames must be >= kf_min_frames")
+
+
+# ----------------------------------------------------------------- the map
+@dataclass(eq=False)
+class _Keyframe:
+    id: int
+    frame_index: int
+    Tcw: np.ndarray  # camera_from_slam
+    uv: np.ndarray  # (K, 2) float
+    desc: np.ndarray  # (K, 32) uint8
+    pt: np.ndarray  # (K,) int64 map point id or -1
+
+
+class _Points:
+    """Growable arrays of map points."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.X = np.zeros((1024, 3))
+        self.desc = np.zeros((1024, 32), np.uint8)
+        self.alive = np.zeros(1024, bool)
+        self.visible = np.zeros(1024, np.int32)
+        self.found = np.zeros(1024, np.int32)
+
+    def add(self, X: np.ndarray, desc: np.ndarray) -> np.ndarray:
+        m = len(X)
+        while self.n + m > len(self.X):
+            cap = 2 * len(self.X)
+            for name in ("X", "desc", "alive", "visible", "found"):
+                a = getattr(self, name)
+                b = np.zeros((cap,) + a.shape[1:], a.dtype)
+                b[: self.n] = a[: self.n]
+                setattr(self, name, b)
+        ids = np.arange(self.n, self.n + m)
+        self.X[ids] = X
+        self.desc[ids] = desc
+        self.alive[ids] = True
+        self.visible[ids] = 1
+        self.found[ids] = 1
+        self.n += m
+        return ids
+
+
+@dataclass
+class _Frame:
+    index: int
+    uv: np.ndarray
+    desc: np.ndarray
+
+
+@dataclass
+class _InitRef:
+    frame: _Frame
+    last_uv: np.ndarray  # where each reference feature was last seen
+
+
+@dataclass
+class TrackStats:
+    """Numbers of the last frame, for benchmarks and logs."""
+
+    n_features: int = 0
+    n_matches: int = 0
+    n_inliers: int = 0
+    new_keyframe: bool = False
+    fallback_used: bool = False
+    time_ms: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    R = T[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def _pose_from_rt(rvec, tvec) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
+    T[:3, 3] = np.asarray(tvec, dtype=float).reshape(3)
+    return T
+
+
+class OwnSlam:
+    """A small keyframe monocular SLAM implementing :class:`~splam_filter.core.protocols.SlamBackend`."""
+
+    name = "own"
+
+    def __init__(self, camera: CameraModel, config: OwnSlamConfig | None = None, hub: EventHub | None = None) -> None:
+        if not isinstance(camera, CameraModel):
+            raise InvalidInputError(f"OwnSlam needs a CameraModel, got {type(camera).__name__}")
+        self.camera = camera
+        self.config = config or OwnSlamConfig()
+        self.hub = hub
+        self.K = camera.K
+        c = self.config
+        self._orb = cv2.ORB_create(
+            nfeatures=c.n_features, scaleFactor=c.scale_factor, nlevels=c.n_levels, fastThreshold=c.fast_threshold
+        )
+        self._orb_detect = cv2.ORB_create(
+            nfeatures=int(c.n_features * c.detect_oversample), scaleFactor=c.scale_factor, nlevels=c.n_levels,
+            fastThreshold=c.fast_threshold,
+        )
+        self._reloc_enabled = c.relocalization
+        self._closed = False
+        self.map_id = 0
+        self.last_stats = TrackStats()
+        self.reset()
+
+    # ------------------------------------------------------------ protocol
+    def __repr__(self) -> str:
+        return f"OwnSlam({self.camera.width_px}x{self.camera.height_px}, map_id={self.map_id}, kfs={len(self._kfs)})"
+
+    def set_relocalization(self, enabled: bool) -> None:
+        """Switch relocalisation against stored keyframes on or off (at run time)."""
+        self._reloc_enabled = bool(enabled)
+
+    def reset(self) -> None:
+        """Forget the map and start over (the next map gets a new ``map_id``)."""
+        if getattr(self, "_kfs", None):
+            self.map_id += 1
+        self._new_map_state()
+        self._frame_index = -1
+
+    def close(self) -> None:
+        self._closed = True
+        self._kfs = []
+        self._pts = _Points()
+
+    @property
+    def n_keyframes(self) -> int:
+        return len(self._kfs)
+
+    @property
+    def n_map_points(self) -> int:
+        return int(self._pts.alive[: self._pts.n].sum())
+
+    def keyframe_poses(self) -> list[np.ndarray]:
+        """``slam_from_camera`` of every keyframe of the current map."""
+        return [_inv(kf.Tcw) for kf in self._kfs]
+
+    def track(self, image_rgb: np.ndarray, timestamp_s: float) -> SlamOutput:
+        """Process one frame: (H, W, 3) RGB uint8 or (H, W) grayscale uint8."""
+        if self._closed:
+            raise InvalidInputError("OwnSlam.track called after close(); create a new OwnSlam")
+        t0 = time.perf_counter()
+        gray = self._to_gray(image_rgb)
+        self._frame_index += 1
+        kps, desc = self._detect(gray)
+        if desc is None or len(kps) == 0:
+            uv = np.zeros((0, 2))
+            desc = np.zeros((0, 32), np.uint8)
+        else:
+            uv = np.array([k.pt for k in kps], dtype=float)
+        frame = _Frame(self._frame_index, uv, desc)
+        self.last_stats = TrackStats(n_features=len(uv))
+        state, Tcw, pts = self._process(frame)
+        self.last_stats.time_ms = 1000.0 * (time.perf_counter() - t0)
+        out = SlamOutput(
+            timestamp_s=float(timestamp_s),
+            tracking=state,
+            slam_from_camera=None if Tcw is None else _inv(Tcw),
+            points_slam=pts if pts is not None else np.zeros((0, 3)),
+            n_keyframes=len(self._kfs),
+            map_id=self.map_id,
+        )
+        emit(self.hub, "slam.own.frame", float(timestamp_s), frame_index=frame.index, tracking=state,
+             n_inliers=self.last_stats.n_inliers, n_keyframes=len(self._kfs), time_ms=self.last_stats.time_ms)
+        return out
+
+    # ------------------------------------------------------------ internals
+    def _to_gray(self, image: np.ndarray) -> np.ndarray:
+        img = np.asarray(image)
+        if img.dtype != np.uint8:
+            raise InvalidInputError(f"OwnSlam.track needs a uint8 image, got dtype {img.dtype}")
+        if img.ndim == 3 and img.shape[2] == 3:
+            gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        elif img.ndim == 2:
+            gray = img
+        else:
+            raise InvalidInputError(f"OwnSlam.track needs (H, W, 3) RGB or (H, W) gray, got shape {img.shape}")
+        if gray.shape != (self.camera.height_px, self.camera.width_px):
+            raise InvalidInputError(
+                f"image is {gray.shape[1]}x{gray.shape[0]} but the camera model is "
+                f"{self.camera.width_px}x{self.camera.height_px}; resize the image or pass the matching CameraModel"
+            )
+        return gray
+
+    def _detect(self, gray: np.ndarray):
+        """ORB keypoints spread over the image: detect ``oversample`` x more, keep the best per grid cell."""
+        c = self.config
+        kps = self._orb_detect.detect(gray, None)
+        if len(kps) > c.n_features:
+            h, w = gray.shape
+            cell = c.grid_cell_px
+            gw = int(math.ceil(w / cell))
+            pts = np.array([k.pt for k in kps])
+            resp = np.array([k.response for k in kps])
+            cid = (pts[:, 1] // cell).astype(np.int64) * gw + (pts[:, 0] // cell).astype(np.int64)
+            order = np.lexsort((-resp, cid))
+            cs = cid[order]
+            first = np.ones(cs.size, bool)
+            first[1:] = cs[1:] != cs[:-1]
+            starts = np.maximum.accumulate(np.where(first, np.arange(cs.size), 0))
+            rank = np.arange(cs.size) - starts  # rank of each keypoint inside its cell
+            # round-robin over cells: all rank-0 first (by response), then rank-1, ...
+            pick = order[np.lexsort((-resp[order], rank))][: c.n_features]
+            kps = [kps[i] for i in np.sort(pick)]
+        if not kps:
+            return [], None
+        return self._orb.compute(gray, kps)
+
+    def _new_map_state(self) -> None:
+        self._kfs: list[_Keyframe] = []
+        self._pts = _Points()
+        self._init_ref: _InitRef | None = None
+        self._state = "init"  # init | track | lost
+        self._Tcw_last: np.ndarray | None = None
+        self._velocity = np.eye(4)
+        self._n_fail = 0
+        self._n_reloc_fail = 0
+        self._frames_since_kf = 0
+        self._local_ids = np.zeros(0, np.int64)
+        self._median_depth = 1.0
+        self._initialized_once = getattr(self, "_initialized_once", False)
+
+    def _seed_rng(self, salt: int) -> None:
+        cv2.setRNGSeed(int((self.config.seed * 1000003 + self._frame_index * 7919 + salt) % (2**31 - 1)))
+
+    def _process(self, frame: _Frame):
+        if self._state == "init":
+            return self._initialize(frame)
+        if self._state == "track":
+            Tcw_pred = self._velocity @ self._Tcw_last
+            res = self._track_local(frame, Tcw_pred, allow_fallback=True)
+            if res is not None:
+                Tcw, ids, kp_idx = res
+                self._n_fail = 0
+                self._velocity = Tcw @ _inv(self._Tcw_last)
+                self._Tcw_last = Tcw
+                self._maybe_keyframe(frame, Tcw, ids, kp_idx)
+                return TrackingState.OK, Tcw, self._pts.X[ids].copy()
+            self._n_fail += 1
+            self._Tcw_last = Tcw_pred  # keep extrapolating through a brief drop-out
+            if self._n_fail >= self.config.lost_after_frames:
+                self._state = "lost"
+                self._n_reloc_fail = 0
+                emit(self.hub, "slam.own.lost", 0.0, frame_index=frame.index)
+                if not self._reloc_enabled:
+                    self._start_new_map()
+            return TrackingState.LOST, None, None
+        # lost
+        if self._reloc_enabled:
+            res = self._relocalize(frame)
+            if res is not None:
+                Tcw, ids, kp_idx = res
+                self._state = "track"
+                self._n_fail = 0
+                self._velocity = np.eye(4)
+                self._Tcw_last = Tcw
+                emit(self.hub, "slam.own.relocalized", 0.0, frame_index=frame.index)
+                return TrackingState.RELOCALIZED, Tcw, self._pts.X[ids].copy()
+            self._n_reloc_fail += 1
+            if self._n_reloc_fail >= self.config.reloc_give_up_frames:
+                self._start_new_map()
+        else:
+            self._start_new_map()
+        return TrackingState.LOST, None, None
+
+    def _start_new_map(self) -> None:
+        self.map_id += 1
+        self._new_map_state()
+
+    # ---------------------------------------------------------- initialise
+    def _initialize(self, frame: _Frame):
+        c = self.config
+        not_init = TrackingState.NOT_INITIALIZED  # also while building a new map after a loss (as ORB-SLAM3)
+        if len(frame.uv) < c.init_min_points * 2:
+            if self._init_ref is not None and frame.index - self._init_ref.frame.index > c.init_max_frames:
+                self._init_ref = None
+            return not_init, None, None
+        ref = self._init_ref
+        if ref is None or frame.index - ref.frame.index > c.init_max_frames:
+            self._init_ref = _InitRef(frame, frame.uv.copy())
+            return not_init, None, None
+        radius = c.init_search_radius_fraction * max(self.camera.width_px, self.camera.height_px)
+        qi, ki = match_brute_force(ref.frame.desc, frame.desc, c.max_descriptor_distance, 0.8)
+        near = np.linalg.norm(ref.last_uv[qi] - frame.uv[ki], axis=1) <= radius
+        qi, ki = qi[near], ki[near]
+        if len(qi) < c.init_min_points:
+            self._init_ref = _InitRef(frame, frame.uv.copy())
+            return not_init, None, None
+        ref.last_uv[qi] = frame.uv[ki]
+        p1 = ref.frame.uv[qi]
+        p2 = frame.uv[ki]
+        self._seed_rng(1)
+        E, mask = cv2.findEssentialMat(p1, p2, self.K, method=cv2.USAC_ACCURATE, prob=0.999, threshold=1.0)
+        if E is None or E.shape != (3, 3):
+            return not_init, None, None
+        inl = mask.ravel() > 0
+        # recoverPose picks (R, t) by cheirality; its own mask drops points farther than 50 baselines,
+        # so the points are triangulated and checked here from the essential-matrix inliers
+        _, R, t, _ = cv2.recoverPose(E, p1, p2, self.K, mask=mask.copy())
+        T1 = np.eye(4)
+        T2 = np.eye(4)
+        T2[:3, :3] = R
+        T2[:3, 3] = t.ravel()
+        X = triangulate(self.K, T1, T2, p1[inl], p2[inl])
+        ok = self._good_points(T1, T2, X, p1[inl], p2[inl], min_parallax=0.0)
+        par = parallax_deg(T1, T2, X[ok])
+        self.last_stats.n_matches = int(len(qi))
+        self.last_stats.extra = {"init_points": int(ok.sum()), "init_parallax_deg": float(np.median(par)) if par.size else 0.0}
+        if ok.sum() < c.init_min_points or np.median(par) < c.init_min_parallax_deg:
+            return not_init, None, None
+        # keep points with enough individual parallax too
+        sel = np.flatnonzero(inl)[ok]
+        good_par = par >= 0.5 * c.min_point_parallax_deg
+        sel, Xg = sel[good_par], X[ok][good_par]
+        if len(sel) < c.init_min_points:
+            return not_init, None, None
+        # normalise scale: median depth in the reference view = 1
+        med = float(np.median(Xg[:, 2]))
+        Xg = Xg / med
+        T2[:3, 3] /= med
+        kf0 = _Keyframe(0, ref.frame.index, T1, ref.frame.uv, ref.frame.desc, -np.ones(len(ref.frame.uv), np.int64))
+        kf1 = _Keyframe(1, frame.index, T2, frame.uv, frame.desc, -np.ones(len(frame.uv), np.int64))
+        ids = self._pts.add(Xg, frame.desc[ki[sel]])
+        kf0.pt[qi[sel]] = ids
+        kf1.pt[ki[sel]] = ids
+        self._kfs = [kf0, kf1]
+        self._local_bundle_adjust(initial=True)
+        # renormalise after BA (the gauge of a 2-view BA includes scale)
+        Tcw0 = self._kfs[0].Tcw
+        live = ids[self._pts.alive[ids]]
+        depth = (self._pts.X[live] @ Tcw0[:3, :3].T + Tcw0[:3, 3])[:, 2]
+        s = float(np.median(depth)) if depth.size else 1.0
+        if not s > 0 or live.size < c.init_min_points // 2:
+            self._new_map_state()
+            return not_init, None, None
+        self._pts.X[: self._pts.n] /= s
+        self._kfs[1].Tcw[:3, 3] /= s
+        self._median_depth = 1.0 / 1.0
+        self._state = "track"
+        self._initialized_once = True
+        self._Tcw_last = self._kfs[1].Tcw.copy()
+        # constant velocity per frame from the two views (exact when they are consecutive)
+        gap = max(1, frame.index - ref.frame.index)
+        self._velocity = self._kfs[1].Tcw @ _inv(self._kfs[0].Tcw) if gap == 1 else np.eye(4)
+        self._frames_since_kf = 0
+        self._update_local_map()
+        self.last_stats.n_inliers = int(live.size)
+        self.last_stats.new_keyframe = True
+        emit(self.hub, "slam.own.initialized", 0.0, frame_index=frame.index, n_points=int(live.size), map_id=self.map_id)
+        tracked = self._kfs[1].pt[self._kfs[1].pt >= 0]
+        tracked = tracked[self._pts.alive[tracked]]
+        return TrackingState.OK, self._kfs[1].Tcw.copy(), self._pts.X[tracked].copy()
+
+    def _good_points(self, T1, T2, X, uv1, uv2, min_parallax: float) -> np.ndarray:
+        c = self.config
+        if len(X) == 0:
+            return np.zeros(0, bool)
+        pr1, z1 = project(self.K, T1, X)
+        pr2, z2 = project(self.K, T2, X)
+        e1 = np.linalg.norm(pr1 - uv1, axis=1)
+        e2 = np.linalg.norm(pr2 - uv2, axis=1)
+        ok = (z1 > 0) & (z2 > 0) & (e1 < c.max_reprojection_px) & (e2 < c.max_reprojection_px) & np.all(np.isfinite(X), 1)
+        if min_parallax > 0:
+            ok &= parallax_deg(T1, T2, X) >= min_parallax
+        return ok
+
+    # -------------------------------------------------------------- track
+    def _update_local_map(self) -> None:
+        ids = np.concatenate([kf.pt[kf.pt >= 0] for kf in self._kfs[-self.config.local_keyframes:]])
+        ids = np.unique(ids)
+        self._local_ids = ids[self._pts.alive[ids]]
+
+    def _project_match(self, frame: _Frame, Tcw: np.ndarray, ids: np.ndarray, radius: float, count_visible: bool):
+        c = self.config
+        if ids.size == 0 or len(frame.uv) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        uv, z = project(self.K, Tcw, self._pts.X[ids])
+        w, h = self.camera.width_px, self.camera.height_px
+        vis = (z > 1e-3) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        vids = ids[vis]
+        if count_visible:
+            self._pts.visible[vids] += 1
+        qi, ki, _ = match_in_window(uv[vis], self._pts.desc[vids], frame.uv, frame.desc, radius,
+                                    c.max_descriptor_distance, c.match_ratio)
+        return vids[qi], ki
+
+    def _solve_pnp(self, X: np.ndarray, uv: np.ndarray, Tcw_guess: np.ndarray | None, salt: int, iterations: int):
+        c = self.config
+        if len(X) < max(6, c.min_inliers // 2):
+            return None
+        self._seed_rng(salt)
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            X.astype(np.float64), uv.astype(np.float64), self.K, None,
+            iterationsCount=iterations, reprojectionError=c.pnp_reprojection_px, confidence=0.999,
+            flags=cv2.SOLVEPNP_AP3P,
+        )
+        if not ok or inl is None or len(inl) < 6:
+            return None
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(X[inl].astype(np.float64), uv[inl].astype(np.float64), self.K, None, rvec, tvec)
+        return _pose_from_rt(rvec, tvec)
+
+    def _refine(self, Tcw: np.ndarray, X: np.ndarray, uv: np.ndarray):
+        """Inliers by reprojection, then LM on them.  Returns (Tcw, inlier mask)."""
+        c = self.config
+        for _ in range(2):
+            pr, z = project(self.K, Tcw, X)
+            inl = (z > 0) & (np.linalg.norm(pr - uv, axis=1) < c.pnp_reprojection_px)
+            if inl.sum() < 6:
+                return Tcw, inl
+            rvec = cv2.Rodrigues(Tcw[:3, :3])[0]
+            tvec = Tcw[:3, 3].reshape(3, 1).copy()
+            rvec, tvec = cv2.solvePnPRefineLM(X[inl], uv[inl], self.K, None, rvec, tvec)
+            Tcw = _pose_from_rt(rvec, tvec)
+        pr, z = project(self.K, Tcw, X)
+        inl = (z > 0) & (np.linalg.norm(pr - uv, axis=1) < c.pnp_reprojection_px)
+        return Tcw, inl
+
+    def _track_local(self, frame: _Frame, Tcw_pred: np.ndarray, allow_fallback: bool):
+        c = self.config
+        st = self.last_stats
+        ids, ki = self._project_match(frame, Tcw_pred, self._local_ids, c.search_radius_px, count_visible=True)
+        if len(ids) < 2 * c.min_inliers:
+            ids2, ki2 = self._project_match(frame, Tcw_pred, self._local_ids, 2.5 * c.search_radius_px, False)
+            if len(ids2) > len(ids):
+                ids, ki = ids2, ki2
+        Tcw = None
+        if len(ids) >= c.min_inliers:
+            Tcw = self._solve_pnp(self._pts.X[ids], frame.uv[ki], Tcw_pred, 2, c.pnp_iterations)
+        if Tcw is not None:
+            Tcw, inl = self._refine(Tcw, self._pts.X[ids], frame.uv[ki])
+            if inl.sum() < c.min_inliers:
+                Tcw = None
+        if Tcw is None and allow_fallback and self._kfs:
+            # brute force against the last keyframe's map points
+            st.fallback_used = True
+            kf = self._kfs[-1]
+            has = np.flatnonzero(kf.pt >= 0)
+            has = has[self._pts.alive[kf.pt[has]]]
+            ia, ib = match_brute_force(kf.desc[has], frame.desc, c.max_descriptor_distance, 0.8)
+            if len(ia) >= c.min_inliers:
+                fids = kf.pt[has[ia]]
+                Tcw = self._solve_pnp(self._pts.X[fids], frame.uv[ib], None, 3, 3 * c.pnp_iterations)
+                if Tcw is not None:
+                    Tcw, inl = self._refine(Tcw, self._pts.X[fids], frame.uv[ib])
+                    if inl.sum() < c.min_inliers:
+                        Tcw = None
+        if Tcw is None:
+            st.n_matches = int(len(ids))
+            return None
+        # second, narrow pass with the refined pose
+        ids, ki = self._project_match(frame, Tcw, self._local_ids, max(4.0, 0.4 * c.search_radius_px), False)
+        st.n_matches = int(len(ids))
+        if len(ids) < c.min_inliers:
+            return None
+        Tcw, inl = self._refine(Tcw, self._pts.X[ids], frame.uv[ki])
+        st.n_inliers = int(inl.sum())
+        if inl.sum() < c.min_inliers:
+            return None
+        ids, ki = ids[inl], ki[inl]
+        self._pts.found[ids] += 1
+        return Tcw, ids, ki
+
+    # ------------------------------------------------------------ keyframes
+    def _maybe_keyframe(self, frame: _Frame, Tcw: np.ndarray, ids: np.ndarray, kp_idx: np.ndarray) -> None:
+        c = self.config
+        self._frames_since_kf += 1
+        last = self._kfs[-1]
+        n_ref = int(np.count_nonzero(last.pt >= 0))
+        baseline = float(np.linalg.norm(_inv(Tcw)[:3, 3] - _inv(last.Tcw)[:3, 3]))
+        need = self._frames_since_kf >= c.kf_max_frames or (
+            self._frames_since_kf >= c.kf_min_frames
+            and (len(ids) < c.kf_tracked_fraction * n_ref or baseline > c.kf_baseline_ratio * self._median_depth)
+        )
+        if not need:
+            return
+        kf = _Keyframe(last.id + 1, frame.index, Tcw.copy(), frame.uv, frame.desc, -np.ones(len(frame.uv), np.int64))
+        kf.pt[kp_idx] = ids
+        self._pts.desc[ids] = frame.desc[kp_idx]  # latest appearance
+        self._kfs.append(kf)
+        self._frames_since_kf = 0
+        n_new = 0
+        for nb in self._kfs[-1 - c.triangulation_neighbors : -1][::-1]:
+            n_new += self._triangulate_pair(kf, nb)
+        self._local_bundle_adjust(initial=False)
+        self._cull_points()
+        # median depth of the new keyframe's points (keyframe baseline criterion)
+        p = kf.pt[kf.pt >= 0]
+        p = p[self._pts.alive[p]]
+        if p.size:
+            self._median_depth = float(np.median((self._pts.X[p] @ kf.Tcw[:3, :3].T + kf.Tcw[:3, 3])[:, 2]))
+        self._update_local_map()
+        self.last_stats.new_keyframe = True
+        self.last_stats.extra["new_points"] = n_new
+        emit(self.hub, "slam.own.keyframe", 0.0, frame_index=frame.index, n_keyframes=len(self._kfs), new_points=n_new)
+
+    def _triangulate_pair(self, a: _Keyframe, b: _Keyframe) -> int:
+        c = self.config
+        fa = np.flatnonzero(a.pt < 0)
+        fb = np.flatnonzero(b.pt < 0)
+        if fa.size < 8 or fb.size < 8:
+            return 0
+        ia, ib = match_brute_force(a.desc[fa], b.desc[fb], c.max_descriptor_distance, 0.8)
+        if ia.size < 8:
+            return 0
+        ia, ib = fa[ia], fb[ib]
+        # epipolar check with the known relative pose
+        T_ab = a.Tcw @ _inv(b.Tcw)
+        R, t = T_ab[:3, :3], T_ab[:3, 3]
+        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+        Kinv = np.linalg.inv(self.K)
+        F = Kinv.T @ tx @ R @ Kinv
+        xa = np.c_[a.uv[ia], np.ones(ia.size)]
+        xb = np.c_[b.uv[ib], np.ones(ib.size)]
+        lines = xb @ F.T  # epipolar lines in a
+        d = np.abs((lines * xa).sum(1)) / np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-12)
+        ep = d < 2.0 * c.max_reprojection_px
+        ia, ib = ia[ep], ib[ep]
+        if ia.size == 0:
+            return 0
+        X = triangulate(self.K, a.Tcw, b.Tcw, a.uv[ia], b.uv[ib])
+        ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], c.min_point_parallax_deg)
+        if not ok.any():
+            return 0
+        ids = self._pts.add(X[ok], a.desc[ia[ok]])
+        a.pt[ia[ok]] = ids
+        b.pt[ib[ok]] = ids
+        return int(ok.sum())
+
+    def _local_bundle_adjust(self, initial: bool) -> None:
+        c = self.config
+        window = self._kfs[-c.ba_window:]
+        if initial:
+            fixed = np.array([True] + [False] * (len(window) - 1))
+        else:
+            n_fix = min(c.ba_fixed_keyframes, len(window) - 1) if len(self._kfs) > len(window) else max(1, min(c.ba_fixed_keyframes, len(window) - 1))
+            fixed = np.array([i < n_fix for i in range(len(window))])
+        obs_k, obs_p, obs_uv, obs_kp = [], [], [], []
+        for j, kf in enumerate(window):
+            m = np.flatnonzero(kf.pt >= 0)
+            m = m[self._pts.alive[kf.pt[m]]]
+            obs_k.append(np.full(m.size, j))
+            obs_p.append(kf.pt[m])
+            obs_uv.append(kf.uv[m])
+            obs_kp.append(m)
+        ok_ = np.concatenate(obs_k)
+        op = np.concatenate(obs_p)
+        ouv = np.concatenate(obs_uv)
+        okp = np.concatenate(obs_kp)
+        if op.size == 0:
+            return
+        uniq, local = np.unique(op, return_inverse=True)
+        # only points seen at least twice in the window are adjusted
+        cnt = np.bincount(local)
+        keep = cnt[local] >= 2
+        if not keep.any():
+            return
+        ok_, op, ouv, okp = ok_[keep], op[keep], ouv[keep], okp[keep]
+        uniq, local = np.unique(op, return_inverse=True)
+        poses, X, err = bundle_adjust(self.K, [kf.Tcw for kf in window], fixed, self._pts.X[uniq], ok_, local, ouv,
+                                      c.ba_huber_px, c.ba_max_iterations)
+        for kf, T in zip(window, poses):
+            kf.Tcw = T
+        self._pts.X[uniq] = X
+        # drop outlier observations
+        bad = err > 2.0 * c.max_reprojection_px
+        for j in np.unique(ok_[bad]):
+            sel = bad & (ok_ == j)
+            window[j].pt[okp[sel]] = -1
+        # points left with a negative depth in any window keyframe die
+        self.last_stats.extra["ba_obs"] = int(op.size)
+        self.last_stats.extra["ba_outliers"] = int(bad.sum())
+
+    def _cull_points(self) -> None:
+        p = self._pts
+        n = p.n
+        bad = p.alive[:n] & (p.visible[:n] >= 6) & (p.found[:n] < 0.25 * p.visible[:n])
+        if bad.any():
+            p.alive[:n][bad] = False
+
+    # ------------------------------------------------------------ relocalise
+    def _relocalize(self, frame: _Frame):
+        c = self.config
+        if not self._kfs or len(frame.uv) < c.reloc_min_inliers:
+            return None
+        n = len(self._kfs)
+        cand = np.unique(np.linspace(0, n - 1, min(n, c.reloc_max_keyframes)).round().astype(int))[::-1]
+        best = None
+        for j in cand:
+            kf = self._kfs[j]
+            has = np.flatnonzero(kf.pt >= 0)
+            has = has[self._pts.alive[kf.pt[has]]]
+            if has.size < c.reloc_min_inliers:
+                continue
+            ia, ib = match_brute_force(kf.desc[has], frame.desc, c.max_descriptor_distance, 0.75)
+            if ia.size < c.reloc_min_inliers:
+                continue
+            ids = kf.pt[has[ia]]
+            Tcw = self._solve_pnp(self._pts.X[ids], frame.uv[ib], None, 10 + int(j), 300)
+            if Tcw is None:
+                continue
+            Tcw, inl = self._refine(Tcw, self._pts.X[ids], frame.uv[ib])
+            if inl.sum() >= c.reloc_min_inliers and (best is None or inl.sum() > best[1]):
+                best = (Tcw, int(inl.sum()), j)
+        if best is None:
+            return None
+        Tcw, _, j = best
+        # track the local map around that keyframe
+        lo = max(0, j - c.local_keyframes // 2)
+        ids = np.concatenate([kf.pt[kf.pt >= 0] for kf in self._kfs[lo : lo + c.local_keyframes]])
+        ids = np.unique(ids)
+        saved = self._local_ids
+        self._local_ids = ids[self._pts.alive[ids]]
+        res = self._track_local(frame, Tcw, allow_fallback=False)
+        if res is None or self.last_stats.n_inliers < c.reloc_min_inliers:
+            self._local_ids = saved
+            return None
+        return res
