@@ -17,10 +17,13 @@ splam_filter.slam._orbslam3_worker``) so that
 Pacing.  ORB-SLAM3 must be fed at the camera rate: its local mapping runs in
 its own thread and, on 2 cores, falls behind when frames arrive faster than
 the rate it was configured for; tracking is then lost after a few dozen
-frames.  So by default :meth:`~OrbSlam3Backend.track` sleeps until at least
-``1 / fps`` wall seconds have passed since the previous frame was fed: a
-closed loop with this backend runs no faster than real time.  Turn
-``pace`` off only for offline throughput measurements.
+frames (KITTI clip unpaced: lost after 13-21 frames; paced at 10 Hz: 50/51
+tracked).  So by default :meth:`~OrbSlam3Backend.track` sleeps until at
+least ``1 / fps`` wall seconds (``1 / pace_fps`` if set) have passed since the
+previous frame was fed: a closed loop with this backend runs no faster than
+real time.  On a loaded machine ORB-SLAM3 also gets less CPU per frame; a
+lower ``pace_fps`` compensates.  Turn ``pace`` off only for offline
+throughput measurements.
 
 Determinism.  ORB-SLAM3 is multi-threaded (tracking, local mapping, loop
 closing) and NOT deterministic: the same frames give slightly different poses,
@@ -102,7 +105,9 @@ class OrbSlam3Config:
     own reset is used.  ``startup_timeout_s``: child start and vocabulary
     load; ``track_timeout_s``: one frame; ``shutdown_timeout_s``: a close.
     ``log_path``: where ORB-SLAM3's output goes (None: a temporary file,
-    deleted on close unless the child crashed).
+    deleted on close unless the child crashed).  ``orb``: ORB extractor
+    settings.  ``pace_fps``: the wall-clock feed rate cap when pacing (None:
+    ``fps``); a lower value gives local mapping more time on a loaded machine.
     """
 
     vocabulary_path: str | None = None
@@ -115,6 +120,7 @@ class OrbSlam3Config:
     shutdown_timeout_s: float = 5.0
     log_path: str | None = None
     orb: OrbExtractorConfig = OrbExtractorConfig()
+    pace_fps: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fps) and 0.5 <= self.fps <= 500):
@@ -125,6 +131,8 @@ class OrbSlam3Config:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrbSlam3Config.{name} must be > 0 seconds, got {v}")
+        if self.pace_fps is not None and not (math.isfinite(self.pace_fps) and 0.1 <= self.pace_fps <= 1000):
+            raise ConfigError(f"OrbSlam3Config.pace_fps must be None or in [0.1, 1000] Hz, got {self.pace_fps}")
         if not isinstance(self.orb, OrbExtractorConfig):
             raise ConfigError("OrbSlam3Config.orb must be an OrbExtractorConfig")
 
@@ -213,6 +221,11 @@ class OrbSlam3Backend:
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", "1")
+        # the child imports this package: make sure it finds the same copy as the parent
+        pkg_root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        with open(self.log_path, "a") as log:
+            log.write(f"=== splam_filter: ORB-SLAM3 child #{self.n_children_started + 1} ===\n")
         try:
             self._proc = subprocess.Popen(
                 [
@@ -447,7 +460,7 @@ class OrbSlam3Backend:
             return self._output(t, TrackingState.LOST, None, np.zeros((0, 3)))
         self._wait_ready()
         if self.config.pace and self._last_feed_wall is not None:
-            wait = self._last_feed_wall + 1.0 / self.config.fps - time.monotonic()
+            wait = self._last_feed_wall + 1.0 / (self.config.pace_fps or self.config.fps) - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
         self._last_feed_wall = time.monotonic()

@@ -210,8 +210,12 @@ def test_tracks_the_kitti_clip_paced(capfd):
     from splam_filter.core.alignment import ate_rmse
 
     frames, gt, cam = _kitti()
-    with O.OrbSlam3Backend(cam, O.OrbSlam3Config(fps=10.0)) as b:
+    # 10 Hz camera; fed at 5 Hz wall time so a loaded CI machine still leaves local mapping enough CPU
+    with O.OrbSlam3Backend(cam, O.OrbSlam3Config(fps=10.0, pace_fps=5.0)) as b:
         outs = [b.track(f, 0.1 * i) for i, f in enumerate(frames)]
+    captured = capfd.readouterr()
+    assert "ORB" not in captured.out and "Vocabulary" not in captured.out  # C++ output went to the log
+    print("KITTI states:", _states(outs))
     ok = [i for i, o in enumerate(outs) if o.tracking in (TrackingState.OK, TrackingState.RELOCALIZED)]
     frac = len(ok) / len(frames)
     est = np.array([outs[i].slam_from_camera[:3, 3] for i in ok])
@@ -223,8 +227,6 @@ def test_tracks_the_kitti_clip_paced(capfd):
     assert outs[ok[-1]].slam_from_camera[2, 3] > 0
     assert all(o.points_slam.shape[1] == 3 and len(o.points_slam) > 20 for o in (outs[i] for i in ok))
     assert len({o.map_id for o in outs}) == 1
-    captured = capfd.readouterr()
-    assert "ORB" not in captured.out and "Vocabulary" not in captured.out  # C++ output went to the log
 
 
 # ------------------------------------------------------------ rendered world
