@@ -26,6 +26,7 @@ Imports numpy only.
 from __future__ import annotations
 
 import math
+import collections.abc
 from dataclasses import dataclass
 from enum import Enum
 from typing import Sequence
@@ -33,6 +34,7 @@ from typing import Sequence
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.protocols import Step
 from splam_filter.core.types import CameraModel, Direction, Pose2D, Trajectory, wrap_angle
 
 
@@ -180,55 +182,74 @@ def world_from_cameras(end_poses: np.ndarray, camera: CameraModel) -> np.ndarray
 def visible_mask(points_world: np.ndarray, world_from_camera: np.ndarray, camera: CameraModel,
                  config: N3DConfig | None = None) -> np.ndarray:
     """(N,) bool: which points one camera pose sees (same test as :func:`predict_n3d`)."""
-    return _visibility(np.asarray(points_world, dtype=float).reshape(-1, 3),
-                       np.asarray(world_from_camera, dtype=float).reshape(1, 4, 4), camera, config or N3DConfig())[0]
+    pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    wfc = np.asarray(world_from_camera, dtype=float).reshape(1, 4, 4)
+    return _visibility(PreparedPoints(pts, wfc[0, :3, 3]), wfc, camera, config or N3DConfig())[0]
 
 
-def _visibility(points_world: np.ndarray, wfc: np.ndarray, camera: CameraModel, cfg: N3DConfig) -> np.ndarray:
-    """(M, N) bool visibility of N points from M cameras, one (4M x 4) @ (4 x N) product.
+class PreparedPoints:
+    """Points in the float32 homogeneous layout :func:`predict_n3d` multiplies with.
 
-    Rows of the stacked matrix give, per camera, ``U' = fx*x + (cx - margin)*z``,
-    ``V'`` likewise, ``Z = z`` (camera frame) and ``D = |p|^2 - 2 p.c``; the
-    image test ``0 <= U'/Z < W - 2*margin`` is done without division.  Points
-    and cameras are first centred on the mean camera position, then the
-    product and comparisons run in float32 (errors of ~1e-3 px at 10 m: far
-    below the pixel; ~3x faster than float64).
+    ``(5, N)``: x, y, z relative to ``origin_m`` (a world point near the
+    cameras, so float32 keeps millimetres), 1, and the squared norm.  Prepare
+    once per perception state and reuse across calls (the filter scores the
+    step and then its recovery candidates with the same points).
+    """
+
+    __slots__ = ("origin_m", "P", "n")
+
+    def __init__(self, points_world: np.ndarray, origin_m: np.ndarray) -> None:
+        pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        o = np.asarray(origin_m, dtype=float).reshape(3)
+        P = np.empty((5, pts.shape[0]), dtype=np.float32)
+        P[:3] = pts.T
+        P[:3] -= o.astype(np.float32)[:, None]
+        P[3] = 1.0
+        np.multiply(P[0], P[0], out=P[4])
+        P[4] += P[1] * P[1]
+        P[4] += P[2] * P[2]
+        self.origin_m = o
+        self.P = P
+        self.n = pts.shape[0]
+
+
+def _visibility(pp: PreparedPoints, wfc: np.ndarray, camera: CameraModel, cfg: N3DConfig) -> np.ndarray:
+    """(M, N) bool visibility of N points from M cameras, one (4M x 5) @ (5 x N) product.
+
+    Per camera the rows give, in the camera frame (x right, y down, z ahead),
+    ``U = (fx*x + (cx - margin - w/2)*z) / (w/2)``, ``V`` likewise with the
+    image height ``h`` (``w``, ``h``: image size less the margins), ``Z = z``,
+    and ``D = |p - c|^2 - r^2``.  A point is seen iff ``Z > near``, ``|U| < Z``,
+    ``|V| < Z`` (inside the image, no division) and ``D <= 0`` (within range).
+    The product and comparisons run in float32 on points centred near the
+    cameras: errors of ~1e-3 px at 10 m, ~3x faster than float64.
     """
     m = wfc.shape[0]
-    origin = wfc[:, :3, 3].mean(axis=0)
-    R = wfc[:, :3, :3]  # world_from_camera rotation
-    t = wfc[:, :3, 3] - origin
-    Rt = np.transpose(R, (0, 2, 1))  # camera_from_world rotation, (M, 3, 3)
-    tc = -np.einsum("mij,mj->mi", Rt, t)  # (M, 3)
-    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
+    Rt = np.transpose(wfc[:, :3, :3], (0, 2, 1))  # camera_from_world rotations, (M, 3, 3)
+    t = wfc[:, :3, 3] - pp.origin_m  # camera centres, relative, (M, 3)
+    tc = -(Rt @ t[:, :, None])[:, :, 0]  # (M, 3)
     mg = cfg.margin_px
-    A = np.empty((4, m, 4))
-    A[0, :, :3] = fx * Rt[:, 0] + (cx - mg) * Rt[:, 2]
-    A[0, :, 3] = fx * tc[:, 0] + (cx - mg) * tc[:, 2]
-    A[1, :, :3] = fy * Rt[:, 1] + (cy - mg) * Rt[:, 2]
-    A[1, :, 3] = fy * tc[:, 1] + (cy - mg) * tc[:, 2]
+    hw = 0.5 * (camera.width_px - 2.0 * mg)
+    hh = 0.5 * (camera.height_px - 2.0 * mg)
+    ku, kv = camera.cx - mg - hw, camera.cy - mg - hh
+    A = np.zeros((4, m, 5))
+    A[0, :, :3] = (camera.fx * Rt[:, 0] + ku * Rt[:, 2]) / hw
+    A[0, :, 3] = (camera.fx * tc[:, 0] + ku * tc[:, 2]) / hw
+    A[1, :, :3] = (camera.fy * Rt[:, 1] + kv * Rt[:, 2]) / hh
+    A[1, :, 3] = (camera.fy * tc[:, 1] + kv * tc[:, 2]) / hh
     A[2, :, :3] = Rt[:, 2]
     A[2, :, 3] = tc[:, 2]
-    A[3, :, :3] = -2.0 * t
-    A[3, :, 3] = 0.0
-    pc = points_world - origin
-    n = pc.shape[0]
-    P = np.empty((4, n), dtype=np.float32)
-    P[:3] = pc.T
-    P[3] = 1.0
-    out = (A.reshape(4 * m, 4).astype(np.float32) @ P).reshape(4, m, n)
+    A[3, :, :3] = -2.0 * t  # |p|^2 - 2 p.c + |c|^2 - r^2
+    A[3, :, 3] = (t * t).sum(axis=1) - cfg.max_range_m ** 2
+    A[3, :, 4] = 1.0
+    out = (A.reshape(4 * m, 5).astype(np.float32) @ pp.P).reshape(4, m, pp.n)
     U, V, Z, D = out[0], out[1], out[2], out[3]
-    w_eff = np.float32(camera.width_px - 2.0 * mg)
-    h_eff = np.float32(camera.height_px - 2.0 * mg)
-    ok = Z > np.float32(cfg.near_m)
-    ok &= U >= 0.0
-    ok &= U < w_eff * Z
-    ok &= V >= 0.0
-    ok &= V < h_eff * Z
-    # |p - c|^2 <= r^2  <=>  |p|^2 - 2 p.c <= r^2 - |c|^2
-    D += np.einsum("ij,ij->i", pc, pc).astype(np.float32)[None, :]
-    lim = (cfg.max_range_m ** 2 - np.einsum("mi,mi->m", t, t)).astype(np.float32)
-    ok &= D <= lim[:, None]
+    np.abs(U, out=U)
+    np.abs(V, out=V)
+    ok = np.less(U, Z)
+    ok &= np.less(V, Z)
+    ok &= Z > np.float32(cfg.near_m)
+    ok &= D <= 0.0
     return ok
 
 
@@ -249,30 +270,80 @@ def predict_n3d(points_world: np.ndarray, world_from_cameras_: np.ndarray, camer
         raise InvalidInputError(f"world_from_cameras must have shape (M, 4, 4), got {wfc.shape}")
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(wfc))):
         raise InvalidInputError("predict_n3d: points or poses contain NaN or infinite values")
+    return _predict(pts, wfc, camera, cfg, world_from_camera_now)
+
+
+def _predict(pts, wfc, camera, cfg, world_from_camera_now, prepared: PreparedPoints | None = None) -> np.ndarray:
+    if pts.shape[0] == 0 or wfc.shape[0] == 0:
+        return np.zeros(wfc.shape[0], dtype=np.int64)
     if cfg.require_visible_now:
         if world_from_camera_now is None:
             raise InvalidInputError("N3DConfig.require_visible_now needs world_from_camera_now (the current camera pose)")
-        pts = pts[_visibility(pts, np.asarray(world_from_camera_now, dtype=float).reshape(1, 4, 4), camera, cfg)[0]]
-    if pts.shape[0] == 0 or wfc.shape[0] == 0:
-        return np.zeros(wfc.shape[0], dtype=np.int64)
-    return np.count_nonzero(_visibility(pts, wfc, camera, cfg), axis=1).astype(np.int64)
+        now = np.asarray(world_from_camera_now, dtype=float).reshape(1, 4, 4)
+        pts = pts[_visibility(PreparedPoints(pts, now[0, :3, 3]), now, camera, cfg)[0]]
+        prepared = None
+        if pts.shape[0] == 0:
+            return np.zeros(wfc.shape[0], dtype=np.int64)
+    pp = prepared if prepared is not None else PreparedPoints(pts, wfc[0, :3, 3])
+    return np.count_nonzero(_visibility(pp, wfc, camera, cfg), axis=1).astype(np.int64)
 
 
-def step_features(steps: Sequence[Trajectory], points_world: np.ndarray | None, camera: CameraModel | None,
+@dataclass(frozen=True, eq=False)
+class FeatureTable:
+    """Features of M steps as arrays (the vectorised form of :class:`StepFeatures`)."""
+
+    direction: np.ndarray  # (M,) int8, +1 / -1
+    heading_change_rad: np.ndarray  # (M,) the scored value (per heading mode)
+    end_heading_change_rad: np.ndarray
+    max_heading_deviation_rad: np.ndarray
+    n3d: np.ndarray  # (M,) int64
+    length_m: np.ndarray
+    duration_s: np.ndarray
+    end_poses: np.ndarray  # (M, 3)
+
+    def __len__(self) -> int:
+        return int(self.direction.shape[0])
+
+    def record(self, i: int) -> StepFeatures:
+        e = self.end_poses[i]
+        return StepFeatures(
+            direction=Direction.FORWARD if self.direction[i] == 1 else Direction.BACKWARD,
+            heading_change_rad=float(self.heading_change_rad[i]),
+            end_heading_change_rad=float(self.end_heading_change_rad[i]),
+            max_heading_deviation_rad=float(self.max_heading_deviation_rad[i]),
+            n3d=int(self.n3d[i]),
+            length_m=float(self.length_m[i]),
+            duration_s=float(self.duration_s[i]),
+            end_pose=Pose2D(float(e[0]), float(e[1]), float(e[2])),
+        )
+
+    def records(self) -> list[StepFeatures]:
+        return [self.record(i) for i in range(len(self))]
+
+
+def feature_table(steps: Sequence[Trajectory], points_world: np.ndarray | None, camera: CameraModel | None,
                   config: N3DConfig | None = None, heading_mode: HeadingMode = HeadingMode.MAX_DEVIATION,
-                  *, world_from_camera_now: np.ndarray | None = None) -> list[StepFeatures]:
+                  *, world_from_camera_now: np.ndarray | None = None,
+                  prepared: PreparedPoints | None = None) -> FeatureTable:
     """Features of several steps, vectorised over all of them (one N3D product).
 
-    Without points or camera (no perception) N3D is 0.
+    Without points or camera (no perception) N3D is 0.  ``prepared``: the
+    points already in :class:`PreparedPoints` form (must match ``points_world``).
     """
-    if not steps:
-        return []
-    lens = np.fromiter((len(s) for s in steps), dtype=np.intp, count=len(steps))
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    last = starts + lens - 1
-    P = np.concatenate([s.poses for s in steps]) if len(steps) > 1 else steps[0].poses
-    seg = np.hypot(np.diff(P[:, 0]), np.diff(P[:, 1]))
-    seg = np.append(seg, 0.0)
+    m = len(steps)
+    if m == 0:
+        z = np.zeros(0)
+        return FeatureTable(np.zeros(0, np.int8), z, z, z, np.zeros(0, np.int64), z, z, np.zeros((0, 3)))
+    if m == 1:
+        P = steps[0].poses
+        lens = np.array([len(P)])
+    else:
+        P = np.concatenate([s.poses for s in steps])
+        lens = np.fromiter((len(s) for s in steps), dtype=np.intp, count=m)
+    last = np.cumsum(lens) - 1
+    starts = last - lens + 1
+    seg = np.empty(P.shape[0])
+    np.hypot(P[1:, 0] - P[:-1, 0], P[1:, 1] - P[:-1, 1], out=seg[:-1])
     seg[last] = 0.0  # no segment across step boundaries
     length = np.add.reduceat(seg, starts)
     yaw0 = np.repeat(P[starts, 2], lens)
@@ -281,29 +352,63 @@ def step_features(steps: Sequence[Trajectory], points_world: np.ndarray | None, 
     end_dev = dev[last]
     ends = P[last]
     if points_world is None or camera is None:
-        n3d = np.zeros(len(steps), dtype=np.int64)
+        n3d = np.zeros(m, dtype=np.int64)
     else:
-        n3d = predict_n3d(points_world, world_from_cameras(ends, camera), camera, config,
-                          world_from_camera_now=world_from_camera_now)
+        cfg = config or N3DConfig()
+        pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        n3d = _predict(pts, world_from_cameras(ends, camera), camera, cfg, world_from_camera_now, prepared)
+    direction = np.fromiter((s.direction[0] for s in steps), dtype=np.int8, count=m)
+    duration = np.fromiter((s.t_s[-1] - s.t_s[0] for s in steps), dtype=float, count=m)
     scored = max_dev if heading_mode is HeadingMode.MAX_DEVIATION else end_dev
-    fwd, bwd = Direction.FORWARD, Direction.BACKWARD
-    out = []
-    for i, s in enumerate(steps):
-        e = ends[i]
-        out.append(StepFeatures(
-            direction=fwd if s.direction[0] == 1 else bwd,
-            heading_change_rad=float(scored[i]),
-            end_heading_change_rad=float(end_dev[i]),
-            max_heading_deviation_rad=float(max_dev[i]),
-            n3d=int(n3d[i]),
-            length_m=float(length[i]),
-            duration_s=float(s.t_s[-1] - s.t_s[0]),
-            end_pose=Pose2D(float(e[0]), float(e[1]), float(e[2])),
-        ))
-    return out
+    return FeatureTable(direction, scored, end_dev, max_dev, n3d, length, duration, ends)
+
+
+def step_features(steps: Sequence[Trajectory], points_world: np.ndarray | None, camera: CameraModel | None,
+                  config: N3DConfig | None = None, heading_mode: HeadingMode = HeadingMode.MAX_DEVIATION,
+                  *, world_from_camera_now: np.ndarray | None = None) -> list[StepFeatures]:
+    """:func:`feature_table` as a list of :class:`StepFeatures`."""
+    return feature_table(steps, points_world, camera, config, heading_mode,
+                         world_from_camera_now=world_from_camera_now).records()
+
+
+class StepBatch(collections.abc.Sequence):
+    """A sequence of :class:`~splam_filter.core.protocols.Step` backed by a :class:`FeatureTable`.
+
+    Scorers may iterate it like any sequence of Steps (built lazily), or read
+    the feature arrays directly from :attr:`features` (what the built-in
+    scorers do: no per-step Python objects on the hot path).
+    """
+
+    __slots__ = ("trajectories", "features", "_steps")
+
+    def __init__(self, trajectories: Sequence[Trajectory], features: FeatureTable) -> None:
+        if len(trajectories) != len(features):
+            raise InvalidInputError("StepBatch: one trajectory per feature row")
+        self.trajectories = trajectories
+        self.features = features
+        self._steps: list | None = None
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def _all(self) -> list:
+        if self._steps is None:
+            f = self.features
+            self._steps = [
+                Step(tr, Direction.FORWARD if f.direction[i] == 1 else Direction.BACKWARD,
+                     float(f.heading_change_rad[i]), int(f.n3d[i]))
+                for i, tr in enumerate(self.trajectories)
+            ]
+        return self._steps
+
+    def __getitem__(self, i):
+        return self._all()[i]
+
+    def __iter__(self):
+        return iter(self._all())
 
 
 __all__ = [
-    "HeadingMode", "N3DConfig", "StepFeatures", "heading_changes", "next_step", "predict_n3d",
-    "step_features", "visible_mask", "world_from_cameras",
+    "FeatureTable", "HeadingMode", "N3DConfig", "PreparedPoints", "StepBatch", "StepFeatures", "feature_table",
+    "heading_changes", "next_step", "predict_n3d", "step_features", "visible_mask", "world_from_cameras",
 ]

@@ -28,6 +28,7 @@ Imports numpy only.
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import math
 import time
@@ -45,7 +46,16 @@ from splam_filter.core.errors import (
     ScorerError,
 )
 from splam_filter.core.events import EventHub, Kinds, emit
-from splam_filter.core.features import HeadingMode, N3DConfig, StepFeatures, next_step, step_features
+from splam_filter.core.features import (
+    FeatureTable,
+    HeadingMode,
+    N3DConfig,
+    PreparedPoints,
+    StepBatch,
+    StepFeatures,
+    feature_table,
+    next_step,
+)
 from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
 from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
 from splam_filter.core.types import (
@@ -168,12 +178,60 @@ class CandidateRecord:
     near_unsafe: bool
 
 
+class CandidateTable(collections.abc.Sequence):
+    """The scored candidates of a decision: arrays, with :class:`CandidateRecord` views built on access."""
+
+    __slots__ = ("features", "deviation_rad", "score", "safe", "chosen_index", "alignment_cost", "near_unsafe", "_rows")
+
+    def __init__(self, features: FeatureTable, deviation_rad: np.ndarray, score: np.ndarray, safe: np.ndarray,
+                 chosen_index: int | None, alignment_cost: np.ndarray, near_unsafe: np.ndarray) -> None:
+        for a in (deviation_rad, score, safe, alignment_cost, near_unsafe):
+            a.setflags(write=False)
+        self.features = features
+        self.deviation_rad = deviation_rad
+        self.score = score
+        self.safe = safe
+        self.chosen_index = chosen_index
+        self.alignment_cost = alignment_cost
+        self.near_unsafe = near_unsafe
+        self._rows: list[CandidateRecord] | None = None
+
+    @property
+    def direction(self) -> np.ndarray:
+        return self.features.direction
+
+    def __len__(self) -> int:
+        return int(self.score.shape[0])
+
+    def _all(self) -> list[CandidateRecord]:
+        if self._rows is None:
+            f = self.features
+            self._rows = [
+                CandidateRecord(Direction.FORWARD if f.direction[i] == 1 else Direction.BACKWARD,
+                                float(self.deviation_rad[i]), f.record(i), float(self.score[i]), bool(self.safe[i]),
+                                i == self.chosen_index, float(self.alignment_cost[i]), bool(self.near_unsafe[i]))
+                for i in range(len(self))
+            ]
+        return self._rows
+
+    def __getitem__(self, i):
+        return self._all()[i]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __repr__(self) -> str:
+        return f"CandidateTable(n={len(self)}, safe={int(self.safe.sum())}, chosen={self.chosen_index})"
+
+
 @dataclass(frozen=True, eq=False)
 class FilterDecision:
     """The record of one filter call (also the ``decision`` of a NoSafeActionError).
 
     ``step`` / ``step_score``: the inner plan's next step and its score (None
-    when UNSCORED).  ``candidates``: every scored recovery candidate;
+    when UNSCORED).  ``candidates``: every scored recovery candidate (a
+    :class:`CandidateTable`: a sequence of :class:`CandidateRecord`, with the
+    arrays behind it as attributes);
     ``rejected``: candidates dropped before scoring (collision, curvature).
     ``choice_rule``: "alignment", "best_score" (the aligned choice was too
     close to an unsafe candidate), "best_effort" or "".  ``splice_time_s``:
@@ -185,7 +243,7 @@ class FilterDecision:
     threshold: float
     step: StepFeatures | None = None
     step_score: float | None = None
-    candidates: tuple[CandidateRecord, ...] = ()
+    candidates: Sequence[CandidateRecord] = ()
     rejected: tuple[RejectedCandidate, ...] = ()
     chosen_index: int | None = None
     recovery: Trajectory | None = None
@@ -302,20 +360,19 @@ class SlamSafetyFilter:
                               generator=repr(self))
         return arr
 
-    def _features(self, steps: list[Trajectory], perception: PerceptionState) -> list[StepFeatures]:
-        return step_features(steps, perception.points_world, perception.camera, self.config.n3d, self.config.heading_mode,
-                             world_from_camera_now=perception.world_from_camera)
+    def _features(self, steps: Sequence[Trajectory], perception: PerceptionState, prepared: PreparedPoints) -> FeatureTable:
+        return feature_table(steps, perception.points_world, perception.camera, self.config.n3d, self.config.heading_mode,
+                             world_from_camera_now=perception.world_from_camera, prepared=prepared)
 
-    def _safe(self, scores: np.ndarray, feats: Sequence[StepFeatures]) -> np.ndarray:
+    def _safe(self, scores: np.ndarray, feats: FeatureTable) -> np.ndarray:
         ok = scores >= self.config.threshold
         if self.config.max_step_heading_change_rad is not None:
-            lim = self.config.max_step_heading_change_rad + 1e-9
-            ok &= np.fromiter((f.heading_change_rad <= lim for f in feats), dtype=bool, count=len(feats))
+            ok &= feats.heading_change_rad <= self.config.max_step_heading_change_rad + 1e-9
         return ok
 
-    def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision, extra: tuple = ()) -> Plan:
+    def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision) -> Plan:
         emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=repr(self))
-        return Plan(trajectory, repr(self), tuple(plan_in.decisions) + tuple(extra) + (decision,), dict(plan_in.info))
+        return Plan(trajectory, repr(self), tuple(plan_in.decisions) + (decision,), dict(plan_in.info))
 
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:
@@ -333,50 +390,50 @@ class SlamSafetyFilter:
             d = FilterDecision(Verdict.UNSCORED, me, cfg.threshold, reason=why, elapsed_s=time.perf_counter() - t_begin)
             return self._record(inner_plan, traj, d)
 
+        prepared = PreparedPoints(perception.points_world, perception.world_from_camera[:3, 3])
         step_traj = next_step(traj, cfg.step_length_m)
-        (feat,) = self._features([step_traj], perception)
-        step = Step(step_traj, feat.direction, feat.heading_change_rad, feat.n3d)
-        score = float(self._score([step], perception)[0])
-        if self._safe(np.array([score]), [feat])[0]:
+        ft = self._features([step_traj], perception, prepared)
+        score_arr = self._score(StepBatch([step_traj], ft), perception)
+        score = float(score_arr[0])
+        safe = bool(self._safe(score_arr, ft)[0])
+        feat = ft.record(0)
+        if safe:
             d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=time.perf_counter() - t_begin)
             return self._record(inner_plan, traj, d)
 
         # ---- vetoed: score the recovery arcs in one batch
         reason = (f"step score {score:.3g} < threshold {cfg.threshold:.3g}" if score < cfg.threshold else
                   f"step heading change {math.degrees(feat.heading_change_rad):.1f} deg > "
-                  f"{math.degrees(cfg.max_step_heading_change_rad):.1f} deg")
+                  f"{math.degrees(cfg.max_step_heading_change_rad or 0.0):.1f} deg")
         rs = recovery_set(request.start, cfg.recovery, t0_s=float(traj.t_s[0]), validity=self.validity,
                           grid=request.world if cfg.check_recovery_collisions else None)
         cands = rs.candidates
-        if cands:
-            cfeats = self._features([c.trajectory for c in cands], perception)
-            csteps = [Step(c.trajectory, f.direction, f.heading_change_rad, f.n3d) for c, f in zip(cands, cfeats)]
-            cscores = self._score(csteps, perception)
-            csafe = self._safe(cscores, cfeats)
-            cost = self._alignment_cost(traj, cands)
-            near = self._near_unsafe(cands, csafe)
+        m = len(cands)
+        trajs = [c.trajectory for c in cands]
+        cft = self._features(trajs, perception, prepared)
+        if m:
+            cscores = self._score(StepBatch(trajs, cft), perception)
         else:
-            cfeats, cscores = [], np.zeros(0)
-            csafe = cost = near = np.zeros(0, dtype=bool)
+            cscores = np.zeros(0)
+        csafe = self._safe(cscores, cft)
+        devs = np.fromiter((c.deviation_rad for c in cands), dtype=float, count=m)
+        cost = self._alignment_cost(traj, cft.end_poses) if m else np.zeros(0)
+        near = self._near_unsafe(devs, cft.direction, csafe)
         chosen, rule = self._choose(cscores, csafe, cost, near)
-        if chosen is None and cands and cfg.no_safe_policy is NoSafePolicy.BEST_EFFORT:
+        if chosen is None and m and cfg.no_safe_policy is NoSafePolicy.BEST_EFFORT:
             best = np.flatnonzero(cscores == cscores.max())
             chosen, rule = int(best[np.argmin(cost[best])]), "best_effort"
-        records = tuple(
-            CandidateRecord(c.direction, c.deviation_rad, f, float(s), bool(ok), i == chosen, float(a), bool(n))
-            for i, (c, f, s, ok, a, n) in enumerate(zip(cands, cfeats, cscores, csafe, cost, near))
-        )
+        records = CandidateTable(cft, devs, cscores, csafe, chosen, cost, near)
         if chosen is None:
             d = FilterDecision(Verdict.VETOED_NO_SAFE, me, cfg.threshold, feat, score, records, rs.rejected,
-                               reason=reason + ("; no recovery candidate is safe" if cands else
+                               reason=reason + ("; no recovery candidate is safe" if m else
                                                 f"; all {len(rs.rejected)} recovery candidates were rejected (collision/limits)"),
                                elapsed_s=time.perf_counter() - t_begin)
             emit(self.hub, EVENT_DECISION, float(traj.t_s[0]), decision=d, generator=me)
             raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
 
         rec: RecoveryCandidate = cands[chosen]
-        rec_end = rec.trajectory.end
-        replan_request = dataclasses.replace(request, start=rec_end, start_direction=rec.direction)
+        replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction)
         try:
             replan = self._call_inner(replan_request)
         except PlanningError as e:
@@ -393,7 +450,7 @@ class SlamSafetyFilter:
         return out
 
     # ------------------------------------------------------------ choice rule
-    def _alignment_cost(self, path: Trajectory, cands: Sequence[RecoveryCandidate]) -> np.ndarray:
+    def _alignment_cost(self, path: Trajectory, ends: np.ndarray) -> np.ndarray:
         cfg = self.config
         s = path.arc_length_m()
         horizon = 2.0 * cfg.alignment_lookahead_m + cfg.recovery.length_m
@@ -407,22 +464,18 @@ class SlamSafetyFilter:
         a = 0.0 if ds <= 0 else (la - s[i]) / ds
         y0, y1 = path.poses[i, 2], path.poses[i + 1, 2]
         yaw_ref = y0 + min(a, 1.0) * float(wrap_angle(y1 - y0))
-        ends = np.array([c.trajectory.poses[-1] for c in cands])
-        # distance from each end to the polyline P (point-to-segment)
-        A, B = P[:-1], P[1:]
-        AB = B - A
-        L2 = np.einsum("ij,ij->i", AB, AB)
-        E = ends[:, None, :2]
-        tt = np.einsum("mij,ij->mi", E - A[None], AB) / np.where(L2 > 0, L2, 1.0)[None]
-        tt = np.clip(np.where(L2[None] > 0, tt, 0.0), 0.0, 1.0)
-        C = A[None] + tt[..., None] * AB[None]
-        dist = np.sqrt(((E - C) ** 2).sum(-1)).min(axis=1)
+        # distance from each end to the polyline P (point-to-segment), component-wise on (M, S) arrays
+        ax, ay = P[:-1, 0][None, :], P[:-1, 1][None, :]
+        bx, by = P[1:, 0][None, :] - ax, P[1:, 1][None, :] - ay
+        L2 = bx * bx + by * by
+        ex, ey = ends[:, 0:1] - ax, ends[:, 1:2] - ay
+        tt = np.clip((ex * bx + ey * by) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+        dx, dy = ex - tt * bx, ey - tt * by
+        dist = np.sqrt((dx * dx + dy * dy).min(axis=1))
         dyaw = np.abs(wrap_angle(ends[:, 2] - yaw_ref))
         return dist + cfg.alignment_heading_weight_m_per_rad * dyaw
 
-    def _near_unsafe(self, cands: Sequence[RecoveryCandidate], safe: np.ndarray) -> np.ndarray:
-        dev = np.array([c.deviation_rad for c in cands])
-        dr = np.array([int(c.direction) for c in cands])
+    def _near_unsafe(self, dev: np.ndarray, dr: np.ndarray, safe: np.ndarray) -> np.ndarray:
         same = dr[:, None] == dr[None, :]
         close = np.abs(dev[:, None] - dev[None, :]) <= self.config.unsafe_margin_rad + 1e-9
         return (same & close & ~safe[None, :]).any(axis=1)
@@ -481,6 +534,6 @@ def slam_safety_filter(
 
 
 __all__ = [
-    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "CandidateRecord", "FilterConfig", "FilterDecision", "FunctionGenerator",
+    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "CandidateRecord", "CandidateTable", "FilterConfig", "FilterDecision", "FunctionGenerator",
     "NoPerceptionPolicy", "NoSafePolicy", "SlamSafetyFilter", "Verdict", "slam_safety_filter",
 ]

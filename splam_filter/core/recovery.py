@@ -34,7 +34,6 @@ from typing import Callable, Sequence
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
-from splam_filter.core.features import _unchecked_trajectory
 from splam_filter.core.types import Direction, OccupancyGrid, Pose2D, Trajectory
 
 Validity = Callable[[np.ndarray], np.ndarray]
@@ -138,6 +137,15 @@ def arc_poses(start: Pose2D, deviations_rad: np.ndarray, direction: int, length_
     return out
 
 
+def _trusted_trajectory(t: np.ndarray, poses: np.ndarray, direction: np.ndarray) -> Trajectory:
+    """A Trajectory from read-only arrays built valid here (skips the ~50 us validation; tested against it)."""
+    tr = object.__new__(Trajectory)
+    object.__setattr__(tr, "t_s", t)
+    object.__setattr__(tr, "poses", poses)
+    object.__setattr__(tr, "direction", direction)
+    return tr
+
+
 @lru_cache(maxsize=32)
 def _footprint_offsets(radius_m: float, resolution_m: float) -> np.ndarray:
     """(F, 2) points covering a disc: concentric rings spaced at most half a cell apart."""
@@ -212,13 +220,14 @@ def recovery_set(
         dirs = np.full(k, int(d), dtype=np.int8)
         dirs.setflags(write=False)
         P = arcs[int(d)]
+        P.setflags(write=False)  # views P[i] inherit it
         for i, dev in enumerate(devs):
             if not curv_ok[i]:
                 rejected.append(RejectedCandidate(d, float(dev), "curvature"))
             elif not free[int(d)][i]:
                 rejected.append(RejectedCandidate(d, float(dev), "collision"))
             else:
-                cands.append(RecoveryCandidate(_unchecked_trajectory(t, P[i], dirs), d, float(dev)))
+                cands.append(RecoveryCandidate(_trusted_trajectory(t, P[i], dirs), d, float(dev)))
     return RecoverySet(tuple(cands), tuple(rejected))
 
 

@@ -17,9 +17,21 @@ from typing import Sequence
 import numpy as np
 
 from splam_filter.core.errors import ConfigError
+from splam_filter.core.features import StepBatch
 from splam_filter.core.protocols import Step
 from splam_filter.core.qtable import DTHETA_MAX_RAD, QTable
 from splam_filter.core.types import PerceptionState
+
+
+def step_arrays(steps: Sequence[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n3d, direction, heading_change_rad) arrays of a sequence of steps (no copies for a StepBatch)."""
+    if isinstance(steps, StepBatch):
+        f = steps.features
+        return f.n3d, f.direction, f.heading_change_rad
+    m = len(steps)
+    return (np.fromiter((s.n3d for s in steps), dtype=float, count=m),
+            np.fromiter((int(s.direction) for s in steps), dtype=np.int64, count=m),
+            np.fromiter((s.heading_change_rad for s in steps), dtype=float, count=m))
 
 
 class QTableScorer:
@@ -40,11 +52,9 @@ class QTableScorer:
         self.beyond_range_score = beyond_range_score
 
     def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
-        if not steps:
+        if len(steps) == 0:
             return np.zeros(0)
-        n3d = np.fromiter((s.n3d for s in steps), dtype=float, count=len(steps))
-        d = np.fromiter((int(s.direction) for s in steps), dtype=np.int64, count=len(steps))
-        th = np.fromiter((s.heading_change_rad for s in steps), dtype=float, count=len(steps))
+        n3d, d, th = step_arrays(steps)
         q = np.array(self.table.values(n3d, d, th), dtype=float)
         if self.beyond_range_score is not None:
             q[np.abs(th) > DTHETA_MAX_RAD + 1e-9] = self.beyond_range_score
@@ -61,10 +71,10 @@ class N3DScorer:
     """
 
     def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
-        return np.fromiter((s.n3d for s in steps), dtype=float, count=len(steps))
+        return step_arrays(steps)[0].astype(float)
 
     def __repr__(self) -> str:
         return "N3DScorer()"
 
 
-__all__ = ["N3DScorer", "QTableScorer"]
+__all__ = ["N3DScorer", "QTableScorer", "step_arrays"]

@@ -279,7 +279,7 @@ def test_all_candidates_in_collision_raise_even_with_best_effort():
     r = dataclasses.replace(r, world=g)
     with pytest.raises(NoSafeActionError, match="rejected") as ei:
         f.plan(r)
-    assert len(ei.value.decision.rejected) == 62 and ei.value.decision.candidates == ()
+    assert len(ei.value.decision.rejected) == 62 and len(ei.value.decision.candidates) == 0
 
 
 def test_recovery_respects_the_request_grid():

@@ -100,3 +100,12 @@ def test_config_validation():
                 dict(speed_mps=float("nan")), dict(directions=(Direction.FORWARD, Direction.FORWARD))):
         with pytest.raises(ConfigError):
             RecoveryConfig(**bad)
+
+
+def test_candidate_trajectories_equal_validated_ones_and_are_read_only():
+    for c in recovery_set(Pose2D(0.3, -0.2, 1.0), t0_s=1.0).candidates:
+        tr = c.trajectory
+        v = Trajectory(tr.t_s, tr.poses, tr.direction)  # the validating constructor accepts the same arrays
+        for a, b in ((tr.t_s, v.t_s), (tr.poses, v.poses), (tr.direction, v.direction)):
+            assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+            assert not a.flags.writeable and a.flags.c_contiguous
