@@ -277,15 +277,18 @@ class BernsteinPlanner:
         dense_failures: list[str] = []
         accepted = None
         warm_used = False
-        candidates = []
         warm = self._warm_candidate(key_base, grid, pts, direction, L, origin)
-        if warm is not None:
-            candidates.append(("warm", warm))
-        for off in self._ordered_guesses(m, goal_fixed, L, origin, pts, h_s, h_g, p_vec, field):
-            candidates.append(("cold", off))
+
+        def candidates():
+            # lazily: the cold guesses are only built if the warm start fails
+            if warm is not None:
+                yield "warm", warm
+            for x0 in self._ordered_guesses(m, goal_fixed, L, origin, pts, h_s, h_g, p_vec, field):
+                yield "cold", x0
+
         iters_total = 0
         timed_out = False
-        for kind, cand in candidates:
+        for kind, cand in candidates():
             if attempts and time_budget_s is not None and time.perf_counter() - t_wall > time_budget_s:
                 timed_out = True
                 break
