@@ -40,7 +40,9 @@ class BernsteinConfig:
       * ``jerk_weight``: weight of ``int |B'''|^2`` (normalised).
       * ``length_weight``: weight of ``int |B'|^2`` (a length proxy).
     IPOPT
-      * ``max_iter``, ``tol``, ``print_level`` (0 = silent).
+      * ``max_iter``, ``tol``, ``print_level`` (0 = silent), ``mu_strategy``
+        (``"adaptive"`` or ``"monotone"``; adaptive needed fewer iterations on
+        typical requests here).
     Obstacles
       * ``field_cells``: the distance field is resampled on a fixed
         ``field_cells x field_cells`` window around start, waypoints and goal
@@ -79,6 +81,7 @@ class BernsteinConfig:
     max_iter: int = 150
     tol: float = 1e-6
     print_level: int = 0
+    mu_strategy: str = "adaptive"
     field_cells: int = 64
     window_pad_m: float = 1.5
     guess_offsets: tuple[float, ...] = (0.0, 0.4, -0.4, 0.8, -0.8)
@@ -121,6 +124,8 @@ class BernsteinConfig:
                 bad(name, f"must be an int >= {lo}")
         if not isinstance(self.print_level, int) or not 0 <= self.print_level <= 12:
             bad("print_level", "must be an int in [0, 12]")
+        if self.mu_strategy not in ("adaptive", "monotone"):
+            bad("mu_strategy", "must be 'adaptive' or 'monotone'")
         if self.direction not in _DIRECTIONS:
             bad("direction", f"must be one of {_DIRECTIONS}")
         if not isinstance(self.guess_offsets, tuple) or not self.guess_offsets:

@@ -17,7 +17,8 @@ start pose to the goal:
   quadratic forms in the control points, in coordinates normalised by a
   reference length ``L`` so the NLP is well scaled for any map size);
 * constraints at ``n_samples`` points per segment: curvature
-  ``cross(B', B'')^2 <= kappa_max^2 |B'|^6`` (no square roots), a minimum
+  ``|cross(B', B'')| <= kappa_max |B'|^3`` (two smooth inequalities; the
+  squared form converged more slowly), a minimum
   parametric speed ``|B'| >= min_speed_ratio * chord`` (a vanishing ``B'``
   would hide a kink from the curvature constraint), and obstacle clearance
   ``d(B(t)) >= radius + margin``; every free control point stays inside the
@@ -562,7 +563,8 @@ class BernsteinPlanner:
             D2 = ca.mtimes(B2, Q)
             cross = D1[:, 0] * D2[:, 1] - D1[:, 1] * D2[:, 0]
             sp2 = D1[:, 0] ** 2 + D1[:, 1] ** 2
-            g_curv.append((cross / kb) ** 2 - sp2**3)  # <= 0
+            sp3 = sp2 ** 1.5  # sp2 > 0 by the speed constraint
+            g_curv.append(ca.vertcat(cross / kb - sp3, -cross / kb - sp3))  # |cross| <= kb |B'|^3
             g_speed.append(sp2 - vmin2[k])  # >= 0
             # consecutive tangents less than 90 deg apart: no reversal (cusp) between samples
             g_dot.append(D1[:-1, 0] * D1[1:, 0] + D1[:-1, 1] * D1[1:, 1])  # >= 0
@@ -601,6 +603,7 @@ class BernsteinPlanner:
             "ipopt.max_iter": cfg.max_iter,
             "ipopt.tol": cfg.tol,
             "ipopt.linear_solver": "mumps",
+            "ipopt.mu_strategy": cfg.mu_strategy,
         }
         base_opts.update(self._extra_opts)
         cold = ca.nlpsol("bernstein_cold", "ipopt", nlp, base_opts)
