@@ -15,7 +15,7 @@ from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
 from splam_filter.core.qtable import QTable
 from splam_filter.core.scorers import N3DScorer, QTableScorer
 from splam_filter.core.types import Goal, OccupancyGrid, PlanningRequest, Pose2D
-from splam_filter.testing import check_generator
+from splam_filter.testing import ContractLimits, check_generator
 from splam_filter.testing.fakes import fake_wall_perception
 
 pytestmark = pytest.mark.slow
@@ -64,7 +64,23 @@ def nav_stack():
                        ns.NavStackConfig(horizon_m=2.0, warm_start=False))
 
 
-PLANNERS = {"informed_rrt": rrt, "bernstein": bernstein, "nav_stack": nav_stack}
+def ruckig_over(inner_factory):
+    def make():
+        m = _module("splam_filter.planners.ruckig_param")
+        return m.RuckigTimeParametrizer(inner_factory())
+
+    return make
+
+
+PLANNERS = {
+    "informed_rrt": rrt,
+    "bernstein": bernstein,
+    "nav_stack": nav_stack,
+    "ruckig_bernstein": ruckig_over(bernstein),
+    "ruckig_rrt": ruckig_over(rrt),
+}
+# kinematic limits checked where the stack guarantees them (ruckig's defaults; recovery arcs run at 0.3 m/s)
+LIMITS = {"ruckig_bernstein": ContractLimits(0.3, None), "ruckig_rrt": ContractLimits(0.3, None)}  # yaw rate: uncapped by default
 
 
 def q_filter(inner):
@@ -83,10 +99,15 @@ def test_planner_and_filter_stacks_pass_the_contract(name, wrap):
         gen = q_filter(gen)
     elif wrap == "filter_over_filter":
         gen = stacked(gen)
-    rep = check_generator(gen, requests())
+    rep = check_generator(gen, requests(), limits=LIMITS.get(name))
     assert rep.ok, "\n".join(rep.failures)
     if wrap != "bare":
         verdicts = {d.verdict for p in rep.plans for d in p.decisions}
         # both paths were exercised: a safe pass-through and a veto with a spliced recovery arc
         assert {Verdict.SAFE, Verdict.VETOED_RECOVERED} <= verdicts, verdicts
         assert repr(gen).startswith("SlamSafetyFilter<")
+
+
+def test_repr_shows_the_stack():
+    gen = q_filter(ruckig_over(bernstein)())
+    assert repr(gen) == f"SlamSafetyFilter<Ruckig<{bernstein()!r}>>"
