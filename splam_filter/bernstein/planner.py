@@ -21,8 +21,21 @@ start pose to the goal:
   squared form converged more slowly), a minimum
   parametric speed ``|B'| >= min_speed_ratio * chord`` (a vanishing ``B'``
   would hide a kink from the curvature constraint), and obstacle clearance
-  ``d(B(t)) >= radius + margin``; every free control point stays inside the
-  planning window (the curve lies in the convex hull of its control points).
+  ``d(B(t)) >= radius + margin``; between consecutive samples the tangents
+  stay within 90 degrees and the chord-wise turning obeys the curvature bound
+  (so no cusp or sharp turn hides between samples, which are half uniform,
+  half clustered towards the ends where short tangents invite such tricks);
+  every free control point stays inside the planning window (the curve lies
+  in the convex hull of its control points).
+
+The curve ends exactly at the goal position (``Goal.tolerance_m`` is not
+used); ``PlanningRequest.start_direction`` and ``seed`` are ignored.
+
+Limits (measured): a U-turn to a goal far behind (forward only) or a loop to
+a goal just ahead with the opposite heading needs hundreds of IPOPT
+iterations or fails within the time budget; for those, let ``direction="auto"``
+drive backward (goal behind within ``auto_backward_max_m``) or supply
+waypoints from a global planner.
 
 Obstacle model (the choice, and why): the grid's signed distance field
 (:class:`~splam_filter.planners._common.DistanceField`) is resampled on a
