@@ -243,3 +243,26 @@ def test_config_is_validated(kwargs):
 def test_planner_rejects_a_wrong_config_type():
     with pytest.raises(TypeError):
         BernsteinPlanner({"degree": 7})  # type: ignore[arg-type]
+
+
+def test_random_requests_give_a_valid_plan_or_a_typed_error():
+    """Seeded fuzz: every outcome is a valid curve (clearance, curvature, endpoints) or a PlanningError."""
+    rng = np.random.default_rng(7)
+    grid = _room()
+    pl = BernsteinPlanner(BernsteinConfig(max_iter=60))  # bounded by iterations, not by time: deterministic
+    ok = 0
+    for _ in range(12):
+        s = Pose2D(float(rng.uniform(0.5, 4.0)), float(rng.uniform(0.5, 5.5)), float(rng.uniform(-math.pi, math.pi)))
+        g = Goal(float(rng.uniform(0.5, 9.5)), float(rng.uniform(0.5, 5.5)))
+        try:
+            plan = pl.plan(PlanningRequest(s, g, world=grid, time_budget_s=60.0))
+        except PlanningError:
+            continue
+        ok += 1
+        _assert_trajectory_ok(plan, s, g)
+        Q = plan.info["control_points"]
+        dense = np.vstack([basis.basis_matrix(CFG.degree, np.linspace(0, 1, 2000)) @ q for q in Q])
+        assert _dist_to_rect(dense, 4.5, 5.5, 2.0, 4.0).min() >= CFG.robot_radius_m
+        assert np.all(~grid.is_occupied(dense))
+        assert _dense_curvature(plan).max() <= CFG.max_curvature_per_m * (1 + 1e-6)
+    assert ok >= 6  # most random requests in this open room are solvable
