@@ -236,6 +236,8 @@ class FilterDecision:
     ``choice_rule``: "alignment", "best_score" (the aligned choice was too
     close to an unsafe candidate), "best_effort" or "".  ``splice_time_s``:
     where the recovery arc ends and the replanned trajectory begins.
+    ``elapsed_s``: the filter's own time (features, scoring, recovery, splice);
+    ``inner_elapsed_s``: time spent in the inner generator (plan and replan).
     """
 
     verdict: Verdict
@@ -251,6 +253,7 @@ class FilterDecision:
     choice_rule: str = ""
     reason: str = ""
     elapsed_s: float = 0.0
+    inner_elapsed_s: float = 0.0
 
     @property
     def chosen(self) -> CandidateRecord | None:
@@ -315,7 +318,8 @@ class SlamSafetyFilter:
         return self.plan(request)
 
     # ------------------------------------------------------------------ calls
-    def _call_inner(self, request: PlanningRequest) -> Plan:
+    def _call_inner(self, request: PlanningRequest, clock: list[float]) -> Plan:
+        t0 = time.perf_counter()
         try:
             out = self._inner.plan(request)
         except PlanningError:
@@ -323,6 +327,8 @@ class SlamSafetyFilter:
         except Exception as e:  # noqa: BLE001 - any other failure of the inner generator is wrapped, with its cause
             raise InnerGeneratorError(f"inner generator {self._inner!r} raised {type(e).__name__}: {e}",
                                       generator=repr(self)) from e
+        finally:
+            clock[0] += time.perf_counter() - t0
         if not isinstance(out, Plan):
             raise InnerGeneratorError(f"inner generator {self._inner!r} returned {type(out).__name__}, not a Plan; "
                                       "generators must return a Plan or raise a PlanningError", generator=repr(self))
@@ -377,8 +383,13 @@ class SlamSafetyFilter:
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:
         t_begin = time.perf_counter()
+        clock = [0.0]  # inner generator time
+
+        def own() -> float:
+            return time.perf_counter() - t_begin - clock[0]
+
         cfg = self.config
-        inner_plan = self._call_inner(request)
+        inner_plan = self._call_inner(request, clock)
         traj = inner_plan.trajectory
         perception = request.perception
         me = repr(self)
@@ -387,7 +398,7 @@ class SlamSafetyFilter:
             if cfg.no_perception_policy is NoPerceptionPolicy.RAISE:
                 raise ScorerError(f"cannot score the next step: {why}; pass request.perception or set "
                                   "FilterConfig.no_perception_policy=PASS_THROUGH", generator=me)
-            d = FilterDecision(Verdict.UNSCORED, me, cfg.threshold, reason=why, elapsed_s=time.perf_counter() - t_begin)
+            d = FilterDecision(Verdict.UNSCORED, me, cfg.threshold, reason=why, elapsed_s=own(), inner_elapsed_s=clock[0])
             return self._record(inner_plan, traj, d)
 
         prepared = PreparedPoints(perception.points_world, perception.world_from_camera[:3, 3])
@@ -398,7 +409,7 @@ class SlamSafetyFilter:
         safe = bool(self._safe(score_arr, ft)[0])
         feat = ft.record(0)
         if safe:
-            d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=time.perf_counter() - t_begin)
+            d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=own(), inner_elapsed_s=clock[0])
             return self._record(inner_plan, traj, d)
 
         # ---- vetoed: score the recovery arcs in one batch
@@ -428,14 +439,14 @@ class SlamSafetyFilter:
             d = FilterDecision(Verdict.VETOED_NO_SAFE, me, cfg.threshold, feat, score, records, rs.rejected,
                                reason=reason + ("; no recovery candidate is safe" if m else
                                                 f"; all {len(rs.rejected)} recovery candidates were rejected (collision/limits)"),
-                               elapsed_s=time.perf_counter() - t_begin)
+                               elapsed_s=own(), inner_elapsed_s=clock[0])
             emit(self.hub, EVENT_DECISION, float(traj.t_s[0]), decision=d, generator=me)
             raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
 
         rec: RecoveryCandidate = cands[chosen]
         replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction)
         try:
-            replan = self._call_inner(replan_request)
+            replan = self._call_inner(replan_request, clock)
         except PlanningError as e:
             emit(self.hub, EVENT_REPLAN_FAILED, float(traj.t_s[0]), error=e, recovery=rec.trajectory, generator=me)
             raise
@@ -444,7 +455,7 @@ class SlamSafetyFilter:
         d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
                            float(rec.trajectory.t_s[-1]), rule,
                            reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
-                           time.perf_counter() - t_begin)
+                           own(), clock[0])
         out = Plan(spliced, me, tuple(inner_plan.decisions) + tuple(replan.decisions) + (d,), dict(replan.info))
         emit(self.hub, EVENT_DECISION, float(spliced.t_s[0]), decision=d, generator=me)
         return out

@@ -418,3 +418,12 @@ def test_decorator_wraps_a_plain_function():
 
     with pytest.raises(InnerGeneratorError, match="Trajectory or a Plan"):
         bad.plan(req())
+
+
+def test_decision_times_split_filter_and_inner():
+    f = SlamSafetyFilter(FakeSlowGenerator(0.03), FakeConstantScorer(1.0), CFG0)
+    d = f.plan(req()).decisions[-1]
+    assert d.inner_elapsed_s >= 0.03 and 0.0 < d.elapsed_s < d.inner_elapsed_s
+    f = SlamSafetyFilter(FakeSlowGenerator(0.03), heading_scorer(10.0), CFG0)
+    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    assert d.vetoed and d.inner_elapsed_s >= 0.06  # plan and replan
