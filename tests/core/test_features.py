@@ -74,7 +74,7 @@ def test_heading_max_deviation_sees_an_s_bend():
     assert g.heading_change_rad == pytest.approx(0.0) and g.n3d == 0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.floats(0.1, 5.0), st.floats(-3.0, 3.0), st.integers(3, 60), st.sampled_from([1, -1]))
 def test_next_step_never_longer_than_the_step_and_starts_at_the_start(L, yaw, n, d):
     tr = straight(n=n, length=3.0, yaw=yaw, direction=d)

@@ -27,6 +27,7 @@ from splam_filter.core.filter import (
     Verdict,
     slam_safety_filter,
 )
+from splam_filter.core.protocols import Step
 from splam_filter.core.qtable import QTable
 from splam_filter.core.recovery import RecoveryConfig
 from splam_filter.core.scorers import N3DScorer, QTableScorer
@@ -108,7 +109,7 @@ def test_config_validation():
     assert FilterConfig().threshold == -10.0 and FilterConfig().no_safe_policy is NoSafePolicy.RAISE
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3.1, 3.1), st.integers(0, 10_000))
 def test_accept_everything_changes_nothing(gx, gy, yaw, seed):
     inner = FakeRandomGenerator()
@@ -164,7 +165,7 @@ def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
     assert d.chosen.alignment_cost == min(c.alignment_cost for c in d.candidates if c.safe)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.floats(-4, 4), st.floats(-4, 4), st.floats(-3.1, 3.1), st.floats(2.0, 30.0), st.booleans())
 def test_filtered_trajectory_never_starts_with_a_vetoed_step(gx, gy, yaw, limit_deg, backward_only):
     if math.hypot(gx, gy) < 0.5:
@@ -427,3 +428,61 @@ def test_decision_times_split_filter_and_inner():
     f = SlamSafetyFilter(FakeSlowGenerator(0.03), heading_scorer(10.0), CFG0)
     d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
     assert d.vetoed and d.inner_elapsed_s >= 0.06  # plan and replan
+
+
+def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
+    """200 seeded random cases: random Q tables, point clouds, starts, goals and thresholds."""
+    rng = np.random.default_rng(12345)
+    from splam_filter.core.features import feature_table
+    from splam_filter.core.qtable import SHAPE
+
+    n_veto = n_safe = n_none = 0
+    for _ in range(200):
+        table = QTable(rng.uniform(-15, 0, size=SHAPE))
+        scorer = QTableScorer(table)
+        start = Pose2D(*rng.uniform([-2, -2, -math.pi], [2, 2, math.pi]))
+        # half the goals lie within 25 deg of the heading (no in-place turn beyond the table's range)
+        bearing = start.yaw + (rng.uniform(-25, 25) * DEG if rng.random() < 0.5 else rng.uniform(-math.pi, math.pi))
+        dist = rng.uniform(0.5, 4.0)
+        goal = Goal(start.x + dist * math.cos(bearing), start.y + dist * math.sin(bearing))
+        per = fake_wall_perception(Pose2D(*rng.uniform([-2, -2, -math.pi], [2, 2, math.pi])),
+                                   n_points=int(rng.integers(0, 800)), seed=int(rng.integers(1 << 30)))
+        thr = float(rng.uniform(-14, 1))  # above 0 nothing in the table is safe
+        f = SlamSafetyFilter(FakeStraightLineGenerator(), scorer, FilterConfig(threshold=thr))
+        r = PlanningRequest(start, goal, perception=per)
+        try:
+            out = f.plan(r)
+        except NoSafeActionError as e:
+            d = e.decision
+            assert d.verdict is Verdict.VETOED_NO_SAFE and not any(c.safe for c in d.candidates)
+            assert d.step_score < thr
+            n_none += 1
+            continue
+        d = out.decisions[-1]
+        tr = out.trajectory
+        np.testing.assert_allclose(tr.poses[0], start.as_array(), atol=1e-9)
+        assert goal.reached_by(tr.end)
+        if d.verdict is Verdict.SAFE:
+            assert d.step_score >= thr
+            n_safe += 1
+            continue
+        n_veto += 1
+        assert d.verdict is Verdict.VETOED_RECOVERED and d.step_score < thr
+        rec = d.recovery
+        # re-score the executed recovery arc from scratch: it is safe
+        ft = feature_table([rec], per.points_world, per.camera)
+        assert scorer.score([Step(rec, Direction(int(ft.direction[0])), float(ft.heading_change_rad[0]),
+                                  int(ft.n3d[0]))], per)[0] >= thr
+        assert d.chosen.score == pytest.approx(table.value(ft.n3d[0], int(ft.direction[0]), ft.heading_change_rad[0]))
+        np.testing.assert_array_equal(tr.poses[: len(rec)], rec.poses)
+        assert abs(rec.length_m - 1.0) < 1e-3
+        assert_continuous(tr, len(rec) - 1)
+        # the rule: chosen is the best-aligned safe candidate, or (if that one is next to an unsafe one) the best score
+        safe = [c for c in d.candidates if c.safe]
+        aligned = min(safe, key=lambda c: c.alignment_cost)
+        if d.choice_rule == "alignment":
+            assert d.chosen.alignment_cost == aligned.alignment_cost and not d.chosen.near_unsafe
+        else:
+            assert d.choice_rule == "best_score" and aligned.near_unsafe
+            assert d.chosen.score == max(c.score for c in safe)
+    assert n_veto > 20 and n_safe > 10 and n_none > 5, (n_veto, n_safe, n_none)

@@ -25,7 +25,7 @@ def test_default_count_and_deviations():
     assert RecoveryConfig(directions=(Direction.FORWARD,)).n_candidates == 31
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi - 1e-6))
 def test_arcs_are_one_metre_within_30_deg_and_circular(x, y, yaw):
     start = Pose2D(x, y, yaw)
