@@ -565,6 +565,14 @@ class OwnSlam:
         rvec, tvec = cv2.solvePnPRefineLM(X[inl].astype(np.float64), uv[inl].astype(np.float64), self.K, None, rvec, tvec)
         return _pose_from_rt(rvec, tvec)
 
+    def _pose_from_matches(self, X: np.ndarray, uv: np.ndarray, salt: int, iterations: int):
+        """PnP RANSAC + refinement; None unless at least ``min_inliers`` inliers."""
+        Tcw = self._solve_pnp(X, uv, None, salt, iterations)
+        if Tcw is None:
+            return None
+        Tcw, inl = self._refine(Tcw, X, uv)
+        return Tcw if inl.sum() >= self.config.min_inliers else None
+
     def _refine(self, Tcw: np.ndarray, X: np.ndarray, uv: np.ndarray):
         """Inliers by reprojection, then LM on them.  Returns (Tcw, inlier mask)."""
         c = self.config
@@ -585,31 +593,26 @@ class OwnSlam:
         c = self.config
         st = self.last_stats
         ids, ki = self._project_match(frame, Tcw_pred, self._local_ids, c.search_radius_px, count_visible=True)
-        if len(ids) < 2 * c.min_inliers:
+        wide = False
+        if len(ids) < 2 * c.min_inliers:  # weak: the motion model may be off, try a wider window
             ids2, ki2 = self._project_match(frame, Tcw_pred, self._local_ids, 2.5 * c.search_radius_px, False)
+            wide = True
             if len(ids2) > len(ids):
                 ids, ki = ids2, ki2
         Tcw = None
         if len(ids) >= c.min_inliers:
-            Tcw = self._solve_pnp(self._pts.X[ids], frame.uv[ki], Tcw_pred, 2, c.pnp_iterations)
-        if Tcw is not None:
-            Tcw, inl = self._refine(Tcw, self._pts.X[ids], frame.uv[ki])
-            if inl.sum() < c.min_inliers:
-                Tcw = None
-        if Tcw is None and allow_fallback and self._kfs:
-            # brute force against the last keyframe's map points
+            Tcw = self._pose_from_matches(self._pts.X[ids], frame.uv[ki], 2, c.pnp_iterations)
+        if Tcw is None and not wide:
+            ids, ki = self._project_match(frame, Tcw_pred, self._local_ids, 2.5 * c.search_radius_px, False)
+            if len(ids) >= c.min_inliers:
+                Tcw = self._pose_from_matches(self._pts.X[ids], frame.uv[ki], 4, c.pnp_iterations)
+        if Tcw is None and allow_fallback and self._local_ids.size:
+            # brute force against the local map, independent of the prediction
             st.fallback_used = True
-            kf = self._kfs[-1]
-            has = np.flatnonzero(kf.pt >= 0)
-            has = has[self._pts.alive[kf.pt[has]]]
-            ia, ib = match_brute_force(kf.desc[has], frame.desc, c.max_descriptor_distance, 0.8)
+            loc = self._local_ids
+            ia, ib = match_brute_force(self._pts.desc[loc], frame.desc, c.max_descriptor_distance, 0.8)
             if len(ia) >= c.min_inliers:
-                fids = kf.pt[has[ia]]
-                Tcw = self._solve_pnp(self._pts.X[fids], frame.uv[ib], None, 3, 3 * c.pnp_iterations)
-                if Tcw is not None:
-                    Tcw, inl = self._refine(Tcw, self._pts.X[fids], frame.uv[ib])
-                    if inl.sum() < c.min_inliers:
-                        Tcw = None
+                Tcw = self._pose_from_matches(self._pts.X[loc[ia]], frame.uv[ib], 3, 3 * c.pnp_iterations)
         if Tcw is None:
             st.n_matches = int(len(ids))
             return None
