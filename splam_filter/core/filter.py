@@ -176,15 +176,18 @@ class CandidateRecord:
     chosen: bool
     alignment_cost: float
     near_unsafe: bool
+    trajectory: Trajectory | None = None  # the recovery arc
 
 
 class CandidateTable(collections.abc.Sequence):
     """The scored candidates of a decision: arrays, with :class:`CandidateRecord` views built on access."""
 
-    __slots__ = ("features", "deviation_rad", "score", "safe", "chosen_index", "alignment_cost", "near_unsafe", "_rows")
+    __slots__ = ("features", "deviation_rad", "score", "safe", "chosen_index", "alignment_cost", "near_unsafe",
+                 "trajectories", "_rows")
 
     def __init__(self, features: FeatureTable, deviation_rad: np.ndarray, score: np.ndarray, safe: np.ndarray,
-                 chosen_index: int | None, alignment_cost: np.ndarray, near_unsafe: np.ndarray) -> None:
+                 chosen_index: int | None, alignment_cost: np.ndarray, near_unsafe: np.ndarray,
+                 trajectories: Sequence[Trajectory] = ()) -> None:
         for a in (deviation_rad, score, safe, alignment_cost, near_unsafe):
             a.setflags(write=False)
         self.features = features
@@ -194,6 +197,7 @@ class CandidateTable(collections.abc.Sequence):
         self.chosen_index = chosen_index
         self.alignment_cost = alignment_cost
         self.near_unsafe = near_unsafe
+        self.trajectories = tuple(trajectories) if trajectories else (None,) * len(score)
         self._rows: list[CandidateRecord] | None = None
 
     @property
@@ -209,7 +213,8 @@ class CandidateTable(collections.abc.Sequence):
             self._rows = [
                 CandidateRecord(Direction.FORWARD if f.direction[i] == 1 else Direction.BACKWARD,
                                 float(self.deviation_rad[i]), f.record(i), float(self.score[i]), bool(self.safe[i]),
-                                i == self.chosen_index, float(self.alignment_cost[i]), bool(self.near_unsafe[i]))
+                                i == self.chosen_index, float(self.alignment_cost[i]), bool(self.near_unsafe[i]),
+                                self.trajectories[i])
                 for i in range(len(self))
             ]
         return self._rows
@@ -238,6 +243,9 @@ class FilterDecision:
     where the recovery arc ends and the replanned trajectory begins.
     ``elapsed_s``: the filter's own time (features, scoring, recovery, splice);
     ``inner_elapsed_s``: time spent in the inner generator (plan and replan).
+    ``superseded``: after a veto, the decisions recorded in the inner plan that
+    was discarded (they describe a trajectory that is not executed, so they
+    are kept here rather than in ``Plan.decisions``).
     """
 
     verdict: Verdict
@@ -254,6 +262,12 @@ class FilterDecision:
     reason: str = ""
     elapsed_s: float = 0.0
     inner_elapsed_s: float = 0.0
+    superseded: tuple[Any, ...] = ()
+
+    @property
+    def score(self) -> float | None:
+        """Alias of :attr:`step_score` (what loggers read)."""
+        return self.step_score
 
     @property
     def chosen(self) -> CandidateRecord | None:
@@ -434,7 +448,7 @@ class SlamSafetyFilter:
         if chosen is None and m and cfg.no_safe_policy is NoSafePolicy.BEST_EFFORT:
             best = np.flatnonzero(cscores == cscores.max())
             chosen, rule = int(best[np.argmin(cost[best])]), "best_effort"
-        records = CandidateTable(cft, devs, cscores, csafe, chosen, cost, near)
+        records = CandidateTable(cft, devs, cscores, csafe, chosen, cost, near, trajs)
         if chosen is None:
             d = FilterDecision(Verdict.VETOED_NO_SAFE, me, cfg.threshold, feat, score, records, rs.rejected,
                                reason=reason + ("; no recovery candidate is safe" if m else
@@ -452,11 +466,12 @@ class SlamSafetyFilter:
             raise
         spliced = rec.trajectory.then(replan.trajectory)
         verdict = Verdict.VETOED_RECOVERED if csafe[chosen] else Verdict.VETOED_NO_SAFE
+        shift = float(rec.trajectory.t_s[-1] - replan.trajectory.t_s[0])
         d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
                            float(rec.trajectory.t_s[-1]), rule,
                            reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
-                           own(), clock[0])
-        out = Plan(spliced, me, tuple(inner_plan.decisions) + tuple(replan.decisions) + (d,), dict(replan.info))
+                           own(), clock[0], tuple(inner_plan.decisions))
+        out = Plan(spliced, me, tuple(_shifted(x, shift) for x in replan.decisions) + (d,), dict(replan.info))
         emit(self.hub, EVENT_DECISION, float(spliced.t_s[0]), decision=d, generator=me)
         return out
 
@@ -501,6 +516,17 @@ class SlamSafetyFilter:
             return aligned, "alignment"
         best = idx[scores[idx] == scores[idx].max()]
         return int(best[np.argmin(cost[best])]), "best_score"
+
+
+def _shifted(decision: Any, dt_s: float) -> Any:
+    """A FilterDecision of the replanned part, moved onto the spliced trajectory's timeline."""
+    if not isinstance(decision, FilterDecision) or dt_s == 0.0:
+        return decision
+    return dataclasses.replace(
+        decision,
+        recovery=None if decision.recovery is None else decision.recovery.shifted(dt_s),
+        splice_time_s=None if decision.splice_time_s is None else decision.splice_time_s + dt_s,
+    )
 
 
 # ------------------------------------------------------------ function adapter

@@ -148,6 +148,8 @@ def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
     rec = d.recovery
     assert rec is not None and d.chosen.safe and d.chosen.chosen
     assert sum(c.chosen for c in d.candidates) == 1
+    assert d.chosen.trajectory is rec and all(c.trajectory is not None and len(c.trajectory) > 2 for c in d.candidates)
+    assert d.score == d.step_score  # the alias loggers read
     assert abs(d.chosen.deviation_rad) <= 10 * DEG + 1e-9
     # the output starts with the recovery arc, then continues from its end
     k = len(rec)
@@ -202,14 +204,33 @@ def test_stacked_filters_record_both_decisions():
     assert out.generator == repr(f2)
 
 
-def test_stacked_outer_veto_keeps_inner_decisions_of_both_calls():
+def test_stacked_outer_veto_keeps_the_discarded_inner_decisions_as_superseded():
     inner = FakeStraightLineGenerator()
     f1 = SlamSafetyFilter(inner, FakeConstantScorer(1.0), CFG0)
     # outer vetoes anything turning > 10 deg
     f2 = SlamSafetyFilter(f1, heading_scorer(10.0), CFG0)
     out = f2.plan(req(goal=(0.0, 3.0)))
-    assert [d.generator for d in out.decisions] == [repr(f1), repr(f1), repr(f2)]
-    assert out.decisions[-1].verdict is Verdict.VETOED_RECOVERED
+    assert [d.generator for d in out.decisions] == [repr(f1), repr(f2)]
+    d2 = out.decisions[-1]
+    assert d2.verdict is Verdict.VETOED_RECOVERED
+    assert [d.generator for d in d2.superseded] == [repr(f1)]  # f1's decision on the discarded plan
+
+
+def test_nested_vetoes_put_every_splice_on_the_output_timeline():
+    inner = FakeStraightLineGenerator()
+    # the inner filter vetoes any turn > 10 deg; the outer one any step whose end is left of y = 0.05
+    f1 = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)
+    f2 = SlamSafetyFilter(f1, FakeFunctionScorer(lambda s: 1.0 if s.trajectory.poses[-1, 1] < 0.05 else -1.0), CFG0)
+    out = f2.plan(req(goal=(0.0, 3.0)))
+    d1, d2 = out.decisions
+    assert d1.vetoed and d2.vetoed and d2.chosen.features.end_pose.y < 0.05
+    tr = out.trajectory
+    for d in (d1, d2):
+        k0 = int(np.searchsorted(tr.t_s, d.recovery.t_s[0] - 1e-9))
+        np.testing.assert_allclose(tr.t_s[k0:k0 + len(d.recovery)], d.recovery.t_s, atol=1e-9)
+        np.testing.assert_allclose(tr.poses[k0:k0 + len(d.recovery)], d.recovery.poses, atol=1e-9)
+        assert tr.t_s[k0 + len(d.recovery) - 1] == pytest.approx(d.splice_time_s)
+    assert d2.splice_time_s < d1.splice_time_s  # the outer recovery runs first
 
 
 def test_too_close_to_unsafe_takes_the_best_score_instead():
