@@ -314,3 +314,41 @@ def test_loses_track_turning_in_place_towards_a_plain_wall():
     assert "o" in s[:46], f"ORB-SLAM3 should initialise during the drive: {s}"
     assert "o" not in s[-15:] and "R" not in s[-15:], f"tracking should be gone facing the plain wall: {s}"
     assert "L" in s or outs[-1].map_id > 0
+
+
+@needs_orbslam3
+@pytest.mark.slow
+def test_relocalises_after_a_blackout_and_stays_lost_when_relocalisation_is_off():
+    """A 6 s drive (enough keyframes for ORB-SLAM3 to try relocalising), 10 black frames, then earlier views again.
+
+    Relocalisation queries the keyframe database by bag of words: this also
+    checks that the shipped vocabulary discriminates places.
+    """
+    World = _world_or_skip()
+    from splam_filter.sim.world import CameraConfig
+
+    cam = CameraConfig()
+    poses = _drive((1.0, 1.2, 0.25), [(0.3, 0.15, 6.0)], cam.dt_s)
+    with World.from_spec(_room(9101), camera=cam) as world:
+        imgs = [world.render(p) for p in poses]
+    n_drive = len(imgs)
+    black = [np.zeros_like(imgs[0])] * 10
+    sequences = {True: imgs + black + imgs[100:130], False: imgs[:70] + black + imgs[40:70]}
+    results = {}
+    for relocalize, seq in sequences.items():
+        with O.OrbSlam3Backend(cam.camera_model(), O.OrbSlam3Config(fps=cam.rate_hz, relocalize=relocalize)) as b:
+            results[relocalize] = [b.track(im, i * cam.dt_s) for i, im in enumerate(seq)]
+    on, off = _states(results[True]), _states(results[False])
+    print("relocalisation on: ", on)
+    print("relocalisation off:", off)
+    assert on[n_drive - 30 : n_drive].count("o") >= 25 and "o" in off[:70]
+    after = on[n_drive:]
+    assert "R" in after, f"no relocalisation: {on}"
+    i_r = n_drive + after.index("R")
+    assert results[True][i_r].map_id == results[True][n_drive - 1].map_id  # same map
+    assert results[True][i_r].slam_from_camera is not None
+    assert "o" in on[i_r + 1 :]
+    # off: ORB-SLAM3 would start a new map after the blackout (too few keyframes to relocalise);
+    # the backend reports LOST from the first loss on
+    first_loss = off.index("L")
+    assert first_loss >= 70 and set(off[first_loss:]) == {"L"}
