@@ -306,10 +306,14 @@ class CameraModel:
 
     @classmethod
     def from_fovy(cls, width_px: int, height_px: int, fovy_deg: float, base_from_camera=None) -> "CameraModel":
-        """Intrinsics exactly as MuJoCo renders a camera with vertical field of view ``fovy_deg``."""
+        """Intrinsics exactly as MuJoCo renders a camera with vertical field of view ``fovy_deg``.
+
+        The principal point is the image centre in pixel-centre coordinates, ((W-1)/2, (H-1)/2),
+        where MuJoCo puts it (checked against rendered markers in tests/sim/test_world.py).
+        """
         f = 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2.0)
         bfc = None if base_from_camera is None else tuple(map(tuple, np.asarray(base_from_camera, dtype=float)))
-        return cls(width_px, height_px, f, f, width_px / 2.0, height_px / 2.0, bfc)  # type: ignore[arg-type]
+        return cls(width_px, height_px, f, f, (width_px - 1) / 2.0, (height_px - 1) / 2.0, bfc)  # type: ignore[arg-type]
 
 
 def camera_mount(x_m: float, y_m: float, z_m: float, pitch_rad: float = 0.0) -> np.ndarray:

@@ -1,0 +1,158 @@
+"""The closed-loop navigator, with a fake SLAM that reads the simulator's ground truth.
+
+FakeGroundTruthSlam reports the true camera pose and the wall points in view,
+both in a SLAM frame related to the world by a known Sim(3) (scale 0.2): so the
+navigator's metric-frame mapping, planning, filtering and outcome logic are
+exercised without depending on a real SLAM's quality.  Real backends are run
+in tests/slam and by the demo.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core import Goal, Pose2D, TrackingState
+from splam_filter.core.alignment import Sim3
+from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.qtable import QTable
+from splam_filter.core.scorers import N3DScorer, QTableScorer
+from splam_filter.sim.grid import map_to_grid
+from splam_filter.sim.maps import load_map
+from splam_filter.sim.navigator import Navigator, NavigatorConfig, NavOutcome
+from splam_filter.sim.robot import DiffDriveRobot
+from splam_filter.sim.world import CameraConfig, World
+from splam_filter.planners.ruckig_param import RuckigTimeParametrizer
+from splam_filter.testing.fakes import FakeStraightLineGenerator
+
+
+def line():
+    """Turn to face the goal, drive straight; jerk-limited by ruckig so the robot can follow it."""
+    return RuckigTimeParametrizer(FakeStraightLineGenerator())
+
+WORLD_FROM_SLAM = Sim3(5.0, np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]).T, np.array([1.0, 2.0, 0.3]))
+
+
+class FakeGroundTruthSlam:
+    """A fake SLAM for navigator tests: true pose and visible wall points in a scaled, rotated SLAM frame."""
+
+    def __init__(self, robot: DiffDriveRobot, points_world: np.ndarray, lose_after_s: float | None = None) -> None:
+        self.robot = robot
+        self.points_world = points_world
+        self.lose_after_s = lose_after_s
+        self.slam_from_world = WORLD_FROM_SLAM.inverse()
+        self.n = 0
+
+    def track(self, image_rgb, timestamp_s):
+        self.n += 1
+        if self.n < 5:
+            return SlamOutput(timestamp_s, TrackingState.NOT_INITIALIZED, None, np.zeros((0, 3)))
+        if self.lose_after_s is not None and timestamp_s > self.lose_after_s:
+            return SlamOutput(timestamp_s, TrackingState.LOST, None, np.zeros((0, 3)))
+        world = self.robot.world
+        T = world.world_from_camera(self.robot.pose)
+        cam = world.camera_model()
+        pc = (self.points_world - T[:3, 3]) @ T[:3, :3]
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = cam.fx * pc[:, 0] / z + cam.cx
+            v = cam.fy * pc[:, 1] / z + cam.cy
+        vis = (z > 0.1) & (z < 8) & (u >= 0) & (u < cam.width_px) & (v >= 0) & (v < cam.height_px)
+        return SlamOutput(timestamp_s, TrackingState.OK, self.slam_from_world.transform_pose(T),
+                          self.slam_from_world.apply(self.points_world[vis]))
+
+    def reset(self):
+        self.n = 0
+
+    def close(self):
+        pass
+
+
+def _wall_points(spec, per_m=30, seed=0, plain=False):
+    rng = np.random.default_rng(seed)
+    pts = []
+    for w in spec.walls:
+        if w.texture.kind == "plain" and not plain:
+            continue  # featureless: SLAM finds no points there
+        n = int(w.length_m * per_m)
+        a = rng.random(n)
+        pts.append(np.column_stack([w.x0 + a * (w.x1 - w.x0), w.y0 + a * (w.y1 - w.y0), rng.random(n) * 2.0]))
+    return np.concatenate(pts)
+
+
+@pytest.fixture(scope="module")
+def world():
+    with World.from_spec(load_map("training"), camera=CameraConfig(width_px=64, height_px=48)) as w:
+        yield w
+
+
+START = Pose2D(3.5, 1.2, math.radians(80))  # a free straight line up the middle of the training room
+GOAL = Goal(3.5, 8.5, 0.3)
+
+
+def _run(world, generator, lose_after_s=None, start=START, goal=GOAL, plain_points=False, **cfg):
+    spec = world.spec
+    robot = DiffDriveRobot(world)
+    slam = FakeGroundTruthSlam(robot, _wall_points(spec, plain=plain_points), lose_after_s)
+    nav = Navigator(robot, generator, slam, NavigatorConfig(**cfg), grid=map_to_grid(spec))
+    return nav.run(start, goal, np.random.default_rng(0))
+
+
+def test_reaches_the_goal_in_one_metre_steps(world):
+    res = _run(world, line())
+    assert res.outcome is NavOutcome.REACHED, res.message
+    assert res.final_error_to_goal_m <= 0.3 + 0.05
+    straight = 8.5 - 1.2
+    assert res.cycles >= int(straight)  # replanned about every metre
+    assert res.distance_m == pytest.approx(straight + 0.8, abs=0.5)  # + the init manoeuvre
+
+
+def test_filter_decisions_are_scored_with_metric_perception(world):
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0))
+    res = _run(world, filt, plain_points=True)  # points on every wall: every step sees some
+    assert res.outcome is NavOutcome.REACHED, res.message
+    assert res.decisions and all(d.verdict is Verdict.SAFE for d in res.decisions)
+    # the perception state was in metres: steps of ~1 m saw wall points
+    assert min(d.step.n3d for d in res.decisions) > 0
+
+
+def test_facing_a_wall_without_points_is_vetoed_and_a_recovery_executed(world):
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0))
+    # the robot sees the rich east wall; its plan turns 30 deg left to face the plain north wall (no points)
+    res = _run(world, filt, max_cycles=1, start=Pose2D(3.5, 7.5, math.radians(60)), goal=Goal(3.5, 9.3, 0.2))
+    assert res.decisions[0].step.n3d == 0
+    assert res.decisions[0].verdict is Verdict.VETOED_RECOVERED
+    assert res.n_vetoes == 1
+    chosen = res.decisions[0].chosen
+    assert chosen.score >= 1.0 and abs(chosen.deviation_rad) <= math.radians(30) + 1e-9
+
+
+def test_slam_loss_ends_the_run_as_slam_failure(world):
+    res = _run(world, line(), lose_after_s=8.0)
+    assert res.outcome is NavOutcome.SLAM_FAILED
+    assert res.failure is not None and res.failure.reason.name == "LOST"
+    assert res.sim_time_s == pytest.approx(8.0, abs=0.2)
+
+
+def test_collision_ends_the_run(world):
+    res = _run(world, line(), start=Pose2D(1.2, 1.5, 0.0), goal=Goal(5.8, 8.5))  # straight through box_0
+    assert res.outcome is NavOutcome.COLLISION and "box_0" in res.message
+
+
+def test_time_limit(world):
+    res = _run(world, line(), max_cycles=2)
+    assert res.outcome is NavOutcome.TIME_LIMIT and res.cycles == 2
+
+
+def test_veto_everything_reports_no_safe_action_as_planning_failure(world):
+    filt = SlamSafetyFilter(line(), QTableScorer(QTable.from_reward_prior()),
+                            FilterConfig(threshold=1.0))  # the prior is < 0 everywhere: nothing is safe
+    res = _run(world, filt)
+    assert res.outcome is NavOutcome.PLANNING_FAILED
+    assert res.plan_status.name == "NO_SAFE_ACTION"
+
+
+def test_slam_localization_uses_the_metric_frame(world):
+    res = _run(world, line(), localization="slam")
+    assert res.outcome is NavOutcome.REACHED, res.message
