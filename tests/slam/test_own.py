@@ -203,10 +203,12 @@ def test_blank_frames_after_tracking_mean_lost_then_relocalised(synthetic):
     assert TrackingState.RELOCALIZED in states[75:]
     k = 75 + states[75:].index(TrackingState.RELOCALIZED)
     assert outs[k].map_id == outs[60].map_id
-    # the relocalised pose agrees with the earlier track of the same place
-    seen = {i: o.slam_from_camera for i, o in enumerate(outs[:70]) if o.slam_from_camera is not None}
+    # the relocalised pose is right: align the first pass to ground truth, compare at the same place
+    res, _ = tracked_ate(outs[:70], gts[:70])
     j = 40 + (k - 75)
-    assert np.linalg.norm(outs[k].slam_from_camera[:3, 3] - seen[j][:3, 3]) < 0.05 * np.linalg.norm(seen[69][:3, 3])
+    err = np.linalg.norm(res.sim3.apply(outs[k].slam_from_camera[:3, 3]) - gts[j][:3, 3])
+    path = np.linalg.norm(gts[69][:3, 3] - gts[0][:3, 3])
+    assert err < 0.1 * path, (err, path)  # as good as the map it relocalises in (its ATE is ~5 %)
     # without relocalisation a new map is started
     slam2 = OwnSlam(CAM, OwnSlamConfig(relocalization=False))
     outs2 = run(slam2, seq)
