@@ -225,20 +225,19 @@ def _visibility(pp: PreparedPoints, wfc: np.ndarray, camera: CameraModel, cfg: N
     cameras: errors of ~1e-3 px at 10 m, ~3x faster than float64.
     """
     m = wfc.shape[0]
-    Rt = np.transpose(wfc[:, :3, :3], (0, 2, 1))  # camera_from_world rotations, (M, 3, 3)
-    t = wfc[:, :3, 3] - pp.origin_m  # camera centres, relative, (M, 3)
-    tc = -(Rt @ t[:, :, None])[:, :, 0]  # (M, 3)
     mg = cfg.margin_px
     hw = 0.5 * (camera.width_px - 2.0 * mg)
     hh = 0.5 * (camera.height_px - 2.0 * mg)
-    ku, kv = camera.cx - mg - hw, camera.cy - mg - hh
+    # camera_from_world = [R^T | -R^T t], then the scaled intrinsics S map camera xyz to (U, V, Z)
+    T = np.empty((m, 3, 4))
+    T[:, :, :3] = np.transpose(wfc[:, :3, :3], (0, 2, 1))
+    t = wfc[:, :3, 3] - pp.origin_m  # camera centres relative to the points' origin, (M, 3)
+    T[:, :, 3] = -(T[:, :, :3] @ t[:, :, None])[:, :, 0]
+    S = np.array([[camera.fx / hw, 0.0, (camera.cx - mg - hw) / hw],
+                  [0.0, camera.fy / hh, (camera.cy - mg - hh) / hh],
+                  [0.0, 0.0, 1.0]])
     A = np.zeros((4, m, 5))
-    A[0, :, :3] = (camera.fx * Rt[:, 0] + ku * Rt[:, 2]) / hw
-    A[0, :, 3] = (camera.fx * tc[:, 0] + ku * tc[:, 2]) / hw
-    A[1, :, :3] = (camera.fy * Rt[:, 1] + kv * Rt[:, 2]) / hh
-    A[1, :, 3] = (camera.fy * tc[:, 1] + kv * tc[:, 2]) / hh
-    A[2, :, :3] = Rt[:, 2]
-    A[2, :, 3] = tc[:, 2]
+    A[:3, :, :4] = np.transpose(S @ T, (1, 0, 2))
     A[3, :, :3] = -2.0 * t  # |p|^2 - 2 p.c + |c|^2 - r^2
     A[3, :, 3] = (t * t).sum(axis=1) - cfg.max_range_m ** 2
     A[3, :, 4] = 1.0

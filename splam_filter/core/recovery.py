@@ -137,15 +137,6 @@ def arc_poses(start: Pose2D, deviations_rad: np.ndarray, direction: int, length_
     return out
 
 
-def _trusted_trajectory(t: np.ndarray, poses: np.ndarray, direction: np.ndarray) -> Trajectory:
-    """A Trajectory from read-only arrays built valid here (skips the ~50 us validation; tested against it)."""
-    tr = object.__new__(Trajectory)
-    object.__setattr__(tr, "t_s", t)
-    object.__setattr__(tr, "poses", poses)
-    object.__setattr__(tr, "direction", direction)
-    return tr
-
-
 @lru_cache(maxsize=32)
 def _footprint_offsets(radius_m: float, resolution_m: float) -> np.ndarray:
     """(F, 2) points covering a disc: concentric rings spaced at most half a cell apart."""
@@ -216,18 +207,32 @@ def recovery_set(
         free[d] = ok
     cands: list[RecoveryCandidate] = []
     rejected: list[RejectedCandidate] = []
+    dev_list = devs.tolist()
+    curv_list = curv_ok.tolist()
+    new, setattr_ = object.__new__, object.__setattr__
     for d in cfg.directions:
         dirs = np.full(k, int(d), dtype=np.int8)
         dirs.setflags(write=False)
         P = arcs[int(d)]
         P.setflags(write=False)  # views P[i] inherit it
-        for i, dev in enumerate(devs):
-            if not curv_ok[i]:
-                rejected.append(RejectedCandidate(d, float(dev), "curvature"))
-            elif not free[int(d)][i]:
-                rejected.append(RejectedCandidate(d, float(dev), "collision"))
+        free_list = free[int(d)].tolist()
+        for i, dev in enumerate(dev_list):
+            if not curv_list[i]:
+                rejected.append(RejectedCandidate(d, dev, "curvature"))
+            elif not free_list[i]:
+                rejected.append(RejectedCandidate(d, dev, "collision"))
             else:
-                cands.append(RecoveryCandidate(_trusted_trajectory(t, P[i], dirs), d, float(dev)))
+                # trusted construction (the arrays are valid by design; ~50 us saved per Trajectory, 62 per veto;
+                # tests compare with the validating constructor) and the fields of the frozen RecoveryCandidate
+                tr = new(Trajectory)
+                setattr_(tr, "t_s", t)
+                setattr_(tr, "poses", P[i])
+                setattr_(tr, "direction", dirs)
+                c = new(RecoveryCandidate)
+                setattr_(c, "trajectory", tr)
+                setattr_(c, "direction", d)
+                setattr_(c, "deviation_rad", dev)
+                cands.append(c)
     return RecoverySet(tuple(cands), tuple(rejected))
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from splam_filter.core.errors import ConfigError
 from splam_filter.core.features import StepBatch
 from splam_filter.core.protocols import Step
-from splam_filter.core.qtable import DTHETA_MAX_RAD, QTable
+from splam_filter.core.qtable import DTHETA_BINS, DTHETA_MAX_RAD, N3D_BINS, N3D_MAX, QTable
 from splam_filter.core.types import PerceptionState
 
 
@@ -54,8 +54,15 @@ class QTableScorer:
     def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
         if len(steps) == 0:
             return np.zeros(0)
-        n3d, d, th = step_arrays(steps)
-        q = np.array(self.table.values(n3d, d, th), dtype=float)
+        if isinstance(steps, StepBatch):  # features computed by the filter: finite, n3d >= 0, d in {+1, -1}
+            f = steps.features
+            th = f.heading_change_rad
+            i = np.minimum(f.n3d // int(N3D_MAX / N3D_BINS), N3D_BINS - 1)
+            k = np.minimum((th * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9).astype(np.intp), DTHETA_BINS - 1)
+            q = self.table.array[i, (f.direction == -1).view(np.int8), k]
+        else:
+            n3d, d, th = step_arrays(steps)
+            q = np.array(self.table.values(n3d, d, th), dtype=float)
         if self.beyond_range_score is not None:
             q[np.abs(th) > DTHETA_MAX_RAD + 1e-9] = self.beyond_range_score
         return q

@@ -42,3 +42,24 @@ def test_n3d_scorer():
     sc = N3DScorer()
     assert isinstance(sc, StepScorer)
     np.testing.assert_array_equal(sc.score([step(5, 1, 0.0), step(300, -1, 0.4)], None), [5.0, 300.0])
+
+
+def test_fast_path_over_a_step_batch_equals_the_generic_path():
+    from splam_filter.core.features import FeatureTable, StepBatch
+
+    rng = np.random.default_rng(7)
+    m = 500
+    th = np.concatenate([rng.uniform(0, math.radians(35), m - 40), np.radians(np.arange(0, 30, 1.5)),
+                         np.radians(np.arange(0, 30, 1.5)) + 1e-12])
+    n3d = rng.integers(0, 900, m)
+    n3d[:20] = np.arange(0, 600, 30)  # exact bin edges
+    d = rng.choice(np.array([1, -1], dtype=np.int8), m)
+    z = np.zeros(m)
+    ft = FeatureTable(d, th, th, th, n3d, z, z, np.zeros((m, 3)))
+    batch = StepBatch([TR] * m, ft)
+    sc = QTableScorer(QTable(rng.normal(size=SHAPE)))
+    fast = sc.score(batch, None)
+    slow = sc.score(list(batch), None)  # plain Steps: the generic path
+    np.testing.assert_array_equal(fast, slow)
+    assert np.isneginf(fast).sum() == np.sum(th > math.radians(30) + 1e-9)
+    np.testing.assert_array_equal(N3DScorer().score(batch, None), n3d.astype(float))
