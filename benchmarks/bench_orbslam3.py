@@ -97,7 +97,8 @@ def run(frames, camera, fps: float, pace: bool) -> dict:
         "tracked_after_init": round(sum(ok[first:]) / max(1, len(ok) - first), 3),
         "maps": len({o.map_id for o in outs}),
         "startup_s": round(startup_s, 2),
-        "black_frame_roundtrip_ms": round(1000 * float(np.median(rt)), 2),
+        # only meaningful unpaced (paced calls include the pacing sleep)
+        "black_frame_roundtrip_ms": None if pace else round(1000 * float(np.median(rt)), 2),
     }
 
 
@@ -108,6 +109,7 @@ def main(argv=None) -> dict:
     from splam_filter.slam.orbslam3 import require_pyorbslam3
 
     require_pyorbslam3()
+    load0 = round(os.getloadavg()[0], 2)  # other processes compete with ORB-SLAM3's threads
     datasets = {}
     k = kitti_frames()
     if k is not None:
@@ -122,12 +124,14 @@ def main(argv=None) -> dict:
                 print(
                     f"{name:16s} paced={str(pace):5s} fps={res['track_fps']:6.1f}  tracked={res['tracked_fraction']:.2f} "
                     f"(after init {res['tracked_after_init']:.2f})  maps={res['maps']}  start-up={res['startup_s']:.2f}s  "
-                    f"black-frame={res['black_frame_roundtrip_ms']:.1f}ms"
+                    f"black-frame round trip={res['black_frame_roundtrip_ms']} ms"
                 )
     out = {
         "benchmark": "orbslam3",
         "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform()},
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "load_average_1min_at_start": load0,
+        "load_average_1min_at_end": round(os.getloadavg()[0], 2),
         "results": rows,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

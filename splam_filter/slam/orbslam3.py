@@ -323,9 +323,7 @@ class OrbSlam3Backend:
                 emit(self._hub, Kinds.TEXT, self._last_t or 0.0, text=f"orbslam3: {msg}", level="error")
                 raise SlamTimeoutError(msg)
             return conn.recv()
-        except (EOFError, ConnectionError, OSError) as e:
-            if isinstance(e, SlamError):
-                raise
+        except (EOFError, OSError):
             raise self._crashed(what) from None
 
     def _send(self, msg, payload: bytes | None = None, what: str = "") -> None:
@@ -440,9 +438,7 @@ class OrbSlam3Backend:
                 f"track needs a uint8 RGB image of shape ({h}, {w}, 3) (or grey ({h}, {w})) matching the camera, "
                 f"got {img.dtype} {img.shape}"
             )
-        if img.ndim == 2:
-            img = np.repeat(img[:, :, None], 3, axis=2)
-        return np.ascontiguousarray(img)
+        return np.ascontiguousarray(img)  # grey goes as is: ORB-SLAM3 works on grey anyway
 
     def track(self, image_rgb: np.ndarray, timestamp_s: float) -> SlamOutput:
         """Feed one frame; returns the tracking state, pose and tracked points (SLAM frame)."""
@@ -465,7 +461,8 @@ class OrbSlam3Backend:
                 time.sleep(wait)
         self._last_feed_wall = time.monotonic()
         self._last_t = t
-        h, w, c = img.shape
+        h, w = img.shape[:2]
+        c = img.shape[2] if img.ndim == 3 else 1
         self._send(("track", t, h, w, c), img.tobytes(), what="tracking a frame")
         reply = self._recv(self.config.track_timeout_s, "tracking a frame")
         if reply[0] != "result":
