@@ -14,6 +14,24 @@ so filters stack (``SlamSafetyFilter<SlamSafetyFilter<Ruckig<Bernstein>>>``).
 Every intervention is recorded: each call appends one :class:`FilterDecision`
 to ``Plan.decisions`` and emits it on the hub as ``filter.decision``.
 
+``Plan.decisions`` describes the returned trajectory, innermost first:
+
+* SAFE / UNSCORED: the inner plan's decisions, then this filter's; the
+  trajectory is the inner one, the very same object.
+* vetoed: the replanned plan's decisions (their recovery arcs and splice
+  times moved onto the spliced trajectory's timeline), then this filter's.
+  The decisions of the discarded inner plan are kept in
+  ``FilterDecision.superseded``.  The returned trajectory is
+  ``recovery.then(replan)``; a navigator that follows the paper executes it
+  up to this filter's ``splice_time_s`` (the first splice), then plans again.
+
+Scoring: a step is safe iff ``score >= threshold`` (and, if set, its heading
+change is at most ``max_step_heading_change_rad``).  Scorers see the steps as
+a :class:`~splam_filter.core.features.StepBatch` (a sequence of
+:class:`~splam_filter.core.protocols.Step` with the feature arrays behind it);
+a scorer that raises, returns NaN or the wrong number of scores is a
+:class:`~splam_filter.core.errors.ScorerError` -- never a silent pass.
+
 Alignment with the global path (our definition; the paper gives none):
 ``cost = distance(candidate end, path) + w * |wrap(candidate end yaw - path yaw
 at alignment_lookahead_m)|``, with the path the inner generator's (vetoed)
@@ -277,6 +295,25 @@ class FilterDecision:
     def vetoed(self) -> bool:
         return self.verdict in (Verdict.VETOED_RECOVERED, Verdict.VETOED_NO_SAFE)
 
+    def summary(self) -> dict[str, Any]:
+        """Plain Python values (JSON-ready, no trajectories) for run logs and result files."""
+        def feat(f: StepFeatures | None) -> dict[str, Any] | None:
+            if f is None:
+                return None
+            return {"direction": int(f.direction), "heading_change_deg": math.degrees(f.heading_change_rad),
+                    "n3d": f.n3d, "length_m": f.length_m, "end_pose": [f.end_pose.x, f.end_pose.y, f.end_pose.yaw]}
+
+        c = self.chosen
+        return {
+            "verdict": self.verdict.value, "generator": self.generator, "threshold": self.threshold,
+            "step": feat(self.step), "step_score": self.step_score, "reason": self.reason,
+            "n_candidates": len(self.candidates), "n_safe": int(sum(1 for x in self.candidates if x.safe)),
+            "n_rejected": len(self.rejected), "choice_rule": self.choice_rule,
+            "chosen": None if c is None else {"direction": int(c.direction), "deviation_deg": math.degrees(c.deviation_rad),
+                                              "score": c.score, "safe": c.safe, "features": feat(c.features)},
+            "splice_time_s": self.splice_time_s, "elapsed_s": self.elapsed_s, "inner_elapsed_s": self.inner_elapsed_s,
+        }
+
 
 class SlamSafetyFilter:
     """Vetoes unsafe next steps of ``inner``'s plans and splices in recovery arcs.
@@ -519,7 +556,11 @@ class SlamSafetyFilter:
 
 
 def _shifted(decision: Any, dt_s: float) -> Any:
-    """A FilterDecision of the replanned part, moved onto the spliced trajectory's timeline."""
+    """A FilterDecision of the replanned part, moved onto the spliced trajectory's timeline.
+
+    The recovery arc and the splice time move; the candidate arcs keep their
+    original times (they are alternatives, not part of the output).
+    """
     if not isinstance(decision, FilterDecision) or dt_s == 0.0:
         return decision
     return dataclasses.replace(

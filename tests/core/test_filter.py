@@ -507,3 +507,15 @@ def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
             assert d.choice_rule == "best_score" and aligned.near_unsafe
             assert d.chosen.score == max(c.score for c in safe)
     assert n_veto > 20 and n_safe > 10 and n_none > 5, (n_veto, n_safe, n_none)
+
+
+def test_decision_summary_is_json_ready():
+    import json
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0)
+    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    s = json.loads(json.dumps(d.summary()))
+    assert s["verdict"] == "vetoed_recovered" and s["n_candidates"] == 62 and s["chosen"]["safe"] is True
+    assert s["chosen"]["deviation_deg"] == pytest.approx(10.0) and s["step"]["heading_change_deg"] == pytest.approx(90.0)
+    u = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0).plan(req(perception=None))
+    assert json.loads(json.dumps(u.decisions[-1].summary()))["step"] is None
