@@ -399,13 +399,13 @@ class SlamSafetyFilter:
                 generator=repr(self))
         return out
 
-    def _score(self, steps: list[Step], perception: PerceptionState | None) -> np.ndarray:
+    def _score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
         try:
             raw = self.scorer.score(steps, perception)
         except Exception as e:  # noqa: BLE001 - a failing scorer is a typed error, never a silent pass
             raise ScorerError(f"scorer {self.scorer!r} raised {type(e).__name__}: {e}", generator=repr(self)) from e
         try:
-            arr = np.asarray(raw, dtype=float)
+            arr = np.array(raw, dtype=float)  # a copy: the decision freezes it, the scorer keeps its own
         except (TypeError, ValueError) as e:
             raise ScorerError(f"scorer {self.scorer!r} returned non-numeric scores ({type(raw).__name__})",
                               generator=repr(self)) from e

@@ -519,3 +519,20 @@ def test_decision_summary_is_json_ready():
     assert s["chosen"]["deviation_deg"] == pytest.approx(10.0) and s["step"]["heading_change_deg"] == pytest.approx(90.0)
     u = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0).plan(req(perception=None))
     assert json.loads(json.dumps(u.decisions[-1].summary()))["step"] is None
+
+
+def test_scores_are_copied_not_frozen_in_the_scorer():
+    class FakeCachingScorer:
+        def __init__(self):
+            self.buf = np.zeros(100)
+
+        def score(self, steps, perception):
+            self.buf[: len(steps)] = -1.0 if len(steps) == 1 else 1.0
+            return self.buf[: len(steps)]
+
+    sc = FakeCachingScorer()
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, CFG0)
+    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    assert d.vetoed and sc.buf.flags.writeable
+    sc.buf[:] = 7.0
+    assert all(c.score == 1.0 for c in d.candidates)
