@@ -59,6 +59,7 @@ import numpy as np
 from splam_filter.core.errors import (
     ConfigError,
     InnerGeneratorError,
+    InvalidInputError,
     NoSafeActionError,
     PlanningError,
     ScorerError,
@@ -133,6 +134,9 @@ class FilterConfig:
     PASS_THROUGH by default (recorded as UNSCORED).
     ``check_recovery_collisions``: drop recovery arcs that collide in the
     request's grid (robot radius + clearance from ``recovery``).
+    ``max_alignment_residual_m``: a perception state whose SLAM-to-world
+    alignment residual exceeds this is treated as no perception (the
+    ``no_perception_policy`` applies); None (default): not checked.
     ``start_tolerance_m`` / ``start_tolerance_rad``: how far the inner
     trajectory may start from the request's start (at most the splice
     tolerance of ``Trajectory.then``: 1 cm, 1 deg).
@@ -150,6 +154,7 @@ class FilterConfig:
     no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
     no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
     check_recovery_collisions: bool = True
+    max_alignment_residual_m: float | None = None
     start_tolerance_m: float = 0.01
     start_tolerance_rad: float = math.radians(1.0)
 
@@ -168,6 +173,8 @@ class FilterConfig:
         num("alignment_heading_weight_m_per_rad", 0.0, False)
         num("start_tolerance_m", 0.0, False)
         num("start_tolerance_rad", 0.0, False)
+        if self.max_alignment_residual_m is not None:
+            num("max_alignment_residual_m", 0.0, False)
         for name, typ in (("recovery", RecoveryConfig), ("n3d", N3DConfig), ("heading_mode", HeadingMode),
                           ("no_safe_policy", NoSafePolicy), ("no_perception_policy", NoPerceptionPolicy)):
             if not isinstance(getattr(self, name), typ):
@@ -433,6 +440,8 @@ class SlamSafetyFilter:
 
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:
+        if not isinstance(request, PlanningRequest):
+            raise InvalidInputError(f"plan() needs a PlanningRequest, got {type(request).__name__}")
         t_begin = time.perf_counter()
         clock = [0.0]  # inner generator time
 
@@ -444,8 +453,12 @@ class SlamSafetyFilter:
         traj = inner_plan.trajectory
         perception = request.perception
         me = repr(self)
-        if perception is None or perception.tracking is TrackingState.NOT_INITIALIZED:
-            why = "no perception state" if perception is None else "SLAM not initialised"
+        lim = cfg.max_alignment_residual_m
+        if (perception is None or perception.tracking is TrackingState.NOT_INITIALIZED
+                or (lim is not None and perception.alignment_residual_m > lim)):
+            why = ("no perception state" if perception is None else "SLAM not initialised"
+                   if perception.tracking is TrackingState.NOT_INITIALIZED else
+                   f"SLAM-to-world alignment residual {perception.alignment_residual_m:.3f} m > {lim} m")
             if cfg.no_perception_policy is NoPerceptionPolicy.RAISE:
                 raise ScorerError(f"cannot score the next step: {why}; pass request.perception or set "
                                   "FilterConfig.no_perception_policy=PASS_THROUGH", generator=me)

@@ -82,6 +82,13 @@ def assert_continuous(tr: Trajectory, at_index: int):
 
 
 # ---------------------------------------------------------------- basics
+def test_plan_rejects_a_non_request():
+    from splam_filter.core.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="PlanningRequest"):
+        SlamSafetyFilter(FakeStraightLineGenerator(), N3DScorer()).plan("go")  # type: ignore[arg-type]
+
+
 def test_repr_type_checks_and_explicit_inner():
     inner = FakeStraightLineGenerator()
     f = SlamSafetyFilter(inner, FakeConstantScorer(0.0))
@@ -391,6 +398,12 @@ def test_no_perception_passes_through_recorded_unscored_or_raises():
     assert d.verdict is Verdict.UNSCORED and d.step is None and "no perception" in d.reason and sc.calls == 0
     pre = PerceptionState(np.zeros((0, 3)), PER.world_from_camera, PER.camera, TrackingState.NOT_INITIALIZED)
     assert f.plan(req(perception=pre)).decisions[-1].verdict is Verdict.UNSCORED
+    off = PerceptionState(PER.points_world, PER.world_from_camera, PER.camera, alignment_residual_m=0.8)
+    with pytest.raises(NoSafeActionError):  # the residual is not checked by default: scored (and vetoed) as usual
+        f.plan(req(perception=off))
+    fa = SlamSafetyFilter(inner, sc, FilterConfig(threshold=0.0, max_alignment_residual_m=0.5))
+    d = fa.plan(req(perception=off)).decisions[-1]
+    assert d.verdict is Verdict.UNSCORED and "residual" in d.reason
     fr = SlamSafetyFilter(inner, sc, FilterConfig(threshold=0.0, no_perception_policy=NoPerceptionPolicy.RAISE))
     with pytest.raises(ScorerError, match="perception"):
         fr.plan(req(perception=None))
