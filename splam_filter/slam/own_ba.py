@@ -56,6 +56,20 @@ def parallax_deg(Tcw1: np.ndarray, Tcw2: np.ndarray, X: np.ndarray) -> np.ndarra
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def _accum(idx: np.ndarray, vals: np.ndarray, n: int) -> np.ndarray:
+    """Sum rows of ``vals`` (m, ...) into ``n`` bins by ``idx`` (m,) (a fast ``np.add.at``)."""
+    flat = vals.reshape(len(idx), -1)
+    out = np.empty((n, flat.shape[1]))
+    for j in range(flat.shape[1]):
+        out[:, j] = np.bincount(idx, weights=flat[:, j], minlength=n)
+    return out.reshape((n,) + vals.shape[1:])
+
+
+def _outer2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Batched ``A^T B`` for (n, 2, i) and (n, 2, j) -> (n, i, j)."""
+    return A[:, 0, :, None] * B[:, 0, None, :] + A[:, 1, :, None] * B[:, 1, None, :]
+
+
 def _huber_weights(e: np.ndarray, delta: float) -> np.ndarray:
     return np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12))
 
@@ -94,8 +108,17 @@ def bundle_adjust(
     F = fr.size
     n_obs = len(obs_pose)
 
+    by_pose = [np.flatnonzero(obs_pose == k) for k in range(P)]
+
+    def rotate(R, X):
+        RX = np.empty((n_obs, 3))
+        for k, m in enumerate(by_pose):
+            if m.size:
+                RX[m] = X[obs_point[m]] @ R[k].T
+        return RX
+
     def residuals(R, t, X):
-        RX = np.einsum("nij,nj->ni", R[obs_pose], X[obs_point])
+        RX = rotate(R, X)
         Xc = RX + t[obs_pose]
         z = np.maximum(Xc[:, 2], 1e-6)
         r = np.empty((n_obs, 2))
@@ -135,40 +158,42 @@ def bundle_adjust(
         du = np.stack([fx * iz, np.zeros(n_obs), -fx * Xc[:, 0] * iz * iz], axis=1)
         dv = np.stack([np.zeros(n_obs), fy * iz, -fy * Xc[:, 1] * iz * iz], axis=1)
         Jx = np.stack([du, dv], axis=1)  # (n, 2, 3) d(uv)/dXc
-        Jp = np.einsum("nab,nbc->nac", Jx, R[obs_pose])  # d/dX
+        Jp = np.empty_like(Jx)  # d/dX = Jx R
+        for k, m in enumerate(by_pose):
+            if m.size:
+                Jp[m] = Jx[m] @ R[k]
         Jw = np.stack([np.cross(RX, du), np.cross(RX, dv)], axis=1)  # d/dw  (du^T (-[RX]x))
         Jc = np.concatenate([Jw, Jx], axis=2)  # (n, 2, 6)
         wr = w[:, None] * r
-        Hpp = np.zeros((M, 3, 3))
-        np.add.at(Hpp, obs_point, w[:, None, None] * np.einsum("nai,naj->nij", Jp, Jp))
-        bp = np.zeros((M, 3))
-        np.add.at(bp, obs_point, np.einsum("nai,na->ni", Jp, wr))
-        Hcc = np.zeros((F, 6, 6))
-        bc = np.zeros((F, 6))
+        Jp_w = w[:, None, None] * Jp
+        Hpp = _accum(obs_point, _outer2(Jp_w, Jp), M)
+        bp = _accum(obs_point, (Jp * wr[:, :, None]).sum(axis=1), M)
         fi = free_idx[obs_pose]
         if of.size:
-            np.add.at(Hcc, fi[of], w[of, None, None] * np.einsum("nai,naj->nij", Jc[of], Jc[of]))
-            np.add.at(bc, fi[of], np.einsum("nai,na->ni", Jc[of], wr[of]))
-        Hcp = w[:, None, None] * np.einsum("nai,naj->nij", Jc, Jp)  # (n, 6, 3), used for free obs only
+            Jc_w = w[of, None, None] * Jc[of]
+            Hcc = _accum(fi[of], _outer2(Jc_w, Jc[of]), F)
+            bc = _accum(fi[of], (Jc[of] * wr[of, :, None]).sum(axis=1), F)
+        else:
+            Hcc, bc = np.zeros((F, 6, 6)), np.zeros((F, 6))
+        Hcp = _outer2(w[:, None, None] * Jc, Jp)  # (n, 6, 3), used for free obs only
         accepted = False
         for _try in range(4):
-            Hpp_d = Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
+            Hpp_d = Hpp + (lam * np.diagonal(Hpp, axis1=1, axis2=2))[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
             Hpp_inv = np.linalg.inv(Hpp_d)
             dc = np.zeros((F, 6))
             if F:
-                Hcc_d = Hcc + lam * np.einsum("nii->ni", Hcc)[:, :, None] * np.eye(6)
+                Hcc_d = Hcc + (lam * np.diagonal(Hcc, axis1=1, axis2=2))[:, :, None] * np.eye(6)
                 S = np.zeros((F, 6, F, 6))
                 for k in range(F):
                     S[k, :, k, :] = Hcc_d[k]
-                E = np.einsum("nij,njk->nik", Hcp, Hpp_inv[obs_point])  # (n, 6, 3)
+                E = Hcp @ Hpp_inv[obs_point]  # (n, 6, 3)
                 if pair_a.size:
-                    blocks = np.einsum("nij,nkj->nik", E[pair_a], Hcp[pair_b])
-                    Sb = np.zeros((F, F, 6, 6))
-                    np.add.at(Sb, (fi[pair_a], fi[pair_b]), blocks)
+                    blocks = E[pair_a] @ Hcp[pair_b].transpose(0, 2, 1)
+                    Sb = _accum(fi[pair_a] * F + fi[pair_b], blocks, F * F).reshape(F, F, 6, 6)
                     S -= Sb.transpose(0, 2, 1, 3)
                 g = bc.copy()
                 if of.size:
-                    np.add.at(g, fi[of], -np.einsum("nij,nj->ni", E[of], bp[obs_point[of]]))
+                    g -= _accum(fi[of], (E[of] @ bp[obs_point[of]][:, :, None])[:, :, 0], F)
                 try:
                     dc = np.linalg.solve(S.reshape(6 * F, 6 * F), -g.reshape(-1)).reshape(F, 6)
                 except np.linalg.LinAlgError:
@@ -176,8 +201,8 @@ def bundle_adjust(
                     continue
             rhs = -bp
             if of.size:
-                np.add.at(rhs, obs_point[of], -np.einsum("nij,ni->nj", Hcp[of], dc[fi[of]]))
-            dX = np.einsum("nij,nj->ni", Hpp_inv, rhs)
+                rhs -= _accum(obs_point[of], (Hcp[of].transpose(0, 2, 1) @ dc[fi[of]][:, :, None])[:, :, 0], M)
+            dX = (Hpp_inv @ rhs[:, :, None])[:, :, 0]
             R2, t2 = R.copy(), t.copy()
             for k, i in enumerate(fr):
                 R2[i] = so3_exp(dc[k, :3]) @ R[i]
