@@ -46,7 +46,11 @@ class RecoveryConfig:
 
     ``length_m`` 1.0 (paper), ``max_deviation_rad`` 30 deg (paper),
     ``deviation_step_rad`` 2 deg (the authors), ``directions`` both (paper).
-    ``speed_mps`` 0.3: the arcs are timed at constant speed (ours).
+    ``speed_mps`` 0.3 and ``accel_mps2`` 0.5: the arcs are timed with a
+    trapezoidal speed profile from rest to rest (the paper's robot stops
+    before a recovery and replans after it); ``accel_mps2=None`` times them at
+    constant speed (ours: the project's 0.3 m/s; 0.5 m/s^2 like the simulated
+    robot's profiles).
     ``sample_spacing_m`` 0.05: arc-length spacing of the samples.
     ``robot_radius_m`` 0.2 and ``min_clearance_m`` 0.05: footprint disc for the
     grid check (ours; a TurtleBot-sized robot).  ``max_curvature_per_m``: robot
@@ -58,6 +62,7 @@ class RecoveryConfig:
     deviation_step_rad: float = math.radians(2.0)
     directions: tuple[Direction, ...] = (Direction.FORWARD, Direction.BACKWARD)
     speed_mps: float = 0.3
+    accel_mps2: float | None = 0.5
     sample_spacing_m: float = 0.05
     robot_radius_m: float = 0.2
     min_clearance_m: float = 0.05
@@ -72,6 +77,8 @@ class RecoveryConfig:
         for n in ("length_m", "deviation_step_rad", "speed_mps", "sample_spacing_m"):
             pos(n)
         pos("max_curvature_per_m", allow_inf=True)
+        if self.accel_mps2 is not None:
+            pos("accel_mps2")
         for n in ("max_deviation_rad", "robot_radius_m", "min_clearance_m"):
             v = getattr(self, n)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -137,6 +144,26 @@ def arc_poses(start: Pose2D, deviations_rad: np.ndarray, direction: int, length_
     return out
 
 
+def arc_times(s_m: np.ndarray, length_m: float, speed_mps: float, accel_mps2: float | None) -> np.ndarray:
+    """Time at arc length ``s_m`` along a rest-to-rest trapezoidal profile (constant speed if no acceleration).
+
+    Accelerate at ``a`` up to ``v`` (or to the peak of a triangle if the arc is
+    too short), cruise, decelerate at ``a`` to rest at ``length_m``.
+    """
+    s = np.asarray(s_m, dtype=float)
+    if accel_mps2 is None:
+        return s / speed_mps
+    a, L = accel_mps2, length_m
+    v = min(speed_mps, math.sqrt(a * L))  # triangle peak if the arc is short
+    s_acc = 0.5 * v * v / a
+    t_acc = v / a
+    total = 2.0 * t_acc + (L - 2.0 * s_acc) / v
+    return np.where(
+        s <= s_acc, np.sqrt(2.0 * np.maximum(s, 0.0) / a),
+        np.where(s >= L - s_acc, total - np.sqrt(2.0 * np.maximum(L - s, 0.0) / a), t_acc + (s - s_acc) / v),
+    )
+
+
 @lru_cache(maxsize=32)
 def _footprint_offsets(radius_m: float, resolution_m: float) -> np.ndarray:
     """(F, 2) points covering a disc: concentric rings spaced at most half a cell apart."""
@@ -183,7 +210,7 @@ def recovery_set(
         raise InvalidInputError(f"start must be a Pose2D, got {type(start).__name__}")
     devs = cfg.deviations_rad()
     k = max(2, int(math.ceil(cfg.length_m / cfg.sample_spacing_m - 1e-9)) + 1)
-    t = t0_s + np.linspace(0.0, cfg.length_m / cfg.speed_mps, k)
+    t = t0_s + arc_times(np.linspace(0.0, cfg.length_m, k), cfg.length_m, cfg.speed_mps, cfg.accel_mps2)
     t.setflags(write=False)
     checks: list[Validity] = []
     if validity is not None:
@@ -249,6 +276,6 @@ def recovery_candidates(
 
 
 __all__: Sequence[str] = [
-    "RecoveryCandidate", "RecoveryConfig", "RecoverySet", "RejectedCandidate", "Validity", "arc_poses",
+    "RecoveryCandidate", "RecoveryConfig", "RecoverySet", "RejectedCandidate", "Validity", "arc_poses", "arc_times",
     "grid_validity", "recovery_candidates", "recovery_set",
 ]

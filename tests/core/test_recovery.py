@@ -40,7 +40,8 @@ def test_arcs_are_one_metre_within_30_deg_and_circular(x, y, yaw):
         assert float(dyaw[-1]) == pytest.approx(c.deviation_rad, abs=1e-9)
         assert np.all(np.diff(np.abs(dyaw)) >= -1e-12)  # monotone heading
         assert set(tr.direction.tolist()) == {int(c.direction)}
-        assert tr.t_s[0] == 2.0 and tr.duration_s == pytest.approx(1.0 / 0.3)
+        # rest-to-rest trapezoid: 0.6 s at 0.5 m/s^2 up to 0.3 m/s, cruise 0.82 m, 0.6 s down
+        assert tr.t_s[0] == 2.0 and tr.duration_s == pytest.approx(1.2 + 0.82 / 0.3)
         # moving along the heading: forward arcs move ahead, backward arcs behind
         d = tr.poses[-1, :2] - tr.poses[0, :2]
         along = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
@@ -109,3 +110,23 @@ def test_candidate_trajectories_equal_validated_ones_and_are_read_only():
         for a, b in ((tr.t_s, v.t_s), (tr.poses, v.poses), (tr.direction, v.direction)):
             assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
             assert not a.flags.writeable and a.flags.c_contiguous
+
+
+def test_timing_profiles_respect_speed_and_acceleration():
+    from splam_filter.core.recovery import arc_times
+
+    s = np.linspace(0.0, 1.0, 2001)
+    t = arc_times(s, 1.0, 0.3, 0.5)
+    assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+    v = np.diff(s) / np.diff(t)
+    assert v.max() <= 0.3 + 1e-9 and v[0] < 0.05 and v[-1] < 0.05  # from rest, to rest
+    acc = np.diff(v) / (0.5 * (np.diff(t)[:-1] + np.diff(t)[1:]))
+    assert np.abs(acc).max() <= 0.5 * 1.02
+    # a short arc: a triangle peaking below the cruise speed
+    ts = arc_times(np.linspace(0, 0.1, 201), 0.1, 0.3, 0.5)
+    assert ts[-1] == pytest.approx(2 * np.sqrt(0.1 / 0.5))
+    np.testing.assert_allclose(arc_times(s, 1.0, 0.3, None), s / 0.3)
+    tr = recovery_set(Pose2D(0, 0, 0), RecoveryConfig(accel_mps2=None)).candidates[0].trajectory
+    assert tr.duration_s == pytest.approx(1.0 / 0.3)
+    with pytest.raises(ConfigError):
+        RecoveryConfig(accel_mps2=0.0)
