@@ -9,7 +9,7 @@ ORB-SLAM3 prints from C++) are redirected at the file-descriptor level to
 
 Commands -> replies::
 
-    ("track", t_s, h, w, c) + image bytes -> ("result", state, pose_wc | None, points (N, 3) float32, n_tracked)
+    ("track", t_s, h, w, c) + image bytes -> ("result", state, pose_wc | None, points (N, 3) float32, n_tracked, map_changed)
     ("reset",)                             -> ("ok",)
     ("close",)                             -> ("ok",), then exit without ORB-SLAM3's shutdown
     ("_test_abort",) / ("_test_hang", s) / ("_test_exit", code)   test hooks
@@ -73,7 +73,8 @@ def _serve(conn: Connection, vocab: str, settings: str) -> int:
                 res = slam.track_monocular(img, float(t_s))
                 pose = None if res.pose_wc is None else np.asarray(res.pose_wc, dtype=np.float64)
                 pts = np.asarray(slam.tracked_map_points(), dtype=np.float32).reshape(-1, 3)
-                conn.send(("result", res.state.name, pose, pts, int(res.num_tracked_points)))
+                changed = bool(slam.map_changed())
+                conn.send(("result", res.state.name, pose, pts, int(res.num_tracked_points), changed))
             elif cmd == "reset":
                 slam.reset()
                 conn.send(("ok",))

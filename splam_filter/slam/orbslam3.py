@@ -40,7 +40,11 @@ initialisation after having tracked (it started a new map in its atlas, or
 reset a young one): poses with different ``map_id`` are in unrelated frames.
 ``slam_from_camera`` is ORB-SLAM3's ``pose_wc`` (camera to its world/map
 frame; ``T_cw`` inverted), reported only while OK/RELOCALIZED.
-``n_keyframes`` is always 0: pyorbslam3 does not expose it.
+``n_keyframes`` is always 0: pyorbslam3 does not expose it.  ORB-SLAM3 may
+close loops or merge the active map into an older one (after which poses
+are in the older map's frame) without a new ``map_id``; the backend's
+``map_changed`` attribute is True after a frame at which ORB-SLAM3 reported
+such a big change, so a consumer can re-estimate its SLAM-to-world alignment.
 
 Relocalisation off (``relocalize=False``): ORB-SLAM3 always tries to
 relocalise; this backend then reports LOST for the rest of the episode
@@ -213,6 +217,8 @@ class OrbSlam3Backend:
     # ------------------------------------------------------------ lifecycle
     def _reset_episode_state(self) -> None:
         self._states = TrackingStateMapper(relocalize=self.config.relocalize)
+        #: True when ORB-SLAM3 reported a big map change (loop closure, map merge, global BA) at the last frame
+        self.map_changed = False
         self._last_state: TrackingState | None = None
         self._last_t: float | None = None
         self._last_feed_wall: float | None = None
@@ -467,7 +473,10 @@ class OrbSlam3Backend:
         reply = self._recv(self.config.track_timeout_s, "tracking a frame")
         if reply[0] != "result":
             raise SlamError(f"ORB-SLAM3 child failed to track: {reply!r}")
-        _, state, pose_wc, pts, _n = reply
+        _, state, pose_wc, pts, _n, changed = reply
+        self.map_changed = bool(changed)
+        if changed:
+            emit(self._hub, Kinds.TEXT, t, text="orbslam3: big map change (loop closure, merge or global BA)", level="info")
         return self._map_state(t, state, pose_wc, pts)
 
     def _map_state(self, t: float, state: str, pose_wc, pts) -> SlamOutput:
