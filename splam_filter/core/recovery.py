@@ -8,7 +8,9 @@ Overview).  Here a candidate is a circular arc of arc length ``length_m``
 in steps of ``deviation_step`` (2 deg, the authors' resolution), driven forward
 and backward.  A circular arc is the simplest car-feasible motion with a given
 heading change; its end heading deviates from the start by exactly ``delta``
-and its heading is monotone, so the paper's feature |dtheta| is exact.
+and its heading is monotone, so the paper's feature |dtheta| is exact.  Arcs
+are timed from rest to rest (trapezoidal speed profile, :func:`arc_times`):
+the robot stops before a recovery and the planner replans from its end.
 
 Count: the defaults give 31 deviations (-30, -28, ..., +30 deg) x 2 directions
 = 62 candidates, the paper's range *inclusive* of +-30 deg.  The issue's
