@@ -187,3 +187,23 @@ def test_shipped_vocabulary_cache_and_checksum(tmp_path, monkeypatch):
     monkeypatch.setattr(V, "SHIPPED_VOCABULARY_GZ", tmp_path / "missing.txt.gz")
     with pytest.raises(VocabularyError, match="build_vocabulary"):
         V.shipped_vocabulary_path()
+
+
+def test_build_script_with_a_tiny_budget(tmp_path):
+    """scripts/build_vocabulary.py end to end (warped textures, 4 frames): writes the gz and its checksum."""
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "build_vocabulary.py"
+    spec = importlib.util.spec_from_file_location("build_vocabulary_script", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "tiny.txt.gz"
+    stats = mod.main(["--source", "warps", "--frames", "4", "--L", "5", "--max-descriptors", "3000", "--out", str(out)])
+    assert stats["source"] == "warps" and stats["frames"] == 4
+    tree = V.read_text(out)
+    assert (tree.k, tree.L) == (10, 5) and tree.n_nodes == stats["nodes"]
+    sha = (tmp_path / "tiny.sha256").read_text().split()[0]
+    with gzip.open(out, "rb") as f:
+        assert hashlib.sha256(f.read()).hexdigest() == sha == stats["sha256"]
