@@ -108,6 +108,25 @@ def test_implements_the_slam_backend_protocol():
     assert isinstance(OwnSlam(CAM), SlamBackend)
 
 
+def test_reset_starts_a_new_map_and_events_are_emitted(synthetic):
+    from splam_filter.core.events import EventHub
+
+    imgs, _ = synthetic
+    hub = EventHub()
+    kinds = []
+    hub.subscribe(lambda ev: kinds.append(ev.kind), prefix="slam.own")
+    slam = OwnSlam(CAM, hub=hub)
+    outs = run(slam, imgs[:40])
+    assert "slam.own.initialized" in kinds and kinds.count("slam.own.frame") == 40
+    assert outs[-1].tracking is TrackingState.OK and slam.n_keyframes >= 2
+    slam.reset()
+    o = slam.track(imgs[0], 2.0)
+    assert o.tracking is TrackingState.NOT_INITIALIZED and o.map_id == outs[-1].map_id + 1 and o.n_keyframes == 0
+    slam.close()
+    with pytest.raises(InvalidInputError):
+        slam.track(imgs[0], 3.0)
+
+
 def test_window_matching_agrees_with_brute_force():
     rng = np.random.default_rng(0)
     desc = rng.integers(0, 256, (300, 32), dtype=np.uint8)
@@ -192,6 +211,7 @@ def test_pure_rotation_in_front_of_a_blank_image_never_gives_a_pose():
         assert o.slam_from_camera is None
 
 
+@pytest.mark.slow
 def test_blank_frames_after_tracking_mean_lost_then_relocalised(synthetic):
     imgs, gts = synthetic
     blank = [np.full((240, 320), 128, np.uint8)] * 5
@@ -271,6 +291,8 @@ def _render(spec, poses):
 def test_initialises_and_tracks_a_rendered_drive():
     from splam_filter.core.types import Pose2D
 
+    from splam_filter.slam.metric_frame import estimate_world_from_slam, perception_from_slam
+
     poses = [Pose2D(3.5, 3.0 + 0.01 * i, math.pi / 2) for i in range(120)]  # 1.2 m at 0.3 m/s, 30 Hz
     imgs, gts, cam = _render(_room(("rich",) * 4, "rich"), poses)
     outs = run(OwnSlam(cam), imgs)
@@ -281,6 +303,20 @@ def test_initialises_and_tracks_a_rendered_drive():
     assert all(s is TrackingState.OK for s in states[first:])
     res, _ = tracked_ate(outs, gts)
     assert res.rmse_m < 0.05
+    # the metric frame from SLAM + (here exact) odometry on this straight drive, and the perception it gives
+    tr = [i for i in range(len(outs)) if outs[i].slam_from_camera is not None]
+    est = estimate_world_from_slam([outs[i].slam_from_camera for i in tr], [poses[i] for i in tr],
+                                   cam.base_from_camera_matrix())
+    assert est.trustworthy, est
+    ps = perception_from_slam(outs[-1], est, cam)
+    assert np.linalg.norm(ps.world_from_camera[:3, 3] - gts[-1][:3, 3]) < 0.05
+    assert np.degrees(np.arccos(np.clip((np.trace(ps.world_from_camera[:3, :3].T @ gts[-1][:3, :3]) - 1) / 2, -1, 1))) < 2.0
+    # the tracked points lie in the room (walls at x = 0, 7 and y = 0, 10; floor z = 0; walls 2.5 m high),
+    # within 1 m: points on the wall 6 m straight ahead have little parallax after a 1 m forward drive
+    p = ps.points_world
+    m = 1.0
+    inside = (p[:, 0] > -m) & (p[:, 0] < 7 + m) & (p[:, 1] > -m) & (p[:, 1] < 10 + m) & (p[:, 2] > -m) & (p[:, 2] < 2.5 + m)
+    assert len(p) >= 30 and inside.mean() > 0.9, inside.mean()
 
 
 @pytest.mark.slow
