@@ -217,7 +217,8 @@ class Navigator:
             st.vetoes += len(new)
             st.decisions.extend(plan.decisions)
             emit(self.hub, Kinds.PLAN, robot.clock_s, generator=plan.generator, trajectory=plan.trajectory)
-            splice = max((d.splice_time_s for d in plan.decisions if getattr(d, "splice_time_s", None) is not None),
+            # execute only the first recovery arc (stacked filters may splice several): the earliest splice
+            splice = min((d.splice_time_s for d in plan.decisions if getattr(d, "splice_time_s", None) is not None),
                          default=None)
             if splice is not None:
                 i = int(np.searchsorted(plan.trajectory.t_s, splice - 1e-9))
