@@ -211,6 +211,18 @@ def test_pure_rotation_in_front_of_a_blank_image_never_gives_a_pose():
         assert o.slam_from_camera is None
 
 
+def test_pure_rotation_in_a_textured_scene_does_not_initialise():
+    planes = make_planes()
+    slam = OwnSlam(CAM)
+    for i in range(45):  # 0.57 deg per frame about the camera centre: no parallax, no map
+        a = 0.01 * i
+        G = np.eye(4)
+        G[:3, :3] = [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
+        o = slam.track(render_planes(CAM.K, np.linalg.inv(G), planes), i / 30.0)
+        assert o.tracking is TrackingState.NOT_INITIALIZED and o.slam_from_camera is None
+    assert slam.last_stats.extra["init_parallax_deg"] < 0.5  # it matched features, but found no parallax
+
+
 @pytest.mark.slow
 def test_blank_frames_after_tracking_mean_lost_then_relocalised(synthetic):
     imgs, gts = synthetic
