@@ -4,7 +4,7 @@ The stack is ``SlamSafetyFilter<Ruckig<Bernstein(degree=7)>>``: the Bernstein
 planner optimises a Bezier curve on the map's known occupancy grid, Ruckig
 re-times it with jerk limits, and the filter scores the first 1 m of every plan.
 
-The robot starts as the ``training`` map's ``plain_wall_turn`` task: 1.3 m from
+The robot starts as the ``training`` map's ``plain_wall_turn`` task: 1.25 m from
 the featureless (plain) north wall, facing the feature-rich east wall.  Two goals:
 
 1. ahead and slightly left: the curve's first metre turns ~14 deg and keeps
