@@ -30,8 +30,11 @@ Pipeline, frame by frame (:meth:`OwnSlam.track`):
    on the first frame back; with relocalisation off (or after
    ``reloc_give_up_frames`` failures) it starts a new map (``map_id`` + 1).
 
-Every frame without a pose is reported as LOST (or NOT_INITIALIZED before the
-first map): the system never reports a pose it could not verify.
+Every frame without a pose is reported as LOST (or NOT_INITIALIZED while a
+map is being initialised): the system never reports a pose it could not
+verify.  The first frame with a pose after a reported LOST is RELOCALIZED,
+whether the motion model picked the track up again (a drop-out shorter than
+``lost_after_frames``) or relocalisation against the keyframes did.
 
 Deterministic for a seed: ORB and matching are deterministic, and OpenCV's
 RANSAC RNG is reseeded from ``(seed, frame index)`` before every call.
@@ -282,6 +285,7 @@ class OwnSlam:
             self.map_id += 1
         self._new_map_state()
         self._frame_index = -1
+        self._last_reported = TrackingState.NOT_INITIALIZED
 
     def close(self) -> None:
         self._closed = True
@@ -315,7 +319,11 @@ class OwnSlam:
             uv = np.array([k.pt for k in kps], dtype=float)
         frame = _Frame(self._frame_index, uv, desc)
         self.last_stats = TrackStats(n_features=len(uv))
+        map_before = self.map_id
         state, Tcw, pts = self._process(frame)
+        if state is TrackingState.OK and self._last_reported is TrackingState.LOST and self.map_id == map_before:
+            state = TrackingState.RELOCALIZED  # back after a reported loss, in the same map
+        self._last_reported = state
         self.last_stats.time_ms = 1000.0 * (time.perf_counter() - t0)
         out = SlamOutput(
             timestamp_s=float(timestamp_s),

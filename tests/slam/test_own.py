@@ -223,6 +223,16 @@ def test_pure_rotation_in_a_textured_scene_does_not_initialise():
     assert slam.last_stats.extra["init_parallax_deg"] < 0.5  # it matched features, but found no parallax
 
 
+def test_a_single_dropped_frame_is_lost_then_relocalised(synthetic):
+    imgs, _ = synthetic
+    seq = imgs[:40] + [np.full((240, 320), 128, np.uint8)] + imgs[41:50]
+    outs = run(OwnSlam(CAM), seq)
+    assert outs[39].tracking is TrackingState.OK
+    assert outs[40].tracking is TrackingState.LOST and outs[40].slam_from_camera is None
+    assert outs[41].tracking is TrackingState.RELOCALIZED and outs[41].map_id == outs[39].map_id
+    assert all(o.tracking is TrackingState.OK for o in outs[42:])
+
+
 @pytest.mark.slow
 def test_blank_frames_after_tracking_mean_lost_then_relocalised(synthetic):
     imgs, gts = synthetic
