@@ -17,7 +17,8 @@ Pipeline, frame by frame (:meth:`OwnSlam.track`):
    projected and matched within a window; the pose comes from
    ``solvePnPRansac`` + Levenberg–Marquardt refinement, then a second,
    narrower projection pass and a final refinement.  When projection matching
-   is weak it falls back to brute-force matching against the last keyframe.
+   is weak it widens the window, then falls back to brute-force matching against
+   the local map's descriptors (independent of the prediction).
 4. **Keyframes** are inserted when the tracked fraction of the last
    keyframe's points drops or the camera has moved far relative to the scene
    depth; new points are triangulated against the neighbouring keyframes
@@ -391,7 +392,6 @@ class OwnSlam:
         self._frames_since_kf = 0
         self._local_ids = np.zeros(0, np.int64)
         self._median_depth = 1.0
-        self._initialized_once = getattr(self, "_initialized_once", False)
 
     def _seed_rng(self, salt: int) -> None:
         cv2.setRNGSeed(int((self.config.seed * 1000003 + self._frame_index * 7919 + salt) % (2**31 - 1)))
@@ -508,9 +508,8 @@ class OwnSlam:
             return not_init, None, None
         self._pts.X[: self._pts.n] /= s
         self._kfs[1].Tcw[:3, 3] /= s
-        self._median_depth = 1.0 / 1.0
+        self._median_depth = 1.0  # the scale normalisation above
         self._state = "track"
-        self._initialized_once = True
         self._Tcw_last = self._kfs[1].Tcw.copy()
         # constant velocity per frame from the two views (exact when they are consecutive)
         gap = max(1, frame.index - ref.frame.index)
@@ -743,7 +742,6 @@ class OwnSlam:
         for j in np.unique(ok_[bad]):
             sel = bad & (ok_ == j)
             window[j].pt[okp[sel]] = -1
-        # points left with a negative depth in any window keyframe die
         self.last_stats.extra["ba_obs"] = int(op.size)
         self.last_stats.extra["ba_outliers"] = int(bad.sum())
 
