@@ -1,0 +1,202 @@
+"""Render docs/RESULTS.md from the JSON that the scripts and benchmarks wrote.
+
+    python scripts/slam_results.py            # -> docs/results/slam.json   (SLAM figures, ~15 min)
+    python benchmarks/run_all.py              # -> benchmarks/results/*.json (speed figures)
+    python scripts/write_results_md.py        # -> docs/RESULTS.md
+
+No number in RESULTS.md is typed by hand: every figure is read from those files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BENCH = REPO / "benchmarks" / "results"
+OUT = REPO / "docs" / "RESULTS.md"
+
+
+def load(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def f(x, nd=2, pct=False):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{100 * x:.{nd}f}%" if pct else f"{x:.{nd}f}"
+
+
+def mmm(s, nd=2, pct=False):
+    """median [min, max] from a summary dict."""
+    if not s or s.get("median") is None or (isinstance(s.get("median"), float) and math.isnan(s["median"])):
+        return "–"
+    return f"{f(s['median'], nd, pct)} [{f(s['min'], nd, pct)}, {f(s['max'], nd, pct)}]"
+
+
+def machine_line(m) -> str:
+    if not m:
+        return ""
+    parts = [str(m.get(k)) for k in ("date_utc", "platform") if m.get(k)]
+    cpus = m.get("cpus") or m.get("cpu_count")
+    if cpus:
+        parts.append(f"{cpus} CPUs")
+    la = m.get("load_avg")
+    if la:
+        parts.append(f"load {la[0]:.1f}")
+    return "; ".join(parts)
+
+
+def slam_section(lines: list[str]) -> None:
+    d = load(REPO / "docs" / "results" / "slam.json")
+    lines.append("## SLAM on rendered drives (issue 2)\n")
+    if d is None:
+        lines.append("_Not yet produced: run `python scripts/slam_results.py`._\n")
+        return
+    cam = d.get("camera", [])
+    lines.append(f"Produced by `{d.get('command', 'python scripts/slam_results.py')}` on {machine_line(d.get('machine'))}. "
+                 f"Camera {cam[0]}x{cam[1]} at {cam[2]:g} Hz; {d.get('runs')} runs per backend; median [min, max].\n")
+    ref = d["drives"].get("reference_loop")
+    if ref:
+        lines.append(f"### Reference loop on `training` ({ref['length_m']:.1f} m, {ref['duration_s']:.0f} s)\n")
+        lines.append("Targets: both backends track >= 95% of frames after initialisation; ATE <= 2% of the path (own), <= 1% (ORB-SLAM3).\n")
+        lines.append("| backend | tracked after init | ATE (m) | ATE (% of path) | tracking fps | x real time | first failure (per run) |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for b, e in ref["backends"].items():
+            s = e["summary"]
+            fails = ", ".join(
+                "none" if r.get("first_failure_reason") is None else f"{r['first_failure_reason']} at {r['first_failure_time_s']:.1f} s"
+                for r in e["runs"])
+            lines.append(f"| {b} | {mmm(s['tracked_fraction'], 1, True)} | {mmm(s['ate_rmse_m'], 3)} | "
+                         f"{mmm(s['ate_percent_of_path'], 2)} | {mmm(s['track_fps'], 0)} | {mmm(s['realtime_factor'], 2)} | {fails} |")
+        lines.append("\nATE is over the frames of the first map (a run that loses track and re-initialises is scored on its first map; "
+                     "the tracked fraction counts every frame after initialisation).\n")
+    pw = d["drives"].get("plain_wall_turn")
+    if pw:
+        ev = pw["events_s"]
+        lines.append(f"### In-place turn in front of the plain wall (`training`, task `plain_wall_turn`)\n")
+        lines.append(f"Initialisation, then a 180° in-place turn at 1 rad/s starting at t = {ev['turn_start']:.2f} s; the camera faces "
+                     f"the plain wall at t = {ev['faces_plain_wall']:.2f} s. Target: both backends fail, flagged within 1 s.\n")
+        lines.append("| backend | failure flagged (per run) | after facing the plain wall (s) | after the turn started (s) |")
+        lines.append("|---|---|---|---|")
+        for b, e in pw["backends"].items():
+            runs = ", ".join("none" if r.get("first_failure_reason") is None else
+                             f"{r['first_failure_reason']} at {r['first_failure_time_s']:.2f} s" for r in e["runs"])
+            s = e["summary"]
+            lines.append(f"| {b} | {runs} | {mmm(s.get('failure_after_facing_plain_wall_s'), 2)} | "
+                         f"{mmm(s.get('failure_after_turn_start_s'), 2)} |")
+        lines.append("")
+    k = d.get("kitti")
+    lines.append("### Real images: KITTI clip (`../shared/data/kitti_seq1`, 51 frames, 10 Hz)\n")
+    if not k:
+        lines.append("_Clip not available when the script ran._\n")
+    else:
+        lines.append("| backend | tracked | Sim(3) ATE (m) | ATE (% of path) |")
+        lines.append("|---|---|---|---|")
+        for b, r in k.items():
+            lines.append(f"| {b} | {r['tracked']}/{r['frames']} | {f(r['ate_rmse_m'], 3)} | {f(r['ate_percent_of_path'], 2)} |")
+        lines.append("")
+
+
+def speed_section(lines: list[str]) -> None:
+    lines.append("## Speed (benchmarks)\n")
+    lines.append("Run `python benchmarks/run_all.py` (or one `python benchmarks/bench_<area>.py`). Ratios are measured side by side in one run.\n")
+    r = load(BENCH / "render.json")
+    if r:
+        lines.append(f"**Rendering** (`bench_render.py`, training map): 640x480 RGB {f(r['default_640x480']['rgb_fps'], 0)} fps, "
+                     f"320x240 {f(r['fast_320x240']['rgb_fps'], 0)} fps; 360-ray range scan {f(r.get('range_scan_360_us'), 0)} µs.\n")
+    o = load(BENCH / "own_slam.json")
+    if o:
+        lines.append("**Own SLAM tracking** (`bench_own_slam.py`, one thread; target >= 30 fps at 640x480):\n")
+        lines.append("| case | image | tracked | steady fps (median) | mean fps after init |")
+        lines.append("|---|---|---|---|---|")
+        for x in o.get("results", []):
+            lines.append(f"| {x.get('name')} | {x.get('image')} | {f(x.get('tracked_fraction'), 2)} | "
+                         f"{f(x.get('steady_fps_median'), 0)} | {f(x.get('all_after_init_fps_mean'), 0)} |")
+        lines.append("")
+    c = load(BENCH / "closed_loop.json")
+    if c:
+        lines.append(f"**Closed loop** (`bench_closed_loop.py`: render + drive + SLAM + failure judgement, first {c['seconds']:g} s of "
+                     f"the reference loop; target own SLAM at 320x240 >= 2x real time; ORB-SLAM3 is paced to the camera rate) on "
+                     f"{machine_line(c.get('machine'))}:\n")
+        lines.append("| profile | backend | x real time | tracking fps | loop fps | tracked |")
+        lines.append("|---|---|---|---|---|---|")
+        for x in c["rows"]:
+            lines.append(f"| {x['profile']} | {x['backend']} | {f(x['realtime_factor'], 2)} | {f(x['track_fps'], 0)} | "
+                         f"{f(x['wall_fps'], 0)} | {f(x['tracked_fraction'], 1, True)} |")
+        lines.append("")
+    ob = load(BENCH / "orbslam3.json")
+    if ob:
+        lines.append("**ORB-SLAM3** (`bench_orbslam3.py`, child process):\n")
+        lines.append("| data | paced | track fps | tracked |")
+        lines.append("|---|---|---|---|")
+        for x in ob.get("results", []):
+            lines.append(f"| {x.get('data')} | {x.get('paced')} | {f(x.get('track_fps'), 1)} | {f(x.get('tracked_fraction'), 2)} |")
+        lines.append("")
+
+
+def planning_section(lines: list[str]) -> None:
+    lines.append("## Planning and the filter (issue 3)\n")
+    fl = load(BENCH / "filter.json")
+    if fl:
+        d = fl.get("decision_58", {}).get("decision_wall", {})
+        lines.append(f"**Filter decision latency** (`bench_filter.py`, 58 candidates, 2000 points; target < 2 ms): "
+                     f"median {f(d.get('median_us', math.nan) / 1000, 2)} ms, p95 {f(d.get('p95_us', math.nan) / 1000, 2)} ms "
+                     f"({machine_line(fl.get('machine'))}).\n")
+    fo = load(BENCH / "filter_overhead.json")
+    if fo:
+        lines.append(f"**Filtered vs bare planning time when the step is safe** (`bench_filter_overhead.py`, interleaved calls, "
+                     f"2000-point perception state; target overhead < 5%) on {machine_line(fo.get('machine'))}:\n")
+        lines.append("| planner | bare median (ms) | filtered median (ms) | overhead | filter's own time (ms) | own / bare |")
+        lines.append("|---|---|---|---|---|---|")
+        for x in fo.get("safe", []):
+            b, fw = x["bare_wall"]["median_ms"], x["filtered_wall"]["median_ms"]
+            own = x.get("filter_own_wall", {}).get("median_ms")
+            lines.append(f"| {x['planner']} | {f(b, 2)} | {f(fw, 2)} | {f(fw / b - 1, 1, True)} | {f(own, 3)} | "
+                         f"{f(own / b if own is not None else None, 1, True)} |")
+        lines.append("")
+    be = load(BENCH / "bernstein.json")
+    if be:
+        lines.append("**Bernstein solve** (`bench_bernstein.py`; target < 50 ms median):\n")
+        lines.append("| request | cold median (ms) | warm median (ms) | first call (ms) |")
+        lines.append("|---|---|---|---|")
+        for name, x in be.get("requests", {}).items():
+            lines.append(f"| {name} | {f(x.get('cold_median_ms'), 1)} | {f(x.get('warm_median_ms'), 1)} | {f(x.get('first_call_ms'), 0)} |")
+        lines.append("")
+    te = load(BENCH / "teb.json")
+    if te:
+        s = te["summary"]
+        lines.append(f"**TEB cycle** (`bench_teb.py`, 20 poses; target < 30 ms): warm median {f(s['warm_call']['median_ms'], 1)} ms "
+                     f"(p90 {f(s['warm_call']['p90_ms'], 1)}, max {f(s['warm_call']['max_ms'], 1)}), cold median "
+                     f"{f(s['cold_call']['median_ms'], 1)} ms.\n")
+    ru = load(BENCH / "ruckig.json")
+    if ru:
+        lines.append("**ruckig parametrisation of a 100-waypoint path** (`bench_ruckig.py`; target < 1 ms): " + ", ".join(
+            f"{k} {f(v['median_ms'], 2)} ms" for k, v in ru.get("cases", {}).items()) + ".\n")
+    rr = load(BENCH / "rrt.json")
+    if rr:
+        s = rr["summary"]
+        lines.append(f"**Informed RRT* vs RRT*** (`bench_rrt.py`, same iteration budget, random start/goal pairs on map5-7): "
+                     f"success {f(s['informed_rrtstar']['success_rate'], 0, True)} vs {f(s['rrtstar']['success_rate'], 0, True)}; "
+                     f"mean cost {f(s['informed_rrtstar']['mean_cost_m'], 1)} m vs {f(s['rrtstar']['mean_cost_m'], 1)} m "
+                     f"(ratio on pairs both solved: {f(s.get('cost_ratio_informed_over_plain'), 3)} over {s.get('pairs_both_solved')} pairs).\n")
+
+
+def main() -> int:
+    lines = ["# Results", "",
+             "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
+             "renders this page; do not edit it by hand). Machine and date are given per section.", ""]
+    slam_section(lines)
+    speed_section(lines)
+    planning_section(lines)
+    OUT.write_text("\n".join(lines) + "\n")
+    print(f"wrote {OUT}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
