@@ -21,7 +21,11 @@ Candidates in collision (a validity callable, or an occupancy grid with the
 robot's radius plus a clearance) or beyond the robot's curvature limit are
 dropped and reported with the reason.  The start sample is not checked: the
 robot is already there, and backing away from a close obstacle must stay
-possible.
+possible.  The grid check is the sampled-footprint check (rings of points
+half a cell apart through ``OccupancyGrid.is_occupied``) computed from a
+per-cell classification built once per grid and radius (~1 ms for 200x140
+cells, cached on the grid object): one lookup per pose, the samples only for
+poses next to the decision boundary of arcs not already rejected.
 
 Imports numpy only.
 """
@@ -29,6 +33,7 @@ Imports numpy only.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable, Sequence
@@ -182,13 +187,166 @@ def _footprint_offsets(radius_m: float, resolution_m: float) -> np.ndarray:
     return out
 
 
+class _FootprintMask:
+    """Per-cell classification of a grid for one footprint disc, built once per (grid, radius).
+
+    ``cls[row + pad, col + pad]`` (the grid padded by ``pad`` cells of "off the grid"):
+    0 = every pose in the cell passes the sampled-footprint check (no occupied or
+    off-grid cell within ``radius`` of any point of the cell, a small float margin added),
+    1 = every pose in the cell fails it (an occupied cell's centre is within ``radius`` of
+    every point of the cell, so a footprint sample -- spaced < 0.4 cells from any point of
+    the disc -- falls in it), 2 = undecided: the sampled check runs for that pose.  So the
+    result equals the sampled check; class 0 alone makes it conservative.
+    """
+
+    __slots__ = ("cls", "pad", "res", "ox", "oy", "offsets", "grid_ref")
+
+    def __init__(self, grid: OccupancyGrid, radius_m: float, offsets: np.ndarray) -> None:
+        res = float(grid.resolution_m)
+        rc = radius_m / res  # radius in cells
+        pad = int(math.ceil(rc)) + 2
+        h, w = grid.shape
+        occ = np.ones((h + 2 * pad, w + 2 * pad), dtype=bool)  # off the grid counts as occupied
+        occ[pad:pad + h, pad:pad + w] = grid.occupied
+        n = int(math.ceil(rc)) + 1
+        d = np.arange(-n, n + 1)
+        di, dj = np.abs(d)[:, None], np.abs(d)[None, :]
+        # min distance between two cells (di, dj) apart, in cells; "may hit" if <= radius (+ float margin)
+        gap2 = np.maximum(di - 1, 0) ** 2 + np.maximum(dj - 1, 0) ** 2
+        may = _dilate(occ, gap2 <= (rc + 1e-6) ** 2)
+        # max distance from any point of a cell to the centre of a cell (di, dj) away, in cells
+        far2 = (di + 0.5) ** 2 + (dj + 0.5) ** 2
+        sure = far2 <= (rc - 1e-6) ** 2 if rc > 0 else np.zeros_like(far2, dtype=bool)
+        sure[n, n] = True  # the footprint's centre sample is the pose itself
+        hit = _dilate(occ, sure)
+        cls = np.full(occ.shape, 2, dtype=np.int8)
+        cls[~may] = 0
+        cls[hit] = 1
+        cls.setflags(write=False)
+        self.cls, self.pad, self.res = cls, pad, res
+        self.ox, self.oy = grid.origin_xy
+        self.offsets = offsets
+
+    def classify(self, xy: np.ndarray) -> np.ndarray:
+        """(P,) int8 class of the cells of (P, 2) world points (1 off the padded grid)."""
+        col = np.floor((xy[:, 0] - self.ox) / self.res).astype(np.intp) + self.pad
+        row = np.floor((xy[:, 1] - self.oy) / self.res).astype(np.intp) + self.pad
+        H, W = self.cls.shape
+        inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
+        if inside.all():
+            return self.cls[row, col]
+        out = np.ones(xy.shape[0], dtype=np.int8)
+        out[inside] = self.cls[row[inside], col[inside]]
+        return out
+
+    def valid(self, grid: OccupancyGrid, xy: np.ndarray, cls: np.ndarray) -> np.ndarray:
+        """(P,) bool: the sampled-footprint check of (P, 2) points of classes ``cls`` (samples only for class 2)."""
+        ok = cls == 0
+        undecided = np.flatnonzero(cls == 2)
+        if undecided.size:
+            pts = xy[undecided][:, None, :] + self.offsets[None, :, :]
+            ok[undecided] = ~grid.is_occupied(pts).any(axis=1)
+        return ok
+
+
+def _dilate(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """Binary dilation of ``mask`` by a symmetric (2n+1, 2n+1) ``kernel`` whose rows are centred intervals.
+
+    Zero outside ``mask``.  Per kernel row offset ``di`` with half-width ``w``:
+    a horizontal running-OR of width ``2w+1`` (prefix sums), shifted by ``di`` rows.
+    """
+    h, w_ = mask.shape
+    n = kernel.shape[0] // 2
+    cs = np.zeros((h, w_ + 1), dtype=np.int32)
+    np.cumsum(mask, axis=1, out=cs[:, 1:])
+    j = np.arange(w_)
+    rows: dict[int, np.ndarray] = {}
+    out = np.zeros_like(mask)
+    for k in range(kernel.shape[0]):
+        row = kernel[k]
+        if not row.any():
+            continue
+        hw = int(n - np.argmax(row))  # centred interval [-hw, hw]
+        if hw not in rows:
+            rows[hw] = (cs[:, np.minimum(j + hw + 1, w_)] - cs[:, np.maximum(j - hw, 0)]) > 0
+        hr, di = rows[hw], k - n
+        if di >= 0:
+            out[: h - di] |= hr[di:]
+        else:
+            out[-di:] |= hr[: h + di]
+    return out
+
+
+_MASKS: "weakref.WeakKeyDictionary[OccupancyGrid, dict[float, _FootprintMask]]" = weakref.WeakKeyDictionary()
+
+
+def _footprint_mask(grid: OccupancyGrid, radius_m: float, offsets: np.ndarray) -> _FootprintMask:
+    """The cached :class:`_FootprintMask` of ``grid`` (identity-keyed, dropped with the grid)."""
+    per = _MASKS.get(grid)
+    if per is None:
+        per = {}
+        _MASKS[grid] = per
+    m = per.get(radius_m)
+    if m is None:
+        m = per[radius_m] = _FootprintMask(grid, radius_m, offsets)
+    return m
+
+
+def _plain_grid(grid: OccupancyGrid) -> bool:
+    """True unless a subclass changed what "occupied" means (then the sampled check runs as is)."""
+    t = type(grid)
+    return t.is_occupied is OccupancyGrid.is_occupied and t.world_to_cell is OccupancyGrid.world_to_cell
+
+
 def grid_validity(grid: OccupancyGrid, radius_m: float) -> Validity:
     """A validity callable: a pose is valid if no point of its disc is occupied or off the grid.
 
-    ``unknown`` cells count as free (the planners' convention).
+    ``unknown`` cells count as free (the planners' convention).  The disc is
+    sampled (:func:`_footprint_offsets`: rings half a cell apart); the result
+    is that sampled check, computed with one lookup per pose in a per-cell
+    classification built once per grid and radius (cached on the grid
+    object, which is treated as immutable: its arrays are read-only) and the
+    samples only for poses in the few cells next to the decision boundary.
     """
     if radius_m < 0 or not math.isfinite(radius_m):
         raise InvalidInputError(f"radius_m must be finite and >= 0, got {radius_m}")
+    if not _plain_grid(grid):
+        return _sampled_validity(grid, radius_m)
+    offs = _footprint_offsets(float(radius_m), float(grid.resolution_m)) if radius_m > 0 else np.zeros((1, 2))
+    mask = _footprint_mask(grid, float(radius_m), offs)
+
+    def valid(poses: np.ndarray) -> np.ndarray:
+        xy = np.asarray(poses, dtype=float).reshape(-1, 3)[:, :2]
+        return mask.valid(grid, xy, mask.classify(xy))
+
+    return valid
+
+
+def _grid_arcs_free(grid: OccupancyGrid, radius_m: float, arcs: np.ndarray) -> np.ndarray:
+    """(D,) bool: which of the (D, K, 3) pose sequences pass the grid check at every pose.
+
+    Equal to ``grid_validity(grid, radius_m)`` over all poses, with the
+    sampled check skipped for arcs already decided by a cell that fails.
+    """
+    n_arcs, k = arcs.shape[:2]
+    if not _plain_grid(grid):
+        return _sampled_validity(grid, radius_m)(arcs.reshape(-1, 3)).reshape(n_arcs, k).all(axis=1)
+    offs = _footprint_offsets(float(radius_m), float(grid.resolution_m)) if radius_m > 0 else np.zeros((1, 2))
+    mask = _footprint_mask(grid, float(radius_m), offs)
+    xy = arcs[..., :2].reshape(-1, 2)
+    c = mask.classify(xy).reshape(n_arcs, k)
+    ok = ~(c == 1).any(axis=1)
+    undecided = (c == 2) & ok[:, None]
+    if undecided.any():
+        sel = np.flatnonzero(undecided.reshape(-1))
+        v = np.ones(n_arcs * k, dtype=bool)
+        v[sel] = mask.valid(grid, xy[sel], np.full(sel.size, 2, dtype=np.int8))
+        ok &= v.reshape(n_arcs, k).all(axis=1)
+    return ok
+
+
+def _sampled_validity(grid: OccupancyGrid, radius_m: float) -> Validity:
+    """The reference check: every footprint sample through ``OccupancyGrid.is_occupied`` (tests compare with it)."""
     offs = _footprint_offsets(float(radius_m), float(grid.resolution_m)) if radius_m > 0 else np.zeros((1, 2))
 
     def valid(poses: np.ndarray) -> np.ndarray:
@@ -217,13 +375,15 @@ def recovery_set(
     checks: list[Validity] = []
     if validity is not None:
         checks.append(validity)
-    if grid is not None:
-        checks.append(grid_validity(grid, cfg.robot_radius_m + cfg.min_clearance_m))
+    if grid is not None and not isinstance(grid, OccupancyGrid):
+        raise InvalidInputError(f"grid must be an OccupancyGrid, got {type(grid).__name__}")
     curv_ok = np.abs(devs) / cfg.length_m <= cfg.max_curvature_per_m + 1e-12
     arcs = {int(d): arc_poses(start, devs, int(d), cfg.length_m, k) for d in cfg.directions}
     free = {}
     for d, P in arcs.items():
         ok = np.ones(len(devs), dtype=bool)
+        if grid is not None:
+            ok &= _grid_arcs_free(grid, cfg.robot_radius_m + cfg.min_clearance_m, P[:, 1:, :])
         if checks:
             flat = P[:, 1:, :].reshape(-1, 3)
             for chk in checks:

@@ -130,3 +130,79 @@ def test_timing_profiles_respect_speed_and_acceleration():
     assert tr.duration_s == pytest.approx(1.0 / 0.3)
     with pytest.raises(ConfigError):
         RecoveryConfig(accel_mps2=0.0)
+
+
+def _random_grids(rng):
+    """Seeded grids of several resolutions, densities and origins (walls, speckle, a fully occupied row)."""
+    grids = []
+    for res in (0.05, 0.1, 0.037):
+        occ = rng.random((int(rng.integers(20, 60)), int(rng.integers(20, 60)))) < rng.choice([0.01, 0.05, 0.2])
+        occ[int(rng.integers(0, occ.shape[0])), :] = True
+        grids.append(OccupancyGrid(occ, res, (float(rng.uniform(-3, 3)), float(rng.uniform(-3, 3)))))
+    return grids
+
+
+def test_grid_validity_equals_the_sampled_footprint_check():
+    from splam_filter.core.recovery import _sampled_validity
+
+    rng = np.random.default_rng(7)
+    for g in _random_grids(rng):
+        x0, x1, y0, y1 = g.extent_xy
+        for r in (0.0, 0.01, 0.1, 0.25, 0.37):
+            P = np.column_stack([rng.uniform(x0 - 0.5, x1 + 0.5, 4000), rng.uniform(y0 - 0.5, y1 + 0.5, 4000),
+                                 rng.uniform(-3, 3, 4000)])
+            # also poses exactly on cell corners and edges (float rounding at boundaries)
+            corners = np.column_stack([x0 + g.resolution_m * rng.integers(-3, 60, 500),
+                                       y0 + g.resolution_m * rng.integers(-3, 60, 500), np.zeros(500)])
+            P = np.vstack([P, corners])
+            fast, ref = grid_validity(g, r)(P), _sampled_validity(g, r)(P)
+            assert fast.dtype == bool and np.array_equal(fast, ref), (g.shape, r, int((fast != ref).sum()))
+
+
+def test_recovery_set_on_a_grid_matches_the_sampled_check():
+    from splam_filter.core.recovery import _sampled_validity
+
+    rng = np.random.default_rng(3)
+    cfg = RecoveryConfig()
+    for g in _random_grids(rng):
+        x0, x1, y0, y1 = g.extent_xy
+        ref_valid = _sampled_validity(g, cfg.robot_radius_m + cfg.min_clearance_m)
+        for _ in range(15):
+            start = Pose2D(float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)), float(rng.uniform(-math.pi, math.pi)))
+            a = recovery_set(start, cfg, grid=g)
+            b = recovery_set(start, cfg, validity=ref_valid)
+            key = lambda rs: ([(c.direction, c.deviation_rad) for c in rs.candidates],
+                              [(r.direction, r.deviation_rad, r.reason) for r in rs.rejected])
+            assert key(a) == key(b)
+
+
+def test_grid_mask_is_built_once_per_grid_and_dropped_with_it():
+    import gc
+    import weakref
+
+    from splam_filter.core import recovery as rec
+
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[10:12, :] = True
+    g = OccupancyGrid(occ, 0.05, (0.0, 0.0))
+    recovery_set(Pose2D(1.0, 1.5, 0.0), grid=g)
+    m = rec._MASKS[g][0.25]
+    recovery_set(Pose2D(1.0, 1.2, 0.3), grid=g)
+    grid_validity(g, 0.25)
+    assert rec._MASKS[g][0.25] is m and len(rec._MASKS[g]) == 1
+    grid_validity(g, 0.1)
+    assert len(rec._MASKS[g]) == 2  # one per radius
+    ref = weakref.ref(g)
+    del g, m
+    gc.collect()
+    assert ref() is None  # the cache holds no strong reference to the grid: its entry went with it
+
+
+def test_grid_subclass_with_its_own_occupancy_uses_the_sampled_check():
+    class FakeAllBlockedGrid(OccupancyGrid):
+        def is_occupied(self, xy):
+            return np.ones(np.asarray(xy).shape[:-1], dtype=bool)
+
+    g = FakeAllBlockedGrid(np.zeros((40, 40), dtype=bool), 0.05, (-1.0, -1.0))
+    assert not grid_validity(g, 0.2)(np.zeros((3, 3))).any()
+    assert len(recovery_set(Pose2D(0, 0, 0), grid=g).candidates) == 0
