@@ -137,16 +137,27 @@ def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
 class Navigator:
     """Runs ``generator`` in ``robot``'s world with ``slam`` until the task ends.
 
-    ``grid``: what the planner knows (None: it plans in free space).  ``hub``:
-    receives ``plan.trajectory`` and ``filter.decision`` events (and the robot's
-    and SLAM's if they share it).
+    ``grid``: what the planner knows of the map in advance (None: nothing).
+    ``range_sensor`` + ``costmap``: the navigation-stack setting: before every
+    plan the robot scans with its planar range sensor and the scan is
+    integrated into the online costmap at the believed pose; the planner gets
+    that costmap (unknown space free), never the map.  ``hub``: receives
+    ``plan.trajectory`` and ``filter.decision`` events (and the robot's and
+    SLAM's if they share it).
     """
 
     def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator, slam: SlamBackend,
                  config: NavigatorConfig | None = None, *, grid: OccupancyGrid | None = None,
+                 range_sensor=None, costmap=None,
                  hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not isinstance(generator, TrajectoryGenerator):
             raise TypeError(f"Navigator needs a TrajectoryGenerator, got {type(generator).__name__}")
+        if (range_sensor is None) != (costmap is None):
+            raise ConfigError("Navigator: pass both range_sensor and costmap (online costmap) or neither")
+        if grid is not None and costmap is not None:
+            raise ConfigError("Navigator: a known grid and an online costmap exclude each other; choose one")
+        self.range_sensor = range_sensor
+        self.costmap = costmap
         self.robot = robot
         self.generator = generator
         self.slam = slam
@@ -160,6 +171,8 @@ class Navigator:
         t_wall = time.perf_counter()
         robot = self.robot
         robot.reset(start)
+        if self.costmap is not None:
+            self.costmap.reset()
         monitor = FailureMonitor(cfg.failure)
         st = _State()
         xy = [(start.x, start.y)]
@@ -206,7 +219,12 @@ class Navigator:
                 return finish(NavOutcome.REACHED, f"goal reached after {st.cycles} cycles")
             if robot.clock_s >= cfg.max_time_s or st.cycles >= cfg.max_cycles:
                 return finish(NavOutcome.TIME_LIMIT, f"limit reached ({robot.clock_s:.0f} s, {st.cycles} cycles)")
-            req = PlanningRequest(start=belief, goal=goal, world=self.grid, perception=st.perception(robot.world),
+            world_grid = self.grid
+            if self.costmap is not None:
+                scan = self.range_sensor.scan(robot.pose, rng)
+                self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
+                world_grid = self.costmap.grid()
+            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.perception(robot.world),
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s)
             try:
                 plan = self.generator.plan(req)

@@ -140,6 +140,33 @@ def test_collision_ends_the_run(world):
     assert res.outcome is NavOutcome.COLLISION and "box_0" in res.message
 
 
+def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
+    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+    from splam_filter.sim.sensors import RangeSensor
+
+    seen = []
+
+    class Spy:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def plan(self, request):
+            seen.append(request.world)
+            return self.inner.plan(request)
+
+    spec = world.spec
+    robot = DiffDriveRobot(world)
+    costmap = OnlineCostmap(CostmapConfig(origin_xy=(-1.0, -1.0), width_m=9.0, height_m=12.0))
+    nav = Navigator(robot, Spy(line()), FakeGroundTruthSlam(robot, _wall_points(spec)), NavigatorConfig(max_cycles=2),
+                    range_sensor=RangeSensor(world), costmap=costmap)
+    nav.run(START, GOAL, np.random.default_rng(0))
+    assert len(seen) == 2 and seen[0].unknown is not None
+    g = seen[-1]
+    # the south wall (y = 0) was scanned and is occupied; far corners behind walls stay unknown
+    assert g.is_occupied([[3.5, 0.0]])[0]
+    assert g.unknown[g.world_to_cell([[7.9, 10.9]])].all()
+
+
 def test_time_limit(world):
     res = _run(world, line(), max_cycles=2)
     assert res.outcome is NavOutcome.TIME_LIMIT and res.cycles == 2
