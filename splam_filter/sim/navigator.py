@@ -183,6 +183,14 @@ class Navigator:
                 out = self.slam.track(fr.image, fr.timestamp_s)
                 verdict = monitor.update(out, fr.world_from_camera)
                 st.observe(out, fr.odometry, robot.world.camera.base_from_camera())
+                if self.hub is not None:
+                    T = pts = None
+                    if out.tracking in _TRACKED and st.metric is not None:
+                        w = st.metric.world_from_slam
+                        T = w.transform_pose(out.slam_from_camera)
+                        pts = w.apply(out.points_slam) if len(out.points_slam) else np.zeros((0, 3))
+                    emit(self.hub, Kinds.SLAM_FRAME, fr.timestamp_s, backend=self.backend_name, frame_index=fr.index,
+                         tracking=out.tracking, world_from_camera=T, points_world=pts)
                 xy.append((fr.world_from_base.x, fr.world_from_base.y))
                 if verdict.failed and st.failure is None:
                     st.failure = verdict
