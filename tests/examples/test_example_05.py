@@ -1,6 +1,7 @@
 """Smoke test of examples/05_closed_loop_navigation.py with a tiny budget (own SLAM, 2 cycles)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,7 @@ def test_closed_loop_example_runs_and_logs(tmp_path, capsys):
 
     spec = importlib.util.spec_from_file_location("example05", EXAMPLE)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["example05"] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
     rrd = tmp_path / "run.rrd"
     assert mod.main(["--max-cycles", "2", "--rrt-iterations", "200", "--rrd", str(rrd)]) == 0
