@@ -6,7 +6,9 @@ map points seen from both the current and the next pose.  Here:
 
 * :func:`next_step` cuts the first ~1 m of arc length of a trajectory, or up to
   its first change of driving direction, whichever comes first, interpolating
-  exactly at the cut.
+  exactly at the cut.  :func:`cut_step` does the same in one scalar scan that
+  also yields the step's features (the filter's safe path: no array built
+  unless a scorer reads the step's trajectory).
 * Heading change: the paper uses |dtheta| between the start and end pose.  A
   planner's step may turn and turn back within 1 m (an S-bend, or an in-place
   rotation followed by a return), which the end-minus-start value hides.
@@ -18,24 +20,28 @@ map points seen from both the current and the next pose.  Here:
   the current frame, hence visible now) that are visible from the step's END
   camera pose: in front of the camera (z > near), projecting inside the image,
   and within a maximum range.  :func:`predict_n3d` does M poses x N points in
-  one matrix product.
+  one matrix product; a single planar pose (the safe path) builds its rows
+  from Python floats.  Points are prepared once per perception state
+  (:func:`prepared_points`).
 
 Imports numpy only.
 """
 
 from __future__ import annotations
 
-import math
 import collections.abc
+import math
+import weakref
 from dataclasses import dataclass
+from functools import lru_cache
 from enum import Enum
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.protocols import Step
-from splam_filter.core.types import CameraModel, Direction, Pose2D, Trajectory, wrap_angle
+from splam_filter.core.types import CameraModel, Direction, PerceptionState, Pose2D, Trajectory, wrap_angle
 
 
 class HeadingMode(Enum):
@@ -93,6 +99,15 @@ class StepFeatures:
     end_pose: Pose2D
 
 
+def _pose(x: float, y: float, yaw: float) -> Pose2D:
+    """``Pose2D(x, y, yaw)`` for Python floats already checked finite (skips the per-field validation)."""
+    p = object.__new__(Pose2D)
+    object.__setattr__(p, "x", x)
+    object.__setattr__(p, "y", y)
+    object.__setattr__(p, "yaw", yaw)
+    return p
+
+
 def _unchecked_trajectory(t_s: np.ndarray, poses: np.ndarray, direction: np.ndarray) -> Trajectory:
     """A Trajectory from arrays this module built and knows to be valid.
 
@@ -112,6 +127,111 @@ def _unchecked_trajectory(t_s: np.ndarray, poses: np.ndarray, direction: np.ndar
     return tr
 
 
+_SCAN_CHUNK = 32  # rows converted to Python floats at a time while scanning for the cut
+
+
+def _wrap(a: float) -> float:
+    """``wrap_angle`` for one Python float (the same arithmetic, bit for bit)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class StepCut:
+    """The next step of a trajectory and its geometric features, found by one scalar scan.
+
+    :func:`cut_step` reads the trajectory only up to the cut.  ``trajectory()``
+    builds the step (:func:`next_step`'s result) on first use; ``features()``
+    gives its :class:`FeatureTable` row without building it.  Fields: ``j_end``
+    (last source sample in the step), ``frac`` (None if the step ends on that
+    sample, else the fraction of the next segment), ``end`` (x, y, yaw of the
+    last pose), ``t_end_s``, ``length_m``, ``end_heading_change_rad``,
+    ``max_heading_deviation_rad``, ``direction`` (+1 / -1).
+    """
+
+    __slots__ = ("source", "j_end", "frac", "end", "t_end_s", "length_m", "end_heading_change_rad",
+                 "max_heading_deviation_rad", "direction", "_trajectory")
+
+    def __init__(self, source: Trajectory, j_end: int, frac: float | None, end: tuple[float, float, float],
+                 t_end_s: float, length_m: float, end_dev: float, max_dev: float, direction: int) -> None:
+        self.source, self.j_end, self.frac, self.end, self.t_end_s = source, j_end, frac, end, t_end_s
+        self.length_m, self.end_heading_change_rad, self.max_heading_deviation_rad = length_m, end_dev, max_dev
+        self.direction = direction
+        self._trajectory: Trajectory | None = None
+
+    def trajectory(self) -> Trajectory:
+        """The step as a :class:`Trajectory` (the source itself if the step is all of it)."""
+        if self._trajectory is None:
+            self._trajectory = self._build()
+        return self._trajectory
+
+    def _build(self) -> Trajectory:
+        tr, j = self.source, self.j_end
+        P, d, t = tr.poses, tr.direction, tr.t_s
+        if self.frac is None:
+            if j == P.shape[0] - 1:
+                return tr
+            dirs = np.concatenate((d[:j], d[j - 1 : j]))  # the last entry repeats the previous one
+            return _trusted_trajectory(t[: j + 1], P[: j + 1], dirs)
+        return _trusted_trajectory(np.concatenate((t[: j + 1], (self.t_end_s,))),
+                                   np.concatenate((P[: j + 1], (self.end,))), np.concatenate((d[: j + 1], d[j : j + 1])))
+
+    def features(self, points_world: np.ndarray | None, camera: CameraModel | None, config: N3DConfig | None = None,
+                 heading_mode: HeadingMode = HeadingMode.MAX_DEVIATION, *, world_from_camera_now: np.ndarray | None = None,
+                 prepared: PreparedPoints | None = None) -> "FeatureTable":
+        """The step's :class:`FeatureTable` (one row), as :func:`feature_table` of :meth:`trajectory` gives it."""
+        return _table_from_scalars(self.max_heading_deviation_rad, self.end_heading_change_rad, self.length_m,
+                                   self.t_end_s - float(self.source.t_s[0]), self.end, self.direction, points_world,
+                                   camera, config, heading_mode, world_from_camera_now, prepared)
+
+
+def cut_step(traj: Trajectory, step_length_m: float = 1.0) -> StepCut:
+    """Find the step :func:`next_step` returns, and its features, in one scalar scan (see :class:`StepCut`).
+
+    Only the samples up to the cut are read (in chunks): the cost does not
+    grow with the trajectory's length.
+    """
+    if not (isinstance(step_length_m, (int, float)) and math.isfinite(step_length_m) and step_length_m > 0):
+        raise InvalidInputError(f"step_length_m must be a finite number > 0, got {step_length_m!r}")
+    L = float(step_length_m)
+    P, d = traj.poses, traj.direction
+    n = P.shape[0]
+    rows = P[:_SCAN_CHUNK].tolist()
+    dl = d[:_SCAN_CHUNK].tolist()
+    have = len(rows)
+    d0 = dl[0]
+    x0, y0, th0 = rows[0]
+    yaw_start = th0
+    s0 = dev = max_dev = 0.0  # arc length (always < L here) and heading deviation at sample i
+    i = 0
+    while True:
+        # d[i] is the motion i -> i+1: a change of direction ends the step at sample i
+        if i == n - 1 or dl[i] != d0:
+            return StepCut(traj, i, None, (x0, y0, th0), float(traj.t_s[i]), s0, dev, max_dev, d0)
+        if i + 1 >= have:
+            rows += P[have : have + 4 * _SCAN_CHUNK].tolist()
+            dl += d[have : have + 4 * _SCAN_CHUNK].tolist()
+            have = len(rows)
+        x1, y1, th1 = rows[i + 1]
+        s1 = s0 + math.hypot(x1 - x0, y1 - y0)
+        if s1 >= L:
+            break
+        dev = abs(_wrap(th1 - yaw_start))
+        if dev > max_dev:
+            max_dev = dev
+        s0, x0, y0, th0, i = s1, x1, y1, th1, i + 1
+    if s1 == L:  # the step ends on sample i + 1
+        dev = abs(_wrap(th1 - yaw_start))
+        return StepCut(traj, i + 1, None, (x1, y1, th1), float(traj.t_s[i + 1]), s1, dev, max(dev, max_dev), d0)
+    frac = (L - s0) / (s1 - s0)
+    cx, cy = x0 + frac * (x1 - x0), y0 + frac * (y1 - y0)
+    cyaw = _wrap(th0 + frac * _wrap(th1 - th0))
+    t0, t1 = traj.t_s[i : i + 2].tolist()
+    t_cut = t0 + frac * (t1 - t0)
+    if t_cut <= t0:  # a cut a rounding error past sample i: keep the time strictly increasing
+        t_cut = math.nextafter(t0, math.inf)
+    dev = abs(_wrap(cyaw - yaw_start))
+    return StepCut(traj, i, frac, (cx, cy, cyaw), t_cut, s0 + math.hypot(cx - x0, cy - y0), dev, max(dev, max_dev), d0)
+
+
 def next_step(traj: Trajectory, step_length_m: float = 1.0) -> Trajectory:
     """The step about to be executed: the start of ``traj`` up to ``step_length_m``
     of arc length or the first change of driving direction, whichever is first.
@@ -120,40 +240,36 @@ def next_step(traj: Trajectory, step_length_m: float = 1.0) -> Trajectory:
     angle, time linearly).  A trajectory shorter than ``step_length_m`` is
     returned whole.  In-place rotations have no arc length, so a rotation at the
     start is always part of the step (and shows in its heading change).
+    Only the samples up to the cut are read (:func:`cut_step`).
     """
-    if not (isinstance(step_length_m, (int, float)) and math.isfinite(step_length_m) and step_length_m > 0):
-        raise InvalidInputError(f"step_length_m must be a finite number > 0, got {step_length_m!r}")
-    d = traj.direction
-    n = len(traj)
-    # last sample reachable without a change of direction: d[i] is the motion i -> i+1
-    change = np.flatnonzero(d[:-1] != d[0])
-    k = int(change[0]) if change.size else n - 1
-    s = traj.arc_length_m()
-    if s[k] <= step_length_m:
-        j_end, frac = k, None
-    else:
-        j = int(np.searchsorted(s, step_length_m, side="left"))  # first s[j] >= L, j >= 1 since s[0] = 0 < L
-        if s[j] == step_length_m:
-            j_end, frac = j, None
-        else:
-            j_end, frac = j - 1, (step_length_m - s[j - 1]) / (s[j] - s[j - 1])
-    if frac is None:
-        if j_end == n - 1:
-            return traj
-        dirs = np.concatenate([d[:j_end], [d[j_end - 1]]])  # the last entry repeats the previous one
-        return _unchecked_trajectory(traj.t_s[: j_end + 1], traj.poses[: j_end + 1], dirs)
-    p0, p1 = traj.poses[j_end], traj.poses[j_end + 1]
-    t0, t1 = traj.t_s[j_end], traj.t_s[j_end + 1]
-    cut = np.array([
-        p0[0] + frac * (p1[0] - p0[0]),
-        p0[1] + frac * (p1[1] - p0[1]),
-        float(wrap_angle(p0[2] + frac * float(wrap_angle(p1[2] - p0[2])))),
-    ])
-    t_cut = t0 + frac * (t1 - t0)
-    t = np.concatenate([traj.t_s[: j_end + 1], [t_cut]])
-    poses = np.vstack([traj.poses[: j_end + 1], cut])
-    dirs = np.concatenate([d[: j_end + 1], [d[j_end]]])
-    return _unchecked_trajectory(t, poses, dirs)
+    return cut_step(traj, step_length_m).trajectory()
+
+
+class LazyStepTrajectories(collections.abc.Sequence):
+    """The one-element sequence ``[cut.trajectory()]``, built only if a scorer reads it."""
+
+    __slots__ = ("cut",)
+
+    def __init__(self, cut: StepCut) -> None:
+        self.cut = cut
+
+    def __len__(self) -> int:
+        return 1
+
+    def __getitem__(self, i):
+        return [self.cut.trajectory()][i]
+
+
+def _trusted_trajectory(t: np.ndarray, poses: np.ndarray, direction: np.ndarray) -> Trajectory:
+    """:func:`_unchecked_trajectory` for arrays already float64 / int8 and C-contiguous (slices of
+    a Trajectory's own arrays or fresh ones): no conversion, only made read-only."""
+    tr = object.__new__(Trajectory)
+    for a in (t, poses, direction):
+        a.setflags(write=False)
+    object.__setattr__(tr, "t_s", t)
+    object.__setattr__(tr, "poses", poses)
+    object.__setattr__(tr, "direction", direction)
+    return tr
 
 
 def heading_changes(step: Trajectory) -> tuple[float, float]:
@@ -176,7 +292,41 @@ def world_from_cameras(end_poses: np.ndarray, camera: CameraModel) -> np.ndarray
     T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
     T[:, 2, 2] = T[:, 3, 3] = 1.0
     T[:, 0, 3], T[:, 1, 3] = P[:, 0], P[:, 1]
-    return T @ camera.base_from_camera_matrix()
+    return T @ _base_from_camera(camera)
+
+
+def _base_from_camera(camera: CameraModel) -> np.ndarray:
+    """``camera.base_from_camera_matrix()``, converted once per (hashable) camera model (read-only)."""
+    try:
+        return _base_from_camera_cached(camera)
+    except TypeError:  # a camera built with an unhashable matrix: convert every time
+        return camera.base_from_camera_matrix()
+
+
+@lru_cache(maxsize=64)
+def _base_from_camera_cached(camera: CameraModel) -> np.ndarray:
+    M = camera.base_from_camera_matrix()
+    M.setflags(write=False)
+    return M
+
+
+def _image_rows(camera: CameraModel, margin_px: float) -> np.ndarray:
+    """(3, 3) scaled intrinsics mapping camera xyz to (U, V, Z) of :func:`_visibility` (read-only)."""
+    try:
+        return _image_rows_cached(camera, margin_px)
+    except TypeError:
+        return _image_rows_cached.__wrapped__(camera, margin_px)
+
+
+@lru_cache(maxsize=64)
+def _image_rows_cached(camera: CameraModel, margin_px: float) -> np.ndarray:
+    hw = 0.5 * (camera.width_px - 2.0 * margin_px)
+    hh = 0.5 * (camera.height_px - 2.0 * margin_px)
+    S = np.array([[camera.fx / hw, 0.0, (camera.cx - margin_px - hw) / hw],
+                  [0.0, camera.fy / hh, (camera.cy - margin_px - hh) / hh],
+                  [0.0, 0.0, 1.0]])
+    S.setflags(write=False)
+    return S
 
 
 def visible_mask(points_world: np.ndarray, world_from_camera: np.ndarray, camera: CameraModel,
@@ -196,21 +346,47 @@ class PreparedPoints:
     step and then its recovery candidates with the same points).
     """
 
-    __slots__ = ("origin_m", "P", "n")
+    __slots__ = ("origin_m", "origin_xyz", "P", "n", "radius_m")
 
     def __init__(self, points_world: np.ndarray, origin_m: np.ndarray) -> None:
         pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
         o = np.asarray(origin_m, dtype=float).reshape(3)
         P = np.empty((5, pts.shape[0]), dtype=np.float32)
-        P[:3] = pts.T
-        P[:3] -= o.astype(np.float32)[:, None]
+        np.subtract(pts.T, o[:, None], out=P[:3], casting="same_kind")  # centred in float64, then rounded
         P[3] = 1.0
         np.multiply(P[0], P[0], out=P[4])
         P[4] += P[1] * P[1]
         P[4] += P[2] * P[2]
         self.origin_m = o
+        self.origin_xyz = tuple(o.tolist())
         self.P = P
         self.n = pts.shape[0]
+        self.radius_m = float(np.sqrt(P[4].max())) if self.n else 0.0  # farthest point from the origin
+
+    def all_within(self, camera_offset_m: float, max_range_m: float) -> bool:
+        """True if every point is certainly within ``max_range_m`` of a camera ``camera_offset_m`` from the origin.
+
+        Triangle inequality with a 0.1 % margin (far above the float32 error of
+        the range test), so skipping that test changes no result.
+        """
+        return self.radius_m + camera_offset_m <= 0.999 * max_range_m
+
+
+_PREPARED: "weakref.WeakKeyDictionary[PerceptionState, PreparedPoints]" = weakref.WeakKeyDictionary()
+
+
+def prepared_points(perception: PerceptionState) -> PreparedPoints:
+    """The :class:`PreparedPoints` of a perception state (centred on its camera), built once per state.
+
+    A perception state is immutable (its arrays are read-only copies), so the
+    prepared points are cached on the object (identity-keyed, dropped with
+    it): stacked filters and repeated plans over the same state share them.
+    """
+    pp = _PREPARED.get(perception)
+    if pp is None:
+        pp = PreparedPoints(perception.points_world, perception.world_from_camera[:3, 3])
+        _PREPARED[perception] = pp
+    return pp
 
 
 def _visibility(pp: PreparedPoints, wfc: np.ndarray, camera: CameraModel, cfg: N3DConfig) -> np.ndarray:
@@ -222,34 +398,88 @@ def _visibility(pp: PreparedPoints, wfc: np.ndarray, camera: CameraModel, cfg: N
     and ``D = |p - c|^2 - r^2``.  A point is seen iff ``Z > near``, ``|U| < Z``,
     ``|V| < Z`` (inside the image, no division) and ``D <= 0`` (within range).
     The product and comparisons run in float32 on points centred near the
-    cameras: errors of ~1e-3 px at 10 m, ~3x faster than float64.
+    cameras: errors of ~1e-3 px at 10 m, ~3x faster than float64.  When every
+    point is provably within range of every camera (:meth:`PreparedPoints.all_within`,
+    a 0.1 % margin far above the float32 error) the ``D`` rows are not computed.
     """
     m = wfc.shape[0]
-    mg = cfg.margin_px
-    hw = 0.5 * (camera.width_px - 2.0 * mg)
-    hh = 0.5 * (camera.height_px - 2.0 * mg)
+    S = _image_rows(camera, float(cfg.margin_px))
     # camera_from_world = [R^T | -R^T t], then the scaled intrinsics S map camera xyz to (U, V, Z)
-    T = np.empty((m, 3, 4))
-    T[:, :, :3] = np.transpose(wfc[:, :3, :3], (0, 2, 1))
+    SRt = S @ np.transpose(wfc[:, :3, :3], (0, 2, 1))  # (M, 3, 3)
     t = wfc[:, :3, 3] - pp.origin_m  # camera centres relative to the points' origin, (M, 3)
-    T[:, :, 3] = -(T[:, :, :3] @ t[:, :, None])[:, :, 0]
-    S = np.array([[camera.fx / hw, 0.0, (camera.cx - mg - hw) / hw],
-                  [0.0, camera.fy / hh, (camera.cy - mg - hh) / hh],
-                  [0.0, 0.0, 1.0]])
-    A = np.zeros((4, m, 5))
-    A[:3, :, :4] = np.transpose(S @ T, (1, 0, 2))
-    A[3, :, :3] = -2.0 * t  # |p|^2 - 2 p.c + |c|^2 - r^2
-    A[3, :, 3] = (t * t).sum(axis=1) - cfg.max_range_m ** 2
-    A[3, :, 4] = 1.0
-    out = (A.reshape(4 * m, 5).astype(np.float32) @ pp.P).reshape(4, m, pp.n)
-    U, V, Z, D = out[0], out[1], out[2], out[3]
+    ranged = not pp.all_within(float(np.sqrt((t * t).sum(axis=1).max())), cfg.max_range_m)
+    rows = 4 if ranged else 3
+    A = np.empty((rows, m, 5 if ranged else 4), dtype=np.float32)
+    A[:3, :, :3] = np.transpose(SRt, (1, 0, 2))
+    A[:3, :, 3] = -(SRt @ t[:, :, None])[:, :, 0].T
+    if ranged:
+        A[:3, :, 4] = 0.0
+        A[3, :, :3] = -2.0 * t  # |p|^2 - 2 p.c + |c|^2 - r^2
+        A[3, :, 3] = (t * t).sum(axis=1) - cfg.max_range_m ** 2
+        A[3, :, 4] = 1.0
+    out = (A.reshape(rows * m, -1) @ (pp.P if ranged else pp.P[:4])).reshape(rows, m, pp.n)
+    U, V, Z = out[0], out[1], out[2]
     np.abs(U, out=U)
     np.abs(V, out=V)
+    np.maximum(U, V, out=U)
+    np.maximum(U, np.float32(cfg.near_m), out=U)  # |U| < Z, |V| < Z and Z > near in one comparison
     ok = np.less(U, Z)
-    ok &= np.less(V, Z)
-    ok &= Z > np.float32(cfg.near_m)
-    ok &= D <= 0.0
+    if ranged:
+        ok &= out[3] <= 0.0
     return ok
+
+
+_CAMERA_ROWS: dict[tuple[int, float], tuple[CameraModel, Any]] = {}
+
+
+def _camera_rows(camera: CameraModel, margin_px: float) -> tuple[tuple[tuple[float, ...], ...], tuple[float, ...]]:
+    """``(K, c_base)``: ``K = S @ R_bc^T`` (3x3, the image rows of a camera on an unrotated base)
+    and the camera centre in the base frame, as Python floats.
+
+    Cached by camera identity (the entry holds the camera, so its id is not
+    reused while cached; a frozen CameraModel does not change), at most 32 entries.
+    """
+    key = (id(camera), margin_px)
+    hit = _CAMERA_ROWS.get(key)
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    B = _base_from_camera(camera)
+    K = _image_rows(camera, margin_px) @ B[:3, :3].T
+    rows = (tuple(map(tuple, K.tolist())), tuple(B[:3, 3].tolist()))
+    if len(_CAMERA_ROWS) >= 32:
+        _CAMERA_ROWS.clear()
+    _CAMERA_ROWS[key] = (camera, rows)
+    return rows
+
+
+def _n3d_planar(x: float, y: float, yaw: float, camera: CameraModel, cfg: N3DConfig, pp: PreparedPoints) -> int:
+    """N3D of one planar base pose (the filter's next step), rows built from Python floats.
+
+    The test of :func:`_visibility` as rows that must all be positive, so that
+    one minimum decides: ``Z - U, Z + U, Z - V, Z + V, Z - near`` (> 0) and,
+    unless every point is provably in range, ``-D`` (>= 0).
+    """
+    (k0, k1, k2), (bx, by, bz) = _camera_rows(camera, float(cfg.margin_px))
+    c, s = math.cos(yaw), math.sin(yaw)
+    o = pp.origin_xyz
+    # camera centre relative to the points' origin; camera_from_world rotation rows M = K @ R_base^T
+    tx, ty, tz = c * bx - s * by + x - o[0], s * bx + c * by + y - o[1], bz - o[2]
+    rows = []
+    for k in (k0, k1, k2):
+        a0, a1, a2 = k[0] * c - k[1] * s, k[0] * s + k[1] * c, k[2]
+        rows.append((a0, a1, a2, -(a0 * tx + a1 * ty + a2 * tz)))
+    (u0, u1, u2, u3), (v0, v1, v2, v3), (z0, z1, z2, z3) = rows
+    A = [(z0 - u0, z1 - u1, z2 - u2, z3 - u3), (z0 + u0, z1 + u1, z2 + u2, z3 + u3),
+         (z0 - v0, z1 - v1, z2 - v2, z3 - v3), (z0 + v0, z1 + v1, z2 + v2, z3 + v3), (z0, z1, z2, z3 - cfg.near_m)]
+    if pp.all_within(math.sqrt(tx * tx + ty * ty + tz * tz), cfg.max_range_m):
+        out = np.array(A, dtype=np.float32) @ pp.P[:4]
+        return int(np.count_nonzero(np.minimum.reduce(out, axis=0) > 0.0))
+    A = [r + (0.0,) for r in A]
+    A.append((2.0 * tx, 2.0 * ty, 2.0 * tz, cfg.max_range_m ** 2 - (tx * tx + ty * ty + tz * tz), -1.0))  # -D >= 0
+    out = np.array(A, dtype=np.float32) @ pp.P
+    ok = np.minimum.reduce(out[:5], axis=0) > 0.0
+    ok &= out[5] >= 0.0
+    return int(np.count_nonzero(ok))
 
 
 def predict_n3d(points_world: np.ndarray, world_from_cameras_: np.ndarray, camera: CameraModel,
@@ -304,7 +534,8 @@ class FeatureTable:
         return int(self.direction.shape[0])
 
     def record(self, i: int) -> StepFeatures:
-        e = self.end_poses[i]
+        x, y, yaw = self.end_poses[i].tolist()
+        pose = Pose2D(x, y, yaw) if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)) else _pose(x, y, yaw)
         return StepFeatures(
             direction=Direction.FORWARD if self.direction[i] == 1 else Direction.BACKWARD,
             heading_change_rad=float(self.heading_change_rad[i]),
@@ -313,7 +544,7 @@ class FeatureTable:
             n3d=int(self.n3d[i]),
             length_m=float(self.length_m[i]),
             duration_s=float(self.duration_s[i]),
-            end_pose=Pose2D(float(e[0]), float(e[1]), float(e[2])),
+            end_pose=pose,
         )
 
     def records(self) -> list[StepFeatures]:
@@ -334,11 +565,15 @@ def feature_table(steps: Sequence[Trajectory], points_world: np.ndarray | None, 
         z = np.zeros(0)
         return FeatureTable(np.zeros(0, np.int8), z, z, z, np.zeros(0, np.int64), z, z, np.zeros((0, 3)))
     if m == 1:
-        P = steps[0].poses
-        lens = np.array([len(P)])
-    else:
-        P = np.concatenate([s.poses for s in steps])
-        lens = np.fromiter((len(s) for s in steps), dtype=np.intp, count=m)
+        return _one_step_table(steps[0], points_world, camera, config, heading_mode, world_from_camera_now, prepared)
+    return _table_of(steps, points_world, camera, config, heading_mode, world_from_camera_now, prepared)
+
+
+def _table_of(steps, points_world, camera, config, heading_mode, world_from_camera_now, prepared) -> FeatureTable:
+    """:func:`feature_table` vectorised over the steps (concatenated samples, one N3D product)."""
+    m = len(steps)
+    P = np.concatenate([s.poses for s in steps])
+    lens = np.fromiter((len(s) for s in steps), dtype=np.intp, count=m)
     last = np.cumsum(lens) - 1
     starts = last - lens + 1
     seg = np.empty(P.shape[0])
@@ -360,6 +595,51 @@ def feature_table(steps: Sequence[Trajectory], points_world: np.ndarray | None, 
     duration = np.fromiter((s.t_s[-1] - s.t_s[0] for s in steps), dtype=float, count=m)
     scored = max_dev if heading_mode is HeadingMode.MAX_DEVIATION else end_dev
     return FeatureTable(direction, scored, end_dev, max_dev, n3d, length, duration, ends)
+
+
+_SCALAR_STEP_MAX = 256  # steps up to this many samples get their features from a scalar loop
+
+
+def _one_step_table(step: Trajectory, points_world, camera, config, heading_mode, world_from_camera_now,
+                    prepared) -> FeatureTable:
+    """:func:`feature_table` of a single step: the same features from a scalar loop over its samples."""
+    P = step.poses
+    if P.shape[0] > _SCALAR_STEP_MAX:
+        return _table_of([step], points_world, camera, config, heading_mode, world_from_camera_now, prepared)
+    rows = P.tolist()
+    px, py, yaw0 = rows[0]
+    length = max_dev = dev = 0.0
+    for x, y, yaw in rows[1:]:
+        length += math.hypot(x - px, y - py)
+        px, py = x, y
+        dev = abs(_wrap(yaw - yaw0))
+        if dev > max_dev:
+            max_dev = dev
+    t = step.t_s
+    return _table_from_scalars(max_dev, dev, length, float(t[-1] - t[0]), tuple(rows[-1]), int(step.direction[0]),
+                               points_world, camera, config, heading_mode, world_from_camera_now, prepared)
+
+
+def _table_from_scalars(max_dev: float, end_dev: float, length: float, duration: float, end: tuple[float, float, float],
+                        direction: int, points_world, camera, config, heading_mode, world_from_camera_now,
+                        prepared) -> FeatureTable:
+    """A one-row :class:`FeatureTable` from Python scalars, N3D of the end pose included."""
+    ex, ey, eyaw = end
+    # one buffer, one view per field: max_dev, end_dev, length, duration, end pose
+    buf = np.array((max_dev, end_dev, length, duration, ex, ey, eyaw))
+    max_a, end_a, len_a, dur_a, ends = buf[0:1], buf[1:2], buf[2:3], buf[3:4], buf[4:7].reshape(1, 3)
+    if points_world is None or camera is None:
+        n = 0
+    else:
+        cfg = config or N3DConfig()
+        if prepared is None or cfg.require_visible_now:
+            pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
+            n = int(_predict(pts, world_from_cameras(ends, camera), camera, cfg, world_from_camera_now, prepared)[0])
+        else:
+            n = _n3d_planar(ex, ey, eyaw, camera, cfg, prepared) if prepared.n else 0
+    scored = max_a if heading_mode is HeadingMode.MAX_DEVIATION else end_a
+    return FeatureTable(np.array((direction,), dtype=np.int8), scored, end_a, max_a, np.array((n,), dtype=np.int64),
+                        len_a, dur_a, ends)
 
 
 def step_features(steps: Sequence[Trajectory], points_world: np.ndarray | None, camera: CameraModel | None,
@@ -408,6 +688,7 @@ class StepBatch(collections.abc.Sequence):
 
 
 __all__ = [
-    "FeatureTable", "HeadingMode", "N3DConfig", "PreparedPoints", "StepBatch", "StepFeatures", "feature_table",
-    "heading_changes", "next_step", "predict_n3d", "step_features", "visible_mask", "world_from_cameras",
+    "FeatureTable", "HeadingMode", "LazyStepTrajectories", "N3DConfig", "PreparedPoints", "StepBatch", "StepCut",
+    "StepFeatures", "cut_step", "feature_table", "heading_changes", "next_step", "predict_n3d", "prepared_points",
+    "step_features", "visible_mask", "world_from_cameras",
 ]

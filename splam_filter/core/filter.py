@@ -68,12 +68,14 @@ from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.features import (
     FeatureTable,
     HeadingMode,
+    LazyStepTrajectories,
     N3DConfig,
     PreparedPoints,
     StepBatch,
     StepFeatures,
+    cut_step,
     feature_table,
-    next_step,
+    prepared_points,
 )
 from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
 from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
@@ -394,10 +396,10 @@ class SlamSafetyFilter:
         if not isinstance(tr, Trajectory):
             raise InnerGeneratorError(f"inner generator {self._inner!r} returned a Plan whose trajectory is a "
                                       f"{type(tr).__name__}, not a Trajectory", generator=repr(self))
-        p0 = tr.poses[0]
+        x0, y0, yaw0 = tr.poses[0].tolist()
         s = request.start
-        gap = math.hypot(p0[0] - s.x, p0[1] - s.y)
-        dyaw = abs(float(wrap_angle(p0[2] - s.yaw)))
+        gap = math.hypot(x0 - s.x, y0 - s.y)
+        dyaw = abs((yaw0 - s.yaw + math.pi) % (2.0 * math.pi) - math.pi)
         if gap > self.config.start_tolerance_m or dyaw > self.config.start_tolerance_rad:
             raise InnerGeneratorError(
                 f"inner generator {self._inner!r} returned a trajectory starting {gap:.3f} m / {math.degrees(dyaw):.2f} deg "
@@ -419,7 +421,7 @@ class SlamSafetyFilter:
         if arr.shape != (len(steps),):
             raise ScorerError(f"scorer {self.scorer!r} returned shape {arr.shape} for {len(steps)} steps; "
                               f"it must return one score per step", generator=repr(self))
-        if np.any(np.isnan(arr)):
+        if (math.isnan(arr[0]) if arr.shape == (1,) else np.isnan(arr).any()):
             raise ScorerError(f"scorer {self.scorer!r} returned NaN for step(s) {np.flatnonzero(np.isnan(arr)).tolist()}",
                               generator=repr(self))
         return arr
@@ -434,9 +436,10 @@ class SlamSafetyFilter:
             ok &= feats.heading_change_rad <= self.config.max_step_heading_change_rad + 1e-9
         return ok
 
-    def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision) -> Plan:
-        emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=repr(self))
-        return Plan(trajectory, repr(self), tuple(plan_in.decisions) + (decision,), dict(plan_in.info))
+    def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision, me: str) -> Plan:
+        if self.hub is not None:
+            emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=me)
+        return Plan(trajectory, me, tuple(plan_in.decisions) + (decision,), dict(plan_in.info))
 
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:
@@ -463,18 +466,19 @@ class SlamSafetyFilter:
                 raise ScorerError(f"cannot score the next step: {why}; pass request.perception or set "
                                   "FilterConfig.no_perception_policy=PASS_THROUGH", generator=me)
             d = FilterDecision(Verdict.UNSCORED, me, cfg.threshold, reason=why, elapsed_s=own(), inner_elapsed_s=clock[0])
-            return self._record(inner_plan, traj, d)
+            return self._record(inner_plan, traj, d, me)
 
-        prepared = PreparedPoints(perception.points_world, perception.world_from_camera[:3, 3])
-        step_traj = next_step(traj, cfg.step_length_m)
-        ft = self._features([step_traj], perception, prepared)
-        score_arr = self._score(StepBatch([step_traj], ft), perception)
-        score = float(score_arr[0])
-        safe = bool(self._safe(score_arr, ft)[0])
+        prepared = prepared_points(perception)
+        cut = cut_step(traj, cfg.step_length_m)  # the next step and its features in one scan
+        ft = cut.features(perception.points_world, perception.camera, cfg.n3d, cfg.heading_mode,
+                          world_from_camera_now=perception.world_from_camera, prepared=prepared)
+        score = float(self._score(StepBatch(LazyStepTrajectories(cut), ft), perception)[0])
         feat = ft.record(0)
+        lim_rad = cfg.max_step_heading_change_rad
+        safe = score >= cfg.threshold and (lim_rad is None or feat.heading_change_rad <= lim_rad + 1e-9)  # as _safe
         if safe:
             d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=own(), inner_elapsed_s=clock[0])
-            return self._record(inner_plan, traj, d)
+            return self._record(inner_plan, traj, d, me)
 
         # ---- vetoed: score the recovery arcs in one batch
         reason = (f"step score {score:.3g} < threshold {cfg.threshold:.3g}" if score < cfg.threshold else

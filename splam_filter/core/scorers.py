@@ -56,6 +56,13 @@ class QTableScorer:
             return np.zeros(0)
         if isinstance(steps, StepBatch):  # features computed by the filter: finite, n3d >= 0, d in {+1, -1}
             f = steps.features
+            if len(f) == 1:  # the filter's safe path: the same lookup on Python scalars
+                th1 = float(f.heading_change_rad[0])
+                if self.beyond_range_score is not None and abs(th1) > DTHETA_MAX_RAD + 1e-9:
+                    return np.array((float(self.beyond_range_score),))
+                i1 = min(int(f.n3d[0]) // int(N3D_MAX / N3D_BINS), N3D_BINS - 1)
+                k1 = min(int(th1 * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9), DTHETA_BINS - 1)
+                return np.array((float(self.table.array[i1, 1 if f.direction[0] == -1 else 0, k1]),))
             th = f.heading_change_rad
             i = np.minimum(f.n3d // int(N3D_MAX / N3D_BINS), N3D_BINS - 1)
             k = np.minimum((th * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9).astype(np.intp), DTHETA_BINS - 1)

@@ -17,7 +17,7 @@ from splam_filter.core.features import (
     visible_mask,
     world_from_cameras,
 )
-from splam_filter.core.types import CameraModel, Direction, Pose2D, Trajectory, camera_mount
+from splam_filter.core.types import CameraModel, Direction, Pose2D, Trajectory, camera_mount, wrap_angle
 
 CAM = CameraModel.from_fovy(640, 480, 60.0, camera_mount(0.0, 0.0, 0.3))  # hfov = 2*atan(320/415.7) ~ 75 deg
 
@@ -171,3 +171,167 @@ def test_step_features_directions_and_lengths():
     assert fa.direction is Direction.FORWARD and fb.direction is Direction.BACKWARD
     assert fa.length_m == pytest.approx(1.0) and fb.length_m == pytest.approx(0.5)
     assert fa.n3d == 1 and fb.n3d == 1 and fa.end_pose.x == pytest.approx(1.0)
+
+
+# ------------------------------------------------ fast paths equal the reference computations
+def _reference_next_step(traj, L):
+    """The array-based cut (the earlier implementation): the reference for the scalar scan."""
+    d = traj.direction
+    n = len(traj)
+    change = np.flatnonzero(d[:-1] != d[0])
+    k = int(change[0]) if change.size else n - 1
+    s = traj.arc_length_m()
+    if s[k] <= L:
+        j_end, frac = k, None
+    else:
+        j = int(np.searchsorted(s, L, side="left"))
+        j_end, frac = (j, None) if s[j] == L else (j - 1, (L - s[j - 1]) / (s[j] - s[j - 1]))
+    if frac is None:
+        if j_end == n - 1:
+            return traj
+        return _unchecked_trajectory(traj.t_s[: j_end + 1], traj.poses[: j_end + 1],
+                                     np.concatenate([d[:j_end], [d[j_end - 1]]]))
+    p0, p1 = traj.poses[j_end], traj.poses[j_end + 1]
+    cut = [p0[0] + frac * (p1[0] - p0[0]), p0[1] + frac * (p1[1] - p0[1]),
+           float(wrap_angle(p0[2] + frac * float(wrap_angle(p1[2] - p0[2]))))]
+    t_cut = traj.t_s[j_end] + frac * (traj.t_s[j_end + 1] - traj.t_s[j_end])
+    # not validated: with a cut a rounding error past a sample this reference repeats the sample's time
+    return _unchecked_trajectory(np.append(traj.t_s[: j_end + 1], t_cut), np.vstack([traj.poses[: j_end + 1], cut]),
+                                 np.append(d[: j_end + 1], d[j_end]))
+
+
+def _random_trajectory(rng, n, spacing_m):
+    """Wiggly, sometimes reversing, sometimes rotating in place, with samples exactly 0.5 m apart now and then."""
+    yaw = np.cumsum(rng.normal(0, 0.2, n)) + rng.uniform(-3, 3)
+    step = rng.uniform(0, 2 * spacing_m, n - 1)
+    step[rng.random(n - 1) < 0.1] = 0.0  # in-place rotations
+    if rng.random() < 0.3:
+        step[:] = 0.5  # cuts that land exactly on samples
+    dirs = np.ones(n, dtype=int)
+    if n > 2 and rng.random() < 0.5:
+        dirs[int(rng.integers(1, n - 1)):] = -1  # one cusp
+    xy = np.zeros((n, 2))
+    xy[1:] = np.cumsum(dirs[:-1, None] * step[:, None] * np.column_stack([np.cos(yaw[:-1]), np.sin(yaw[:-1])]), axis=0)
+    t = np.cumsum(rng.uniform(0.01, 0.2, n))
+    return Trajectory(t, np.column_stack([xy + rng.uniform(-5, 5, 2), wrap_angle(yaw)]), dirs)
+
+
+def test_scalar_cut_equals_the_array_reference():
+    from splam_filter.core.features import cut_step
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        n = int(rng.choice([2, 3, 10, 40, 200, 900]))
+        tr = _random_trajectory(rng, n, float(rng.choice([0.005, 0.05, 0.3])))
+        L = float(rng.choice([0.3, 1.0, 2.5, 1000.0]))
+        got, ref = next_step(tr, L), _reference_next_step(tr, L)
+        assert (got is tr) == (ref is tr)
+        for a, b in ((got.t_s, ref.t_s), (got.poses, ref.poses)):
+            assert a.shape == b.shape and a.dtype == b.dtype and not a.flags.writeable
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        assert got.direction.dtype == np.int8 and np.array_equal(got.direction, ref.direction)
+        Trajectory(got.t_s, got.poses, got.direction)  # valid by the validating constructor (time strictly increasing)
+        # the features of the scan equal those of the cut trajectory, computed by the array path
+        c = cut_step(tr, L)
+        f = c.features(None, None)
+        (g,) = step_features([ref, ref], None, None)[:1]
+        assert f.record(0).direction is g.direction
+        for name in ("heading_change_rad", "end_heading_change_rad", "max_heading_deviation_rad", "length_m",
+                     "duration_s"):
+            assert getattr(f.record(0), name) == pytest.approx(getattr(g, name), abs=1e-9), name
+        np.testing.assert_allclose(f.end_poses[0], ref.poses[-1], atol=1e-12)
+        assert c.trajectory() is c.trajectory()  # built once
+
+
+def test_single_step_table_equals_the_batch_table():
+    from splam_filter.core.features import PreparedPoints, feature_table
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform([-8, -8, 0], [8, 8, 2.5], size=(700, 3))
+    for k in range(60):
+        tr = _random_trajectory(rng, int(rng.choice([5, 50, 300])), 0.05)  # 300 > the scalar loop's limit
+        mode = HeadingMode.END if k % 2 else HeadingMode.MAX_DEVIATION
+        one = feature_table([tr], pts, CAM, heading_mode=mode)
+        two = feature_table([tr, tr], pts, CAM, heading_mode=mode)
+        pp = PreparedPoints(pts, cam_at(*tr.poses[0])[:3, 3])
+        prep = feature_table([tr], pts, CAM, heading_mode=mode, prepared=pp)
+        for f in (one, prep):
+            assert len(f) == 1 and f.direction.dtype == np.int8 and f.n3d.dtype == np.int64
+            for name in ("direction", "n3d"):
+                assert getattr(f, name)[0] == getattr(two, name)[0], name
+            for name in ("heading_change_rad", "end_heading_change_rad", "max_heading_deviation_rad", "length_m",
+                         "duration_s"):
+                assert getattr(f, name)[0] == pytest.approx(getattr(two, name)[0], abs=1e-9), name
+            np.testing.assert_allclose(f.end_poses, two.end_poses[:1], atol=1e-12)
+
+
+def _loop_n3d(pts, wfc, cam=CAM, near=0.05, max_range=10.0):
+    """Float64, one point at a time: the definition of N3D."""
+    cfw = np.linalg.inv(wfc)
+    pc = (cfw[:3, :3] @ pts.T).T + cfw[:3, 3]
+    n = 0
+    for p, pw in zip(pc, pts):
+        if p[2] <= near or np.linalg.norm(pw - wfc[:3, 3]) > max_range:
+            continue
+        u, v = (cam.K @ p)[:2] / p[2]
+        n += 0 <= u < cam.width_px and 0 <= v < cam.height_px
+    return n
+
+
+@pytest.mark.parametrize("extent_m", [3.0, 14.0])  # all within range (range rows skipped), some beyond range
+def test_n3d_of_one_planar_pose_and_of_a_batch_equal_the_per_point_loop(extent_m):
+    from splam_filter.core.features import PreparedPoints, _n3d_planar
+
+    rng = np.random.default_rng(int(extent_m))
+    pts = rng.uniform([-extent_m, -extent_m, 0], [extent_m, extent_m, 2.5], size=(400, 3))
+    poses = rng.uniform([-1, -1, -math.pi], [1, 1, math.pi], size=(25, 3))
+    W = world_from_cameras(poses, CAM)
+    batch = predict_n3d(pts, W, CAM)
+    pp = PreparedPoints(pts, np.array([0.2, -0.1, 0.3]))
+    assert pp.all_within(math.sqrt(2.0) + 0.3, 10.0) == (extent_m < 5)
+    for j, (x, y, yaw) in enumerate(poses):
+        ref = _loop_n3d(pts, W[j])
+        assert batch[j] == ref
+        assert _n3d_planar(float(x), float(y), float(yaw), CAM, N3DConfig(), pp) == ref
+
+
+def test_prepared_points_are_cached_per_perception_state():
+    import gc
+    import weakref
+
+    from splam_filter.core.features import PreparedPoints, prepared_points
+    from splam_filter.core.types import PerceptionState
+
+    pts = np.random.default_rng(0).uniform(-3, 3, (50, 3))
+    per = PerceptionState(pts, cam_at(), CAM)
+    pp = prepared_points(per)
+    assert isinstance(pp, PreparedPoints) and prepared_points(per) is pp and pp.n == 50
+    np.testing.assert_allclose(pp.origin_m, per.world_from_camera[:3, 3])
+    other = PerceptionState(pts, cam_at(1.0), CAM)
+    assert prepared_points(other) is not pp
+    ref = weakref.ref(per)
+    del per
+    gc.collect()
+    assert ref() is None  # the cache does not keep perception states alive
+
+
+def test_lazy_step_trajectories_build_on_first_read():
+    from splam_filter.core.features import LazyStepTrajectories, cut_step
+
+    tr = straight(n=41, length=4.0)
+    c = cut_step(tr, 1.0)
+    assert c._trajectory is None
+    lazy = LazyStepTrajectories(c)
+    assert len(lazy) == 1 and c._trajectory is None
+    assert lazy[0] is lazy[-1] is c.trajectory() and list(lazy) == [c.trajectory()]
+    assert c.trajectory().length_m == pytest.approx(1.0)
+    with pytest.raises(IndexError):
+        lazy[1]
+
+
+def test_a_cut_a_rounding_error_past_a_sample_keeps_time_strictly_increasing():
+    tr = Trajectory([1.0, 2.0, 3.0], [[0, 0, 0], [1.0 - 2 ** -53, 0, 0], [2.0, 0, 0]], [1, 1, 1])
+    st_ = next_step(tr, 1.0)  # frac ~1e-16: t0 + frac * (t1 - t0) rounds to t0
+    assert len(st_) == 3 and st_.t_s[-1] > st_.t_s[-2]
+    Trajectory(st_.t_s, st_.poses, st_.direction)
+    assert st_.length_m == pytest.approx(1.0)

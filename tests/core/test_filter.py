@@ -549,3 +549,45 @@ def test_scores_are_copied_not_frozen_in_the_scorer():
     assert d.vetoed and sc.buf.flags.writeable
     sc.buf[:] = 7.0
     assert all(c.score == 1.0 for c in d.candidates)
+
+
+def test_scorer_iterating_the_steps_sees_the_next_step_trajectory():
+    seen = []
+
+    class FakeRecordingScorer:
+        def score(self, steps, perception):
+            seen.append([(s.trajectory, s.direction, s.heading_change_rad, s.n3d) for s in steps])
+            return np.ones(len(steps))
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeRecordingScorer(), CFG0)
+    out = f.plan(req(goal=(3.0, 1.0)))
+    d = out.decisions[-1]
+    assert d.verdict is Verdict.SAFE and len(seen) == 1 and len(seen[0]) == 1
+    tr, direction, th, n3d = seen[0][0]
+    ref = next_step(out.trajectory, 1.0)
+    np.testing.assert_array_equal(tr.poses, ref.poses)
+    np.testing.assert_array_equal(tr.t_s, ref.t_s)
+    (feat,) = step_features([ref], PER.points_world, PER.camera)
+    assert direction is feat.direction and th == pytest.approx(feat.heading_change_rad) and n3d == feat.n3d
+    assert d.step.n3d == feat.n3d and d.step.end_pose.x == pytest.approx(ref.poses[-1, 0])
+
+
+def test_safe_step_features_equal_the_batch_features_on_random_requests():
+    """The safe path's scalar features and N3D equal those of the batch path (the candidates' path)."""
+    from splam_filter.core.features import feature_table
+
+    rng = np.random.default_rng(99)
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(1.0), CFG0)
+    for _ in range(40):
+        start = Pose2D(*rng.uniform([-2, -2, -math.pi], [2, 2, math.pi]))
+        per = fake_wall_perception(Pose2D(*rng.uniform([-2, -2, -math.pi], [2, 2, math.pi])),
+                                   wall_distance_m=float(rng.uniform(1, 12)), n_points=int(rng.integers(0, 600)),
+                                   seed=int(rng.integers(1 << 30)))
+        r = PlanningRequest(start, Goal(*rng.uniform(-4, 4, 2)), perception=per)
+        out = f.plan(r)
+        d = out.decisions[-1]
+        st_ = next_step(out.trajectory, 1.0)
+        ft = feature_table([st_, st_], per.points_world, per.camera)  # the vectorised path
+        assert d.step.n3d == int(ft.n3d[0])
+        assert d.step.heading_change_rad == pytest.approx(float(ft.heading_change_rad[0]), abs=1e-12)
+        assert d.step.length_m == pytest.approx(float(ft.length_m[0]), abs=1e-9)

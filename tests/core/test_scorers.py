@@ -63,3 +63,20 @@ def test_fast_path_over_a_step_batch_equals_the_generic_path():
     np.testing.assert_array_equal(fast, slow)
     assert np.isneginf(fast).sum() == np.sum(th > math.radians(30) + 1e-9)
     np.testing.assert_array_equal(N3DScorer().score(batch, None), n3d.astype(float))
+
+
+def test_single_step_fast_path_equals_the_generic_path():
+    from splam_filter.core.features import FeatureTable, StepBatch
+
+    rng = np.random.default_rng(8)
+    th_all = np.concatenate([rng.uniform(0, math.radians(35), 200), np.radians(np.arange(0, 31, 1.5)),
+                             [math.radians(30) + 1e-10, math.radians(30) + 1e-8]])
+    for beyond in (-math.inf, None, -99.0):
+        sc = QTableScorer(QTable(rng.normal(size=SHAPE)), beyond_range_score=beyond)
+        for th in th_all:
+            n3d, d = int(rng.choice([0, 29, 30, 599, 600, 5000])), int(rng.choice([1, -1]))
+            ft = FeatureTable(np.array([d], np.int8), np.array([th]), np.array([th]), np.array([th]),
+                              np.array([n3d]), np.zeros(1), np.zeros(1), np.zeros((1, 3)))
+            fast = sc.score(StepBatch([TR], ft), None)
+            slow = sc.score([step(n3d, d, float(th))], None)
+            assert fast.shape == (1,) and fast.dtype == float and np.array_equal(fast, slow), (th, n3d, d, beyond)
