@@ -183,6 +183,17 @@ def _import_ompl():
     return ob, og, ou
 
 
+def _so2_yaw(yaw: float) -> float:
+    """``yaw`` wrapped into OMPL's SO(2) bounds [-pi, pi).
+
+    OMPL rejects a state outside them as "invalid bounds" (a start yaw of
+    exactly pi, as ``Pose2D(..., math.pi)``, would be an invalid start).  The
+    guard catches ``(a + pi) % 2pi`` rounding up to 2pi for tiny negative ``a``.
+    """
+    w = (float(yaw) + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if w >= math.pi else w
+
+
 def _validity_fn(field: DistanceField, radius_m: float, bounds: tuple[float, float, float, float]):
     """A fast scalar validity callable (pure Python bilinear lookup, ~1 us)."""
     vals = np.asarray(field.values_m, dtype=float)
@@ -264,11 +275,11 @@ def solve_rrt(
 
     s = si.allocState()
     s.setXY(float(start[0]), float(start[1]))
-    s.setYaw(float(start[2]))
+    s.setYaw(_so2_yaw(start[2]))
     pdef = ob.ProblemDefinition(si)
     pdef.addStartState(s)
     goal = ob.GoalStates(si)
-    yaws = [float(goal_yaw)] if goal_yaw is not None else [
+    yaws = [_so2_yaw(goal_yaw)] if goal_yaw is not None else [
         -math.pi + 2.0 * math.pi * k / config.n_goal_headings for k in range(config.n_goal_headings)
     ]
     goal_states = []

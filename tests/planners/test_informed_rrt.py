@@ -113,3 +113,22 @@ def test_reeds_shepp_cusp_gives_backward_samples():
     along = dxy[:, 0] * np.cos(tr.poses[:-1, 2]) + dxy[:, 1] * np.sin(tr.poses[:-1, 2])
     back = tr.direction[:-1] == -1
     assert np.all(along[back] <= 1e-9)
+
+
+@pytest.mark.parametrize("start_yaw, goal_yaw", [(math.pi, None), (math.pi, math.pi), (-math.pi, 3 * math.pi),
+                                                 (-1e-17, -1e-17)])
+def test_yaws_on_or_beyond_the_so2_bounds_are_wrapped_not_rejected(start_yaw, goal_yaw):
+    """Regression: a start yaw of exactly pi (the training task walk_center, 180 deg) was an OMPL "invalid bounds"
+    start and raised StartInvalidError.  (-1e-17 + pi) % 2pi rounds to 2pi: wrapped to -pi, still in bounds."""
+    from splam_filter.planners.informed_rrt import _so2_yaw
+
+    for y in (math.pi, -math.pi, 3 * math.pi, -1e-17, 0.5, -3.0):
+        w = _so2_yaw(y)
+        assert -math.pi <= w < math.pi and abs(float(wrap_angle(w - y))) < 1e-12
+    grid = OccupancyGrid(np.zeros((60, 60), bool), 0.1)
+    req = PlanningRequest(Pose2D(3.0, 3.0, start_yaw), Goal(1.5, 3.0, yaw=goal_yaw), world=grid, seed=1)
+    tr = InformedRRTPlanner(InformedRRTConfig(max_iterations=200, isolation="in_process")).plan(req).trajectory
+    np.testing.assert_allclose(tr.poses[0, :2], [3.0, 3.0], atol=1e-9)
+    assert abs(float(wrap_angle(tr.poses[0, 2] - start_yaw))) < 1e-9  # the same heading, in [-pi, pi)
+    if goal_yaw is not None:
+        assert abs(float(wrap_angle(tr.poses[-1, 2] - goal_yaw))) < 0.1
