@@ -202,19 +202,18 @@ def cut_step(traj: Trajectory, step_length_m: float = 1.0) -> StepCut:
     yaw_start = th0
     s0 = dev = max_dev = 0.0  # arc length (always < L here) and heading deviation at sample i
     i = 0
+    hypot, pi, two_pi = math.hypot, math.pi, 2.0 * math.pi
     while True:
         # d[i] is the motion i -> i+1: a change of direction ends the step at sample i
         if i == n - 1 or dl[i] != d0:
             return StepCut(traj, i, None, (x0, y0, th0), float(traj.t_s[i]), s0, dev, max_dev, d0)
-        if i + 1 >= have:
-            rows += P[have : have + 4 * _SCAN_CHUNK].tolist()
-            dl += d[have : have + 4 * _SCAN_CHUNK].tolist()
-            have = len(rows)
+        if i + 1 >= have or (i == 8 and 4.0 * s0 < L):  # densely sampled (> ~32 samples per step): arrays
+            return _cut_dense(traj, L, i, s0, dev, max_dev, d0)
         x1, y1, th1 = rows[i + 1]
-        s1 = s0 + math.hypot(x1 - x0, y1 - y0)
+        s1 = s0 + hypot(x1 - x0, y1 - y0)
         if s1 >= L:
             break
-        dev = abs(_wrap(th1 - yaw_start))
+        dev = abs((th1 - yaw_start + pi) % two_pi - pi)
         if dev > max_dev:
             max_dev = dev
         s0, x0, y0, th0, i = s1, x1, y1, th1, i + 1
@@ -230,6 +229,51 @@ def cut_step(traj: Trajectory, step_length_m: float = 1.0) -> StepCut:
         t_cut = math.nextafter(t0, math.inf)
     dev = abs(_wrap(cyaw - yaw_start))
     return StepCut(traj, i, frac, (cx, cy, cyaw), t_cut, s0 + math.hypot(cx - x0, cy - y0), dev, max(dev, max_dev), d0)
+
+
+def _cut_dense(traj: Trajectory, L: float, i: int, s0: float, dev: float, max_dev: float, d0: int) -> StepCut:
+    """:func:`cut_step` from sample ``i`` on (arc length ``s0`` < L there) with array operations, in growing windows."""
+    P, d = traj.poses, traj.direction
+    n = P.shape[0]
+    yaw_start = float(P[0, 2])
+    k = min(n, i + 4 * _SCAN_CHUNK)
+    while True:
+        Q = P[i:k]
+        s = np.empty(k - i)
+        s[0] = s0
+        s[1:] = np.hypot(Q[1:, 0] - Q[:-1, 0], Q[1:, 1] - Q[:-1, 1])
+        np.cumsum(s, out=s)  # s[q]: arc length at sample i + q, accumulated like the scalar scan
+        change = np.flatnonzero(d[i : k - 1] != d0)
+        c = int(change[0]) if change.size else -1
+        if c >= 0 and s[c] <= L:  # the direction changes before the step length is reached
+            j_end, frac = i + c, None
+            break
+        j = int(np.searchsorted(s, L, side="left"))
+        if j < s.size:
+            j_end, frac = (i + j, None) if s[j] == L else (i + j - 1, float((L - s[j - 1]) / (s[j] - s[j - 1])))
+            break
+        if k == n:  # shorter than the step: all of it
+            j_end, frac = n - 1, None
+            break
+        k = min(n, i + 4 * (k - i))
+    yaws = P[i : j_end + 1, 2]
+    if yaws.size:
+        devs = np.abs((yaws - yaw_start + np.pi) % (2.0 * np.pi) - np.pi)
+        max_dev = max(max_dev, float(devs.max()))
+        dev = float(devs[-1])
+    if frac is None:
+        x, y, yaw = P[j_end].tolist()
+        return StepCut(traj, j_end, None, (x, y, yaw), float(traj.t_s[j_end]), float(s[j_end - i]), dev, max_dev, d0)
+    (x0, y0, th0), (x1, y1, th1) = P[j_end : j_end + 2].tolist()
+    cx, cy = x0 + frac * (x1 - x0), y0 + frac * (y1 - y0)
+    cyaw = _wrap(th0 + frac * _wrap(th1 - th0))
+    t0, t1 = traj.t_s[j_end : j_end + 2].tolist()
+    t_cut = t0 + frac * (t1 - t0)
+    if t_cut <= t0:
+        t_cut = math.nextafter(t0, math.inf)
+    dev = abs(_wrap(cyaw - yaw_start))
+    return StepCut(traj, j_end, frac, (cx, cy, cyaw), t_cut, float(s[j_end - i]) + math.hypot(cx - x0, cy - y0), dev,
+                   max(dev, max_dev), d0)
 
 
 def next_step(traj: Trajectory, step_length_m: float = 1.0) -> Trajectory:

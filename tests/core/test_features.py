@@ -335,3 +335,9 @@ def test_a_cut_a_rounding_error_past_a_sample_keeps_time_strictly_increasing():
     assert len(st_) == 3 and st_.t_s[-1] > st_.t_s[-2]
     Trajectory(st_.t_s, st_.poses, st_.direction)
     assert st_.length_m == pytest.approx(1.0)
+    # the same on a densely sampled step (the array path of the scan): 50 samples in place, then the cut
+    x = np.concatenate([np.zeros(50), [1.0 - 2 ** -53, 2.0]])
+    tr = Trajectory(1.0 + np.arange(52.0), np.column_stack([x, np.zeros(52), np.zeros(52)]), np.ones(52))
+    st_ = next_step(tr, 1.0)
+    assert len(st_) == 52 and st_.t_s[-1] > st_.t_s[-2]
+    Trajectory(st_.t_s, st_.poses, st_.direction)
