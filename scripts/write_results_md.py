@@ -42,6 +42,8 @@ def machine_line(m) -> str:
     if not m:
         return ""
     parts = [str(m.get(k)) for k in ("date_utc", "platform") if m.get(k)]
+    if m.get("git_commit"):
+        parts.append(f"commit {m['git_commit']}")
     cpus = m.get("cpus") or m.get("cpu_count")
     if cpus:
         parts.append(f"{cpus} CPUs")
