@@ -109,11 +109,13 @@ class OwnSlamConfig:
     kf_max_frames: int = 20
     kf_tracked_fraction: float = 0.7
     kf_baseline_ratio: float = 0.1
-    triangulation_neighbors: int = 2
+    kf_weak_inliers: int = 100
+    triangulation_neighbors: int = 6
     min_point_parallax_deg: float = 1.0
     max_reprojection_px: float = 2.5
-    ba_window: int = 5
+    ba_window: int = 10
     ba_fixed_keyframes: int = 2
+    ba_anchor_keyframes: int = 10
     ba_max_iterations: int = 5
     ba_huber_px: float = 2.0
     lost_after_frames: int = 2
@@ -126,14 +128,14 @@ class OwnSlamConfig:
     def __post_init__(self) -> None:
         pos_int = (
             "n_features", "n_levels", "init_min_points", "init_max_frames", "pnp_iterations", "min_inliers",
-            "local_keyframes", "kf_min_frames", "kf_max_frames", "triangulation_neighbors", "ba_window",
+            "local_keyframes", "kf_min_frames", "kf_max_frames", "kf_weak_inliers", "triangulation_neighbors", "ba_window",
             "lost_after_frames", "reloc_min_inliers", "reloc_max_keyframes", "reloc_give_up_frames",
         )
         for name in pos_int:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 1, got {v!r}")
-        for name in ("ba_fixed_keyframes", "ba_max_iterations", "fast_threshold", "seed"):
+        for name in ("ba_fixed_keyframes", "ba_anchor_keyframes", "ba_max_iterations", "fast_threshold", "seed"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 0, got {v!r}")
@@ -391,6 +393,7 @@ class OwnSlam:
         self._n_reloc_fail = 0
         self._frames_since_kf = 0
         self._local_ids = np.zeros(0, np.int64)
+        self._last_ids = np.zeros(0, np.int64)  # map points tracked in the last frame
         self._median_depth = 1.0
 
     def _seed_rng(self, salt: int) -> None:
@@ -401,9 +404,12 @@ class OwnSlam:
             return self._initialize(frame)
         if self._state == "track":
             Tcw_pred = self._velocity @ self._Tcw_last
-            res = self._track_local(frame, Tcw_pred, allow_fallback=True)
+            # a ground robot slows to rest before it reverses: constant velocity, then at rest
+            preds = [Tcw_pred, self._Tcw_last] if self._n_fail == 0 else [Tcw_pred]
+            res = self._track_local(frame, preds, allow_fallback=True)
             if res is not None:
                 Tcw, ids, kp_idx = res
+                self._last_ids = ids
                 self._n_fail = 0
                 self._velocity = Tcw @ _inv(self._Tcw_last)
                 self._Tcw_last = Tcw
@@ -521,6 +527,7 @@ class OwnSlam:
         emit(self.hub, "slam.own.initialized", 0.0, frame_index=frame.index, n_points=int(live.size), map_id=self.map_id)
         tracked = self._kfs[1].pt[self._kfs[1].pt >= 0]
         tracked = tracked[self._pts.alive[tracked]]
+        self._last_ids = tracked
         return TrackingState.OK, self._kfs[1].Tcw.copy(), self._pts.X[tracked].copy()
 
     def _good_points(self, T1, T2, X, uv1, uv2, min_parallax: float) -> np.ndarray:
@@ -573,12 +580,13 @@ class OwnSlam:
         return _pose_from_rt(rvec, tvec)
 
     def _pose_from_matches(self, X: np.ndarray, uv: np.ndarray, salt: int, iterations: int):
-        """PnP RANSAC + refinement; None unless at least ``min_inliers`` inliers."""
+        """PnP RANSAC + refinement: ``(Tcw, n_inliers)``, or None unless at least ``min_inliers`` inliers."""
         Tcw = self._solve_pnp(X, uv, None, salt, iterations)
         if Tcw is None:
             return None
         Tcw, inl = self._refine(Tcw, X, uv)
-        return Tcw if inl.sum() >= self.config.min_inliers else None
+        n = int(inl.sum())
+        return (Tcw, n) if n >= self.config.min_inliers else None
 
     def _refine(self, Tcw: np.ndarray, X: np.ndarray, uv: np.ndarray):
         """Inliers by reprojection, then LM on them.  Returns (Tcw, inlier mask)."""
@@ -596,35 +604,48 @@ class OwnSlam:
         inl = (z > 0) & (np.linalg.norm(pr - uv, axis=1) < c.pnp_reprojection_px)
         return Tcw, inl
 
-    def _track_local(self, frame: _Frame, Tcw_pred: np.ndarray, allow_fallback: bool):
+    def _track_local(self, frame: _Frame, preds: list[np.ndarray], allow_fallback: bool):
+        """Pose of ``frame`` from the local map, starting from one or more predicted poses.
+
+        Pass 1 matches the points tracked in the last frame around each prediction (in order; a
+        strong hypothesis ends the search) and keeps the pose with the most PnP inliers; when that
+        is weak, the whole local map is searched in a wider window, then (``allow_fallback``) by
+        brute force.  Pass 2 projects the whole local map around the pose found, in a narrow window.
+        """
         c = self.config
         st = self.last_stats
-        ids, ki = self._project_match(frame, Tcw_pred, self._local_ids, c.search_radius_px, count_visible=True)
-        wide = False
-        if len(ids) < 2 * c.min_inliers:  # weak: the motion model may be off, try a wider window
-            ids2, ki2 = self._project_match(frame, Tcw_pred, self._local_ids, 2.5 * c.search_radius_px, False)
-            wide = True
-            if len(ids2) > len(ids):
-                ids, ki = ids2, ki2
-        Tcw = None
-        if len(ids) >= c.min_inliers:
-            Tcw = self._pose_from_matches(self._pts.X[ids], frame.uv[ki], 2, c.pnp_iterations)
-        if Tcw is None and not wide:
-            ids, ki = self._project_match(frame, Tcw_pred, self._local_ids, 2.5 * c.search_radius_px, False)
-            if len(ids) >= c.min_inliers:
-                Tcw = self._pose_from_matches(self._pts.X[ids], frame.uv[ki], 4, c.pnp_iterations)
+        r = c.search_radius_px
+        best = None  # (Tcw, n_inliers)
+        n_best_matches = 0
+        last = self._last_ids[self._pts.alive[self._last_ids]] if self._last_ids.size else self._last_ids
+        sources = [last] if last.size >= c.min_inliers else []
+        for src in sources + [self._local_ids]:
+            for k, P in enumerate(preds):
+                ids, ki = self._project_match(frame, P, src, r if src is last else 2.5 * r, False)
+                n_best_matches = max(n_best_matches, len(ids))
+                if len(ids) < c.min_inliers:
+                    continue
+                res = self._pose_from_matches(self._pts.X[ids], frame.uv[ki], 2 + k, c.pnp_iterations)
+                if res is not None and (best is None or res[1] > best[1]):
+                    best = res
+                if best is not None and best[1] >= max(3 * c.min_inliers, 0.6 * len(src)):
+                    break
+            if best is not None:
+                break
+        Tcw = None if best is None else best[0]
         if Tcw is None and allow_fallback and self._local_ids.size:
             # brute force against the local map, independent of the prediction
             st.fallback_used = True
             loc = self._local_ids
             ia, ib = match_brute_force(self._pts.desc[loc], frame.desc, c.max_descriptor_distance, 0.8)
             if len(ia) >= c.min_inliers:
-                Tcw = self._pose_from_matches(self._pts.X[loc[ia]], frame.uv[ib], 3, 3 * c.pnp_iterations)
+                res = self._pose_from_matches(self._pts.X[loc[ia]], frame.uv[ib], 9, 3 * c.pnp_iterations)
+                Tcw = None if res is None else res[0]
         if Tcw is None:
-            st.n_matches = int(len(ids))
+            st.n_matches = int(n_best_matches)
             return None
         # second, narrow pass with the refined pose
-        ids, ki = self._project_match(frame, Tcw, self._local_ids, max(4.0, 0.4 * c.search_radius_px), False)
+        ids, ki = self._project_match(frame, Tcw, self._local_ids, max(4.0, 0.4 * c.search_radius_px), True)
         st.n_matches = int(len(ids))
         if len(ids) < c.min_inliers:
             return None
@@ -645,7 +666,8 @@ class OwnSlam:
         baseline = float(np.linalg.norm(_inv(Tcw)[:3, 3] - _inv(last.Tcw)[:3, 3]))
         need = self._frames_since_kf >= c.kf_max_frames or (
             self._frames_since_kf >= c.kf_min_frames
-            and (len(ids) < c.kf_tracked_fraction * n_ref or baseline > c.kf_baseline_ratio * self._median_depth)
+            and (len(ids) < c.kf_tracked_fraction * n_ref or baseline > c.kf_baseline_ratio * self._median_depth
+                 or len(ids) < c.kf_weak_inliers)
         )
         if not need:
             return
@@ -655,6 +677,8 @@ class OwnSlam:
         self._kfs.append(kf)
         self._frames_since_kf = 0
         n_new = 0
+        # nearest first (the most similar views match best); a feature without enough parallax there
+        # stays free for the next, farther keyframe
         for nb in self._kfs[-1 - c.triangulation_neighbors : -1][::-1]:
             n_new += self._triangulate_pair(kf, nb)
         self._local_bundle_adjust(initial=False)
@@ -710,6 +734,11 @@ class OwnSlam:
         else:
             n_fix = min(c.ba_fixed_keyframes, len(window) - 1) if len(self._kfs) > len(window) else max(1, min(c.ba_fixed_keyframes, len(window) - 1))
             fixed = np.array([i < n_fix for i in range(len(window))])
+        # older keyframes, held fixed: their observations of the window's points anchor pose and scale
+        n_anchor = min(c.ba_anchor_keyframes, len(self._kfs) - len(window))
+        if n_anchor > 0 and not initial:
+            window = self._kfs[-c.ba_window - n_anchor:]
+            fixed = np.r_[np.ones(n_anchor, bool), fixed]
         obs_k, obs_p, obs_uv, obs_kp = [], [], [], []
         for j, kf in enumerate(window):
             m = np.flatnonzero(kf.pt >= 0)
@@ -725,9 +754,10 @@ class OwnSlam:
         if op.size == 0:
             return
         uniq, local = np.unique(op, return_inverse=True)
-        # only points seen at least twice in the window are adjusted
+        # only points seen at least twice, at least once by a free keyframe, are adjusted
         cnt = np.bincount(local)
-        keep = cnt[local] >= 2
+        free_cnt = np.bincount(local, weights=(~fixed[ok_]).astype(float), minlength=len(uniq))
+        keep = (cnt[local] >= 2) & (free_cnt[local] > 0)
         if not keep.any():
             return
         ok_, op, ouv, okp = ok_[keep], op[keep], ouv[keep], okp[keep]
@@ -785,7 +815,10 @@ class OwnSlam:
         ids = np.unique(ids)
         saved = self._local_ids
         self._local_ids = ids[self._pts.alive[ids]]
-        res = self._track_local(frame, Tcw, allow_fallback=False)
+        saved_last = self._last_ids
+        self._last_ids = np.zeros(0, np.int64)
+        res = self._track_local(frame, [Tcw], allow_fallback=False)
+        self._last_ids = saved_last if res is None else res[1]
         if res is None or self.last_stats.n_inliers < c.reloc_min_inliers:
             self._local_ids = saved
             return None

@@ -131,25 +131,8 @@ def bundle_adjust(
     r, RX, Xc, z = residuals(R, t, X)
     cost = _huber_cost(np.linalg.norm(r, axis=1), huber_px)
     lam = 1e-3
-    # observation pairs of the same point among free poses (for the Schur complement), fixed structure
-    of = np.flatnonzero(free_idx[obs_pose] >= 0)
-    order = of[np.argsort(obs_point[of], kind="stable")]
-    pts_sorted = obs_point[order]
-    if order.size:
-        starts = np.r_[0, np.flatnonzero(np.diff(pts_sorted)) + 1]
-        sizes = np.diff(np.r_[starts, order.size])
-        grp_start = np.repeat(starts, sizes)
-        grp_size = np.repeat(sizes, sizes)
-        q = np.arange(order.size) - grp_start
-        pa, pb = [], []
-        for d in range(-int(sizes.max()) + 1, int(sizes.max())):
-            ok = (q + d >= 0) & (q + d < grp_size)
-            ia = np.flatnonzero(ok)
-            pa.append(order[ia])
-            pb.append(order[ia + d])
-        pair_a, pair_b = np.concatenate(pa), np.concatenate(pb)
-    else:
-        pair_a = pair_b = np.zeros(0, np.int64)
+    of = np.flatnonzero(free_idx[obs_pose] >= 0)  # observations by free poses
+    cell_of = obs_point[of] * F + free_idx[obs_pose[of]]  # (point, free pose) cell of each
 
     for _ in range(max_iterations):
         e = np.linalg.norm(r, axis=1)
@@ -175,7 +158,12 @@ def bundle_adjust(
             bc = _accum(fi[of], (Jc[of] * wr[of, :, None]).sum(axis=1), F)
         else:
             Hcc, bc = np.zeros((F, 6, 6)), np.zeros((F, 6))
-        Hcp = _outer2(w[:, None, None] * Jc, Jp)  # (n, 6, 3), used for free obs only
+        # dense point-camera coupling W (M, 6F, 3): the reduced camera system is one matrix product
+        W = np.zeros((M * F, 6, 3))
+        if of.size:
+            W += _accum(cell_of, _outer2(w[of, None, None] * Jc[of], Jp[of]), M * F)
+        W = W.reshape(M, F, 6, 3).reshape(M, 6 * F, 3)
+        Wt = W.transpose(1, 0, 2).reshape(6 * F, 3 * M)
         accepted = False
         for _try in range(4):
             Hpp_d = Hpp + (lam * np.diagonal(Hpp, axis1=1, axis2=2))[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
@@ -186,22 +174,18 @@ def bundle_adjust(
                 S = np.zeros((F, 6, F, 6))
                 for k in range(F):
                     S[k, :, k, :] = Hcc_d[k]
-                E = Hcp @ Hpp_inv[obs_point]  # (n, 6, 3)
-                if pair_a.size:
-                    blocks = E[pair_a] @ Hcp[pair_b].transpose(0, 2, 1)
-                    Sb = _accum(fi[pair_a] * F + fi[pair_b], blocks, F * F).reshape(F, F, 6, 6)
-                    S -= Sb.transpose(0, 2, 1, 3)
-                g = bc.copy()
-                if of.size:
-                    g -= _accum(fi[of], (E[of] @ bp[obs_point[of]][:, :, None])[:, :, 0], F)
+                Y = W @ Hpp_inv  # (M, 6F, 3)
+                Yt = Y.transpose(1, 0, 2).reshape(6 * F, 3 * M)
+                S = S.reshape(6 * F, 6 * F) - Yt @ Wt.T
+                g = bc.reshape(-1) - Yt @ bp.reshape(-1)
                 try:
-                    dc = np.linalg.solve(S.reshape(6 * F, 6 * F), -g.reshape(-1)).reshape(F, 6)
+                    dc = np.linalg.solve(S, -g).reshape(F, 6)
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
             rhs = -bp
-            if of.size:
-                rhs -= _accum(obs_point[of], (Hcp[of].transpose(0, 2, 1) @ dc[fi[of]][:, :, None])[:, :, 0], M)
+            if F:
+                rhs = rhs - (W.transpose(0, 2, 1) @ dc.reshape(-1))
             dX = (Hpp_inv @ rhs[:, :, None])[:, :, 0]
             R2, t2 = R.copy(), t.copy()
             for k, i in enumerate(fr):
