@@ -359,3 +359,39 @@ def test_fails_on_an_in_place_turn_towards_a_plain_wall():
     assert mon.first_failure is not None and mon.first_failure.frame_index >= 60
     # never a confident wrong pose: every failure is reported by SLAM itself, not found by the judge
     assert not any(v.reason in (FailureReason.POSITION_ERROR, FailureReason.ANGLE_ERROR) for v in verdicts)
+
+
+@pytest.mark.slow
+def test_tracks_the_first_25_s_of_the_reference_loop_without_loss():
+    """The scripted reference drive on ``training`` at 320x240: initialisation manoeuvre (forward, then
+    backward: the constant-velocity prediction is wrong at the reversal), the first straight, the first
+    arc and the straight after it, with no loss, no new map and no failure verdict after initialisation."""
+    _world()
+    from splam_filter.sim.drives import reference_loop
+    from splam_filter.sim.maps import load_map
+    from splam_filter.sim.robot import DiffDriveRobot
+    from splam_filter.sim.world import CameraConfig, World
+
+    spec = load_map("training")
+    drive = reference_loop(spec)
+    cam = CameraConfig.fast()
+    with World.from_spec(spec, cam) as world:
+        robot = DiffDriveRobot(world, start=drive.trajectory.start)
+        frames = []
+        for fr in robot.drive(drive.trajectory, np.random.default_rng(0)):
+            if fr.timestamp_s > 25.0:
+                break
+            frames.append((fr.image, fr.timestamp_s, fr.world_from_camera))
+        slam = OwnSlam(world.camera_model())
+    mon = FailureMonitor()
+    outs = []
+    for im, t, gt in frames:
+        outs.append(slam.track(im, t))
+        mon.update(outs[-1], gt)
+    states = [o.tracking for o in outs]
+    first = states.index(TrackingState.OK)
+    assert first < 90  # initialised during the forward part of the manoeuvre (3 s)
+    after = states[first:]
+    assert all(s is TrackingState.OK for s in after), [(first + i, s.name) for i, s in enumerate(after) if s is not TrackingState.OK][:5]
+    assert len({o.map_id for o in outs[first:]}) == 1
+    assert mon.first_failure is None, mon.first_failure
