@@ -10,8 +10,14 @@ frames after initialisation.  KITTI at native size uses ``n_features=2000``
 (ORB-SLAM's KITTI setting); resized images use the default 1000 (and 2000 at
 640x480: with 1000 the 10 Hz, 1.2 m-per-frame clip is lost after ~20 frames).  Also reports
 tracked fraction and Sim(3) ATE.  The minimum over repeats of each timing
-statistic is kept (other processes share the machine).  Writes
-benchmarks/results/own_slam.json.
+statistic is kept (other processes share the machine).  
+The scripted drives (``--drives``, default ``reference_loop`` and
+``plain_wall_turn`` on ``training``, at 640x480 and 320x240, ``--seeds 0 1 2``)
+run the closed loop live: render, drive, own SLAM, failure judgement
+(``slam.evaluate.evaluate_frames``, as ``splam-filter demo``); reported per run:
+tracked fraction after initialisation, maps, Sim(3) ATE % of the first map's
+path, first failure verdict, steady / keyframe / mean SLAM time per frame and
+the real-time factor of the whole loop.  Writes benchmarks/results/own_slam.json.
 """
 
 from __future__ import annotations
@@ -124,21 +130,86 @@ def bench(name, case, config, repeats):
     return best
 
 
+def drive_case(drive_name: str, fast: bool, seed: int) -> dict:
+    """One closed-loop run of a scripted drive on ``training``: render + SLAM + failure judgement."""
+    from splam_filter.sim.drives import DRIVES
+    from splam_filter.sim.maps import load_map
+    from splam_filter.sim.robot import DiffDriveRobot
+    from splam_filter.sim.world import CameraConfig, World
+    from splam_filter.slam.evaluate import evaluate_frames
+
+    spec = load_map("training")
+    drive = DRIVES[drive_name](spec)
+    cam = CameraConfig.fast() if fast else CameraConfig.default()
+    times, kinds = [], []
+    with World.from_spec(spec, camera=cam) as world:
+        slam = OwnSlam(world.camera_model(), OwnSlamConfig(seed=seed))
+
+        class Timed:  # per-frame SLAM time and kind, as the backend sees it
+            def track(self, image, t):
+                out = slam.track(image, t)
+                times.append(slam.last_stats.time_ms)
+                ok = out.tracking in (TrackingState.OK, TrackingState.RELOCALIZED)
+                kinds.append("kf" if slam.last_stats.new_keyframe else ("steady" if ok else "other"))
+                return out
+
+        robot = DiffDriveRobot(world, start=drive.trajectory.start)
+        frames = robot.drive(drive.trajectory, np.random.default_rng(seed))
+        ev = evaluate_frames(frames, Timed(), backend_name="own", drive_name=drive_name,
+                             base_from_camera=world.camera.base_from_camera())
+    t = np.asarray(times)
+    k = np.asarray(kinds)
+    after = t[ev.init_frame:] if ev.init_frame is not None else t
+    return {
+        "name": drive_name, "image": f"{cam.width_px}x{cam.height_px}", "seed": seed, "frames": ev.n_frames,
+        "tracked_fraction_after_init": ev.tracked_fraction, "init_frame": ev.init_frame, "n_maps": ev.n_maps,
+        "n_lost_frames": ev.n_lost_frames, "ate_m": ev.ate_rmse_m, "ate_percent": ev.ate_percent_of_path,
+        "first_map_path_m": ev.path_length_m, "first_failure": ev.first_failure_reason,
+        "first_failure_time_s": ev.first_failure_time_s, "events_s": drive.events_s,
+        "n_keyframes_inserted": int((k == "kf").sum()),
+        "steady_ms_median": float(np.median(t[k == "steady"])) if (k == "steady").any() else None,
+        "steady_fps_median": float(1e3 / np.median(t[k == "steady"])) if (k == "steady").any() else None,
+        "keyframe_ms_median": float(np.median(t[k == "kf"])) if (k == "kf").any() else None,
+        "slam_ms_mean_after_init": float(after.mean()) if after.size else None,
+        "realtime_factor_closed_loop": ev.realtime_factor,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-world", action="store_true", help="skip the rendered MuJoCo cases")
+    ap.add_argument("--drives", nargs="*", default=["reference_loop", "plain_wall_turn"],
+                    help="scripted drives on training, run closed-loop at both profiles")
+    ap.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    ap.add_argument("--profiles", nargs="*", default=["default", "fast"], choices=["default", "fast"])
+    ap.add_argument("--no-clips", action="store_true", help="skip the KITTI and short room cases")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    drives = []
+    for name in args.drives:
+        for prof in args.profiles:
+            for seed in args.seeds:
+                r = drive_case(name, prof == "fast", seed)
+                drives.append(r)
+                f = lambda v, fmt: (fmt % v) if v is not None else "-"  # noqa: E731
+                print(f"{name:16s} {r['image']:>8s} seed {seed}: tracked {100 * r['tracked_fraction_after_init']:5.1f}% "
+                      f"maps {r['n_maps']} ATE {r['ate_percent']:.2f}% of {r['first_map_path_m']:.1f} m, "
+                      f"failure {r['first_failure'] or 'none'}{'' if r['first_failure_time_s'] is None else ' at %.1f s' % r['first_failure_time_s']}, "
+                      f"steady {f(r['steady_fps_median'], '%.0f')} fps, kf {f(r['keyframe_ms_median'], '%.0f')} ms, "
+                      f"mean {f(r['slam_ms_mean_after_init'], '%.1f')} ms, loop x{r['realtime_factor_closed_loop']:.2f} real time",
+                      flush=True)
     results = []
-    if KITTI.is_dir():
+    if args.no_clips:
+        pass
+    elif KITTI.is_dir():
         results.append(bench("kitti_native", kitti_case(None), OwnSlamConfig(n_features=2000), args.repeats))
         results.append(bench("kitti_640x480", kitti_case((640, 480)), OwnSlamConfig(), args.repeats))
         results.append(bench("kitti_640x480", kitti_case((640, 480)), OwnSlamConfig(n_features=2000), args.repeats))
         results.append(bench("kitti_320x240", kitti_case((320, 240)), OwnSlamConfig(), args.repeats))
     else:
         print(f"KITTI clip not found at {KITTI}: skipped")
-    if not args.no_world:
+    if not args.no_world and not args.no_clips:
         try:
             results.append(bench("world_640x480", world_case(False), OwnSlamConfig(), args.repeats))
             results.append(bench("world_320x240", world_case(True), OwnSlamConfig(), args.repeats))
@@ -155,7 +226,7 @@ def main() -> None:
     meta = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
             "opencv": cv2.__version__, "threads": 1, "load_avg_at_end": os.getloadavg(),
             "config_default": asdict(OwnSlamConfig())}
-    RESULTS.write_text(json.dumps({"meta": meta, "results": results}, indent=2))
+    RESULTS.write_text(json.dumps({"meta": meta, "drives": drives, "results": results}, indent=2))
     print(f"wrote {RESULTS}")
 
 

@@ -12,19 +12,23 @@ Pipeline, frame by frame (:meth:`OwnSlam.track`):
    (pure rotation and featureless views never pass).  The scale is normalised
    so that the median depth seen from the reference is 1.  Both views become
    keyframes and a bundle adjustment refines them.
-3. **Tracking** by projection: a constant-velocity model predicts the pose;
-   the local map (points of the last ``local_keyframes`` keyframes) is
-   projected and matched within a window; the pose comes from
-   ``solvePnPRansac`` + Levenberg–Marquardt refinement, then a second,
-   narrower projection pass and a final refinement.  When projection matching
-   is weak it widens the window, then falls back to brute-force matching against
-   the local map's descriptors (independent of the prediction).
+3. **Tracking** by projection: the points tracked in the last frame are
+   projected under two motion hypotheses (constant velocity, then at rest: a
+   ground robot slows to rest before it reverses) and matched within a
+   window; the pose with the most ``solvePnPRansac`` + Levenberg–Marquardt
+   inliers wins.  Then the whole local map (points of the last
+   ``local_keyframes`` keyframes) is projected in a narrow window and the pose
+   refined.  When the last frame's points are weak it searches the local map
+   in a wider window, then falls back to brute-force matching against the
+   local map's descriptors (independent of the prediction).
 4. **Keyframes** are inserted when the tracked fraction of the last
    keyframe's points drops or the camera has moved far relative to the scene
-   depth; new points are triangulated against the neighbouring keyframes
-   (epipolar, parallax, cheirality and reprojection checks), then a windowed
-   bundle adjustment (last ``ba_window`` keyframes, the oldest
-   ``ba_fixed_keyframes`` fixed) refines poses and points.
+   depth, or tracking is weak (``kf_weak_inliers``); new points are
+   triangulated against the ``triangulation_neighbors`` previous keyframes,
+   nearest first (epipolar, parallax, cheirality and reprojection checks),
+   then a windowed bundle adjustment (last ``ba_window`` keyframes, the oldest
+   ``ba_fixed_keyframes`` fixed, plus ``ba_anchor_keyframes`` older fixed
+   keyframes whose observations anchor pose and scale) refines poses and points.
 5. **Lost**: after ``lost_after_frames`` consecutive frames with too few PnP
    inliers the system is LOST.  With relocalisation on it matches each frame
    against the stored keyframes' points (PnP RANSAC) and reports RELOCALIZED
@@ -78,11 +82,17 @@ class OwnSlamConfig:
     threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
     Keyframes: a new keyframe when at least ``kf_min_frames=2`` frames passed and
     the tracked fraction of the last keyframe's points is below
-    ``kf_tracked_fraction=0.7`` or the baseline exceeds ``kf_baseline_ratio=0.1``
-    of the median depth, or after ``kf_max_frames=20`` frames.
-    New points need ``min_point_parallax_deg=1.0`` and ``max_reprojection_px=2.5``.
-    Bundle adjustment: window ``ba_window=5`` keyframes, oldest
-    ``ba_fixed_keyframes=2`` fixed, ``ba_max_iterations=5``, Huber ``ba_huber_px=2.0``.
+    ``kf_tracked_fraction=0.7``, fewer than ``kf_weak_inliers=100`` points are tracked,
+    or the baseline exceeds ``kf_baseline_ratio=0.1`` of the median depth, or after
+    ``kf_max_frames=20`` frames.  New points are triangulated against the
+    ``triangulation_neighbors=6`` previous keyframes and need
+    ``min_point_parallax_deg=1.0`` and ``max_reprojection_px=2.5``.
+    Bundle adjustment: window ``ba_window=10`` keyframes, oldest
+    ``ba_fixed_keyframes=2`` fixed, plus ``ba_anchor_keyframes=10`` older ones fixed
+    (on the training map's reference loop at 640x480, 2 neighbours and window 5 lost the
+    track after the first arc, starved of new points; 6 neighbours, window 10 and the
+    anchors cut the scale drift to 0.35 % ATE over the first map),
+    ``ba_max_iterations=5``, Huber ``ba_huber_px=2.0``.
     Lost after ``lost_after_frames=2`` consecutive failures; relocalisation
     needs ``reloc_min_inliers=40`` inliers and gives up (new map) after
     ``reloc_give_up_frames=60`` frames.
