@@ -48,28 +48,30 @@ def _check_clear(spec: MapSpec, tr: Trajectory, name: str, radius_m: float = 0.1
 def reference_loop(spec: MapSpec, *, x_range_m: tuple[float, float] = (1.0, 6.0),
                    y_range_m: tuple[float, float] = (1.0, 6.4), corner_radius_m: float = 1.8,
                    laps: float = 1.2, speed_mps: float = 0.3) -> ScriptedDrive:
-    """A counter-clockwise rounded-rectangle loop with gentle turns, driven ``laps`` times.
+    """A clockwise rounded-rectangle loop with gentle turns, driven ``laps`` times.
 
-    Starts at the ``reference`` task's pose (bottom straight, heading +x).  On
-    ``training`` (7 m x 10 m) the loop keeps to the southern, textured part
-    of the room (x 1-6 m, y 1-6.4 m): 17.7 m a lap, turns of 90 deg over
-    2.8 m (32 deg/m), 1.2 laps = 21.6 m.  It never drives at the plain north
-    wall: this drive is the baseline that SLAM should survive; the plain-wall
-    turn is the failure case.
+    Starts at the ``reference`` task's pose (bottom straight, heading -x, i.e.
+    west).  On ``training`` (7 m x 10 m) the loop keeps to the southern,
+    textured part of the room (x 1-6 m, y 1-6.4 m): 17.7 m a lap, turns of
+    90 deg over 2.8 m (32 deg/m), 1.2 laps = 21.6 m.  Clockwise, the camera
+    faces the featureless corner (plain north wall, sparse north-west wall)
+    only from afar; counter-clockwise, the north-east turn looks straight into
+    it and both backends lost track there (measured).  This drive is the
+    baseline SLAM should survive; the plain-wall turn is the failure case.
     """
     task = get_task(spec, "reference")
     x0, x1 = x_range_m
     y0, y1 = y_range_m
     R = corner_radius_m
     start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
-    if abs(start.y - y0) > 1e-6 or abs(start.yaw) > 1e-6 or not (x0 + R < start.x < x1 - R):
+    if abs(start.y - y0) > 1e-6 or abs(abs(start.yaw) - math.pi) > 1e-6 or not (x0 + R < start.x < x1 - R):
         raise CollisionError(f"the reference task of map {spec.name!r} must start on the loop's bottom straight "
-                             f"(y = {y0} m, heading 0 deg, x within {x0 + R:.1f}..{x1 - R:.1f} m)")
+                             f"(y = {y0} m, heading 180 deg, x within {x0 + R:.1f}..{x1 - R:.1f} m)")
     init = init_manoeuvre(start)
-    # one lap as (kind, length) legs from the start, counter-clockwise
-    lap = [("line", (x1 - start.x) - R), ("arc", R * math.pi / 2), ("line", (y1 - y0) - 2 * R), ("arc", R * math.pi / 2),
+    # one lap as (kind, length) legs from the start, clockwise (arcs turn right)
+    lap = [("line", (start.x - x0) - R), ("arc", R * math.pi / 2), ("line", (y1 - y0) - 2 * R), ("arc", R * math.pi / 2),
            ("line", (x1 - x0) - 2 * R), ("arc", R * math.pi / 2), ("line", (y1 - y0) - 2 * R), ("arc", R * math.pi / 2),
-           ("line", (start.x - x0) - R)]
+           ("line", (x1 - start.x) - R)]
     if min(length for _, length in lap) <= 0:
         raise CollisionError(f"map {spec.name!r}: the loop is too small for corner radius {R} m")
     lap_len = sum(length for _, length in lap)
@@ -82,7 +84,7 @@ def reference_loop(spec: MapSpec, *, x_range_m: tuple[float, float] = (1.0, 6.0)
             if d < 0.05:
                 remaining = 0.0
                 break
-            seg = straight(p, d, speed_mps) if kind == "line" else arc(p, d, d / R, speed_mps)
+            seg = straight(p, d, speed_mps) if kind == "line" else arc(p, d, -d / R, speed_mps)
             parts.append(seg)
             p = seg.end
             remaining -= d
