@@ -67,7 +67,7 @@ def make_backend(name: str, camera_model, hub: EventHub | None = None, seed: int
     if name == "own":
         from splam_filter.slam.own import OwnSlam, OwnSlamConfig
 
-        return OwnSlam(camera_model, OwnSlamConfig(seed=seed))
+        return OwnSlam(camera_model, OwnSlamConfig(seed=seed), hub=hub)
     if name == "orbslam3":
         from splam_filter.slam.orbslam3 import OrbSlam3Backend, OrbSlam3Config
 
