@@ -114,12 +114,21 @@ def main() -> int:
                         "failure_after_facing_plain_wall_s", "failure_after_turn_start_s")},
                 }
             res["drives"][dname] = entry
+            _save(res, args.out)  # after every drive: a crash later loses nothing measured
     if Path(args.kitti).is_dir():
-        res["kitti"] = run_kitti(Path(args.kitti), backends)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=2, default=str))
+        try:
+            res["kitti"] = run_kitti(Path(args.kitti), backends)
+        except Exception as e:  # keep the drives' figures; say what went wrong
+            res["kitti"] = {"error": f"{type(e).__name__}: {e}"}
+            print(f"KITTI failed: {e}", file=sys.stderr)
+    _save(res, args.out)
     print(f"wrote {args.out}")
     return 0
+
+
+def _save(res: dict, out: str) -> None:
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(res, indent=2, default=str))
 
 
 if __name__ == "__main__":

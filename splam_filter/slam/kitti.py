@@ -40,11 +40,19 @@ def load_kitti_clip(folder: str | Path, rate_hz: float = 10.0) -> KittiClip:
     T = np.tile(np.eye(4), (len(poses), 1, 1))
     T[:, :3, :] = poses
     P0 = None
-    for line in (folder / "calib.txt").read_text().splitlines():
-        if line.startswith("P0:"):
-            P0 = np.array([float(v) for v in line.split()[1:13]]).reshape(3, 4)
+    rows = [ln.split() for ln in (folder / "calib.txt").read_text().splitlines() if ln.strip()]
+    for row in rows:  # "P0: 12 numbers" (KITTI odometry) or bare rows of 12 numbers, P0 first
+        if row[0] == "P0:":
+            P0 = row[1:13]
+            break
+    if P0 is None and rows and len(rows[0]) == 12 and not rows[0][0].endswith(":"):
+        P0 = rows[0]
+    try:
+        P0 = np.array([float(v) for v in P0]).reshape(3, 4) if P0 is not None else None
+    except ValueError:
+        P0 = None
     if P0 is None:
-        raise InvalidInputError(f"{folder}/calib.txt has no P0 line")
+        raise InvalidInputError(f"{folder}/calib.txt: no P0 projection matrix (a 'P0:' line or a first row of 12 numbers)")
     images = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]
     h, w = images[0].shape
     cam = CameraModel(w, h, float(P0[0, 0]), float(P0[1, 1]), float(P0[0, 2]), float(P0[1, 2]))
