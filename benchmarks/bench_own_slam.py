@@ -226,6 +226,9 @@ def main() -> None:
     meta = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
             "opencv": cv2.__version__, "threads": 1, "load_avg_at_end": os.getloadavg(),
             "config_default": asdict(OwnSlamConfig())}
+    from splam_filter.demo import machine_info
+
+    meta["machine_info"] = machine_info()
     RESULTS.write_text(json.dumps({"meta": meta, "drives": drives, "results": results}, indent=2))
     print(f"wrote {RESULTS}")
 

@@ -113,12 +113,18 @@ def speed_section(lines: list[str]) -> None:
                      f"320x240 {f(r['fast_320x240']['rgb_fps'], 0)} fps; 360-ray range scan {f(r.get('range_scan_360_us'), 0)} µs.\n")
     o = load(BENCH / "own_slam.json")
     if o:
-        lines.append("**Own SLAM tracking** (`bench_own_slam.py`, one thread; target >= 30 fps at 640x480):\n")
-        lines.append("| case | image | tracked | steady fps (median) | mean fps after init |")
-        lines.append("|---|---|---|---|---|")
+        lines.append(f"**Own SLAM tracking** (`bench_own_slam.py`, one thread; target >= 30 fps at 640x480) on "
+                     f"{machine_line(o.get('meta', {}).get('machine_info'))}:\n")
+        lines.append("| case | image | tracked | steady fps (median) | keyframe frame (ms) | mean SLAM ms/frame after init |")
+        lines.append("|---|---|---|---|---|---|")
         for x in o.get("results", []):
             lines.append(f"| {x.get('name')} | {x.get('image')} | {f(x.get('tracked_fraction'), 2)} | "
-                         f"{f(x.get('steady_fps_median'), 0)} | {f(x.get('all_after_init_fps_mean'), 0)} |")
+                         f"{f(x.get('steady_fps_median'), 0)} | {f(x.get('keyframe_ms_median'), 0)} | "
+                         f"{f(1000 / x['all_after_init_fps_mean'] if x.get('all_after_init_fps_mean') else None, 1)} |")
+        for x in o.get("drives", []):
+            lines.append(f"| {x.get('name')} (seed {x.get('seed')}) | {x.get('image')} | {f(x.get('tracked_fraction_after_init'), 2)} | "
+                         f"{f(x.get('steady_fps_median'), 0)} | {f(x.get('keyframe_ms_median'), 0)} | "
+                         f"{f(x.get('slam_ms_mean_after_init'), 1)} |")
         lines.append("")
     c = load(BENCH / "closed_loop.json")
     if c:
