@@ -195,14 +195,12 @@ def test_recycling_keeps_the_child_between_episodes():
 
 # ------------------------------------------------------------------- KITTI
 def _kitti():
-    import cv2
+    from splam_filter.slam.kitti import load_kitti_clip
 
     if not KITTI.is_dir():
         pytest.skip(f"KITTI clip not found at {KITTI}")
-    files = sorted((KITTI / "image_l").glob("*.png"))
-    gt = np.loadtxt(KITTI / "poses.txt").reshape(-1, 3, 4)
-    cam = CameraModel(1226, 370, 707.0912, 707.0912, 601.8873, 183.1104)
-    return [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files], gt, cam
+    clip = load_kitti_clip(KITTI)
+    return clip.images, clip.gt_world_from_camera[:, :3, :], clip.camera
 
 
 @needs_orbslam3

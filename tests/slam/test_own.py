@@ -264,11 +264,12 @@ def test_tracks_the_kitti_clip():
     d = DATA / "kitti_seq1"
     if not (d / "poses.txt").exists():
         pytest.skip(f"KITTI clip not found at {d}")
-    files = sorted((d / "image_l").glob("*.png"))
-    gt = np.loadtxt(d / "poses.txt").reshape(-1, 3, 4)
-    cam = CameraModel(1226, 370, 707.0912, 707.0912, 601.8873, 183.1104)
-    slam = OwnSlam(cam, OwnSlamConfig(n_features=2000))  # 1226 px wide: ORB-SLAM's KITTI setting
-    outs = [slam.track(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), 0.1 * i) for i, f in enumerate(files)]
+    from splam_filter.slam.kitti import load_kitti_clip
+
+    clip = load_kitti_clip(d)
+    gt = clip.gt_world_from_camera[:, :3, :]
+    slam = OwnSlam(clip.camera, OwnSlamConfig(n_features=2000))  # 1226 px wide: ORB-SLAM's KITTI setting
+    outs = [slam.track(img, float(t)) for img, t in zip(clip.images, clip.timestamps_s)]
     ok = [o.slam_from_camera is not None for o in outs]
     tracked = sum(ok) / len(ok)
     est = np.array([o.slam_from_camera[:3, 3] for o in outs if o.slam_from_camera is not None])
