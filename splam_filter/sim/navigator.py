@@ -49,7 +49,7 @@ from splam_filter.core.types import (
 )
 from splam_filter.sim.robot import DiffDriveRobot, DriveStatus, init_manoeuvre
 from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict
-from splam_filter.slam.metric_frame import MetricFrameEstimate, estimate_world_from_slam, perception_from_slam
+from splam_filter.slam.metric_frame import MetricFrameEstimate, MetricFrameTracker, perception_from_slam
 
 _TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
@@ -174,7 +174,7 @@ class Navigator:
         if self.costmap is not None:
             self.costmap.reset()
         monitor = FailureMonitor(cfg.failure)
-        st = _State()
+        st = _State(robot.world.camera.base_from_camera())
         xy = [(start.x, start.y)]
 
         def feed(traj: Trajectory) -> tuple[DriveStatus, str]:
@@ -182,7 +182,7 @@ class Navigator:
             for fr in drive:
                 out = self.slam.track(fr.image, fr.timestamp_s)
                 verdict = monitor.update(out, fr.world_from_camera)
-                st.observe(out, fr.odometry, robot.world.camera.base_from_camera())
+                st.observe(out, fr.odometry)
                 if self.hub is not None:
                     T = pts = None
                     if out.tracking in _TRACKED and st.metric is not None:
@@ -265,38 +265,26 @@ class Navigator:
 
 
 class _State:
-    """What the navigator remembers of SLAM: the last output, the first map's poses paired with odometry."""
+    """What the navigator remembers of SLAM: the last output and the metric frame of its current map."""
 
-    def __init__(self) -> None:
+    def __init__(self, base_from_camera: np.ndarray) -> None:
         self.last: SlamOutput | None = None
         self.initialized = False
-        self.map_id: int | None = None
-        self.slam_poses: list[np.ndarray] = []
-        self.odom_poses: list[Pose2D] = []
-        self.metric: MetricFrameEstimate | None = None
+        self.tracker = MetricFrameTracker(base_from_camera, window=600)
         self.failure: FailureVerdict | None = None
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []
-        self._since_fit = 0
 
-    def observe(self, out: SlamOutput, odom: Pose2D, base_from_camera: np.ndarray) -> None:
+    def observe(self, out: SlamOutput, odom: Pose2D) -> None:
         self.last = out
-        if out.tracking not in _TRACKED:
-            return
-        if not self.initialized or out.map_id != self.map_id:
+        if out.tracking in _TRACKED:
             self.initialized = True
-            self.map_id = out.map_id
-            self.slam_poses, self.odom_poses, self.metric = [], [], None
-        self.slam_poses.append(np.asarray(out.slam_from_camera))
-        self.odom_poses.append(odom)
-        self._since_fit += 1
-        if len(self.slam_poses) >= 10 and (self.metric is None or self._since_fit >= 15):
-            self._since_fit = 0
-            try:
-                self.metric = estimate_world_from_slam(self.slam_poses[-600:], self.odom_poses[-600:], base_from_camera)
-            except Exception:  # degenerate (no motion yet): keep the last estimate
-                pass
+        self.tracker.observe(out, odom)
+
+    @property
+    def metric(self) -> MetricFrameEstimate | None:
+        return self.tracker.estimate
 
     def perception(self, world) -> PerceptionState | None:
         out = self.last

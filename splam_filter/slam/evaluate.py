@@ -20,7 +20,7 @@ from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import SlamBackend
 from splam_filter.core.types import TrackingState
 from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict
-from splam_filter.slam.metric_frame import estimate_world_from_slam
+from splam_filter.slam.metric_frame import MetricFrameTracker
 
 _TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
@@ -77,7 +77,6 @@ def evaluate_frames(
     base_from_camera: np.ndarray,
     failure: FailureConfig | None = None,
     hub: EventHub | None = None,
-    metric_every: int = 15,
 ) -> DriveEvaluation:
     """Feed ``frames`` (objects with ``image``, ``timestamp_s``, ``index``,
     ``world_from_camera`` (4x4 ground truth) and ``odometry`` (Pose2D), e.g. :class:`~splam_filter.sim.robot.Frame`) to ``backend`` and score it.
@@ -91,9 +90,7 @@ def evaluate_frames(
     n_after = n_tracked = n_lost = 0
     map_ids: list[int] = []
     est_c, gt_c = [], []  # first map only
-    slam_poses, odom_poses = [], []  # first map only, for the metric frame
-    world_from_slam = None
-    residual = None
+    metric = MetricFrameTracker(base_from_camera)  # wheel odometry, not ground truth: what the filter would see
     t_first = t_last = 0.0
     for fr in frames:
         if n == 0:
@@ -119,17 +116,11 @@ def evaluate_frames(
         if first_map:
             est_c.append(np.asarray(out.slam_from_camera)[:3, 3].copy())
             gt_c.append(np.asarray(fr.world_from_camera)[:3, 3].copy())
-            slam_poses.append(np.asarray(out.slam_from_camera))
-            odom_poses.append(fr.odometry)
-            if len(slam_poses) >= 10 and len(slam_poses) % metric_every == 0:
-                try:
-                    est = estimate_world_from_slam(slam_poses, odom_poses, base_from_camera)
-                    world_from_slam, residual = est.world_from_slam, est.rms_residual_m
-                except Exception:  # degenerate early trajectory: keep the previous estimate
-                    pass
+            metric.observe(out, fr.odometry)
         if hub is not None:
             T = pts = None
-            if tracked and world_from_slam is not None and first_map:
+            if first_map and metric.estimate is not None:
+                world_from_slam = metric.estimate.world_from_slam
                 T = world_from_slam.transform_pose(out.slam_from_camera)
                 pts = world_from_slam.apply(out.points_slam) if len(out.points_slam) else np.zeros((0, 3))
             emit(hub, Kinds.SLAM_FRAME, fr.timestamp_s, backend=backend_name, frame_index=fr.index,
@@ -160,5 +151,5 @@ def evaluate_frames(
         n_maps=len(map_ids),
         first_failure_reason=None if first_fail is None else first_fail.reason.name,
         first_failure_time_s=None if first_fail is None else float(first_fail.timestamp_s),
-        metric_frame_residual_m=residual,
+        metric_frame_residual_m=None if metric.estimate is None else metric.estimate.rms_residual_m,
     )

@@ -187,3 +187,49 @@ def perception_from_slam(
         tracking=slam_output.tracking,
         alignment_residual_m=residual,
     )
+
+
+class MetricFrameTracker:
+    """Keeps ``world_from_slam`` current while frames arrive.
+
+    Each tracked frame's SLAM pose is paired with the wheel-odometry pose of the
+    same frame (current map only: a new SLAM map starts the pairing over).  Once
+    ``config.min_poses`` pairs are in, the Sim(3) is fitted, then refitted every
+    ``refit_every`` pairs over the last ``window`` pairs (None: all of them).
+    A degenerate fit (no motion yet) keeps the previous estimate.
+    """
+
+    def __init__(self, base_from_camera, config: MetricFrameConfig | None = None, *, refit_every: int = 15,
+                 window: int | None = None) -> None:
+        self.base_from_camera = np.asarray(base_from_camera, dtype=float)
+        self.config = config or MetricFrameConfig()
+        self.refit_every = int(refit_every)
+        self.window = window
+        self.map_id: int | None = None
+        self.estimate: MetricFrameEstimate | None = None
+        self._slam: list[np.ndarray] = []
+        self._odom: list = []
+        self._since_fit = 0
+
+    @property
+    def n_poses(self) -> int:
+        return len(self._slam)
+
+    def observe(self, output: SlamOutput, odom_world_from_base) -> None:
+        if output.tracking not in (TrackingState.OK, TrackingState.RELOCALIZED) or output.slam_from_camera is None:
+            return
+        if output.map_id != self.map_id:
+            self.map_id = output.map_id
+            self._slam, self._odom, self.estimate = [], [], None
+        self._slam.append(np.asarray(output.slam_from_camera))
+        self._odom.append(odom_world_from_base)
+        self._since_fit += 1
+        if len(self._slam) >= self.config.min_poses and (self.estimate is None or self._since_fit >= self.refit_every):
+            self._since_fit = 0
+            w = self.window
+            try:
+                self.estimate = estimate_world_from_slam(self._slam[-w:] if w else self._slam,
+                                                         self._odom[-w:] if w else self._odom,
+                                                         self.base_from_camera, self.config)
+            except InvalidInputError:
+                pass

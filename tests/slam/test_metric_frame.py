@@ -90,3 +90,28 @@ def test_perception_from_slam_maps_points_and_pose():
     assert perception_from_slam(o, est, cam).alignment_residual_m == est.rms_residual_m
     with pytest.raises(InvalidInputError):
         perception_from_slam(SlamOutput(1.0, TrackingState.LOST, None, np.zeros((0, 3))), truth, cam)
+
+
+def test_tracker_fits_after_min_poses_and_starts_over_on_a_new_map():
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount = camera_mount(0.1, 0.0, 0.3)
+    slam_from_world = Sim3(0.25, np.eye(3), np.array([0.5, -1.0, 2.0]))
+    tracker = MetricFrameTracker(mount)
+
+    def frame(i, map_id=0):
+        odom = Pose2D(0.05 * i, 0.01 * i * i / 20, 0.02 * i)
+        T = slam_from_world.transform_pose(odom.world_from_base() @ mount)
+        return SlamOutput(i / 30, TrackingState.OK, T, np.zeros((0, 3)), map_id=map_id), odom
+
+    for i in range(9):
+        tracker.observe(*frame(i))
+    assert tracker.estimate is None  # fewer than min_poses pairs
+    tracker.observe(*frame(9))
+    est = tracker.estimate
+    assert est is not None and est.world_from_slam.scale == pytest.approx(4.0, rel=1e-6)
+    assert est.rms_residual_m < 1e-9
+    tracker.observe(SlamOutput(1.0, TrackingState.LOST, None, np.zeros((0, 3))), Pose2D(0, 0, 0))
+    assert tracker.n_poses == 10  # a frame without a pose is not paired
+    tracker.observe(*frame(10, map_id=1))
+    assert tracker.map_id == 1 and tracker.n_poses == 1 and tracker.estimate is None
