@@ -11,6 +11,9 @@
 * :func:`ate_rmse`: absolute trajectory error after alignment (as
   ``evo_ape --align --correct_scale`` computes it).
 * :func:`rotation_average`: chordal L2 mean of rotations.
+* :class:`RunningUmeyama`, :class:`RunningRotationAverage`: the same two
+  estimates over a growing trajectory in O(1) per added pose (running moments),
+  for judging every frame of a long drive.
 """
 
 from __future__ import annotations
@@ -153,9 +156,13 @@ def umeyama(src, dst, with_scale: bool = True) -> Sim3:
     mx, my = x.mean(axis=0), y.mean(axis=0)
     xc, yc = x - mx, y - my
     var_x = float((xc**2).sum()) / n
+    cov = yc.T @ xc / n
+    return _umeyama_from_moments(n, mx, my, var_x, cov, with_scale)
+
+
+def _umeyama_from_moments(n: int, mx, my, var_x: float, cov, with_scale: bool) -> Sim3:
     if var_x <= 1e-300:
         raise InvalidInputError("umeyama: the source points all coincide; the alignment is undefined")
-    cov = yc.T @ xc / n
     U, d, Vt = np.linalg.svd(cov)
     S = np.eye(3)
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
@@ -166,6 +173,79 @@ def umeyama(src, dst, with_scale: bool = True) -> Sim3:
         raise InvalidInputError("umeyama: the estimated scale is not positive (degenerate point sets)")
     t = my - s * R @ mx
     return Sim3(s, R, t)
+
+
+class RunningUmeyama:
+    """:func:`umeyama` over point pairs added one at a time, O(1) per pair.
+
+    Keeps the first and second moments (relative to the first pair, so the sums
+    stay well conditioned far from the origin); :meth:`solve` gives the same
+    transform as ``umeyama(all_src, all_dst)`` up to rounding (~1e-12 relative).
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.n = 0
+        self._x0 = np.zeros(3)
+        self._y0 = np.zeros(3)
+        self._sx = np.zeros(3)
+        self._sy = np.zeros(3)
+        self._sxx = 0.0
+        self._sxy = np.zeros((3, 3))  # sum of y x^T
+        self._lo = np.full(3, np.inf)
+        self._hi = np.full(3, -np.inf)
+
+    def add(self, src_point, dst_point) -> None:
+        x = np.asarray(src_point, dtype=float).reshape(3)
+        y = np.asarray(dst_point, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            raise InvalidInputError("RunningUmeyama.add needs finite 3-vectors (got NaN or inf)")
+        if self.n == 0:
+            self._x0, self._y0 = x.copy(), y.copy()
+        xs, ys = x - self._x0, y - self._y0
+        self.n += 1
+        self._sx += xs
+        self._sy += ys
+        self._sxx += float(xs @ xs)
+        self._sxy += np.outer(ys, xs)
+        np.minimum(self._lo, x, out=self._lo)
+        np.maximum(self._hi, x, out=self._hi)
+
+    @property
+    def src_extent(self) -> np.ndarray:
+        """Per-axis range (max - min) of the source points (zeros when empty)."""
+        return np.zeros(3) if self.n == 0 else self._hi - self._lo
+
+    def solve(self, with_scale: bool = True) -> Sim3:
+        if self.n < 2:
+            raise InvalidInputError(f"RunningUmeyama.solve needs at least 2 point pairs, has {self.n}")
+        n = self.n
+        mxs, mys = self._sx / n, self._sy / n
+        var_x = self._sxx / n - float(mxs @ mxs)
+        cov = self._sxy / n - np.outer(mys, mxs)
+        return _umeyama_from_moments(n, mxs + self._x0, mys + self._y0, var_x, cov, with_scale)
+
+
+class RunningRotationAverage:
+    """:func:`rotation_average` of rotations added one at a time (a running sum)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.n = 0
+        self._sum = np.zeros((3, 3))
+
+    def add(self, R) -> None:
+        self._sum += np.asarray(R, dtype=float).reshape(3, 3)
+        self.n += 1
+
+    def mean(self) -> np.ndarray:
+        if self.n == 0:
+            raise InvalidInputError("RunningRotationAverage.mean: no rotations added yet")
+        return project_to_so3(self._sum)
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

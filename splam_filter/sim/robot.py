@@ -342,10 +342,16 @@ class DiffDriveRobot:
         self.odometry = _compose(self.odometry, dx_n, dy, dth_n)
         self.pose = Pose2D.from_array(new_pose)
 
-    def _frame(self, tau: float, traj: Trajectory) -> Frame:
+    def _frame(self, tau: float, traj: Trajectory, prefetched=None) -> Frame:
+        """The frame at the robot's current pose.  ``prefetched``: ``(pose_array, future)`` of an image
+        rendered ahead; used when the robot did end up at exactly that pose."""
         i = int(np.clip(np.searchsorted(traj.t_s, tau, side="right") - 1, 0, len(traj) - 1))
         pose = self.pose
-        img = self.world.render(pose)
+        if prefetched is not None and np.array_equal(prefetched[0], pose.as_array()):
+            self.world.set_robot_pose(pose)
+            img = prefetched[1].result()
+        else:
+            img = self.world.render(pose)
         frame = Frame(
             index=self.next_frame_index,
             timestamp_s=self.next_frame_index * self.dt_s,
@@ -423,6 +429,7 @@ class Drive:
         s_cum = traj.arc_length_m()
         tau_prev = t_start
         eps = 1e-9
+        ahead = None  # the next frame's image, rendered while the caller processes this one
         while True:
             t_frame = r.next_frame_index * dt
             if t_frame > clock0 + duration + eps:
@@ -436,8 +443,15 @@ class Drive:
                     return
                 tau_prev = tau
             r.clock_s = max(r.clock_s, t_frame)
-            frame = r._frame(tau, traj)
+            frame = r._frame(tau, traj, ahead)
             self._n += 1
+            # where the robot will be at the next frame if nothing stops it: render it now
+            t_next = r.next_frame_index * dt
+            ahead = None
+            if t_next <= clock0 + duration + eps:
+                tau_next = t_start + max(0.0, t_next - clock0)
+                p_next = traj.sample(tau_next).as_array() if tau_next > tau else r.pose.as_array()
+                ahead = (p_next, r.world.render_async(Pose2D.from_array(p_next)))
             yield frame
         end = float(traj.t_s[-1])
         if end > tau_prev:

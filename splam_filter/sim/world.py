@@ -30,12 +30,22 @@ Camera
     gives intrinsics derived exactly from MuJoCo's projection:
     ``f = (h/2) / tan(fovy/2)``, principal point at the image centre, which
     in OpenCV pixel-centre coordinates is ``((w-1)/2, (h-1)/2)``.
+
+Rendering thread
+    All rendering runs on one worker thread that owns the OpenGL context and
+    its own ``MjData`` (an EGL context is current in one thread only).
+    :meth:`World.render` waits for the image; :meth:`World.render_async`
+    returns a future, so a caller can render the next frame while it
+    processes this one (MuJoCo releases the GIL while it renders; the robot's
+    drive prefetches its next frame this way).  The image depends only on the
+    pose: identical bytes whichever thread asked, in whatever order.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -287,7 +297,15 @@ class World:
         self._mocap = int(model.body_mocapid[self._robot_body])
         self._option = mujoco.MjvOption()
         self._option.geomgroup[ROBOT_GEOM_GROUP] = 0
-        self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, camera.height_px, camera.width_px)
+        self._render_data = mujoco.MjData(model)  # used by the render thread only
+        self._executor: ThreadPoolExecutor | None = ThreadPoolExecutor(1, thread_name_prefix="splam-render")
+        self._renderer: mujoco.Renderer | None = None
+        try:
+            self._renderer = self._executor.submit(mujoco.Renderer, model, camera.height_px, camera.width_px).result()
+        except Exception:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+            raise
         self._pose: Pose2D | None = None
 
     # -- construction
@@ -346,34 +364,62 @@ class World:
         return T
 
     # -- rendering
-    def _render(self, pose: Pose2D, depth: bool) -> np.ndarray:
-        if self._renderer is None:
-            raise SimulationError("this World was closed; build a new one with World.from_spec")
-        self.set_robot_pose(pose)
+    def _render_job(self, pose: Pose2D, depth: bool) -> np.ndarray:
+        """Runs on the render thread: pose the robot in the render data and draw."""
+        d = self._render_data
+        d.mocap_pos[self._mocap] = (pose.x, pose.y, 0.0)
+        d.mocap_quat[self._mocap] = (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2))
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
         r = self._renderer
         if depth:
             r.enable_depth_rendering()
         try:
-            r.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
+            r.update_scene(d, camera=self._camera_id, scene_option=self._option)
             out = r.render()
         finally:
             if depth:
                 r.disable_depth_rendering()
-        return out
+        if depth:
+            return np.ascontiguousarray(out, dtype=np.float32)
+        return np.ascontiguousarray(out)
+
+    def _submit(self, pose: Pose2D, depth: bool) -> "Future[np.ndarray]":
+        if self._executor is None or self._renderer is None:
+            raise SimulationError("this World was closed; build a new one with World.from_spec")
+        if not isinstance(pose, Pose2D):
+            raise InvalidInputError(f"render needs a Pose2D, got {type(pose).__name__}")
+        return self._executor.submit(self._render_job, pose, depth)
+
+    def render_async(self, pose: Pose2D) -> "Future[np.ndarray]":
+        """Start rendering the robot camera at ``pose``; the future gives the (H, W, 3) uint8 RGB image.
+
+        Does not move the robot in :attr:`data` (unlike :meth:`render`).
+        """
+        return self._submit(pose, depth=False)
 
     def render(self, pose: Pose2D) -> np.ndarray:
-        """(H, W, 3) uint8 RGB image from the robot camera at ``pose``."""
-        return np.ascontiguousarray(self._render(pose, depth=False))
+        """(H, W, 3) uint8 RGB image from the robot camera at ``pose`` (also poses the robot in :attr:`data`)."""
+        fut = self._submit(pose, depth=False)
+        self.set_robot_pose(pose)
+        return fut.result()
 
     def render_depth(self, pose: Pose2D) -> np.ndarray:
         """(H, W) float32 depth along the optical axis (metres) from the robot camera."""
-        return np.ascontiguousarray(self._render(pose, depth=True), dtype=np.float32)
+        fut = self._submit(pose, depth=True)
+        self.set_robot_pose(pose)
+        return fut.result()
 
     # -- lifetime
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        ex, r = self._executor, self._renderer
+        self._executor, self._renderer = None, None
+        if ex is not None:
+            try:
+                if r is not None:
+                    ex.submit(r.close).result()  # the GL context is freed in the thread that owns it
+            finally:
+                ex.shutdown(wait=True)
 
     def __enter__(self) -> "World":
         return self

@@ -34,7 +34,7 @@ from enum import Enum
 
 import numpy as np
 
-from splam_filter.core.alignment import Sim3, rotation_angle_rad, rotation_average, umeyama
+from splam_filter.core.alignment import RunningRotationAverage, RunningUmeyama, Sim3, rotation_angle_rad
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import TrackingState
@@ -119,8 +119,9 @@ class FailureMonitor:
     """Feed it every frame with :meth:`update`; it returns a :class:`FailureVerdict`.
 
     ``first_failure`` holds the first failed verdict (None until then: the
-    episode has not failed).  Alignment is recomputed over every tracked pose of
-    the current map (O(N) per frame; N in the thousands costs well under a ms).
+    episode has not failed).  The alignment covers every tracked pose of the
+    current map and is kept as running moments (:class:`RunningUmeyama`,
+    :class:`RunningRotationAverage`): O(1) per frame however long the drive.
     """
 
     def __init__(self, config: FailureConfig | None = None) -> None:
@@ -132,10 +133,10 @@ class FailureMonitor:
         self._initialized = False
         self._map_id: int | None = None
         self._lost_run = 0
-        self._c_slam: list[np.ndarray] = []
-        self._c_gt: list[np.ndarray] = []
-        self._R_slam: list[np.ndarray] = []
-        self._R_gt: list[np.ndarray] = []
+        self._centres = RunningUmeyama()  # SLAM camera centres -> true ones
+        self._rotations = RunningRotationAverage()  # R_gt R_slam^T
+        self._c_gt0: np.ndarray | None = None
+        self._extent = 0.0
         self.first_failure: FailureVerdict | None = None
         self.last_alignment: Sim3 | None = None
 
@@ -148,10 +149,10 @@ class FailureMonitor:
 
     def _new_map(self, map_id: int) -> None:
         self._map_id = map_id
-        self._c_slam.clear()
-        self._c_gt.clear()
-        self._R_slam.clear()
-        self._R_gt.clear()
+        self._centres.reset()
+        self._rotations.reset()
+        self._c_gt0 = None
+        self._extent = 0.0
         self.last_alignment = None
 
     def update(self, output: SlamOutput, gt_world_from_camera) -> FailureVerdict:
@@ -188,26 +189,24 @@ class FailureMonitor:
             self._new_map(int(output.map_id))
             return self._verdict(FailureReason.NOT_INITIALIZED, t)
         T = _check_pose("slam_from_camera", output.slam_from_camera)
-        self._c_slam.append(T[:3, 3].copy())
-        self._R_slam.append(T[:3, :3].copy())
-        self._c_gt.append(gt[:3, 3].copy())
-        self._R_gt.append(gt[:3, :3].copy())
-
-        cgt = np.asarray(self._c_gt)
-        n = len(self._c_gt)
-        extent = float(np.max(np.linalg.norm(cgt - cgt[0], axis=1))) if n > 1 else 0.0
+        self._centres.add(T[:3, 3], gt[:3, 3])
+        self._rotations.add(gt[:3, :3] @ T[:3, :3].T)
+        if self._c_gt0 is None:
+            self._c_gt0 = gt[:3, 3].copy()
+        self._extent = max(self._extent, float(np.linalg.norm(gt[:3, 3] - self._c_gt0)))
+        n = self._centres.n
         pos_err = math.nan
         aligned = False
-        if n >= cfg.min_frames_for_alignment and extent >= cfg.min_extent_m and np.ptp(np.asarray(self._c_slam), axis=0).max() > 0:
+        if n >= cfg.min_frames_for_alignment and self._extent >= cfg.min_extent_m and self._centres.src_extent.max() > 0:
             try:
-                S = umeyama(np.asarray(self._c_slam), cgt, with_scale=True)
+                S = self._centres.solve(with_scale=True)
             except InvalidInputError:
                 S = None
             if S is not None:
                 aligned = True
                 self.last_alignment = S
                 pos_err = float(np.linalg.norm(S.apply(T[:3, 3]) - gt[:3, 3]))
-        R_align = rotation_average(np.einsum("nij,nkj->nik", np.asarray(self._R_gt), np.asarray(self._R_slam)))
+        R_align = self._rotations.mean()
         ang_err = math.degrees(rotation_angle_rad(gt[:3, :3].T @ R_align @ T[:3, :3]))
         if aligned and pos_err > cfg.max_position_error_m:
             return self._verdict(FailureReason.POSITION_ERROR, t, pos_err, ang_err, aligned)

@@ -79,7 +79,20 @@ class MetricFrameEstimate:
     method: str
 
 
+def _world_from_base(p) -> np.ndarray:
+    if isinstance(p, Pose2D):
+        return p.world_from_base()
+    a = np.asarray(p, dtype=float)
+    if a.shape == (3,):
+        return Pose2D.from_array(a).world_from_base()
+    if a.shape == (4, 4):
+        return a
+    raise InvalidInputError(f"odometry poses must be Pose2D, (3,) x/y/yaw or 4x4, got shape {a.shape}")
+
+
 def _odom_world_from_camera(odom: Sequence, base_from_camera: np.ndarray) -> np.ndarray:
+    if isinstance(odom, np.ndarray) and odom.ndim == 3 and odom.shape[1:] == (4, 4):
+        return odom.astype(float) @ base_from_camera  # already stacked 4x4 poses: one batched product
     out = []
     for p in odom:
         if isinstance(p, Pose2D):
@@ -222,14 +235,14 @@ class MetricFrameTracker:
             self.map_id = output.map_id
             self._slam, self._odom, self.estimate = [], [], None
         self._slam.append(np.asarray(output.slam_from_camera))
-        self._odom.append(odom_world_from_base)
+        self._odom.append(_world_from_base(odom_world_from_base))
         self._since_fit += 1
         if len(self._slam) >= self.config.min_poses and (self.estimate is None or self._since_fit >= self.refit_every):
             self._since_fit = 0
             w = self.window
             try:
                 self.estimate = estimate_world_from_slam(self._slam[-w:] if w else self._slam,
-                                                         self._odom[-w:] if w else self._odom,
+                                                         np.asarray(self._odom[-w:] if w else self._odom),
                                                          self.base_from_camera, self.config)
             except InvalidInputError:
                 pass

@@ -329,7 +329,7 @@ class OwnSlam:
             uv = np.zeros((0, 2))
             desc = np.zeros((0, 32), np.uint8)
         else:
-            uv = np.array([k.pt for k in kps], dtype=float)
+            uv = cv2.KeyPoint_convert(kps).astype(float).reshape(-1, 2)
         frame = _Frame(self._frame_index, uv, desc)
         self.last_stats = TrackStats(n_features=len(uv))
         map_before = self.map_id
@@ -371,6 +371,8 @@ class OwnSlam:
     def _detect(self, gray: np.ndarray):
         """ORB keypoints spread over the image: detect ``oversample`` x more, keep the best per grid cell."""
         c = self.config
+        if c.detect_oversample == 1.0:
+            return self._orb.detectAndCompute(gray, None)  # one image pyramid (identical to detect + compute)
         kps = self._orb_detect.detect(gray, None)
         if len(kps) > c.n_features:
             h, w = gray.shape

@@ -4,7 +4,8 @@
 * :func:`match_in_window` — guided matching: each query (a projected map point,
   or a reference keypoint's last position) is matched to the frame keypoints
   within ``radius_px`` of it, by descriptor distance with a ratio test and a
-  one-to-one constraint.  Fully vectorised through a uniform grid of cells.
+  one-to-one constraint.  Fully vectorised through a uniform grid of cells;
+  ties are broken by index, so the result does not depend on the grid.
 * :func:`match_brute_force` — k-NN brute force with a ratio test (OpenCV).
 """
 
@@ -15,25 +16,19 @@ import numpy as np
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise Hamming distance of (N, 32) uint8 descriptor arrays, (N,) int."""
-    x = np.bitwise_xor(np.ascontiguousarray(a).view(np.uint64), np.ascontiguousarray(b).view(np.uint64))
-    return np.bitwise_count(x).sum(axis=1).astype(np.int32)
+    return _hamming64(_as_u64(a), _as_u64(b)).astype(np.int32)
 
 
-def _best_per_group(group: np.ndarray, dist: np.ndarray, n_groups: int):
-    """For pairs labelled by ``group``: index of the best pair per group and the second-best distance."""
-    order = np.argsort(group.astype(np.int64) * 1024 + dist, kind="stable")
-    g = group[order]
-    first = np.ones(g.size, dtype=bool)
-    first[1:] = g[1:] != g[:-1]
-    best = order[first]
-    # second best: the element after each first, if it is in the same group
-    pos = np.flatnonzero(first)
-    nxt = pos + 1
-    has2 = nxt < g.size
-    has2[has2] = g[nxt[has2]] == g[pos[has2]]
-    second = np.full(best.size, np.iinfo(np.int32).max, dtype=np.int64)
-    second[has2] = dist[order[nxt[has2]]]
-    return best, second
+def _as_u64(desc: np.ndarray) -> np.ndarray:
+    """(N, 32) uint8 descriptors as (N, 4) uint64 words (a view when contiguous)."""
+    return np.ascontiguousarray(desc).view(np.uint64)
+
+
+def _hamming64(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) int64 Hamming distances of (N, 4) uint64 rows (word-major layout: ~5x faster than row-wise)."""
+    x = np.bitwise_xor(a, b).T.copy()
+    c = np.bitwise_count(x)
+    return c[0].astype(np.int64) + c[1] + c[2] + c[3]
 
 
 def match_in_window(
@@ -47,11 +42,21 @@ def match_in_window(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Match queries to keypoints within a window.
 
-    Returns ``(query_idx, kp_idx, distance)``; each keypoint is used at most
-    once (its best query wins) and each query at most once.
+    Each query's candidates are the keypoints within ``radius_px``; its match is
+    the candidate of least Hamming distance (ties: the lowest keypoint index),
+    kept if that distance is at most ``max_distance`` and below ``ratio`` times
+    the second-least.  Then each keypoint keeps its best query (ties: the lowest
+    query index).  Returns ``(query_idx, kp_idx, distance)`` sorted by query.
+
+    Candidates come from a uniform grid of ``radius_px`` cells: the keypoints,
+    sorted by cell, make each query's three rows of three cells three contiguous
+    runs, so all candidate pairs are enumerated in query order by one
+    vectorised expansion, and the per-query minimum is a segment reduction
+    (no sort).
     """
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32))
-    if len(query_uv) == 0 or len(kp_uv) == 0:
+    nq, nk = len(query_uv), len(kp_uv)
+    if nq == 0 or nk == 0:
         return empty
     cell = max(float(radius_px), 1.0)
     kc = np.floor(kp_uv / cell).astype(np.int64)
@@ -64,45 +69,49 @@ def match_in_window(
     kid = kc[:, 1] * gw + kc[:, 0]
     order = np.argsort(kid, kind="stable")
     counts = np.bincount(kid, minlength=gw * gh)
-    starts = np.cumsum(counts) - counts
-    qi_all, ki_all = [], []
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            cx, cy = qc[:, 0] + dx, qc[:, 1] + dy
-            ok = (cx >= 0) & (cx < gw) & (cy >= 0) & (cy < gh)
-            q = np.flatnonzero(ok)
-            cid = cy[q] * gw + cx[q]
-            n = counts[cid]
-            tot = int(n.sum())
-            if tot == 0:
-                continue
-            qrep = np.repeat(q, n)
-            offs = np.arange(tot) - np.repeat(np.cumsum(n) - n, n)
-            qi_all.append(qrep)
-            ki_all.append(order[np.repeat(starts[cid], n) + offs])
-    if not qi_all:
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    # rows cy-1, cy, cy+1 of each query; cells cx-1..cx+1 of a row are contiguous in `order`
+    # (the grid has a free border, so cx-1 >= 0, cx+1 < gw and cy+-1 stay inside)
+    row0 = (qc[:, 1:2] + np.array([-1, 0, 1])) * gw + qc[:, 0:1]  # (nq, 3) cell ids of the row centres
+    run_s = starts[row0 - 1].ravel()
+    run_e = ends[row0 + 1].ravel()
+    lens = run_e - run_s
+    tot = int(lens.sum())
+    if tot == 0:
         return empty
-    qi = np.concatenate(qi_all)
-    ki = np.concatenate(ki_all)
-    d2 = ((query_uv[qi] - kp_uv[ki]) ** 2).sum(axis=1)
-    keep = d2 <= radius_px * radius_px
+    csum = np.cumsum(lens)
+    pos = np.arange(tot) + np.repeat(run_s - (csum - lens), lens)
+    ki = order[pos]
+    qi = np.repeat(np.repeat(np.arange(nq), 3), lens)
+    qu, qv = np.ascontiguousarray(query_uv[:, 0]), np.ascontiguousarray(query_uv[:, 1])
+    ku, kv = np.ascontiguousarray(kp_uv[:, 0]), np.ascontiguousarray(kp_uv[:, 1])
+    du = qu[qi] - ku[ki]
+    dv = qv[qi] - kv[ki]
+    keep = du * du + dv * dv <= radius_px * radius_px
     qi, ki = qi[keep], ki[keep]
     if qi.size == 0:
         return empty
-    dist = hamming(query_desc[qi], kp_desc[ki])
-    best, second = _best_per_group(qi, dist, len(query_uv))
-    bd = dist[best]
+    dist = _hamming64(np.take(_as_u64(query_desc), qi, axis=0), np.take(_as_u64(kp_desc), ki, axis=0))
+    # per query (qi is sorted): least (distance, keypoint) and the second-least distance
+    key = dist * nk + ki
+    seg = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])
+    best_key = np.minimum.reduceat(key, seg)
+    seg_len = np.diff(np.r_[seg, qi.size])
+    big = np.iinfo(np.int64).max
+    key2 = np.where(key == np.repeat(best_key, seg_len), big, key)
+    second_key = np.minimum.reduceat(key2, seg)
+    bd = best_key // nk
+    second = np.where(second_key == big, big, second_key // nk)
     ok = (bd <= max_distance) & (bd < ratio * second)
-    best = best[ok]
-    if best.size == 0:
+    if not ok.any():
         return empty
-    qi, ki, dist = qi[best], ki[best], dist[best]
+    q, k, dd = qi[seg[ok]], best_key[ok] % nk, bd[ok]
     # one-to-one: the best query per keypoint
-    order = np.argsort(ki.astype(np.int64) * 1024 + dist, kind="stable")
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = ki[order][1:] != ki[order][:-1]
-    sel = np.sort(order[first])
-    return qi[sel], ki[sel], dist[sel]
+    o = np.lexsort((q, dd, k))
+    first = np.r_[True, k[o][1:] != k[o][:-1]]
+    sel = np.sort(o[first])
+    return q[sel], k[sel], dd[sel].astype(np.int32)
 
 
 def match_brute_force(

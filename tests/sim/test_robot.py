@@ -62,6 +62,20 @@ def _mixed(start: Pose2D) -> Trajectory:
     return a.then(b).then(arc(b.end, 1.0, math.radians(-20), 0.3, Direction.BACKWARD))
 
 
+def test_drive_frames_rendered_ahead_equal_renders_at_their_poses(world, monkeypatch):
+    """The drive renders each next frame while the caller holds the current one: same images."""
+    robot = DiffDriveRobot(world, start=Pose2D(1.0, 1.0, 0.3))
+    n_sync = []
+    sync_render = world.render
+    monkeypatch.setattr(world, "render", lambda pose: n_sync.append(pose) or sync_render(pose))
+    frames = list(robot.drive(arc(robot.pose, 0.5, 0.4, speed_mps=0.3), np.random.default_rng(0)))
+    monkeypatch.undo()
+    assert len(frames) > 20
+    assert len(n_sync) == 1  # only the first frame waited for its render
+    for fr in frames[::7]:
+        assert fr.image.tobytes() == world.render(fr.world_from_base).tobytes()
+
+
 def test_zero_noise_odometry_equals_ground_truth(world):
     robot = DiffDriveRobot(world, RobotConfig().noiseless(), start=Pose2D(2.0, 4.0, 0.3))
     frames, result = robot.run(_mixed(robot.pose), np.random.default_rng(0))

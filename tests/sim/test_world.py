@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from splam_filter.core.errors import ConfigError, SimulationError
+from splam_filter.core.errors import ConfigError, InvalidInputError, SimulationError
 from splam_filter.core.types import Pose2D
 from splam_filter.sim.mapspec import Box, Light, MapSpec, Texture, Wall
 from splam_filter.sim.world import CameraConfig, World, WorldConfig
@@ -43,6 +43,16 @@ def test_render_is_deterministic_and_rgb_uint8(fast_world):
     assert a.tobytes() == b.tobytes()
     assert not np.array_equal(a, fast_world.render(q))
     assert a.mean() > 40  # lit, not black
+
+
+def test_async_renders_in_any_order_equal_the_synchronous_ones(fast_world):
+    poses = [Pose2D(3.5, 2.0, 1.2), Pose2D(1.0, 8.0, -0.4), Pose2D(2.0, 5.0, 3.0)]
+    sync = [fast_world.render(p) for p in poses]
+    futs = [fast_world.render_async(p) for p in reversed(poses)]  # queued back to back, reversed
+    got = [f.result() for f in reversed(futs)]
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(sync, got))
+    with pytest.raises(InvalidInputError, match="Pose2D"):
+        fast_world.render_async((1.0, 2.0, 0.0))
 
 
 def test_world_from_camera_matches_mujoco(fast_world):

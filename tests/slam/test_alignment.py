@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from splam_filter.core.alignment import (
+    RunningRotationAverage,
+    RunningUmeyama,
     Sim3,
     ate_rmse,
     project_to_so3,
@@ -126,3 +128,39 @@ def test_rotation_average_of_noisy_copies():
         K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
         from_noise.append((np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K) @ R)
     assert rotation_angle_rad(rotation_average(from_noise).T @ R) < 0.01
+
+
+def test_running_umeyama_equals_the_batch_solution_far_from_the_origin():
+    rng = np.random.default_rng(3)
+    true = Sim3(2.5, random_rotation(rng), [1e3, -2e3, 5e2])  # large offsets: the moments are kept relative
+    x = rng.normal(size=(500, 3)) * [3.0, 2.0, 0.1] + [4e3, 1e3, 0.0]
+    y = true.apply(x) + rng.normal(scale=0.01, size=x.shape)
+    run = RunningUmeyama()
+    for i in range(len(x)):
+        run.add(x[i], y[i])
+        if i in (5, 50, 499):
+            a, b = run.solve(), umeyama(x[: i + 1], y[: i + 1])
+            assert abs(a.scale - b.scale) < 1e-6 * b.scale
+            assert np.allclose(a.R, b.R, atol=1e-7) and np.allclose(a.t, b.t, atol=1e-4)
+    assert np.allclose(run.src_extent, np.ptp(x, axis=0))
+    with pytest.raises(InvalidInputError):
+        RunningUmeyama().solve()
+    with pytest.raises(InvalidInputError, match="finite"):
+        run.add([np.nan, 0, 0], [0, 0, 0])
+    same = RunningUmeyama()
+    for _ in range(3):
+        same.add([1.0, 2.0, 3.0], [0.0, 0.0, 0.0])
+    with pytest.raises(InvalidInputError, match="coincide"):
+        same.solve()
+
+
+def test_running_rotation_average_equals_the_batch_mean():
+    rng = np.random.default_rng(4)
+    base = random_rotation(rng)
+    Rs = np.array([project_to_so3(base + 0.1 * rng.normal(size=(3, 3))) for _ in range(40)])
+    run = RunningRotationAverage()
+    for R in Rs:
+        run.add(R)
+    assert np.allclose(run.mean(), rotation_average(Rs), atol=1e-12)
+    with pytest.raises(InvalidInputError):
+        RunningRotationAverage().mean()

@@ -128,3 +128,25 @@ def test_config_and_input_validation():
         mon.update(out(0, None, TrackingState.OK), np.eye(4))
     with pytest.raises(InvalidInputError):
         mon.update(out(0, np.eye(4)), np.eye(3))
+
+
+def test_the_running_judgement_matches_a_batch_realignment_on_a_long_noisy_drive():
+    """The monitor keeps running moments; judge the same frames by re-aligning everything each frame."""
+    from splam_filter.core.alignment import rotation_angle_rad, rotation_average, umeyama
+
+    rng = np.random.default_rng(7)
+    gts = gt_poses(n=400, turn=0.01)
+    mon = FailureMonitor(FailureConfig(max_position_error_m=10.0, max_angle_error_deg=90.0))
+    cs, cg, rel = [], [], []
+    for i, T in enumerate(gts):
+        noisy = to_slam(T)
+        noisy[:3, 3] += rng.normal(scale=0.01 * (1 + i / 100), size=3)  # growing drift
+        noisy[:3, :3] = project_to_so3(noisy[:3, :3] + rng.normal(scale=0.01, size=(3, 3)))
+        v = mon.update(out(i, noisy), T)
+        cs.append(noisy[:3, 3]); cg.append(T[:3, 3]); rel.append(T[:3, :3] @ noisy[:3, :3].T)
+        if v.aligned:
+            S = umeyama(np.array(cs), np.array(cg))
+            assert abs(v.position_error_m - np.linalg.norm(S.apply(noisy[:3, 3]) - T[:3, 3])) < 1e-6
+        ang = math.degrees(rotation_angle_rad(T[:3, :3].T @ rotation_average(np.array(rel)) @ noisy[:3, :3]))
+        assert abs(v.angle_error_deg - ang) < 1e-6
+    assert v.aligned and v.position_error_m > 0.01
