@@ -56,26 +56,44 @@ def parallax_deg(Tcw1: np.ndarray, Tcw2: np.ndarray, X: np.ndarray) -> np.ndarra
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def _accum(idx: np.ndarray, vals: np.ndarray, n: int) -> np.ndarray:
-    """Sum rows of ``vals`` (m, ...) into ``n`` bins by ``idx`` (m,) (a fast ``np.add.at``)."""
-    flat = vals.reshape(len(idx), -1)
-    out = np.empty((n, flat.shape[1]))
-    for j in range(flat.shape[1]):
-        out[:, j] = np.bincount(idx, weights=flat[:, j], minlength=n)
-    return out.reshape((n,) + vals.shape[1:])
-
-
-def _outer2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Batched ``A^T B`` for (n, 2, i) and (n, 2, j) -> (n, i, j)."""
-    return A[:, 0, :, None] * B[:, 0, None, :] + A[:, 1, :, None] * B[:, 1, None, :]
-
-
 def _huber_weights(e: np.ndarray, delta: float) -> np.ndarray:
     return np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12))
 
 
 def _huber_cost(e: np.ndarray, delta: float) -> float:
     return float(np.where(e <= delta, 0.5 * e * e, delta * (e - 0.5 * delta)).sum())
+
+
+def _so3_exp_batch(w: np.ndarray) -> np.ndarray:
+    """:func:`so3_exp` of (n, 3) rotation vectors at once, (n, 3, 3)."""
+    th = np.sqrt((w * w).sum(axis=1))
+    Kx = np.zeros((len(w), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = th < 1e-10
+    ths = np.where(small, 1.0, th)
+    s1 = np.where(small, 1.0, np.sin(ths) / ths)
+    s2 = np.where(small, 0.0, (1.0 - np.cos(ths)) / (ths * ths))
+    return np.eye(3) + s1[:, None, None] * Kx + s2[:, None, None] * (Kx @ Kx)
+
+
+def _sym3_inv(a00, a01, a02, a11, a12, a22) -> np.ndarray:
+    """Closed-form inverses (M, 3, 3) of symmetric 3x3 matrices given by their six entries (M,) each."""
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    idet = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+    out = np.empty((len(a00), 3, 3))
+    out[:, 0, 0] = c00 * idet
+    out[:, 1, 1] = c11 * idet
+    out[:, 2, 2] = c22 * idet
+    out[:, 0, 1] = out[:, 1, 0] = c01 * idet
+    out[:, 0, 2] = out[:, 2, 0] = c02 * idet
+    out[:, 1, 2] = out[:, 2, 1] = c12 * idet
+    return out
 
 
 def bundle_adjust(
@@ -96,88 +114,135 @@ def bundle_adjust(
     observation ``i``: pose ``obs_pose[i]`` saw point ``obs_point[i]`` at ``obs_uv[i]``.
     The reduced camera system is at most 6x(free poses) square, so an
     iteration costs a few milliseconds for thousands of observations.
+
+    Layout: per-observation quantities are stored component-major, ``(k, n)``,
+    so every elementwise step runs on contiguous rows; the observations are
+    reordered once (those of the free poses first, each pose's contiguous).
+    Point blocks are summed per point with one flat ``bincount``; the camera
+    blocks are one BLAS product per free pose; the point-camera coupling ``W``
+    is written straight into a dense (M, 3, F, 6) array when no point is seen
+    twice by one free pose (else accumulated with a bincount); the reduced
+    camera system is ``blockdiag(Hcc) - W^T Hpp^-1 W``, one matrix product.
     """
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     P, M = len(poses), len(points)
-    R = np.array([T[:3, :3] for T in poses])
-    t = np.array([T[:3, 3] for T in poses])
-    X = np.array(points, dtype=float)
+    R = np.array([T[:3, :3] for T in poses], dtype=float).reshape(P, 3, 3)
+    t = np.array([T[:3, 3] for T in poses], dtype=float).reshape(P, 3)
+    X = np.array(points, dtype=float).reshape(M, 3)
+    is_fixed = np.asarray(fixed, bool)
+    fr = np.flatnonzero(~is_fixed)
     free_idx = -np.ones(P, dtype=np.int64)
-    fr = np.flatnonzero(~np.asarray(fixed, bool))
     free_idx[fr] = np.arange(fr.size)
     F = fr.size
     n_obs = len(obs_pose)
-
-    by_pose = [np.flatnonzero(obs_pose == k) for k in range(P)]
-
-    def rotate(R, X):
-        RX = np.empty((n_obs, 3))
-        for k, m in enumerate(by_pose):
-            if m.size:
-                RX[m] = X[obs_point[m]] @ R[k].T
-        return RX
-
-    def residuals(R, t, X):
-        RX = rotate(R, X)
-        Xc = RX + t[obs_pose]
-        z = np.maximum(Xc[:, 2], 1e-6)
-        r = np.empty((n_obs, 2))
-        r[:, 0] = fx * Xc[:, 0] / z + cx - obs_uv[:, 0]
-        r[:, 1] = fy * Xc[:, 1] / z + cy - obs_uv[:, 1]
-        return r, RX, Xc, z
-
     if n_obs == 0:
         return [T.copy() for T in poses], X, np.zeros(0)
-    r, RX, Xc, z = residuals(R, t, X)
-    cost = _huber_cost(np.linalg.norm(r, axis=1), huber_px)
+
+    # ---- fixed for the whole call: observation order, index sets, scatter indices
+    obs_pose = np.asarray(obs_pose, dtype=np.int64)
+    order = np.lexsort((obs_pose, is_fixed[obs_pose]))  # free poses first, grouped by pose
+    op = obs_pose[order]
+    opt = np.asarray(obs_point, dtype=np.int64)[order]
+    u_obs = np.asarray(obs_uv, dtype=float)[order].T.copy()  # (2, n)
+    nf = int(np.count_nonzero(~is_fixed[op]))  # observations of free poses: the first nf
+    change = np.flatnonzero(np.diff(op[:nf])) + 1
+    free_groups = [(int(free_idx[op[s]]), int(s), int(e))
+                   for s, e in zip(np.r_[0, change], np.r_[change, nf]) if e > s]
+    # flat bincount index of the 9 per-point sums (6 entries of Hpp, 3 of bp), laid out (9, M)
+    p_idx = (np.arange(9)[:, None] * M + opt[None, :]).ravel()
+    fi = free_idx[op[:nf]]
+    pt_f = opt[:nf]
+    # flat index of each free observation's W block entry (i, j) in W laid out (M, 3, F, 6); (3, 6, nf)
+    w_idx = (((pt_f[None, None, :] * 3 + np.arange(3)[:, None, None]) * F + fi[None, None, :]) * 6
+             + np.arange(6)[None, :, None]).ravel()
+    cells_unique = nf == 0 or int(np.bincount(pt_f * F + fi, minlength=M * F).max()) <= 1
+    sym_i = np.array([0, 0, 0, 1, 1, 2])
+    sym_j = np.array([0, 1, 2, 1, 2, 2])
+
+    def residuals(R, t, X):
+        Rg = np.take(np.ascontiguousarray(R.reshape(P, 9).T), op, axis=1)  # (9, n): row 3i+j is R[i, j]
+        Xg = np.take(np.ascontiguousarray(X.T), opt, axis=1)
+        RX = Rg[0::3] * Xg[0] + Rg[1::3] * Xg[1] + Rg[2::3] * Xg[2]  # (3, n)
+        Xc = RX + np.take(np.ascontiguousarray(t.T), op, axis=1)
+        z = np.maximum(Xc[2], 1e-6)
+        r = np.empty((2, n_obs))
+        r[0] = fx * Xc[0] / z + cx - u_obs[0]
+        r[1] = fy * Xc[1] / z + cy - u_obs[1]
+        e = np.sqrt(r[0] * r[0] + r[1] * r[1])
+        return r, e, RX, Xc, z, Rg
+
+    state = residuals(R, t, X)
+    r, e, RX, Xc, z, Rg = state
+    cost = _huber_cost(e, huber_px)
     lam = 1e-3
-    of = np.flatnonzero(free_idx[obs_pose] >= 0)  # observations by free poses
-    cell_of = obs_point[of] * F + free_idx[obs_pose[of]]  # (point, free pose) cell of each
+    eye6 = np.eye(6)
 
     for _ in range(max_iterations):
-        e = np.linalg.norm(r, axis=1)
         w = _huber_weights(e, huber_px)
         iz = 1.0 / z
-        du = np.stack([fx * iz, np.zeros(n_obs), -fx * Xc[:, 0] * iz * iz], axis=1)
-        dv = np.stack([np.zeros(n_obs), fy * iz, -fy * Xc[:, 1] * iz * iz], axis=1)
-        Jx = np.stack([du, dv], axis=1)  # (n, 2, 3) d(uv)/dXc
-        Jp = np.empty_like(Jx)  # d/dX = Jx R
-        for k, m in enumerate(by_pose):
-            if m.size:
-                Jp[m] = Jx[m] @ R[k]
-        Jw = np.stack([np.cross(RX, du), np.cross(RX, dv)], axis=1)  # d/dw  (du^T (-[RX]x))
-        Jc = np.concatenate([Jw, Jx], axis=2)  # (n, 2, 6)
-        wr = w[:, None] * r
-        Jp_w = w[:, None, None] * Jp
-        Hpp = _accum(obs_point, _outer2(Jp_w, Jp), M)
-        bp = _accum(obs_point, (Jp * wr[:, :, None]).sum(axis=1), M)
-        fi = free_idx[obs_pose]
-        if of.size:
-            Jc_w = w[of, None, None] * Jc[of]
-            Hcc = _accum(fi[of], _outer2(Jc_w, Jc[of]), F)
-            bc = _accum(fi[of], (Jc[of] * wr[of, :, None]).sum(axis=1), F)
-        else:
-            Hcc, bc = np.zeros((F, 6, 6)), np.zeros((F, 6))
-        # dense point-camera coupling W (M, 6F, 3): the reduced camera system is one matrix product
-        W = np.zeros((M * F, 6, 3))
-        if of.size:
-            W += _accum(cell_of, _outer2(w[of, None, None] * Jc[of], Jp[of]), M * F)
-        W = W.reshape(M, F, 6, 3).reshape(M, 6 * F, 3)
-        Wt = W.transpose(1, 0, 2).reshape(6 * F, 3 * M)
+        a = fx * iz
+        b = fy * iz
+        c = -fx * Xc[0] * iz * iz
+        d = -fy * Xc[1] * iz * iz
+        # d(uv)/dX = Jx R with Jx = [[a, 0, c], [0, b, d]]: rows 0-2 for u, 3-5 for v
+        Jp = np.empty((6, n_obs))
+        np.multiply(a, Rg[0:3], out=Jp[0:3])
+        Jp[0:3] += c * Rg[6:9]
+        np.multiply(b, Rg[3:6], out=Jp[3:6])
+        Jp[3:6] += d * Rg[6:9]
+        wr = w * r
+        Jp_w = Jp * w
+        V = np.empty((9, n_obs))
+        V[0:6] = Jp_w[sym_i] * Jp[sym_j] + Jp_w[3 + sym_i] * Jp[3 + sym_j]
+        V[6:9] = Jp[0:3] * wr[0] + Jp[3:6] * wr[1]
+        Hb = np.bincount(p_idx, weights=V.reshape(-1), minlength=9 * M).reshape(9, M)
+        h01, h02, h12 = Hb[1], Hb[2], Hb[4]
+        hd = Hb[[0, 3, 5]]  # diagonal of Hpp, (3, M)
+        bp = Hb[6:9].T  # (M, 3)
+        Hcc = np.zeros((F, 6, 6))
+        bc = np.zeros((F, 6))
+        W = np.zeros((M, 3, F, 6))
+        if nf:
+            # d(uv)/d(w, t) of the free observations, rows 0-5 for u, 6-11 for v; d/dw = Jx (-[RX]x)
+            RXf, af, bf, cf, df = RX[:, :nf], a[:nf], b[:nf], c[:nf], d[:nf]
+            Jc = np.empty((12, nf))
+            Jc[0] = RXf[1] * cf
+            Jc[1] = RXf[2] * af - RXf[0] * cf
+            Jc[2] = -RXf[1] * af
+            Jc[3] = af
+            Jc[4] = 0.0
+            Jc[5] = cf
+            Jc[6] = RXf[1] * df - RXf[2] * bf
+            Jc[7] = -RXf[0] * df
+            Jc[8] = RXf[0] * bf
+            Jc[9] = 0.0
+            Jc[10] = bf
+            Jc[11] = df
+            Jc_w = Jc * w[:nf]
+            for f, s, e_ in free_groups:
+                G = Jc_w[:, s:e_] @ Jc[:, s:e_].T
+                Hcc[f] = G[:6, :6] + G[6:, 6:]
+                bc[f] = Jc[:6, s:e_] @ wr[0, s:e_] + Jc[6:, s:e_] @ wr[1, s:e_]
+            # W_obs^T = w Jp^T Jc, (3, 6) per free observation, laid out (3, 6, nf)
+            Wv = Jp_w[0:3, None, :nf] * Jc[None, 0:6] + Jp_w[3:6, None, :nf] * Jc[None, 6:12]
+            if cells_unique:
+                W.reshape(-1)[w_idx] = Wv.reshape(-1)
+            else:
+                W = np.bincount(w_idx, weights=Wv.reshape(-1), minlength=W.size).reshape(M, 3, F, 6)
+        W3 = W.reshape(M, 3, 6 * F)
+        W2 = W.reshape(3 * M, 6 * F)
         accepted = False
         for _try in range(4):
-            Hpp_d = Hpp + (lam * np.diagonal(Hpp, axis1=1, axis2=2))[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
-            Hpp_inv = np.linalg.inv(Hpp_d)
+            dh = hd + lam * hd + 1e-9
+            Hpp_inv = _sym3_inv(dh[0], h01, h02, dh[1], h12, dh[2])
             dc = np.zeros((F, 6))
             if F:
-                Hcc_d = Hcc + (lam * np.diagonal(Hcc, axis1=1, axis2=2))[:, :, None] * np.eye(6)
-                S = np.zeros((F, 6, F, 6))
-                for k in range(F):
-                    S[k, :, k, :] = Hcc_d[k]
-                Y = W @ Hpp_inv  # (M, 6F, 3)
-                Yt = Y.transpose(1, 0, 2).reshape(6 * F, 3 * M)
-                S = S.reshape(6 * F, 6 * F) - Yt @ Wt.T
-                g = bc.reshape(-1) - Yt @ bp.reshape(-1)
+                S = -(W2.T @ (Hpp_inv @ W3).reshape(3 * M, 6 * F))
+                S4 = S.reshape(F, 6, F, 6)
+                for f in range(F):
+                    S4[f, :, f, :] += Hcc[f] + (lam * np.diagonal(Hcc[f]))[:, None] * eye6
+                Hinv_bp = (Hpp_inv @ bp[:, :, None])[:, :, 0]
+                g = bc.reshape(-1) - W2.T @ Hinv_bp.reshape(-1)
                 try:
                     dc = np.linalg.solve(S, -g).reshape(F, 6)
                 except np.linalg.LinAlgError:
@@ -185,17 +250,18 @@ def bundle_adjust(
                     continue
             rhs = -bp
             if F:
-                rhs = rhs - (W.transpose(0, 2, 1) @ dc.reshape(-1))
+                rhs = rhs - (W2 @ dc.reshape(-1)).reshape(M, 3)
             dX = (Hpp_inv @ rhs[:, :, None])[:, :, 0]
             R2, t2 = R.copy(), t.copy()
-            for k, i in enumerate(fr):
-                R2[i] = so3_exp(dc[k, :3]) @ R[i]
-                t2[i] = t[i] + dc[k, 3:]
+            if F:
+                R2[fr] = _so3_exp_batch(dc[:, :3]) @ R[fr]
+                t2[fr] = t[fr] + dc[:, 3:]
             X2 = X + dX
-            r2, RX2, Xc2, z2 = residuals(R2, t2, X2)
-            cost2 = _huber_cost(np.linalg.norm(r2, axis=1), huber_px)
+            state2 = residuals(R2, t2, X2)
+            cost2 = _huber_cost(state2[1], huber_px)
             if cost2 < cost:
-                R, t, X, r, RX, Xc, z, cost = R2, t2, X2, r2, RX2, Xc2, z2, cost2
+                R, t, X, cost = R2, t2, X2, cost2
+                r, e, RX, Xc, z, Rg = state2
                 lam = max(lam / 10.0, 1e-7)
                 accepted = True
                 break
@@ -208,4 +274,6 @@ def bundle_adjust(
         T[:3, :3] = R[i]
         T[:3, 3] = t[i]
         out.append(T)
-    return out, X, np.linalg.norm(r, axis=1)
+    err = np.empty(n_obs)
+    err[order] = e
+    return out, X, err
