@@ -121,6 +121,7 @@ def main() -> int:
         except Exception as e:  # keep the drives' figures; say what went wrong
             res["kitti"] = {"error": f"{type(e).__name__}: {e}"}
             print(f"KITTI failed: {e}", file=sys.stderr)
+    res["machine"]["load_avg_end"] = list(os.getloadavg())  # other jobs on the machine degrade ORB-SLAM3
     _save(res, args.out)
     print(f"wrote {args.out}")
     return 0

@@ -50,6 +50,9 @@ def machine_line(m) -> str:
     la = m.get("load_avg")
     if la:
         parts.append(f"load {la[0]:.1f}")
+    le = m.get("load_avg_end")
+    if le:
+        parts[-1] = f"load {la[0]:.1f} at the start, {le[0]:.1f} at the end" if la else f"load {le[0]:.1f} at the end"
     return "; ".join(parts)
 
 
