@@ -2,6 +2,9 @@
 
     splam-filter demo [--out DIR] [--map NAME|FILE] [--drive reference_loop|plain_wall_turn]
                       [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
+    splam-filter train --out DIR [--episodes N] [--random-episodes 10] [--episodes-per-epsilon 10]
+                       [--max-steps 50] [--map training] [--profile fast|default] [--backend own|orbslam3]
+                       [--seed 0] [--resume QTABLE.npz]
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -65,6 +68,49 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    import json
+    import time
+    from dataclasses import asdict
+
+    from splam_filter.core.qtable import QTable
+    from splam_filter.learning.env import StepEnv, StepEnvConfig
+    from splam_filter.learning.train import TrainConfig, train
+
+    env_cfg = StepEnvConfig(map=args.map, camera_profile=args.profile, backend=args.backend,
+                            max_steps_per_episode=args.max_steps)
+    cfg = TrainConfig(random_episodes=args.random_episodes, episodes_per_epsilon=args.episodes_per_epsilon,
+                      max_episodes=args.episodes, seed=args.seed)
+    table = QTable.load(args.resume) if args.resume else None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    episodes: list[dict] = []
+    t0 = time.perf_counter()
+    n_total = len(cfg.schedule())
+    print(f"train: {n_total} episodes on {env_cfg.map!r} with {env_cfg.backend} SLAM ({env_cfg.camera_profile} camera), "
+          f"writing {out}/qtable.npz and {out}/train_log.json after every episode", flush=True)
+
+    def log(status: str) -> None:
+        (out / "train_log.json").write_text(json.dumps({
+            "status": status, "config": asdict(cfg), "env_config": repr(env_cfg), "resumed_from": args.resume,
+            "wall_s": time.perf_counter() - t0, "episodes": episodes}, indent=2, default=str))
+
+    def on_episode(rec, q) -> None:  # save as we go: a long run stopped early loses nothing learned
+        episodes.append(asdict(rec))
+        QTable(q.array, provenance=f"partial: {len(episodes)} of {n_total} training episodes").save(out / "qtable.npz")
+        log("running")
+        eps = "random" if rec.epsilon is None else f"eps={rec.epsilon:.1f}"
+        print(f"episode {rec.index + 1:4d}/{n_total} {eps:>8}: {rec.steps:3d} steps, return {rec.return_:8.2f}, "
+              f"ended by {rec.termination or rec.truncation} ({rec.failure_reason}), {rec.wall_s:.0f} s", flush=True)
+
+    with StepEnv(env_cfg) as env:
+        result = train(env, cfg, table, on_episode=on_episode)
+    result.table.save(out / "qtable.npz")
+    log("finished")
+    print(f"wrote {out / 'qtable.npz'} ({result.table.provenance[:60]}...) and {out / 'train_log.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="splam-filter", description=__doc__.split("\n\n")[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -80,6 +126,19 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--runs", type=int, default=1, help="repetitions per backend")
     d.set_defaults(func=_cmd_demo)
+
+    t = sub.add_parser("train", help="learn the Q table (paper's Algorithm 1) in a map with a SLAM backend")
+    t.add_argument("--out", default="runs/train", help="output folder (qtable.npz, train_log.json)")
+    t.add_argument("--episodes", type=int, default=None, help="stop after this many episodes (default: the whole schedule)")
+    t.add_argument("--random-episodes", type=int, default=10, help="purely random episodes first")
+    t.add_argument("--episodes-per-epsilon", type=int, default=10, help="episodes per exploitation level 0.1..0.9")
+    t.add_argument("--max-steps", type=int, default=50, help="step cap per episode")
+    t.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
+    t.add_argument("--profile", default="fast", choices=["default", "fast"], help="camera profile")
+    t.add_argument("--backend", default="own", choices=["own", "orbslam3"], help="SLAM backend trained with")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", default=None, help="start from this saved Q table")
+    t.set_defaults(func=_cmd_train)
 
     m = sub.add_parser("maps", help="list, show and validate map files")
     msub = m.add_subparsers(dest="maps_command", required=True)

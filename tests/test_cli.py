@@ -60,3 +60,27 @@ def test_demo_short_drive_writes_results_and_rrd(tmp_path):
     assert res["config"]["drive"] == "plain_wall_turn"
     paths = {str(c.entity_path) for c in RrdReader(out / "demo.rrd").stream()}
     assert any("slam/own" in p for p in paths) and any("camera" in p for p in paths)
+
+
+def test_train_rejects_bad_input_in_one_line(tmp_path):
+    r = _run("train", "--episodes", "0", "--out", str(tmp_path / "t"))
+    assert r.returncode == 2 and "max_episodes" in r.stderr and "Traceback" not in r.stderr
+    r = _run("train", "--resume", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "t"))
+    assert r.returncode == 2 and "missing.npz" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_train_one_short_episode_writes_table_and_log(tmp_path):
+    from splam_filter.core.qtable import QTable
+
+    out = tmp_path / "train"
+    r = _run("train", "--episodes", "1", "--max-steps", "1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    log = json.loads((out / "train_log.json").read_text())
+    assert log["status"] == "finished" and len(log["episodes"]) == 1
+    ep = log["episodes"][0]
+    assert ep["steps"] == 1 and ep["epsilon"] is None  # the schedule starts with random episodes
+    table = QTable.load(out / "qtable.npz")
+    assert "1 episodes" in table.provenance
+    if ep["updates"]:  # a collision-free step was learned from: exactly one entry moved off the initial 0
+        assert int((table.array != 0).sum()) == 1

@@ -62,6 +62,9 @@ class Kinds:
     * ``filter.decision``: decision (FilterDecision)
     * ``run.metric``: name (str), value (float)
     * ``run.text``: text (str), level ("info" | "warn" | "error")
+    * ``learning.step``: action (int), reward (float), reason (str) and the step's info
+      (see :class:`splam_filter.learning.env.StepEnv`)
+    * ``learning.episode``: steps (int), return_ (float), termination, truncation
     """
 
     SIM_FRAME = "sim.frame"
@@ -70,3 +73,5 @@ class Kinds:
     FILTER_DECISION = "filter.decision"
     METRIC = "run.metric"
     TEXT = "run.text"
+    LEARNING_STEP = "learning.step"
+    LEARNING_EPISODE = "learning.episode"

@@ -1,0 +1,382 @@
+"""The episodic training environment of the paper: 1 m steps until monocular SLAM fails.
+
+An episode (Prasad et al. 2018, Sec. IV-A, "an episode is the sequence of
+steps until SLAM failure"): the robot is placed at a random free pose of the
+training map, a FRESH SLAM backend is initialised with a short forward-back
+manoeuvre, then every :meth:`StepEnv.step` drives one action of the
+:class:`~splam_filter.learning.actions.ActionSet` (a 1 m arc, forward or
+backward, 0-30 deg to either side) frame by frame: each rendered frame goes
+to SLAM, to the one failure judgement
+(:class:`~splam_filter.slam.failure.FailureMonitor`, the only user of ground
+truth) and, with wheel odometry, to the metric frame
+(:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`), as the
+closed-loop navigator does.
+
+Observation (a dict, before each step): ``n3d`` (A,) float -- for every
+action, the map points SLAM tracks in the current frame (mapped into the
+odometry frame through the SLAM-to-odometry Sim(3)) predicted visible from
+the action's END camera pose (:func:`~splam_filter.core.features.predict_n3d`,
+the paper's state N3D); ``valid`` (A,) bool -- the action's arc is collision
+free on the map's occupancy grid (checked from the odometry pose).
+
+Reward: the paper's Eq. 2 (:class:`~splam_filter.core.qtable.PaperReward`)
+of the chosen action's predicted N3D, its |dtheta| in degrees and whether
+SLAM failed during the step.  ``terminated`` when SLAM failed
+(``info["termination"] == "slam_failure"``) or the robot collided
+(``"collision"``: not a SLAM outcome, reward computed with Phi = 0; the
+trainer does not learn from it); ``truncated`` after
+``max_steps_per_episode`` steps (``info["truncation"] == "max_steps"``; the
+paper notes such a cap) or when no action is collision free
+(``"no_valid_action"``).
+
+The robot executes each arc relative to where it truly is (a perfect path
+follower, as in :mod:`splam_filter.sim.navigator`); everything the agent sees
+(observation, ``info["pose"]``) comes from SLAM and odometry.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from splam_filter.core.errors import ConfigError, DependencyNotInstalled, InvalidInputError, SimulationError  # noqa: E402
+from splam_filter.core.events import EventHub, Kinds, emit  # noqa: E402
+from splam_filter.core.features import N3DConfig, predict_n3d, world_from_cameras  # noqa: E402
+from splam_filter.core.protocols import SlamBackend, SlamOutput  # noqa: E402
+from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
+from splam_filter.core.types import CameraModel, PerceptionState, Pose2D, TrackingState  # noqa: E402
+from splam_filter.learning.actions import ActionSet  # noqa: E402
+from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict  # noqa: E402
+from splam_filter.slam.metric_frame import MetricFrameTracker, perception_from_slam  # noqa: E402
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ImportError as e:  # pragma: no cover - gymnasium is in the `learning` extra
+    raise DependencyNotInstalled("gymnasium", "learning", "the Q-learning training environment") from e
+
+#: event kinds emitted by the environment (payloads in :class:`StepEnv`'s docstring and core.events.Kinds)
+LEARNING_STEP = Kinds.LEARNING_STEP
+LEARNING_EPISODE = Kinds.LEARNING_EPISODE
+
+CAMERA_PROFILES = ("fast", "default")
+BACKENDS = ("own", "orbslam3")
+_TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
+
+BackendFactory = Callable[[CameraModel, int], SlamBackend]
+"""(camera model, seed) -> a fresh SLAM backend; one is made per episode (and per initialisation attempt)."""
+
+
+def _pos_int(name: str, v: Any, lo: int = 1) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ConfigError(f"StepEnvConfig.{name} must be an integer >= {lo}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class StepEnvConfig:
+    """Configuration of :class:`StepEnv`.  Defaults:
+
+    * ``map = "training"``: the built-in 7 m x 10 m training room (the paper trains in a 7 m x 10 m map),
+      or a path to a map ``.toml``;
+    * ``camera_profile = "fast"`` (320x240 at 30 Hz; ``"default"``: 640x480);
+    * ``backend = "own"`` (our keyframe SLAM; ``"orbslam3"`` needs the extra), used by the default factory;
+    * ``failure``: the one failure rule's defaults (:class:`FailureConfig`);
+    * ``max_steps_per_episode = 50``: the cap the paper suggests (its episodes end only at SLAM failure);
+    * ``init_attempts = 3`` manoeuvres (each with a fresh backend) per start pose, ``max_start_samples = 5``
+      start poses before :meth:`StepEnv.reset` gives up; ``init_distance_m = 0.4`` (the navigator's);
+    * ``start_clearance_m = 0.4``: random starts are uniform over grid cells at least this far from any obstacle,
+      with a uniform random yaw; ``grid_resolution_m = 0.05``;
+    * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward.
+    """
+
+    map: str = "training"
+    camera_profile: str = "fast"
+    backend: str = "own"
+    failure: FailureConfig = field(default_factory=FailureConfig)
+    max_steps_per_episode: int = 50
+    init_attempts: int = 3
+    max_start_samples: int = 5
+    init_distance_m: float = 0.4
+    start_clearance_m: float = 0.4
+    grid_resolution_m: float = 0.05
+    actions: ActionSet = field(default_factory=ActionSet)
+    n3d: N3DConfig = field(default_factory=N3DConfig)
+    reward: PaperReward = field(default_factory=PaperReward)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.map, (str, os.PathLike)) or not str(self.map):
+            raise ConfigError(f"StepEnvConfig.map must be a built-in map name or a .toml path, got {self.map!r}")
+        object.__setattr__(self, "map", str(self.map))
+        if self.camera_profile not in CAMERA_PROFILES:
+            raise ConfigError(f"StepEnvConfig.camera_profile must be one of {CAMERA_PROFILES}, got {self.camera_profile!r}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"StepEnvConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
+        for name, typ in (("failure", FailureConfig), ("actions", ActionSet), ("n3d", N3DConfig), ("reward", PaperReward)):
+            if not isinstance(getattr(self, name), typ):
+                raise ConfigError(f"StepEnvConfig.{name} must be a {typ.__name__}, got {type(getattr(self, name)).__name__}")
+        _pos_int("max_steps_per_episode", self.max_steps_per_episode)
+        _pos_int("init_attempts", self.init_attempts)
+        _pos_int("max_start_samples", self.max_start_samples)
+        if not (isinstance(self.init_distance_m, (int, float)) and 0.05 <= self.init_distance_m <= 2.0):
+            raise ConfigError(f"StepEnvConfig.init_distance_m must be within 0.05..2 m, got {self.init_distance_m!r}")
+        for name in ("start_clearance_m", "grid_resolution_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"StepEnvConfig.{name} must be a finite number > 0, got {v!r}")
+
+
+def default_backend_factory(name: str) -> BackendFactory:
+    """The factory of a backend by name (:func:`splam_filter.demo.make_backend`)."""
+    if name not in BACKENDS:
+        raise ConfigError(f"unknown SLAM backend {name!r}; choose from {', '.join(BACKENDS)}")
+
+    def make(camera: CameraModel, seed: int) -> SlamBackend:
+        from splam_filter.demo import make_backend
+
+        return make_backend(name, camera, seed=seed)
+
+    return make
+
+
+class StepEnv(gym.Env):
+    """The paper's training environment (module docstring) as a :class:`gymnasium.Env`.
+
+    ``action_space``: ``Discrete(A)`` over :attr:`action_set` (82 by default).
+    ``observation_space``: ``Dict(n3d=Box(0, inf, (A,)), valid=MultiBinary(A))``.
+
+    ``info`` of :meth:`step`: ``pose`` (odometry Pose2D after the step), ``failure`` (the
+    :class:`FailureVerdict` of the first failing frame, else of the last frame), ``failed`` (bool),
+    ``termination`` (None | "slam_failure" | "collision"), ``truncation`` (None | "max_steps" |
+    "no_valid_action"), ``table_index`` ((direction_index, dtheta_bin) of the action), ``state_bin``
+    (N3D bin of the action's predicted N3D), ``n3d`` (that prediction), ``direction``, ``dtheta_rad``,
+    ``frames``, ``step`` (1-based), ``wall_s``.  Of :meth:`reset`: ``pose``, ``start_pose``,
+    ``init_attempts`` (manoeuvres run), ``start_samples`` (start poses tried), ``backend_seed``, ``wall_s``.
+
+    Events on ``hub``: ``learning.step`` (the step's info without the verdict object, plus ``action``,
+    ``reward``, ``reason``) and ``learning.episode`` (``steps``, ``return_``, ``termination``,
+    ``truncation``, ``reason``) when an episode ends.
+
+    ``backend_factory``: (camera model, seed) -> a fresh backend (default: ``config.backend`` through
+    :func:`splam_filter.demo.make_backend`).  Call :meth:`close` (or use ``with``) to free the backend and the
+    MuJoCo world.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: StepEnvConfig | None = None, *, backend_factory: BackendFactory | None = None,
+                 hub: EventHub | None = None) -> None:
+        from splam_filter.sim.grid import map_to_grid, obstacle_distance_m
+        from splam_filter.sim.maps import load_map
+        from splam_filter.sim.robot import DiffDriveRobot
+        from splam_filter.sim.world import CameraConfig, World
+
+        self.config = config or StepEnvConfig()
+        if not isinstance(self.config, StepEnvConfig):
+            raise TypeError(f"StepEnv needs a StepEnvConfig, got {type(self.config).__name__}")
+        cfg = self.config
+        self.hub = hub
+        self.backend_factory = backend_factory or default_backend_factory(cfg.backend)
+        self.action_set = cfg.actions
+        n = self.action_set.n_actions
+        self.action_space = spaces.Discrete(n)
+        self.observation_space = spaces.Dict({
+            "n3d": spaces.Box(0.0, np.inf, (n,), np.float64),
+            "valid": spaces.MultiBinary(n),
+        })
+        self.spec_map = load_map(cfg.map)
+        self.grid = map_to_grid(self.spec_map, cfg.grid_resolution_m)
+        camera = CameraConfig.fast() if cfg.camera_profile == "fast" else CameraConfig.default()
+        self.world = World.from_spec(self.spec_map, camera)
+        self.camera_model = self.world.camera_model()
+        self.robot = DiffDriveRobot(self.world)
+        # start candidates: free cell centres far enough from every obstacle
+        h, w = self.grid.occupied.shape
+        res = self.grid.resolution_m
+        ox, oy = self.grid.origin_xy
+        jj, ii = np.meshgrid(np.arange(w), np.arange(h))
+        xy = np.column_stack([ox + (jj.ravel() + 0.5) * res, oy + (ii.ravel() + 0.5) * res])
+        free = ~self.grid.occupied.ravel()
+        keep = free & (np.asarray(obstacle_distance_m(self.spec_map, xy)) >= cfg.start_clearance_m)
+        self._start_xy = xy[keep]
+        if self._start_xy.shape[0] == 0:
+            raise ConfigError(f"map {self.spec_map.name!r} has no cell {cfg.start_clearance_m} m clear of obstacles; "
+                              "lower StepEnvConfig.start_clearance_m")
+        self._backend: SlamBackend | None = None
+        self._monitor: FailureMonitor | None = None
+        self._tracker: MetricFrameTracker | None = None
+        self._last: SlamOutput | None = None
+        self._obs: dict[str, np.ndarray] | None = None
+        self._steps = 0
+        self._return = 0.0
+        self._done = True
+        self._closed = False
+
+    # ------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if self._closed:
+            raise SimulationError("this StepEnv was closed; create a new one")
+        t0 = time.perf_counter()
+        cfg = self.config
+        self._close_backend()
+        attempts = 0
+        for k in range(cfg.max_start_samples):
+            start = self._sample_start()
+            for _ in range(cfg.init_attempts):
+                attempts += 1
+                backend_seed = int(self.np_random.integers(2**31))
+                if self._initialise(start, backend_seed):
+                    self._steps, self._return, self._done = 0, 0.0, False
+                    self._obs = self._observe()
+                    info = {"pose": self.robot.odometry, "start_pose": start, "init_attempts": attempts,
+                            "start_samples": k + 1, "backend_seed": backend_seed, "wall_s": time.perf_counter() - t0}
+                    return self._obs, info
+                self._close_backend()
+        raise SimulationError(
+            f"SLAM did not initialise at {cfg.max_start_samples} random start poses ({cfg.init_attempts} manoeuvres "
+            f"each) in map {self.spec_map.name!r}; check the map's textures, or raise init_attempts / max_start_samples"
+        )
+
+    def step(self, action):
+        if self._done or self._obs is None:
+            raise SimulationError("StepEnv.step called before reset() or after the episode ended; call reset()")
+        from splam_filter.sim.robot import DriveStatus
+
+        t0 = time.perf_counter()
+        cfg = self.config
+        a = self.action_set._check(action)
+        direction, dtheta = self.action_set.decode(a)
+        n3d = float(self._obs["n3d"][a])
+        # the arc relative to where the robot truly is: the simulated path follower executes the relative motion
+        traj = self.action_set.trajectory(self.robot.pose, a)
+        drive = self.robot.drive(traj, self.np_random)
+        verdict: FailureVerdict | None = None
+        failure: FailureVerdict | None = None
+        frames = 0
+        for fr in drive:
+            verdict = self._feed(fr)
+            frames += 1
+            if verdict.failed:
+                failure = verdict
+                drive.stop()
+                break
+        res = drive.result
+        if res.status is DriveStatus.LIMIT_VIOLATION:
+            raise SimulationError(f"action {a} violates the robot's limits ({res.message}); slow the ActionSet down")
+        collided = res.status is DriveStatus.COLLISION
+        failed = failure is not None
+        reward = float(cfg.reward.reward(n3d, math.degrees(abs(dtheta)), failed))
+        self._steps += 1
+        self._return += reward
+        termination = "slam_failure" if failed else ("collision" if collided else None)
+        terminated = termination is not None
+        self._obs = self._observe() if not failed else self._empty_obs()
+        truncation = None
+        if not terminated:
+            if self._steps >= cfg.max_steps_per_episode:
+                truncation = "max_steps"
+            elif not self._obs["valid"].any():
+                truncation = "no_valid_action"
+        truncated = truncation is not None
+        j, k = self.action_set.table_index(a)
+        info = {
+            "pose": self.robot.odometry, "failure": failure if failed else verdict, "failed": failed,
+            "termination": termination, "truncation": truncation, "table_index": (j, k),
+            "state_bin": int(n3d_bin(n3d)), "n3d": n3d, "direction": direction, "dtheta_rad": dtheta,
+            "frames": frames, "step": self._steps, "wall_s": time.perf_counter() - t0,
+        }
+        if collided:
+            info["collision"] = res.message
+        v = info["failure"]
+        reason = v.reason.value if v is not None else "none"
+        emit(self.hub, LEARNING_STEP, self.robot.clock_s, action=a, reward=reward, reason=reason,
+             **{key: val for key, val in info.items() if key != "failure"})
+        if terminated or truncated:
+            self._done = True
+            emit(self.hub, LEARNING_EPISODE, self.robot.clock_s, steps=self._steps, return_=self._return,
+                 termination=termination, truncation=truncation, reason=reason)
+        return self._obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        self._close_backend()
+        if not self._closed:
+            self._closed = True
+            self.world.close()
+
+    def __enter__(self) -> "StepEnv":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"<StepEnv map={self.spec_map.name!r} {self.config.camera_profile} backend={self.config.backend} "
+                f"actions={self.action_set.n_actions}>")
+
+    __str__ = __repr__  # gymnasium's Env.__str__ would hide the configuration
+
+    # ------------------------------------------------------------ internals
+    def _sample_start(self) -> Pose2D:
+        x, y = self._start_xy[int(self.np_random.integers(self._start_xy.shape[0]))]
+        return Pose2D(float(x), float(y), float(self.np_random.uniform(-math.pi, math.pi)))
+
+    def _close_backend(self) -> None:
+        b, self._backend = self._backend, None
+        if b is not None:
+            b.close()
+
+    def _feed(self, fr) -> FailureVerdict:
+        out = self._backend.track(fr.image, fr.timestamp_s)  # type: ignore[union-attr]
+        verdict = self._monitor.update(out, fr.world_from_camera)  # type: ignore[union-attr]  # ground truth: here only
+        self._tracker.observe(out, fr.odometry)  # type: ignore[union-attr]
+        self._last = out
+        return verdict
+
+    def _initialise(self, start: Pose2D, backend_seed: int) -> bool:
+        """One manoeuvre with a fresh backend at ``start``: True if SLAM initialised, never failed after
+        initialising, tracks the last frame and the metric frame has an estimate."""
+        from splam_filter.sim.robot import DriveStatus, init_manoeuvre
+
+        self.robot.reset(start)
+        self._backend = self.backend_factory(self.camera_model, backend_seed)
+        self._monitor = FailureMonitor(self.config.failure)
+        self._tracker = MetricFrameTracker(self.world.camera.base_from_camera(), window=600)
+        self._last = None
+        drive = self.robot.drive(init_manoeuvre(start, self.config.init_distance_m), self.np_random)
+        for fr in drive:
+            if self._feed(fr).failed:
+                drive.stop()
+                return False
+        return (drive.result.status is DriveStatus.COMPLETED and self._last is not None
+                and self._last.tracking in _TRACKED and self._tracker.estimate is not None)
+
+    def perception(self) -> PerceptionState | None:
+        """The current perception state (SLAM points and pose in the odometry frame), None without a tracked frame."""
+        out, est = self._last, self._tracker.estimate if self._tracker is not None else None
+        if out is None or est is None or out.tracking not in _TRACKED:
+            return None
+        return perception_from_slam(out, est, self.camera_model)
+
+    def _empty_obs(self) -> dict[str, np.ndarray]:
+        n = self.action_set.n_actions
+        return {"n3d": np.zeros(n), "valid": self.action_set.valid_mask(self.robot.odometry, self.grid)}
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        pose = self.robot.odometry
+        obs = self._empty_obs()
+        p = self.perception()
+        if p is not None and p.points_world.shape[0]:
+            ends = self.action_set.end_poses(pose)
+            obs["n3d"] = predict_n3d(p.points_world, world_from_cameras(ends, self.camera_model), self.camera_model,
+                                     self.config.n3d).astype(np.float64)
+        return obs
+
+
+__all__ = ["BackendFactory", "LEARNING_EPISODE", "LEARNING_STEP", "StepEnv", "StepEnvConfig", "default_backend_factory"]

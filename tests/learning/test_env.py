@@ -1,0 +1,92 @@
+"""StepEnv: config validation (fast) and ONE real episode slice (MuJoCo training room, own SLAM)."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from splam_filter.core.errors import ConfigError  # noqa: E402
+from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
+from splam_filter.core.events import EventHub  # noqa: E402
+from splam_filter.learning.env import LEARNING_EPISODE, LEARNING_STEP, StepEnv, StepEnvConfig  # noqa: E402
+from splam_filter.slam.failure import FailureReason, FailureVerdict  # noqa: E402
+
+
+@pytest.mark.parametrize("kw", [dict(camera_profile="huge"), dict(backend="ptam"), dict(max_steps_per_episode=0),
+                                dict(init_attempts=0), dict(start_clearance_m=-1.0), dict(init_distance_m=5.0),
+                                dict(failure="strict")])
+def test_config_validation(kw):
+    with pytest.raises(ConfigError):
+        StepEnvConfig(**kw)
+
+
+class CountingBackends:
+    """Wraps the real own-SLAM factory and records which backends were closed (not a fake: real backends)."""
+
+    def __init__(self):
+        from splam_filter.learning.env import default_backend_factory
+
+        self.make = default_backend_factory("own")
+        self.made, self.closed = [], []
+
+    def __call__(self, camera, seed):
+        b = self.make(camera, seed)
+        close = b.close
+
+        def tracked_close():
+            self.closed.append(b)
+            close()
+
+        b.close = tracked_close
+        self.made.append(b)
+        return b
+
+
+@pytest.mark.slow
+def test_reset_and_two_real_steps():
+    hub = EventHub()
+    events = []
+    hub.subscribe(events.append, "learning.")
+    backends = CountingBackends()
+    env = StepEnv(StepEnvConfig(max_steps_per_episode=2), backend_factory=backends, hub=hub)
+    try:
+        assert env.observation_space["n3d"].shape == (82,) and env.action_space.n == 82
+        obs, info = env.reset(seed=3)
+        assert obs["n3d"].shape == (82,) and obs["n3d"].dtype == np.float64 and obs["valid"].dtype == bool
+        assert env.observation_space.contains(obs)
+        assert obs["n3d"].max() > 50  # the rich training room: SLAM tracks plenty of points after init
+        assert np.all(obs["n3d"] >= 0) and obs["valid"].any()
+        assert info["init_attempts"] >= 1 and len(backends.made) == info["init_attempts"]
+        pose0 = info["pose"]
+        # the straight forward step if it is free, else the straight backward one
+        action = 20 if obs["valid"][20] else 61
+        assert obs["valid"][action]
+        obs1, r, terminated, truncated, info1 = env.step(action)
+        n3d0 = float(obs["n3d"][action])
+        assert r == pytest.approx(PaperReward().reward(n3d0, 0.0, info1["failed"]))
+        assert info1["table_index"] == (0 if action == 20 else 1, 0) and info1["state_bin"] == n3d_bin(n3d0)
+        assert isinstance(info1["failure"], FailureVerdict)
+        if not info1["failed"]:
+            assert info1["failure"].reason is FailureReason.NONE and not terminated
+            assert math.hypot(info1["pose"].x - pose0.x, info1["pose"].y - pose0.y) == pytest.approx(1.0, abs=0.1)
+            assert info1["frames"] > 60 and not truncated
+            # a turning step: the reward charges its heading change
+            a2 = int(np.flatnonzero(obs1["valid"])[-1])
+            d2, th2 = env.action_set.decode(a2)
+            obs2, r2, te2, tr2, info2 = env.step(a2)
+            assert r2 == pytest.approx(PaperReward().reward(obs1["n3d"][a2], math.degrees(abs(th2)), info2["failed"]))
+            assert te2 or tr2  # the cap of 2 steps
+            if not te2:
+                assert info2["truncation"] == "max_steps"
+        else:
+            assert terminated and info1["termination"] == "slam_failure"
+        kinds = [e.kind for e in events]
+        assert kinds.count(LEARNING_EPISODE) == 1 and kinds.count(LEARNING_STEP) in (1, 2)
+        with pytest.raises(Exception):
+            env.step(action)  # the episode ended: reset first
+    finally:
+        env.close()
+    assert backends.made and set(map(id, backends.closed)) == set(map(id, backends.made))

@@ -1,0 +1,219 @@
+"""The trainer and the epsilon-greedy policy, on FakeStepEnv (StepEnv's gymnasium interface, no simulator)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.qtable import PaperReward, QTable, n3d_bin
+from splam_filter.learning.actions import ActionSet
+from splam_filter.learning.train import EpsilonGreedyPolicy, TrainConfig, TrainResult, train
+
+
+@dataclass(frozen=True)
+class FakeVerdict:
+    reason: "FakeReason"
+
+
+@dataclass(frozen=True)
+class FakeReason:
+    value: str
+
+
+class FakeStepEnv(gym.Env):
+    """Observations: N3D uniform in [0, 600) per action, all actions valid (or the mask ``valid``).
+    An action fails SLAM iff its |dtheta| bin is >= ``fail_from_bin``; episodes are capped at ``max_steps``."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, fail_from_bin: int = 14, max_steps: int = 20, valid: np.ndarray | None = None,
+                 n3d_max: float = 600.0) -> None:
+        self.n3d_max = float(n3d_max)
+        self.action_set = ActionSet()
+        n = self.action_set.n_actions
+        self.action_space = spaces.Discrete(n)
+        self.observation_space = spaces.Dict({"n3d": spaces.Box(0.0, np.inf, (n,), np.float64),
+                                              "valid": spaces.MultiBinary(n)})
+        self.fail_from_bin = fail_from_bin
+        self.max_steps = max_steps
+        self.valid = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        self.reward_fn = PaperReward()
+        self.resets = 0
+        self.actions_taken: list[int] = []
+
+    def _obs(self):
+        return {"n3d": self.np_random.uniform(0.0, self.n3d_max, self.action_set.n_actions), "valid": self.valid.copy()}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.resets += 1
+        self._t = 0
+        self._o = self._obs()
+        return self._o, {}
+
+    def step(self, action):
+        a = int(action)
+        self.actions_taken.append(a)
+        j, k = self.action_set.table_index(a)
+        _, dtheta = self.action_set.decode(a)
+        n3d = float(self._o["n3d"][a])
+        failed = k >= self.fail_from_bin
+        r = float(self.reward_fn.reward(n3d, np.degrees(abs(dtheta)), failed))
+        self._t += 1
+        self._o = self._obs()
+        truncated = not failed and self._t >= self.max_steps
+        info = {"table_index": (j, k), "state_bin": int(n3d_bin(n3d)), "failed": failed,
+                "termination": "slam_failure" if failed else None, "truncation": "max_steps" if truncated else None,
+                "failure": FakeVerdict(FakeReason("lost" if failed else "none"))}
+        return self._o, r, failed, truncated, info
+
+    def __repr__(self) -> str:
+        return f"<FakeStepEnv fail_from_bin={self.fail_from_bin}>"
+
+
+# ------------------------------------------------------------------ config and schedule
+def test_schedule_is_algorithm_1():
+    cfg = TrainConfig(random_episodes=2, episodes_per_epsilon=3)
+    assert cfg.epsilons() == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
+    sched = cfg.schedule()
+    assert sched[:2] == [None, None]
+    assert len(sched) == 2 + 9 * 3
+    assert sched[2:5] == pytest.approx([0.1] * 3) and sched[-3:] == pytest.approx([0.9] * 3)
+    assert TrainConfig(random_episodes=2, episodes_per_epsilon=3, max_episodes=4).schedule() == [None, None, 0.1, 0.1]
+
+
+@pytest.mark.parametrize("kw", [dict(alpha=0.0), dict(gamma=1.5), dict(epsilon_start=0.5, epsilon_max=0.2),
+                                dict(episodes_per_epsilon=0), dict(max_episodes=0), dict(epsilon_step=0.0),
+                                dict(random_episodes=-1), dict(alpha=float("nan"))])
+def test_config_rejects_bad_values(kw):
+    with pytest.raises(ConfigError):
+        TrainConfig(**kw)
+
+
+# ------------------------------------------------------------------ policy
+def _obs(rng, n=82, valid=None):
+    return {"n3d": rng.uniform(0, 600, n), "valid": np.ones(n, bool) if valid is None else valid}
+
+
+def test_policy_epsilon_one_is_greedy_and_respects_validity():
+    aset = ActionSet()
+    rng = np.random.default_rng(0)
+    table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
+    pol = EpsilonGreedyPolicy(aset, 3)
+    for _ in range(20):
+        valid = rng.random(82) < 0.5
+        valid[0] = True
+        obs = _obs(rng, valid=valid)
+        a = pol.act(obs, table, 1.0)
+        q = aset.q_values(table, obs["n3d"])
+        assert valid[a] and q[a] == q[valid].max()
+
+
+def test_policy_epsilon_zero_is_uniform_over_valid():
+    aset = ActionSet()
+    valid = np.zeros(82, bool)
+    valid[[3, 10, 50, 70]] = True
+    obs = _obs(np.random.default_rng(0), valid=valid)
+    table = QTable.from_reward_prior()
+    pol = EpsilonGreedyPolicy(aset, 0)
+    picks = np.array([pol.act(obs, table, 0.0) for _ in range(4000)])
+    assert set(picks.tolist()) == {3, 10, 50, 70}
+    counts = np.bincount(picks, minlength=82)[[3, 10, 50, 70]]
+    assert np.all(np.abs(counts - 1000) < 150)
+
+
+def test_policy_exploitation_fraction_matches_epsilon():
+    aset = ActionSet()
+    obs = _obs(np.random.default_rng(0))
+    table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
+    pol = EpsilonGreedyPolicy(aset, 5)
+    best = pol.greedy(obs, table)
+    picks = np.array([pol.act(obs, table, 0.7) for _ in range(4000)])
+    # greedy with prob 0.7, plus the random branch hitting it with prob 0.3/82
+    assert abs(np.mean(picks == best) - (0.7 + 0.3 / 82)) < 0.03
+
+
+def test_policy_is_deterministic_for_a_seed_and_rejects_no_valid_action():
+    aset = ActionSet()
+    obs = _obs(np.random.default_rng(0))
+    table = QTable.constant(0.0)  # all ties: broken at random
+    a = [EpsilonGreedyPolicy(aset, 9).act(obs, table, 0.5) for _ in range(3)]
+    seq1 = [EpsilonGreedyPolicy(aset, 9) for _ in range(2)]
+    s1 = [seq1[0].act(obs, table, 0.5) for _ in range(50)]
+    s2 = [seq1[1].act(obs, table, 0.5) for _ in range(50)]
+    assert len(set(a)) == 1 and s1 == s2 and len(set(s1)) > 5
+    with pytest.raises(InvalidInputError):
+        EpsilonGreedyPolicy(aset, 0).act({"n3d": obs["n3d"], "valid": np.zeros(82, bool)}, table, 0.5)
+
+
+# ------------------------------------------------------------------ trainer
+def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest():
+    env = FakeStepEnv(fail_from_bin=14, max_steps=20)
+    res = train(env, TrainConfig(random_episodes=300, episodes_per_epsilon=20, alpha=0.5, seed=0))
+    A = res.table.array
+    touched = A != 0.0
+    assert touched.mean() > 0.9
+    safe, fail = A[:, :, :14][touched[:, :, :14]], A[:, :, 14:][touched[:, :, 14:]]
+    assert fail.max() < 0 and safe.max() < 0  # every reward is negative
+    assert fail.mean() < safe.mean() - 3.0
+    # a failing step is terminal: its value approaches its reward (<= -20 + 0.0167 * 600 - 0.1 * 21)
+    assert fail.min() < -15.0
+    assert res.table.provenance.startswith("learned:") and "FakeStepEnv" in res.table.provenance
+    steps = res.steps_until_failure()
+    assert np.mean(steps[-40:]) > 2.0 * np.mean(steps[:300])  # learning keeps SLAM alive longer
+
+
+def test_gamma_09_inverts_the_order_with_moderate_overlap():
+    """Why gamma defaults to 0.5: all rewards are negative and failing ends the episode."""
+    out = {}
+    for g in (0.9, 0.5):
+        env = FakeStepEnv(fail_from_bin=14, max_steps=50, n3d_max=150.0)
+        cfg = TrainConfig(random_episodes=2000, episodes_per_epsilon=1, epsilon_start=0.9, alpha=0.5, gamma=g, seed=1)
+        A = train(env, cfg).table.array[:5]  # N3D < 150: the visited bins
+        out[g] = (A[:, :, :14].mean(), A[:, :, 14:].mean())
+    assert out[0.9][0] < out[0.9][1]  # safe below failing: wrong
+    assert out[0.5][0] > out[0.5][1] + 2.0
+
+
+def test_training_is_reproducible_and_records_episodes(tmp_path):
+    cfg = TrainConfig(random_episodes=3, episodes_per_epsilon=2, max_episodes=9, seed=4)
+    seen = []
+    r1 = train(FakeStepEnv(), cfg, on_episode=lambda rec, q: seen.append((rec.index, rec.epsilon)))
+    r2 = train(FakeStepEnv(), cfg)
+    strip = lambda r: [{**e.__dict__, 'wall_s': 0} for e in r.episodes]
+    assert r1.table == r2.table and strip(r1) == strip(r2)
+    assert seen == [(0, None), (1, None), (2, None), (3, 0.1), (4, 0.1), (5, 0.2), (6, 0.2), (7, 0.3), (8, 0.3)]
+    assert r3_differs(cfg)
+    for e in r1.episodes:
+        assert e.steps == e.updates >= 1
+        assert (e.termination == "slam_failure") == (e.failure_reason == "lost")
+        assert e.termination == "slam_failure" or e.truncation == "max_steps"
+    p = r1.save(tmp_path / "log.json")
+    d = json.loads(p.read_text())
+    assert len(d["episodes"]) == 9 and d["config"]["gamma"] == 0.5 and d["provenance"] == r1.table.provenance
+    assert QTable.load(r1.table.save(tmp_path / "q.npz")) == r1.table
+
+
+def r3_differs(cfg):
+    other = train(FakeStepEnv(), TrainConfig(**{**cfg.__dict__, "seed": cfg.seed + 1}))
+    return other.table != train(FakeStepEnv(), cfg).table
+
+
+def test_train_starts_from_a_given_table_and_needs_an_action_set():
+    prior = QTable.from_reward_prior()
+    res = train(FakeStepEnv(), TrainConfig(random_episodes=1, episodes_per_epsilon=1, max_episodes=1), prior)
+    changed = res.table.array != prior.array
+    assert 1 <= changed.sum() <= 20
+
+    class NoActions(gym.Env):
+        pass
+
+    with pytest.raises(TypeError):
+        train(NoActions(), TrainConfig(max_episodes=1))
