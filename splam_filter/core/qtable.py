@@ -247,6 +247,8 @@ def q_update(
     alpha: float,
     gamma: float,
     terminal: bool,
+    *,
+    next_value: float | None = None,
 ) -> QTable:
     """One Q-learning step (paper Eq. 1), returning a new table.
 
@@ -254,6 +256,12 @@ def q_update(
     the bootstrap term is dropped when ``terminal`` (SLAM failed: the episode
     ends).  ``s``/``s_next`` are N3D bin indices, ``a`` = (direction_index,
     dtheta_bin).  Use :func:`QTable.index` to get them from raw features.
+
+    ``next_value``: the bootstrap ``max_a' Q(s', a')`` computed by the caller,
+    used instead of the maximum over row ``s_next``.  N3D is the overlap
+    between the current and the NEXT pose, so each next action has its own
+    state bin: the exact bootstrap is ``max_a' Q(bin(N3D'(a')), a')`` over the
+    actions available there (:meth:`splam_filter.learning.actions.ActionSet.q_values`).
     """
     if not (0.0 < alpha <= 1.0):
         raise ConfigError(f"alpha must be in (0, 1], got {alpha}")
@@ -261,11 +269,14 @@ def q_update(
         raise ConfigError(f"gamma must be in [0, 1], got {gamma}")
     if not math.isfinite(r):
         raise QTableError(f"reward must be finite, got {r}")
+    if next_value is not None and not math.isfinite(next_value):
+        raise QTableError(f"next_value must be finite, got {next_value}")
     j, k = a
     for name, v, hi in (("s", s, N3D_BINS), ("s_next", s_next, N3D_BINS), ("direction_index", j, N_DIRECTIONS), ("dtheta_bin", k, DTHETA_BINS)):
         if not (0 <= int(v) < hi):
             raise QTableError(f"{name} index {v} out of range [0, {hi})")
     v = table.array.copy()
-    target = r if terminal else r + gamma * float(v[int(s_next)].max())
+    bootstrap = float(v[int(s_next)].max()) if next_value is None else float(next_value)
+    target = r if terminal else r + gamma * bootstrap
     v[int(s), int(j), int(k)] += alpha * (target - v[int(s), int(j), int(k)])
     return QTable(v, provenance=table.provenance)

@@ -14,11 +14,11 @@ After every step: ``Q(s,a) += alpha * (r + gamma * max_a' Q(s',a') - Q(s,a))``
 * ``s`` = the N3D bin of the chosen action's predicted N3D (the state is per
   action: N3D is the overlap between the current and the next pose);
 * ``a`` = (direction index, |dtheta| bin) of the action;
-* ``s'`` = the bin of the greedy action at the next observation (the bin of
-  the valid action maximising ``Q(bin(n3d'[a']), a')``); ``q_update``'s
-  bootstrap is then ``max`` over every action of that bin's row -- an
-  approximation of ``max_a' Q(bin(n3d'[a']), a')`` (which varies the bin per
-  action) that keeps ``q_update``'s convention;
+* the bootstrap ``max_a' Q(s', a')`` = ``max`` over the valid actions of the
+  next observation of ``Q(bin(n3d'[a']), a')``: each next action has its own
+  state bin, since N3D is the overlap between the current and the next pose
+  (:meth:`EpsilonGreedyPolicy.best_value`, passed to ``q_update`` as
+  ``next_value``);
 * terminal (no bootstrap) when SLAM failed.  A collision ends the episode
   without an update: it says nothing about SLAM.  A truncated episode
   (step cap) bootstraps as usual.
@@ -155,13 +155,23 @@ class EpsilonGreedyPolicy:
             raise InvalidInputError(f"epsilon (exploitation probability) must be in [0, 1], got {epsilon}")
         return self.greedy(obs, table) if self.rng.random() < epsilon else self.random(obs)
 
-    def best_bin(self, obs: dict[str, np.ndarray], table: QTable) -> int:
-        """N3D bin of the greedy action (over all actions if none is valid): ``s'`` of the update."""
+    def best(self, obs: dict[str, np.ndarray], table: QTable) -> tuple[int, float]:
+        """``(N3D bin of the greedy action, its Q value)`` over the valid actions (all if none is valid):
+        the ``s'`` and the bootstrap ``max_a' Q(bin(n3d'[a']), a')`` of the update."""
         valid = self._valid(obs, self.action_set.n_actions)
         idx = np.flatnonzero(valid) if valid.any() else np.arange(self.action_set.n_actions)
         n3d = np.asarray(obs["n3d"], dtype=float)
         q = self.action_set.q_values(table, n3d)[idx]
-        return int(n3d_bin(n3d[idx[int(np.argmax(q))]]))
+        i = int(np.argmax(q))
+        return int(n3d_bin(n3d[idx[i]])), float(q[i])
+
+    def best_bin(self, obs: dict[str, np.ndarray], table: QTable) -> int:
+        """N3D bin of the greedy action (see :meth:`best`)."""
+        return self.best(obs, table)[0]
+
+    def best_value(self, obs: dict[str, np.ndarray], table: QTable) -> float:
+        """``max_a' Q(bin(n3d'[a']), a')`` over the valid actions (see :meth:`best`)."""
+        return self.best(obs, table)[1]
 
 
 @dataclass(frozen=True)
@@ -242,9 +252,9 @@ def train(env, config: TrainConfig | None = None, table: QTable | None = None, *
             if info.get("termination") == "collision":
                 continue  # says nothing about SLAM: no update
             failed = info.get("termination") == "slam_failure"
-            s_next = 0 if failed else policy.best_bin(obs, q)
+            s_next, v_next = (0, 0.0) if failed else policy.best(obs, q)
             q = q_update(q, int(info["state_bin"]), tuple(info["table_index"]), float(r), s_next, cfg.alpha,
-                         cfg.gamma, terminal=failed)
+                         cfg.gamma, terminal=failed, next_value=None if failed else v_next)
             updates += 1
         v = info.get("failure")
         reason = v.reason.value if v is not None and hasattr(v, "reason") else "none"

@@ -110,6 +110,10 @@ def test_q_update_matches_eq1_and_terminal_drops_bootstrap():
     assert np.count_nonzero(u.array != t.array) == 1 and t.array[2, 1, 7] == -1.0  # pure
     w = q_update(t, s=2, a=(1, 7), r=-3.0, s_next=5, alpha=0.5, gamma=0.9, terminal=True)
     assert w.array[2, 1, 7] == pytest.approx(-1.0 + 0.5 * (-3.0 - -1.0))
+    x = q_update(t, s=2, a=(1, 7), r=-3.0, s_next=5, alpha=0.5, gamma=0.9, terminal=False, next_value=-4.0)
+    assert x.array[2, 1, 7] == pytest.approx(-1.0 + 0.5 * (-3.0 + 0.9 * -4.0 - -1.0))  # the caller's bootstrap
+    with pytest.raises(QTableError, match="next_value"):
+        q_update(t, s=2, a=(1, 7), r=-3.0, s_next=5, alpha=0.5, gamma=0.9, terminal=False, next_value=float("nan"))
     with pytest.raises(QTableError):
         q_update(t, s=20, a=(0, 0), r=0.0, s_next=0, alpha=0.5, gamma=0.9, terminal=False)
     with pytest.raises(ConfigError):

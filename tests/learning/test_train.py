@@ -217,3 +217,32 @@ def test_train_starts_from_a_given_table_and_needs_an_action_set():
 
     with pytest.raises(TypeError):
         train(NoActions(), TrainConfig(max_episodes=1))
+
+
+def test_the_update_bootstraps_from_each_next_action_s_own_state_bin():
+    """max_a' Q(bin(n3d'[a']), a') over the valid next actions, not the max of one bin's row."""
+
+    class Recording(FakeStepEnv):
+        def step(self, action):
+            before = self._o
+            out = super().step(action)
+            self.log.append((before, int(action), out))
+            return out
+
+    rng = np.random.default_rng(5)
+    start = QTable(rng.uniform(-20.0, -1.0, size=(20, 2, 20)))
+    valid = np.zeros(82, dtype=bool)
+    valid[::3] = True
+    env = Recording(fail_from_bin=99, max_steps=1, valid=valid)  # never fails: one bootstrapped step
+    env.log = []
+    cfg = TrainConfig(random_episodes=1, episodes_per_epsilon=1, max_episodes=1, alpha=0.5, gamma=0.5, seed=2)
+    res = train(env, cfg, start)
+    (_, a, (obs2, r, _, _, info)), = env.log
+    acts = env.action_set
+    q_next = acts.q_values(start, obs2["n3d"])[valid]
+    s, (j, k) = info["state_bin"], info["table_index"]
+    want = start.array[s, j, k] + 0.5 * (r + 0.5 * q_next.max() - start.array[s, j, k])
+    assert res.table.array[s, j, k] == pytest.approx(want)
+    policy = EpsilonGreedyPolicy(acts, 0)
+    b, v = policy.best(obs2, start)
+    assert v == pytest.approx(q_next.max()) and b == n3d_bin(obs2["n3d"][np.flatnonzero(valid)[np.argmax(q_next)]])
