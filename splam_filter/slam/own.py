@@ -75,8 +75,9 @@ class OwnSlamConfig:
     and keep the strongest round-robin over ``grid_cell_px=40`` cells
     to spread features; on KITTI it did not help).
     Initialisation: ``init_min_parallax_deg=1.0`` median triangulation angle,
-    ``init_min_points=60`` triangulated inliers, ``init_max_frames=60`` frames
-    before the reference frame is replaced.
+    ``init_min_points=60`` triangulated inliers, each kept with at least
+    ``init_min_point_parallax_deg=1.0`` (was tied to ``0.5 * min_point_parallax_deg``; decoupled when
+    that was lowered, see below), ``init_max_frames=60`` frames before the reference frame is replaced.
     Tracking: ``search_radius_px=15`` projection window (doubled on a retry),
     ``max_descriptor_distance=64`` Hamming, ``match_ratio=0.9``, PnP
     threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
@@ -85,8 +86,20 @@ class OwnSlamConfig:
     ``kf_tracked_fraction=0.7``, fewer than ``kf_weak_inliers=100`` points are tracked,
     or the baseline exceeds ``kf_baseline_ratio=0.1`` of the median depth, or after
     ``kf_max_frames=20`` frames.  New points are triangulated against the
-    ``triangulation_neighbors=6`` previous keyframes and need
-    ``min_point_parallax_deg=1.0`` and ``max_reprojection_px=2.5``.
+    ``triangulation_neighbors=6`` previous keyframes whose baseline is at least
+    ``triangulation_min_baseline_ratio=0.05`` of the median scene depth, and need
+    ``min_point_parallax_deg=0.5`` and ``max_reprojection_px=2.5``.
+    Why (scale drift): the per-point parallax is measured on the noisy triangulated point, so a
+    threshold on it keeps the points whose noise increased the parallax, i.e. put them too close
+    (synthetic, 1 px noise, 1 deg threshold: accepted depths 8 % short, median; no bias without the
+    threshold); with nearest-first pairing most points are made just above the threshold, and on the
+    training map's reference loop (320x240) new points came out 5-15 % closer than the existing map
+    seen from the same keyframe (GT-triangulated check), worst during turns, so the map shrank
+    (local scale gt/slam 1.00 -> 1.85 over the loop).  The pair-level baseline gate does not look at the
+    point's depth, so it selects without that bias, and the per-point threshold is lowered to reject only
+    near-infinite points.  Full reference loop (tracked 100 %, 1 map): ATE 2.93 % -> 1.78 % at 320x240,
+    1.09 % -> 0.86 % at 640x480.  (Per-point threshold 0.3-0.4 alone also helped, 1.3-2.6 %, but erratically,
+    and let in far noisy points: the short rendered drive's points-in-room check fell below 90 %.)
     Bundle adjustment: window ``ba_window=10`` keyframes, oldest
     ``ba_fixed_keyframes=2`` fixed, plus ``ba_anchor_keyframes=10`` older ones fixed
     (on the training map's reference loop at 640x480, 2 neighbours and window 5 lost the
@@ -106,6 +119,7 @@ class OwnSlamConfig:
     grid_cell_px: int = 40
     init_min_parallax_deg: float = 1.0
     init_min_points: int = 60
+    init_min_point_parallax_deg: float = 1.0
     init_max_frames: int = 60
     init_search_radius_fraction: float = 0.15
     search_radius_px: float = 15.0
@@ -121,7 +135,8 @@ class OwnSlamConfig:
     kf_baseline_ratio: float = 0.1
     kf_weak_inliers: int = 100
     triangulation_neighbors: int = 6
-    min_point_parallax_deg: float = 1.0
+    triangulation_min_baseline_ratio: float = 0.05
+    min_point_parallax_deg: float = 0.5
     max_reprojection_px: float = 2.5
     ba_window: int = 10
     ba_fixed_keyframes: int = 2
@@ -152,12 +167,15 @@ class OwnSlamConfig:
         pos_float = (
             "init_min_parallax_deg", "search_radius_px", "pnp_reprojection_px", "min_point_parallax_deg",
             "max_reprojection_px", "ba_huber_px", "kf_baseline_ratio", "init_search_radius_fraction",
-            "grid_cell_px",
+            "grid_cell_px", "init_min_point_parallax_deg",
         )
         for name in pos_float:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"OwnSlamConfig.{name} must be a finite number > 0, got {v!r}")
+        v = self.triangulation_min_baseline_ratio
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ConfigError(f"OwnSlamConfig.triangulation_min_baseline_ratio must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.detect_oversample, (int, float)) and 1.0 <= self.detect_oversample <= 10.0):
             raise ConfigError(f"OwnSlamConfig.detect_oversample must be in [1, 10], got {self.detect_oversample!r}")
         if not 1.0 < self.scale_factor < 2.0:
@@ -501,7 +519,7 @@ class OwnSlam:
             return not_init, None, None
         # keep points with enough individual parallax too
         sel = np.flatnonzero(inl)[ok]
-        good_par = par >= 0.5 * c.min_point_parallax_deg
+        good_par = par >= c.init_min_point_parallax_deg
         sel, Xg = sel[good_par], X[ok][good_par]
         if len(sel) < c.init_min_points:
             return not_init, None, None
@@ -691,7 +709,7 @@ class OwnSlam:
         n_new = 0
         # nearest first (the most similar views match best); a feature without enough parallax there
         # stays free for the next, farther keyframe
-        for nb in self._kfs[-1 - c.triangulation_neighbors : -1][::-1]:
+        for nb in self._triangulation_partners(kf):
             n_new += self._triangulate_pair(kf, nb)
         self._local_bundle_adjust(initial=False)
         self._cull_points()
@@ -704,6 +722,16 @@ class OwnSlam:
         self.last_stats.new_keyframe = True
         self.last_stats.extra["new_points"] = n_new
         emit(self.hub, "slam.own.keyframe", 0.0, frame_index=frame.index, n_keyframes=len(self._kfs), new_points=n_new)
+
+    def _triangulation_partners(self, kf: _Keyframe) -> list[_Keyframe]:
+        """The previous ``triangulation_neighbors`` keyframes, nearest first, whose baseline to ``kf`` is at
+        least ``triangulation_min_baseline_ratio`` times the median scene depth (a pair-level parallax gate
+        that, unlike the per-point parallax, does not depend on the noisy triangulated depth)."""
+        c = self.config
+        centre = _inv(kf.Tcw)[:3, 3]
+        min_baseline = c.triangulation_min_baseline_ratio * self._median_depth
+        return [nb for nb in self._kfs[-1 - c.triangulation_neighbors : -1][::-1]
+                if nb is not kf and np.linalg.norm(_inv(nb.Tcw)[:3, 3] - centre) >= min_baseline]
 
     def _triangulate_pair(self, a: _Keyframe, b: _Keyframe) -> int:
         c = self.config
