@@ -46,15 +46,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from splam_filter.core.errors import ConfigError, DependencyNotInstalled, InvalidInputError, SimulationError  # noqa: E402
+from splam_filter.core.errors import ConfigError, DependencyNotInstalled, SimulationError  # noqa: E402
 from splam_filter.core.events import EventHub, Kinds, emit  # noqa: E402
 from splam_filter.core.features import N3DConfig, predict_n3d, world_from_cameras  # noqa: E402
-from splam_filter.core.protocols import SlamBackend, SlamOutput  # noqa: E402
+from splam_filter.core.protocols import SlamBackend  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
-from splam_filter.core.types import CameraModel, PerceptionState, Pose2D, TrackingState  # noqa: E402
+from splam_filter.core.types import CameraModel, PerceptionState, Pose2D  # noqa: E402
 from splam_filter.learning.actions import ActionSet  # noqa: E402
-from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict  # noqa: E402
-from splam_filter.slam.metric_frame import MetricFrameTracker, perception_from_slam  # noqa: E402
+from splam_filter.slam.failure import FailureConfig, FailureVerdict  # noqa: E402
+from splam_filter.slam.session import SlamSession  # noqa: E402
 
 try:
     import gymnasium as gym
@@ -68,7 +68,6 @@ LEARNING_EPISODE = Kinds.LEARNING_EPISODE
 
 CAMERA_PROFILES = ("fast", "default")
 BACKENDS = ("own", "orbslam3")
-_TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
 BackendFactory = Callable[[CameraModel, int], SlamBackend]
 """(camera model, seed) -> a fresh SLAM backend; one is made per episode (and per initialisation attempt)."""
@@ -209,9 +208,7 @@ class StepEnv(gym.Env):
             raise ConfigError(f"map {self.spec_map.name!r} has no cell {cfg.start_clearance_m} m clear of obstacles; "
                               "lower StepEnvConfig.start_clearance_m")
         self._backend: SlamBackend | None = None
-        self._monitor: FailureMonitor | None = None
-        self._tracker: MetricFrameTracker | None = None
-        self._last: SlamOutput | None = None
+        self._session: SlamSession | None = None  # the episode's SLAM: backend + failure judgement + metric frame
         self._obs: dict[str, np.ndarray] | None = None
         self._steps = 0
         self._return = 0.0
@@ -333,11 +330,7 @@ class StepEnv(gym.Env):
             b.close()
 
     def _feed(self, fr) -> FailureVerdict:
-        out = self._backend.track(fr.image, fr.timestamp_s)  # type: ignore[union-attr]
-        verdict = self._monitor.update(out, fr.world_from_camera)  # type: ignore[union-attr]  # ground truth: here only
-        self._tracker.observe(out, fr.odometry)  # type: ignore[union-attr]
-        self._last = out
-        return verdict
+        return self._session.feed(fr)  # type: ignore[union-attr]  # ground truth: the failure judgement only
 
     def _initialise(self, start: Pose2D, backend_seed: int) -> bool:
         """One manoeuvre with a fresh backend at ``start``: True if SLAM initialised, never failed after
@@ -346,23 +339,20 @@ class StepEnv(gym.Env):
 
         self.robot.reset(start)
         self._backend = self.backend_factory(self.camera_model, backend_seed)
-        self._monitor = FailureMonitor(self.config.failure)
-        self._tracker = MetricFrameTracker(self.world.camera.base_from_camera(), window=600)
-        self._last = None
+        self._session = SlamSession(self._backend, self.world.camera.base_from_camera(), self.camera_model,
+                                    failure=self.config.failure, metric_window=600, hub=self.hub,
+                                    backend_name=self.config.backend)
         drive = self.robot.drive(init_manoeuvre(start, self.config.init_distance_m), self.np_random)
         for fr in drive:
             if self._feed(fr).failed:
                 drive.stop()
                 return False
-        return (drive.result.status is DriveStatus.COMPLETED and self._last is not None
-                and self._last.tracking in _TRACKED and self._tracker.estimate is not None)
+        return (drive.result.status is DriveStatus.COMPLETED and self._session.tracking
+                and self._session.metric is not None)
 
     def perception(self) -> PerceptionState | None:
         """The current perception state (SLAM points and pose in the odometry frame), None without a tracked frame."""
-        out, est = self._last, self._tracker.estimate if self._tracker is not None else None
-        if out is None or est is None or out.tracking not in _TRACKED:
-            return None
-        return perception_from_slam(out, est, self.camera_model)
+        return None if self._session is None else self._session.perception()
 
     def _empty_obs(self) -> dict[str, np.ndarray]:
         n = self.action_set.n_actions

@@ -39,19 +39,18 @@ from splam_filter.core.protocols import SlamBackend, SlamOutput, TrajectoryGener
 from splam_filter.core.types import (
     Goal,
     OccupancyGrid,
-    PerceptionState,
     PlanningRequest,
     PlanStatus,
     Pose2D,
-    TrackingState,
     Trajectory,
     wrap_angle,
 )
 from splam_filter.sim.robot import DiffDriveRobot, DriveStatus, init_manoeuvre
-from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict
-from splam_filter.slam.metric_frame import MetricFrameEstimate, MetricFrameTracker, perception_from_slam
+from splam_filter.slam.failure import FailureConfig, FailureVerdict
+from splam_filter.slam.metric_frame import MetricFrameEstimate
+from splam_filter.slam.session import TRACKED, SlamSession
 
-_TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
+_TRACKED = TRACKED
 
 
 class NavOutcome(Enum):
@@ -173,24 +172,14 @@ class Navigator:
         robot.reset(start)
         if self.costmap is not None:
             self.costmap.reset()
-        monitor = FailureMonitor(cfg.failure)
-        st = _State(robot.world.camera.base_from_camera())
+        st = _State(SlamSession(self.slam, robot.world.camera.base_from_camera(), robot.world.camera_model(),
+                                failure=cfg.failure, metric_window=600, hub=self.hub, backend_name=self.backend_name))
         xy = [(start.x, start.y)]
 
         def feed(traj: Trajectory) -> tuple[DriveStatus, str]:
             drive = robot.drive(traj, rng)
             for fr in drive:
-                out = self.slam.track(fr.image, fr.timestamp_s)
-                verdict = monitor.update(out, fr.world_from_camera)
-                st.observe(out, fr.odometry)
-                if self.hub is not None:
-                    T = pts = None
-                    if out.tracking in _TRACKED and st.metric is not None:
-                        w = st.metric.world_from_slam
-                        T = w.transform_pose(out.slam_from_camera)
-                        pts = w.apply(out.points_slam) if len(out.points_slam) else np.zeros((0, 3))
-                    emit(self.hub, Kinds.SLAM_FRAME, fr.timestamp_s, backend=self.backend_name, frame_index=fr.index,
-                         tracking=out.tracking, world_from_camera=T, points_world=pts)
+                verdict = st.session.feed(fr)
                 xy.append((fr.world_from_base.x, fr.world_from_base.y))
                 if verdict.failed and st.failure is None:
                     st.failure = verdict
@@ -215,9 +204,9 @@ class Navigator:
             status, msg = feed(init_manoeuvre(robot.pose, cfg.init_distance_m))
             if status is DriveStatus.COLLISION:
                 return finish(NavOutcome.COLLISION, msg)
-            if st.initialized:
+            if st.session.initialized:
                 break
-        if not st.initialized:
+        if not st.session.initialized:
             return finish(NavOutcome.SLAM_NOT_INITIALIZED, f"SLAM did not initialise in {cfg.init_attempts} manoeuvres")
         st.failure = None  # failures before initialisation are not failures of navigation
 
@@ -232,7 +221,7 @@ class Navigator:
                 scan = self.range_sensor.scan(robot.pose, rng)
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
-            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.perception(robot.world),
+            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.session.perception(),
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s)
             try:
                 plan = self.generator.plan(req)
@@ -265,32 +254,22 @@ class Navigator:
 
 
 class _State:
-    """What the navigator remembers of SLAM: the last output and the metric frame of its current map."""
+    """What the navigator remembers: the SLAM session (last output, failure judgement, metric frame) and counts."""
 
-    def __init__(self, base_from_camera: np.ndarray) -> None:
-        self.last: SlamOutput | None = None
-        self.initialized = False
-        self.tracker = MetricFrameTracker(base_from_camera, window=600)
+    def __init__(self, session: SlamSession) -> None:
+        self.session = session
         self.failure: FailureVerdict | None = None
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []
 
-    def observe(self, out: SlamOutput, odom: Pose2D) -> None:
-        self.last = out
-        if out.tracking in _TRACKED:
-            self.initialized = True
-        self.tracker.observe(out, odom)
-
     @property
     def metric(self) -> MetricFrameEstimate | None:
-        return self.tracker.estimate
+        return self.session.metric
 
-    def perception(self, world) -> PerceptionState | None:
-        out = self.last
-        if out is None or self.metric is None or out.tracking not in _TRACKED:
-            return None
-        return perception_from_slam(out, self.metric, world.camera_model())
+    @property
+    def last(self) -> SlamOutput | None:
+        return self.session.last
 
     def belief(self, odom: Pose2D, base_from_camera: np.ndarray, mode: str) -> Pose2D:
         if mode == "odometry" or self.metric is None or not self.metric.trustworthy or self.last is None \

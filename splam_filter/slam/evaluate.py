@@ -16,11 +16,11 @@ from typing import Any, Iterable
 import numpy as np
 
 from splam_filter.core.alignment import ate_rmse
-from splam_filter.core.events import EventHub, Kinds, emit
+from splam_filter.core.events import EventHub
 from splam_filter.core.protocols import SlamBackend
 from splam_filter.core.types import TrackingState
-from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict
-from splam_filter.slam.metric_frame import MetricFrameTracker
+from splam_filter.slam.failure import FailureConfig, FailureVerdict
+from splam_filter.slam.session import SlamSession
 
 _TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
@@ -81,26 +81,24 @@ def evaluate_frames(
     """Feed ``frames`` (objects with ``image``, ``timestamp_s``, ``index``,
     ``world_from_camera`` (4x4 ground truth) and ``odometry`` (Pose2D), e.g. :class:`~splam_filter.sim.robot.Frame`) to ``backend`` and score it.
     """
-    monitor = FailureMonitor(failure or FailureConfig())
+    session = SlamSession(backend, base_from_camera, failure=failure, metric_window=None, hub=hub,
+                          backend_name=backend_name)  # metric frame from wheel odometry: what the filter would see
     first_fail: FailureVerdict | None = None
-    t_track = 0.0
+    first_map_metric = None  # the metric frame's last estimate on the first map (its residual is reported)
     t0_wall = time.perf_counter()
     n = 0
     init_frame = None
     n_after = n_tracked = n_lost = 0
     map_ids: list[int] = []
     est_c, gt_c = [], []  # first map only
-    metric = MetricFrameTracker(base_from_camera)  # wheel odometry, not ground truth: what the filter would see
     t_first = t_last = 0.0
     for fr in frames:
         if n == 0:
             t_first = float(fr.timestamp_s)
         t_last = float(fr.timestamp_s)
-        a = time.perf_counter()
-        out = backend.track(fr.image, fr.timestamp_s)
-        t_track += time.perf_counter() - a
+        verdict = session.feed(fr)  # tracks, judges, keeps the metric frame, emits slam.frame
+        out = session.last
         n += 1
-        verdict = monitor.update(out, fr.world_from_camera)
         if verdict.failed and first_fail is None:
             first_fail = verdict
         tracked = out.tracking in _TRACKED
@@ -112,20 +110,12 @@ def evaluate_frames(
             n_lost += int(out.tracking is TrackingState.LOST)
         if tracked and out.map_id not in map_ids:
             map_ids.append(out.map_id)
-        first_map = tracked and map_ids and out.map_id == map_ids[0]
-        if first_map:
+        if tracked and map_ids and out.map_id == map_ids[0]:
             est_c.append(np.asarray(out.slam_from_camera)[:3, 3].copy())
             gt_c.append(np.asarray(fr.world_from_camera)[:3, 3].copy())
-            metric.observe(out, fr.odometry)
-        if hub is not None:
-            T = pts = None
-            if first_map and metric.estimate is not None:
-                world_from_slam = metric.estimate.world_from_slam
-                T = world_from_slam.transform_pose(out.slam_from_camera)
-                pts = world_from_slam.apply(out.points_slam) if len(out.points_slam) else np.zeros((0, 3))
-            emit(hub, Kinds.SLAM_FRAME, fr.timestamp_s, backend=backend_name, frame_index=fr.index,
-                 tracking=out.tracking, world_from_camera=T, points_world=pts)
+            first_map_metric = session.metric
     wall = time.perf_counter() - t0_wall
+    t_track = session.backend_time_s
     if len(est_c) >= 3:
         ate = ate_rmse(np.asarray(est_c), np.asarray(gt_c), align="sim3").rmse_m
         g = np.asarray(gt_c)
@@ -151,5 +141,5 @@ def evaluate_frames(
         n_maps=len(map_ids),
         first_failure_reason=None if first_fail is None else first_fail.reason.name,
         first_failure_time_s=None if first_fail is None else float(first_fail.timestamp_s),
-        metric_frame_residual_m=None if metric.estimate is None else metric.estimate.rms_residual_m,
+        metric_frame_residual_m=None if first_map_metric is None else first_map_metric.rms_residual_m,
     )

@@ -1,0 +1,65 @@
+"""SlamSession: the shared loop body (track, judge, metric frame, event) on a scripted fake backend."""
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.errors import InvalidInputError
+from splam_filter.core.events import EventHub, Kinds
+from splam_filter.core.protocols import SlamOutput
+from splam_filter.core.types import CameraModel, Pose2D, TrackingState, camera_mount
+from splam_filter.slam.session import SlamSession
+
+MOUNT = camera_mount(0.0, 0.0, 0.3)
+CAM = CameraModel.from_fovy(320, 240, math.radians(45.0))
+
+
+class FakeFrame:
+    def __init__(self, i, pose):
+        self.index, self.timestamp_s, self.image = i, i / 30.0, np.zeros((240, 320, 3), np.uint8)
+        self.odometry = pose
+        self.world_from_camera = pose.world_from_base() @ MOUNT
+
+
+class FakeScriptedSlam:
+    """Reports the true camera pose at half scale (a similarity of the truth) with two map points, then LOST."""
+
+    def __init__(self, frames, lost_from):
+        self.frames, self.lost_from, self.i = frames, lost_from, 0
+
+    def track(self, image, t):
+        fr = self.frames[self.i]
+        self.i += 1
+        if self.i > self.lost_from:
+            return SlamOutput(t, TrackingState.LOST, None, np.zeros((0, 3)), 2, 0)
+        T = fr.world_from_camera.copy()
+        T[:3, 3] *= 0.5
+        pts = np.array([[2.0, 0.0, 0.3], [2.0, 0.5, 0.6]]) * 0.5
+        return SlamOutput(t, TrackingState.OK, T, pts, 2, 0)
+
+
+def test_session_judges_fits_the_metric_frame_and_emits_world_poses():
+    frames = [FakeFrame(i, Pose2D(0.02 * i, 0.001 * i * i, 0.01 * i)) for i in range(60)]
+    hub = EventHub()
+    got = []
+    hub.subscribe(got.append, Kinds.SLAM_FRAME)
+    s = SlamSession(FakeScriptedSlam(frames, lost_from=50), MOUNT, CAM, hub=hub, backend_name="fake")
+    for fr in frames[:50]:
+        assert not s.feed(fr).failed
+    assert s.initialized and s.tracking and s.metric is not None and s.metric.world_from_slam.scale == pytest.approx(2.0)
+    p = s.perception()
+    assert np.allclose(p.points_world, [[2.0, 0.0, 0.3], [2.0, 0.5, 0.6]], atol=1e-6)
+    assert np.allclose(p.world_from_camera, frames[49].world_from_camera, atol=1e-6)
+    v = s.feed(frames[50])
+    assert v.failed and v.reason.name == "LOST" and s.first_failure is v and s.perception() is None
+    assert len(got) == 51 and got[-1].payload["world_from_camera"] is None and got[-1].payload["backend"] == "fake"
+    assert s.backend_time_s >= 0 and s.n_frames == 51
+
+
+def test_session_needs_a_backend_and_a_camera_for_perception():
+    with pytest.raises(InvalidInputError):
+        SlamSession(object(), MOUNT)
+    s = SlamSession(FakeScriptedSlam([], 0), MOUNT)
+    with pytest.raises(InvalidInputError, match="CameraModel"):
+        s.perception()
