@@ -4,7 +4,7 @@
                       [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
     splam-filter train --out DIR [--episodes N] [--random-episodes 10] [--episodes-per-epsilon 10]
                        [--max-steps 50] [--map training] [--profile fast|default] [--backend own|orbslam3]
-                       [--seed 0] [--resume QTABLE.npz]
+                       [--seed 0] [--resume QTABLE.npz] [--no-rrd]
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -103,11 +103,25 @@ def _cmd_train(args) -> int:
         print(f"episode {rec.index + 1:4d}/{n_total} {eps:>8}: {rec.steps:3d} steps, return {rec.return_:8.2f}, "
               f"ended by {rec.termination or rec.truncation} ({rec.failure_reason}), {rec.wall_s:.0f} s", flush=True)
 
-    with StepEnv(env_cfg) as env:
-        result = train(env, cfg, table, on_episode=on_episode)
+    hub = logger = None
+    if not args.no_rrd:  # per-step and per-episode figures only: a long run's SLAM frames would make it huge
+        from splam_filter.core.events import EventHub
+        from splam_filter.rerun_log import RerunLogger
+
+        hub = EventHub()
+        logger = RerunLogger(out / "train.rrd").attach(hub, prefix="learning.")
+    try:
+        with StepEnv(env_cfg, hub=hub) as env:
+            if logger is not None:
+                logger.log_map(env.spec_map)
+            result = train(env, cfg, table, on_episode=on_episode)
+    finally:
+        if logger is not None:
+            logger.close()
     result.table.save(out / "qtable.npz")
     log("finished")
-    print(f"wrote {out / 'qtable.npz'} ({result.table.provenance[:60]}...) and {out / 'train_log.json'}")
+    print(f"wrote {out / 'qtable.npz'} ({result.table.provenance[:60]}...) and {out / 'train_log.json'}"
+          + ("" if logger is None else f", {out / 'train.rrd'}"))
     return 0
 
 
@@ -138,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--backend", default="own", choices=["own", "orbslam3"], help="SLAM backend trained with")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", default=None, help="start from this saved Q table")
+    t.add_argument("--no-rrd", action="store_true", help="do not write train.rrd (rerun log of steps and episodes)")
     t.set_defaults(func=_cmd_train)
 
     m = sub.add_parser("maps", help="list, show and validate map files")

@@ -30,6 +30,9 @@ class Paths:
 
     TIMELINE_FRAME = "frame"
     TIMELINE_SIM = "sim_time"
+    TIMELINE_EPISODE = "episode"
+    TIMELINE_STEP = "training_step"
+    LEARNING = "learning"
     WORLD = "world"
     MAP = "world/map"
     ROBOT_GT = "world/robot_gt"
@@ -77,13 +80,18 @@ class RerunLogger:
         self._gt: list[np.ndarray] = []
         self._odom: list[np.ndarray] = []
         self._slam: dict[str, list[np.ndarray]] = {}
+        self._episode = 0
+        self._training_step = 0
+        self._steps_xy: list[list[float]] = []
         self._unsubscribe: list[Any] = []
         self._frames = 0
         self.rec.log(Paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     # ---------------------------------------------------------------- wiring
-    def attach(self, hub: EventHub) -> "RerunLogger":
-        self._unsubscribe.append(hub.subscribe(self.on_event))
+    def attach(self, hub: EventHub, prefix: str = "") -> "RerunLogger":
+        """Log the events of ``hub`` whose kind starts with ``prefix`` (all by default; e.g. ``"learning."``
+        keeps a long training run's log to its per-step and per-episode figures)."""
+        self._unsubscribe.append(hub.subscribe(self.on_event, prefix))
         return self
 
     def __enter__(self) -> "RerunLogger":
@@ -151,6 +159,8 @@ class RerunLogger:
             Kinds.FILTER_DECISION: self._decision,
             Kinds.METRIC: self._metric,
             Kinds.TEXT: self._text,
+            Kinds.LEARNING_STEP: self._learning_step,
+            Kinds.LEARNING_EPISODE: self._learning_episode,
         }.get(ev.kind)
         if handler is not None:
             handler(ev)
@@ -228,6 +238,37 @@ class RerunLogger:
         rr = _rr()
         self._time(ev)
         self.rec.log(Paths.metric(str(ev.payload["name"])), rr.Scalars(float(ev.payload["value"])))
+
+    def _learning_time(self) -> None:
+        self.rec.set_time(Paths.TIMELINE_EPISODE, sequence=self._episode)
+        self.rec.set_time(Paths.TIMELINE_STEP, sequence=self._training_step)
+
+    def _learning_step(self, ev: Event) -> None:
+        rr = _rr()
+        p = ev.payload
+        self._training_step += 1
+        self._learning_time()
+        for name in ("reward", "n3d"):
+            if name in p:
+                self.rec.log(f"{Paths.LEARNING}/step/{name}", rr.Scalars(float(p[name])))
+        if "dtheta_rad" in p:
+            self.rec.log(f"{Paths.LEARNING}/step/dtheta_deg", rr.Scalars(math.degrees(float(p["dtheta_rad"]))))
+        pose = p.get("pose")
+        if isinstance(pose, Pose2D):
+            self._steps_xy.append([pose.x, pose.y, 0.01])
+            self.rec.log(f"{Paths.WORLD}/learning/odometry", rr.LineStrips3D([self._steps_xy], colors=[(150, 100, 0)]))
+
+    def _learning_episode(self, ev: Event) -> None:
+        rr = _rr()
+        p = ev.payload
+        self._learning_time()
+        self.rec.log(f"{Paths.LEARNING}/episode/steps", rr.Scalars(float(p.get("steps", 0))))
+        self.rec.log(f"{Paths.LEARNING}/episode/return", rr.Scalars(float(p.get("return_", 0.0))))
+        end = p.get("termination") or p.get("truncation")
+        self.rec.log("log/learning", rr.TextLog(f"episode {self._episode}: {p.get('steps')} steps, ended by {end} "
+                                                 f"({p.get('reason')})", level="INFO"))
+        self._episode += 1
+        self._steps_xy = []
 
     def _text(self, ev: Event) -> None:
         rr = _rr()

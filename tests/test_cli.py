@@ -82,5 +82,9 @@ def test_train_one_short_episode_writes_table_and_log(tmp_path):
     assert ep["steps"] == 1 and ep["epsilon"] is None  # the schedule starts with random episodes
     table = QTable.load(out / "qtable.npz")
     assert "1 episodes" in table.provenance
+    from rerun.chunk import RrdReader
+
+    paths = {str(c.entity_path).lstrip("/") for c in RrdReader(out / "train.rrd").stream()}
+    assert "learning/step/reward" in paths and "learning/episode/steps" in paths and "world/map" in paths
     if ep["updates"]:  # a collision-free step was learned from: exactly one entry moved off the initial 0
         assert int((table.array != 0).sum()) == 1

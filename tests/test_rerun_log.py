@@ -20,3 +20,23 @@ def test_logger_writes_entities_from_events(tmp_path):
     paths = {str(c.entity_path) for c in RrdReader(path).stream()}
     for p in (Paths.CAMERA, Paths.TRAJ_GT, Paths.TRAJ_ODOM, Paths.PLAN, Paths.slam("own", "points")):
         assert "/" + p in paths or p in paths, (p, paths)
+
+
+def test_learning_events_only_with_a_prefix(tmp_path):
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "train.rrd"
+    hub = EventHub()
+    with RerunLogger(path).attach(hub, prefix="learning."):
+        for ep in range(2):
+            for k in range(3):
+                hub.emit("slam.frame", k, frame_index=k, backend="own", tracking=TrackingState.OK,
+                         world_from_camera=np.eye(4), points_world=np.zeros((1, 3)))
+                hub.emit("learning.step", k, action=1, reward=-5.0, n3d=300.0, dtheta_rad=0.2, pose=Pose2D(k, 0, 0))
+            hub.emit("learning.episode", 3.0, steps=3, return_=-15.0, termination="slam_failure", truncation=None,
+                     reason="lost")
+    paths = {str(c.entity_path).lstrip("/") for c in RrdReader(path).stream()}
+    for p in ("learning/step/reward", "learning/step/n3d", "learning/episode/steps", "learning/episode/return",
+              "log/learning", "world/learning/odometry"):
+        assert p in paths, (p, paths)
+    assert not any(p.startswith("world/slam") for p in paths)  # filtered out by the prefix
