@@ -155,8 +155,10 @@ class StepEnv(gym.Env):
     ``termination`` (None | "slam_failure" | "collision"), ``truncation`` (None | "max_steps" |
     "no_valid_action"), ``table_index`` ((direction_index, dtheta_bin) of the action), ``state_bin``
     (N3D bin of the action's predicted N3D), ``n3d`` (that prediction), ``direction``, ``dtheta_rad``,
-    ``frames``, ``step`` (1-based), ``wall_s``.  Of :meth:`reset`: ``pose``, ``start_pose``,
-    ``init_attempts`` (manoeuvres run), ``start_samples`` (start poses tried), ``backend_seed``, ``wall_s``.
+    ``frames``, ``step`` (1-based).  Of :meth:`reset`: ``pose``, ``start_pose``,
+    ``init_attempts`` (manoeuvres run), ``start_samples`` (start poses tried), ``backend_seed``.  The infos
+    are deterministic for a seed (gymnasium's ``check_env`` passes); wall times go only into the
+    ``learning.step`` events (``wall_s``) and :attr:`last_wall_s`.
 
     Events on ``hub``: ``learning.step`` (the step's info without the verdict object, plus ``action``,
     ``reward``, ``reason``) and ``learning.episode`` (``steps``, ``return_``, ``termination``,
@@ -214,6 +216,7 @@ class StepEnv(gym.Env):
         self._return = 0.0
         self._done = True
         self._closed = False
+        self.last_wall_s = 0.0  # wall time of the last reset() or step()
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -233,7 +236,8 @@ class StepEnv(gym.Env):
                     self._steps, self._return, self._done = 0, 0.0, False
                     self._obs = self._observe()
                     info = {"pose": self.robot.odometry, "start_pose": start, "init_attempts": attempts,
-                            "start_samples": k + 1, "backend_seed": backend_seed, "wall_s": time.perf_counter() - t0}
+                            "start_samples": k + 1, "backend_seed": backend_seed}
+                    self.last_wall_s = time.perf_counter() - t0
                     return self._obs, info
                 self._close_backend()
         raise SimulationError(
@@ -287,13 +291,14 @@ class StepEnv(gym.Env):
             "pose": self.robot.odometry, "failure": failure if failed else verdict, "failed": failed,
             "termination": termination, "truncation": truncation, "table_index": (j, k),
             "state_bin": int(n3d_bin(n3d)), "n3d": n3d, "direction": direction, "dtheta_rad": dtheta,
-            "frames": frames, "step": self._steps, "wall_s": time.perf_counter() - t0,
+            "frames": frames, "step": self._steps,
         }
         if collided:
             info["collision"] = res.message
         v = info["failure"]
         reason = v.reason.value if v is not None else "none"
-        emit(self.hub, LEARNING_STEP, self.robot.clock_s, action=a, reward=reward, reason=reason,
+        self.last_wall_s = time.perf_counter() - t0
+        emit(self.hub, LEARNING_STEP, self.robot.clock_s, action=a, reward=reward, reason=reason, wall_s=self.last_wall_s,
              **{key: val for key, val in info.items() if key != "failure"})
         if terminated or truncated:
             self._done = True

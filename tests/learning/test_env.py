@@ -90,3 +90,12 @@ def test_reset_and_two_real_steps():
     finally:
         env.close()
     assert backends.made and set(map(id, backends.closed)) == set(map(id, backends.made))
+
+
+@pytest.mark.slow
+def test_gymnasium_check_env_passes():
+    """gymnasium's own checker: spaces, seeding, deterministic resets and steps (infos included) for a seed."""
+    from gymnasium.utils.env_checker import check_env
+
+    with StepEnv(StepEnvConfig(max_steps_per_episode=2)) as env:
+        check_env(env, skip_render_check=True)
