@@ -93,6 +93,7 @@ def test_reset_and_two_real_steps():
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:.*maximum value is infinity")  # N3D has no upper bound (points tracked)
 def test_gymnasium_check_env_passes():
     """gymnasium's own checker: spaces, seeding, deterministic resets and steps (infos included) for a seed."""
     from gymnasium.utils.env_checker import check_env
