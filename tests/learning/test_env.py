@@ -100,3 +100,20 @@ def test_gymnasium_check_env_passes():
 
     with StepEnv(StepEnvConfig(max_steps_per_episode=2)) as env:
         check_env(env, skip_render_check=True)
+
+
+@pytest.mark.slow
+@pytest.mark.orbslam3
+def test_the_env_trains_with_orbslam3_too():
+    """The backend factory is the only difference: ORB-SLAM3 in its child process, paced to the camera rate."""
+    import importlib.util
+
+    if importlib.util.find_spec("pyorbslam3") is None:
+        pytest.skip("pyorbslam3 (the GPL-3 'orbslam3' extra) is not installed")
+    with StepEnv(StepEnvConfig(backend="orbslam3", max_steps_per_episode=1)) as env:
+        obs, info = env.reset(seed=3)
+        assert obs["n3d"].max() > 0
+        a = int(np.flatnonzero(obs["valid"])[0])
+        obs, r, term, trunc, info = env.step(a)
+        assert info["frames"] > 100 and (trunc or term)
+        assert isinstance(info["failure"], FailureVerdict)
