@@ -115,16 +115,8 @@ def _unchecked_trajectory(t_s: np.ndarray, poses: np.ndarray, direction: np.ndar
     arrays are constructed valid by design (strictly increasing time, finite
     poses, +-1 directions).  Tests compare it with the validated constructor.
     """
-    tr = object.__new__(Trajectory)
-    t = np.ascontiguousarray(t_s, dtype=float)
-    p = np.ascontiguousarray(poses, dtype=float)
-    d = np.ascontiguousarray(direction, dtype=np.int8)
-    for a in (t, p, d):
-        a.setflags(write=False)
-    object.__setattr__(tr, "t_s", t)
-    object.__setattr__(tr, "poses", p)
-    object.__setattr__(tr, "direction", d)
-    return tr
+    return _trusted_trajectory(np.ascontiguousarray(t_s, dtype=float), np.ascontiguousarray(poses, dtype=float),
+                               np.ascontiguousarray(direction, dtype=np.int8))
 
 
 _SCAN_CHUNK = 32  # rows converted to Python floats at a time while scanning for the cut

@@ -21,7 +21,7 @@ Imports numpy only (``splam_filter.core``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -88,8 +88,8 @@ class ActionSet:
     @cached_property
     def heading_changes_rad(self) -> np.ndarray:
         """(H,) signed heading changes, ascending, symmetric about 0 (left > 0)."""
-        n = int(math.floor(self.max_heading_change_rad / self.heading_step_rad + 1e-9))
-        out = self.heading_step_rad * np.arange(-n, n + 1, dtype=float)
+        out = RecoveryConfig(length_m=self.step_length_m, max_deviation_rad=self.max_heading_change_rad,
+                             deviation_step_rad=self.heading_step_rad).deviations_rad()  # the recovery arcs' rule
         out.setflags(write=False)
         return out
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from splam_filter.core.errors import ConfigError, PlanningError
 from splam_filter.core.events import EventHub, Kinds, emit
-from splam_filter.core.protocols import SlamBackend, SlamOutput, TrajectoryGenerator
+from splam_filter.core.protocols import SlamBackend, TrajectoryGenerator
 from splam_filter.core.types import (
     Goal,
     OccupancyGrid,
@@ -47,10 +47,7 @@ from splam_filter.core.types import (
 )
 from splam_filter.sim.robot import DiffDriveRobot, DriveStatus, init_manoeuvre
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
-from splam_filter.slam.metric_frame import MetricFrameEstimate
-from splam_filter.slam.session import TRACKED, SlamSession
-
-_TRACKED = TRACKED
+from splam_filter.slam.session import SlamSession
 
 
 class NavOutcome(Enum):
@@ -263,17 +260,9 @@ class _State:
         self.vetoes = 0
         self.decisions: list[Any] = []
 
-    @property
-    def metric(self) -> MetricFrameEstimate | None:
-        return self.session.metric
-
-    @property
-    def last(self) -> SlamOutput | None:
-        return self.session.last
-
     def belief(self, odom: Pose2D, base_from_camera: np.ndarray, mode: str) -> Pose2D:
-        if mode == "odometry" or self.metric is None or not self.metric.trustworthy or self.last is None \
-                or self.last.tracking not in _TRACKED:
+        s = self.session
+        if mode == "odometry" or s.metric is None or not s.metric.trustworthy or not s.tracking:
             return odom
-        T = self.metric.world_from_slam.transform_pose(self.last.slam_from_camera) @ np.linalg.inv(base_from_camera)
+        T = s.metric.world_from_slam.transform_pose(s.last.slam_from_camera) @ np.linalg.inv(base_from_camera)
         return Pose2D(float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))

@@ -338,11 +338,14 @@ class World:
     # -- robot pose
     def set_robot_pose(self, pose: Pose2D) -> None:
         """Move the robot (mocap body) to ``pose`` and update kinematics."""
-        self.data.mocap_pos[self._mocap] = (pose.x, pose.y, 0.0)
-        self.data.mocap_quat[self._mocap] = (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2))
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)
+        self._pose_robot(self.data, pose)
         self._pose = pose
+
+    def _pose_robot(self, d: "mujoco.MjData", pose: Pose2D) -> None:
+        d.mocap_pos[self._mocap] = (pose.x, pose.y, 0.0)
+        d.mocap_quat[self._mocap] = (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2))
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
 
     @property
     def robot_body_id(self) -> int:
@@ -367,10 +370,7 @@ class World:
     def _render_job(self, pose: Pose2D, depth: bool) -> np.ndarray:
         """Runs on the render thread: pose the robot in the render data and draw."""
         d = self._render_data
-        d.mocap_pos[self._mocap] = (pose.x, pose.y, 0.0)
-        d.mocap_quat[self._mocap] = (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2))
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_camlight(self.model, d)
+        self._pose_robot(d, pose)
         r = self._renderer
         if depth:
             r.enable_depth_rendering()

@@ -93,20 +93,7 @@ def _world_from_base(p) -> np.ndarray:
 def _odom_world_from_camera(odom: Sequence, base_from_camera: np.ndarray) -> np.ndarray:
     if isinstance(odom, np.ndarray) and odom.ndim == 3 and odom.shape[1:] == (4, 4):
         return odom.astype(float) @ base_from_camera  # already stacked 4x4 poses: one batched product
-    out = []
-    for p in odom:
-        if isinstance(p, Pose2D):
-            T = p.world_from_base()
-        else:
-            a = np.asarray(p, dtype=float)
-            if a.shape == (3,):
-                T = Pose2D.from_array(a).world_from_base()
-            elif a.shape == (4, 4):
-                T = a
-            else:
-                raise InvalidInputError(f"odometry poses must be Pose2D, (3,) x/y/yaw or 4x4, got shape {a.shape}")
-        out.append(T @ base_from_camera)
-    return np.asarray(out)
+    return np.asarray([_world_from_base(p) @ base_from_camera for p in odom])
 
 
 def estimate_world_from_slam(
