@@ -197,11 +197,42 @@ def planning_section(lines: list[str]) -> None:
                      f"(ratio on pairs both solved: {f(s.get('cost_ratio_informed_over_plain'), 3)} over {s.get('pairs_both_solved')} pairs).\n")
 
 
+def failure_rule_section(lines: list[str]) -> None:
+    d = load(REPO / "docs" / "results" / "failure_rule.json")
+    if not d:
+        return
+    lines += ["## The step failure rule on the scripted drives (issue 8, section 1)", "",
+              "Produced by `scripts/failure_rule_check.py`. Every frame is judged under both rules at once (the verdict "
+              "carries both sets of errors): the step rule (the default: lost / re-initialised, or the relative pose "
+              "error accrued within the current step above the bounds below) and the absolute rule (Sim(3) fit of the "
+              "whole trajectory, 0.3 m / 10 deg). Target: the step rule flags both backends on the plain-wall turn "
+              "and neither anywhere on the reference loop. Step errors: largest over the tracked frames of the drive, "
+              "99th percentile in brackets.", ""]
+    for prof, e in sorted(d.get("profiles", {}).items()):
+        cfg = e.get("config", {})
+        cam = e.get("camera") or ["?", "?", "?"]
+        lines += [f"**Camera {cam[0]}x{cam[1]}** ({machine_line(e.get('machine'))}); bounds "
+                  f"{cfg.get('max_step_translation_error_m')} m / {cfg.get('max_step_rotation_error_deg')} deg per step.", "",
+                  "| drive | backend | seed | step rule: first failure | absolute rule: first failure | "
+                  "step translation error (m) | step rotation error (deg) |", "|---|---|---|---|---|---|---|"]
+        for dname, de in e.get("drives", {}).items():
+            for b, runs in de.get("backends", {}).items():
+                for r in runs:
+                    def ff(x):
+                        return "none" if not x else f"{x['reason']} at {x['time_s']:.2f} s"
+                    t, rr = r["step_translation_error_m"], r["step_rotation_error_deg"]
+                    lines.append(f"| {dname} | {b} | {r['seed']} | {ff(r['first_failure_step_rule'])} | "
+                                 f"{ff(r['first_failure_absolute_rule'])} | {f(t['max'], 3)} ({f(t['p99'], 3)}) | "
+                                 f"{f(rr['max'], 2)} ({f(rr['p99'], 2)}) |")
+        lines.append("")
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
              "renders this page; do not edit it by hand). Machine and date are given per section.", ""]
     slam_section(lines)
+    failure_rule_section(lines)
     speed_section(lines)
     planning_section(lines)
     OUT.write_text("\n".join(lines) + "\n")

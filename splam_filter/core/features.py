@@ -64,18 +64,30 @@ class N3DConfig:
     current camera (``PerceptionState.points_world`` are the points tracked in
     the current frame, so they are visible now by construction; turn this on
     when feeding a whole map).
+    ``max_view_angle_deg``: the viewing-ray rule -- a point counts only if
+    the angle between its viewing ray from the current camera and from the
+    candidate camera is at most this; 60 is ORB-SLAM's ``isInFrustum``
+    visibility test (cos >= 0.5) and the authors' N3D predictor.  None (the
+    default: the predictor as before the rule, see docs/RESULTS.md for the two
+    measured side by side) switches it off.  It needs the current camera pose
+    (``world_from_camera_now``): without one the prediction raises rather than
+    silently skipping the rule.
     """
 
     near_m: float = 0.05
     max_range_m: float = 10.0
     margin_px: float = 0.0
     require_visible_now: bool = False
+    max_view_angle_deg: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("near_m", "max_range_m", "margin_px"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"N3DConfig.{name} must be a finite number >= 0, got {v!r}")
+        v = self.max_view_angle_deg
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 90):
+            raise ConfigError(f"N3DConfig.max_view_angle_deg must be None or within (0, 90) deg, got {v!r}")
         if self.max_range_m <= self.near_m:
             raise ConfigError(f"N3DConfig.max_range_m ({self.max_range_m}) must exceed near_m ({self.near_m})")
 
@@ -538,19 +550,48 @@ def predict_n3d(points_world: np.ndarray, world_from_cameras_: np.ndarray, camer
     return _predict(pts, wfc, camera, cfg, world_from_camera_now)
 
 
+def _view_angle_ok(pts: np.ndarray, centre_now: np.ndarray, centres: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """(M, N) bool: the angle between each point's viewing ray from ``centre_now`` and from each of the M
+    ``centres`` is at most ``max_angle_deg`` (< 90).  One (M x 3) @ (3 x N) product on coordinates relative to
+    ``centre_now``: with q = p - c_now and c = c_m - c_now, ``q.(q - c) >= cos * |q| |q - c|``, squared (both
+    sides positive)."""
+    q = pts - centre_now
+    c = centres - centre_now
+    sq = np.einsum("ij,ij->i", q, q)  # (N,) |q|^2
+    G = c @ q.T  # (M, N) c.q
+    dot = sq - G  # q.(q - c)
+    dist2 = G
+    np.multiply(G, -2.0, out=dist2)
+    dist2 += sq
+    dist2 += np.einsum("ij,ij->i", c, c)[:, None]  # |q - c|^2
+    cos2 = math.cos(math.radians(max_angle_deg)) ** 2
+    ok = dot > 0.0
+    dist2 *= sq
+    dist2 *= cos2
+    ok &= dot * dot >= dist2
+    return ok
+
+
 def _predict(pts, wfc, camera, cfg, world_from_camera_now, prepared: PreparedPoints | None = None) -> np.ndarray:
     if pts.shape[0] == 0 or wfc.shape[0] == 0:
         return np.zeros(wfc.shape[0], dtype=np.int64)
+    if (cfg.require_visible_now or cfg.max_view_angle_deg is not None) and world_from_camera_now is None:
+        raise InvalidInputError(
+            "N3D prediction needs world_from_camera_now (the current camera pose) for "
+            + ("N3DConfig.require_visible_now" if cfg.require_visible_now else
+               "the viewing-ray rule (N3DConfig.max_view_angle_deg); pass it, or set max_view_angle_deg=None"))
     if cfg.require_visible_now:
-        if world_from_camera_now is None:
-            raise InvalidInputError("N3DConfig.require_visible_now needs world_from_camera_now (the current camera pose)")
         now = np.asarray(world_from_camera_now, dtype=float).reshape(1, 4, 4)
         pts = pts[_visibility(PreparedPoints(pts, now[0, :3, 3]), now, camera, cfg)[0]]
         prepared = None
         if pts.shape[0] == 0:
             return np.zeros(wfc.shape[0], dtype=np.int64)
     pp = prepared if prepared is not None else PreparedPoints(pts, wfc[0, :3, 3])
-    return np.count_nonzero(_visibility(pp, wfc, camera, cfg), axis=1).astype(np.int64)
+    vis = _visibility(pp, wfc, camera, cfg)
+    if cfg.max_view_angle_deg is not None:
+        c_now = np.asarray(world_from_camera_now, dtype=float).reshape(4, 4)[:3, 3]
+        vis &= _view_angle_ok(pts, c_now, wfc[:, :3, 3], cfg.max_view_angle_deg)
+    return np.count_nonzero(vis, axis=1).astype(np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -668,7 +709,7 @@ def _table_from_scalars(max_dev: float, end_dev: float, length: float, duration:
         n = 0
     else:
         cfg = config or N3DConfig()
-        if prepared is None or cfg.require_visible_now:
+        if prepared is None or cfg.require_visible_now or cfg.max_view_angle_deg is not None:
             pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
             n = int(_predict(pts, world_from_cameras(ends, camera), camera, cfg, world_from_camera_now, prepared)[0])
         else:

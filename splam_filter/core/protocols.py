@@ -69,6 +69,9 @@ class SlamOutput:
     ``slam_from_camera``: 4x4 camera pose in the SLAM frame (None unless
     tracking is OK/RELOCALIZED).  ``points_slam``: (N, 3) map points tracked
     in this frame, SLAM frame.  ``timestamp_s``: the frame's time.
+    ``point_ids``: (N,) int ids of those map points, stable within a map, when
+    the backend exposes them (own SLAM does; ORB-SLAM3's bindings do not: None).
+    Used to measure the overlap a step actually achieved.
     """
 
     timestamp_s: float
@@ -77,6 +80,7 @@ class SlamOutput:
     points_slam: np.ndarray
     n_keyframes: int = 0
     map_id: int = 0
+    point_ids: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -53,7 +53,7 @@ from splam_filter.core.protocols import SlamBackend  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
 from splam_filter.core.types import CameraModel, PerceptionState, Pose2D  # noqa: E402
 from splam_filter.learning.actions import ActionSet  # noqa: E402
-from splam_filter.slam.failure import FailureConfig, FailureVerdict  # noqa: E402
+from splam_filter.slam.failure import FailureConfig, FailureRule, FailureVerdict  # noqa: E402
 from splam_filter.slam.session import SlamSession  # noqa: E402
 
 try:
@@ -257,13 +257,19 @@ class StepEnv(gym.Env):
         n3d = float(self._obs["n3d"][a])
         # the arc relative to where the robot truly is: the simulated path follower executes the relative motion
         traj = self.action_set.trajectory(self.robot.pose, a)
+        self._session.monitor.begin_step()  # type: ignore[union-attr]  # the step rule judges this action alone
         drive = self.robot.drive(traj, self.np_random)
         verdict: FailureVerdict | None = None
         failure: FailureVerdict | None = None
         frames = 0
+        step_t = step_r = 0.0
+        absolute_failed = False
         for fr in drive:
             verdict = self._feed(fr)
             frames += 1
+            step_t = max(step_t, verdict.step_translation_error_m) if verdict.step_scaled else step_t
+            step_r = max(step_r, verdict.step_rotation_error_deg) if not math.isnan(verdict.step_rotation_error_deg) else step_r
+            absolute_failed = absolute_failed or verdict.failed_under(cfg.failure, FailureRule.ABSOLUTE)
             if verdict.failed:
                 failure = verdict
                 drive.stop()
@@ -292,6 +298,8 @@ class StepEnv(gym.Env):
             "termination": termination, "truncation": truncation, "table_index": (j, k),
             "state_bin": int(n3d_bin(n3d)), "n3d": n3d, "direction": direction, "dtheta_rad": dtheta,
             "frames": frames, "step": self._steps,
+            # both rules' evidence for this step (the configured rule decided ``failed``)
+            "step_translation_error_m": step_t, "step_rotation_error_deg": step_r, "absolute_failed": absolute_failed,
         }
         if collided:
             info["collision"] = res.message
@@ -355,6 +363,12 @@ class StepEnv(gym.Env):
         return (drive.result.status is DriveStatus.COMPLETED and self._session.tracking
                 and self._session.metric is not None)
 
+    @property
+    def last_slam_output(self):
+        """What the SLAM backend reported for the last frame (a :class:`~splam_filter.core.protocols.SlamOutput`),
+        None before the first frame of an episode."""
+        return None if self._session is None else self._session.last
+
     def perception(self) -> PerceptionState | None:
         """The current perception state (SLAM points and pose in the odometry frame), None without a tracked frame."""
         return None if self._session is None else self._session.perception()
@@ -370,7 +384,7 @@ class StepEnv(gym.Env):
         if p is not None and p.points_world.shape[0]:
             ends = self.action_set.end_poses(pose)
             obs["n3d"] = predict_n3d(p.points_world, world_from_cameras(ends, self.camera_model), self.camera_model,
-                                     self.config.n3d).astype(np.float64)
+                                     self.config.n3d, world_from_camera_now=p.world_from_camera).astype(np.float64)
         return obs
 
 

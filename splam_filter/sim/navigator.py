@@ -239,6 +239,7 @@ class Navigator:
                 step = _prefix(plan.trajectory, cfg.execute_m)
             to_true = _relative_transform(robot.pose, belief)
             step_true = Trajectory(step.t_s, to_true(step.poses), step.direction)
+            st.session.monitor.begin_step()  # the step rule judges this committed prefix alone
             status, msg = feed(step_true)
             if status is DriveStatus.COLLISION:
                 return finish(NavOutcome.COLLISION, msg)

@@ -1,18 +1,44 @@
-"""The SLAM failure judgement: ONE rule for training labels and for evaluation.
+"""The SLAM failure judgement: one monitor, two rules, for training labels and for evaluation.
 
 A :class:`FailureMonitor` is fed, frame by frame, what the SLAM backend said
 (:class:`~splam_filter.core.protocols.SlamOutput`) and the ground-truth
-``world_from_camera``.  It says SLAM has failed on a frame when
+``world_from_camera``.  Under either rule SLAM has failed on a frame when
 
 * the backend reports ``LOST``                                  -> ``LOST``;
 * after it had initialised, it reports ``NOT_INITIALIZED`` again (a reset, a
   new map) or a different ``map_id``                            -> ``NOT_INITIALIZED``;
 * it has not initialised within ``max_frames_to_initialize`` frames
-  (when that limit is set)                                      -> ``NOT_INITIALIZED``;
-* its camera pose, aligned to ground truth by the Sim(3) that best maps the
-  SLAM camera centres of the trajectory so far (this map) onto the true ones
+  (when that limit is set)                                      -> ``NOT_INITIALIZED``.
+
+Then the pose error, judged one of two ways (``FailureConfig.rule``):
+
+* ``FailureRule.STEP`` (the default; training labels and evaluation): the
+  error ACCRUED WITHIN THE CURRENT STEP -- the paper's Phi is "a SLAM failure
+  caused by the step".  A step starts at :meth:`FailureMonitor.begin_step`
+  (the training env and the navigator call it before every executed action or
+  committed prefix) or, on a drive with no steps, automatically once the true
+  camera has moved ``auto_step_m`` or turned ``auto_step_deg`` since the step
+  began.  The step's relative pose error (RPE, as in evo / the TUM benchmark)
+  is computed between the step's first tracked frame and the current frame in
+  the camera frame of the first: translation ``|s * t_slam - t_gt|`` with
+  ``s`` the SLAM-to-true scale fitted (Umeyama) over the tracked frames of the
+  ``scale_window_frames`` BEFORE the step (so the step's own error is never
+  fitted away, and slow scale drift does not accumulate into the label), and
+  rotation ``angle(R_gt^T R_slam)``.  More than ``max_step_translation_error_m``
+  -> ``STEP_TRANSLATION_ERROR``; more than ``max_step_rotation_error_deg`` ->
+  ``STEP_ROTATION_ERROR``.  Without a usable scale (the true centres of the
+  window span less than ``min_scale_extent_m``) only the rotation is judged.
+* ``FailureRule.ABSOLUTE`` (kept for navigation scoring and comparison): the
+  camera pose, aligned to ground truth by the Sim(3) that best maps the SLAM
+  camera centres of the trajectory so far (this map) onto the true ones
   (Umeyama), is more than ``max_position_error_m`` away     -> ``POSITION_ERROR``
   or its orientation more than ``max_angle_error_deg`` off      -> ``ANGLE_ERROR``.
+  This rule also fires on slow drift accumulated over tens of metres (own SLAM
+  on the harmless reference loop after ~48-66 s): a label that fires because
+  of what happened 40 steps earlier, hence not the training default.
+
+Both sets of errors are computed on every frame and reported in the
+:class:`FailureVerdict` whichever rule judges, so one run yields both labels.
 
 Position error needs a well-conditioned alignment: it is judged only once
 ``min_frames_for_alignment`` poses were tracked AND the true camera centres
@@ -29,12 +55,13 @@ Ground truth is used only here and in scoring, never by the filter.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
 
-from splam_filter.core.alignment import RunningRotationAverage, RunningUmeyama, Sim3, rotation_angle_rad
+from splam_filter.core.alignment import RunningRotationAverage, RunningUmeyama, Sim3, rotation_angle_rad, umeyama
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import TrackingState
@@ -46,6 +73,15 @@ class FailureReason(Enum):
     NOT_INITIALIZED = "not_initialized"
     POSITION_ERROR = "position_error"
     ANGLE_ERROR = "angle_error"
+    STEP_TRANSLATION_ERROR = "step_translation_error"
+    STEP_ROTATION_ERROR = "step_rotation_error"
+
+
+class FailureRule(Enum):
+    """How the pose error is judged (module docstring)."""
+
+    STEP = "step"  # the error accrued within the current step (training labels, evaluation)
+    ABSOLUTE = "absolute"  # the error after a Sim(3) fit of the whole map's trajectory (slow drift counts)
 
 
 @dataclass(frozen=True)
@@ -63,6 +99,18 @@ class FailureConfig:
       (set >0 to tolerate brief drop-outs).
     * ``max_frames_to_initialize = None``: never fail for a slow start (set an
       integer to count "never initialised" as failure).
+    * ``rule = FailureRule.STEP``: judge the error accrued within a step (module docstring);
+      ``ABSOLUTE`` judges ``max_position_error_m`` / ``max_angle_error_deg`` above instead.
+    * ``max_step_translation_error_m = 0.25``, ``max_step_rotation_error_deg = 6``: the bounds of
+      the step rule; for the paper's 1 m step with up to 30 deg of heading change, a quarter of the
+      step's length and a fifth of its largest turn.  Measured (``scripts/failure_rule_check.py``,
+      docs/RESULTS.md) on the harmless reference loop at 320x240: own SLAM's worst step 0.12 m (its
+      local scale wanders by up to ~12 % from one metre to the next) and 3.1 deg, so the bounds sit
+      at twice the worst harmless step.
+    * ``auto_step_m = 1.0``, ``auto_step_deg = 30``: on a drive without explicit steps, a new step
+      begins once the true camera moved / turned this much since the step began (one paper step).
+    * ``scale_window_frames = 300`` (10 s at 30 Hz), ``min_scale_extent_m = 0.3``: the frames before
+      the step that fix the SLAM-to-true scale of the step's translation, and the spread they need.
     """
 
     max_position_error_m: float = 0.3
@@ -71,9 +119,22 @@ class FailureConfig:
     min_extent_m: float = 0.5
     max_consecutive_lost_frames: int = 0
     max_frames_to_initialize: int | None = None
+    rule: FailureRule = FailureRule.STEP
+    max_step_translation_error_m: float = 0.25
+    max_step_rotation_error_deg: float = 6.0
+    auto_step_m: float = 1.0
+    auto_step_deg: float = 30.0
+    scale_window_frames: int = 300
+    min_scale_extent_m: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ("max_position_error_m", "max_angle_error_deg", "min_extent_m"):
+        if not isinstance(self.rule, FailureRule):
+            raise ConfigError(f"FailureConfig.rule must be a FailureRule (STEP or ABSOLUTE), got {self.rule!r}")
+        if not (isinstance(self.scale_window_frames, int) and not isinstance(self.scale_window_frames, bool)
+                and self.scale_window_frames >= 3):
+            raise ConfigError(f"FailureConfig.scale_window_frames must be an int >= 3, got {self.scale_window_frames!r}")
+        for name in ("max_position_error_m", "max_angle_error_deg", "min_extent_m", "max_step_translation_error_m",
+                     "max_step_rotation_error_deg", "auto_step_m", "auto_step_deg", "min_scale_extent_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"FailureConfig.{name} must be a finite number > 0, got {v!r}")
@@ -93,9 +154,13 @@ class FailureConfig:
 class FailureVerdict:
     """The judgement of one frame.
 
-    ``position_error_m`` / ``angle_error_deg`` are NaN when not computed
-    (no pose, or alignment not yet possible).  ``aligned`` says whether the
-    position check was active.
+    ``position_error_m`` / ``angle_error_deg``: the absolute rule's errors;
+    ``step_translation_error_m`` / ``step_rotation_error_deg``: the step rule's
+    (RPE since the step's first tracked frame); NaN when not computed (no pose,
+    alignment or scale not yet possible).  ``aligned`` says whether the absolute
+    position check was active, ``step_scaled`` whether the step's translation
+    was.  ``step_index``: the step this frame belongs to (0 before the first).
+    ``rule``: the rule that judged.
     """
 
     failed: bool
@@ -106,6 +171,22 @@ class FailureVerdict:
     timestamp_s: float
     initialized: bool
     aligned: bool = False
+    step_translation_error_m: float = math.nan
+    step_rotation_error_deg: float = math.nan
+    step_index: int = 0
+    step_scaled: bool = False
+    rule: FailureRule = FailureRule.STEP
+
+    def failed_under(self, config: "FailureConfig", rule: FailureRule) -> bool:
+        """Would this frame fail under ``rule`` with ``config``'s bounds?  (Both rules' errors are in every
+        verdict, so a run judged by one rule also yields the other's labels.)  NaN errors never fail."""
+        if self.reason in (FailureReason.LOST, FailureReason.NOT_INITIALIZED):
+            return True
+        if rule is FailureRule.ABSOLUTE:
+            return bool((self.aligned and self.position_error_m > config.max_position_error_m)
+                        or self.angle_error_deg > config.max_angle_error_deg)
+        return bool((self.step_scaled and self.step_translation_error_m > config.max_step_translation_error_m)
+                    or self.step_rotation_error_deg > config.max_step_rotation_error_deg)
 
 
 def _check_pose(name: str, T) -> np.ndarray:
@@ -119,13 +200,19 @@ class FailureMonitor:
     """Feed it every frame with :meth:`update`; it returns a :class:`FailureVerdict`.
 
     ``first_failure`` holds the first failed verdict (None until then: the
-    episode has not failed).  The alignment covers every tracked pose of the
-    current map and is kept as running moments (:class:`RunningUmeyama`,
+    episode has not failed).  The absolute alignment covers every tracked pose
+    of the current map and is kept as running moments (:class:`RunningUmeyama`,
     :class:`RunningRotationAverage`): O(1) per frame however long the drive.
+    The step rule keeps the last ``scale_window_frames`` tracked centres and
+    fits the step's scale once per step.  Call :meth:`begin_step` before each
+    executed step (action, committed prefix); without calls, steps begin
+    automatically (``auto_step_m`` / ``auto_step_deg``).
     """
 
     def __init__(self, config: FailureConfig | None = None) -> None:
         self.config = config or FailureConfig()
+        if not isinstance(self.config, FailureConfig):
+            raise ConfigError(f"FailureMonitor needs a FailureConfig, got {type(self.config).__name__}")
         self.reset()
 
     def reset(self) -> None:
@@ -139,10 +226,40 @@ class FailureMonitor:
         self._extent = 0.0
         self.first_failure: FailureVerdict | None = None
         self.last_alignment: Sim3 | None = None
+        self.step_index = 0
+        self._window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.config.scale_window_frames)
+        self._last_tracked: tuple[np.ndarray, np.ndarray] | None = None  # (slam, gt) 4x4 of the last frame, if tracked
+        self._anchor: tuple[np.ndarray, np.ndarray, float | None] | None = None  # step start: slam, gt, scale
+        self._explicit_steps = False  # begin_step was called: steps are the caller's, no automatic ones
+        self.last_step_scale: float | None = None
 
-    def _verdict(self, reason: FailureReason, t: float, pos=math.nan, ang=math.nan, aligned=False) -> FailureVerdict:
+    def begin_step(self) -> None:
+        """A new step starts now: its error is measured from the last tracked frame (or the next one)."""
+        self.step_index += 1
+        self._explicit_steps = True
+        if self._last_tracked is not None:
+            self._set_anchor(*self._last_tracked)
+        else:
+            self._anchor = None
+
+    def _set_anchor(self, T_slam: np.ndarray, T_gt: np.ndarray) -> None:
+        scale = None
+        if len(self._window) >= 3:
+            src = np.asarray([w[0] for w in self._window])
+            dst = np.asarray([w[1] for w in self._window])
+            if float(np.linalg.norm(dst.max(axis=0) - dst.min(axis=0))) >= self.config.min_scale_extent_m:
+                try:
+                    scale = umeyama(src, dst, with_scale=True).scale
+                except InvalidInputError:
+                    scale = None
+        self._anchor = (T_slam, T_gt, scale)
+        self.last_step_scale = scale
+
+    def _verdict(self, reason: FailureReason, t: float, pos=math.nan, ang=math.nan, aligned=False,
+                 step_t=math.nan, step_r=math.nan, scaled=False) -> FailureVerdict:
         v = FailureVerdict(reason is not FailureReason.NONE, reason, float(pos), float(ang), self._frame, float(t),
-                           self._initialized, aligned)
+                           self._initialized, aligned, float(step_t), float(step_r), self.step_index, scaled,
+                           self.config.rule)
         if v.failed and self.first_failure is None:
             self.first_failure = v
         return v
@@ -154,6 +271,9 @@ class FailureMonitor:
         self._c_gt0 = None
         self._extent = 0.0
         self.last_alignment = None
+        self._window.clear()
+        self._last_tracked = None
+        self._anchor = None
 
     def update(self, output: SlamOutput, gt_world_from_camera) -> FailureVerdict:
         """Judge one frame: what the backend said and where the camera truly was."""
@@ -167,6 +287,7 @@ class FailureMonitor:
 
         if tracking is TrackingState.NOT_INITIALIZED:
             self._lost_run = 0
+            self._last_tracked = None
             if self._initialized:
                 return self._verdict(FailureReason.NOT_INITIALIZED, t)
             if cfg.max_frames_to_initialize is not None and self._frame + 1 > cfg.max_frames_to_initialize:
@@ -175,6 +296,7 @@ class FailureMonitor:
 
         if tracking is TrackingState.LOST:
             self._lost_run += 1
+            self._last_tracked = None
             if not self._initialized or self._lost_run > cfg.max_consecutive_lost_frames:
                 return self._verdict(FailureReason.LOST, t)
             return self._verdict(FailureReason.NONE, t)
@@ -189,6 +311,7 @@ class FailureMonitor:
             self._new_map(int(output.map_id))
             return self._verdict(FailureReason.NOT_INITIALIZED, t)
         T = _check_pose("slam_from_camera", output.slam_from_camera)
+        # ---- absolute rule: Sim(3) of the whole map's trajectory
         self._centres.add(T[:3, 3], gt[:3, 3])
         self._rotations.add(gt[:3, :3] @ T[:3, :3].T)
         if self._c_gt0 is None:
@@ -208,8 +331,30 @@ class FailureMonitor:
                 pos_err = float(np.linalg.norm(S.apply(T[:3, 3]) - gt[:3, 3]))
         R_align = self._rotations.mean()
         ang_err = math.degrees(rotation_angle_rad(gt[:3, :3].T @ R_align @ T[:3, :3]))
-        if aligned and pos_err > cfg.max_position_error_m:
-            return self._verdict(FailureReason.POSITION_ERROR, t, pos_err, ang_err, aligned)
-        if ang_err > cfg.max_angle_error_deg:
-            return self._verdict(FailureReason.ANGLE_ERROR, t, pos_err, ang_err, aligned)
-        return self._verdict(FailureReason.NONE, t, pos_err, ang_err, aligned)
+        # ---- step rule: the relative pose error since the step's first tracked frame
+        if self._anchor is None:  # first tracked frame of the map, or begin_step while not tracking
+            self._set_anchor(T, gt)
+        A_slam, A_gt, scale = self._anchor  # type: ignore[misc]
+        rel_slam = np.linalg.solve(A_slam, T)
+        rel_gt = np.linalg.solve(A_gt, gt)
+        step_r = math.degrees(rotation_angle_rad(rel_gt[:3, :3].T @ rel_slam[:3, :3]))
+        scaled = scale is not None
+        step_t = float(np.linalg.norm(scale * rel_slam[:3, 3] - rel_gt[:3, 3])) if scaled else math.nan
+        self._window.append((T[:3, 3].copy(), gt[:3, 3].copy()))
+        self._last_tracked = (T, gt)
+        reason = FailureReason.NONE
+        if cfg.rule is FailureRule.ABSOLUTE:
+            if aligned and pos_err > cfg.max_position_error_m:
+                reason = FailureReason.POSITION_ERROR
+            elif ang_err > cfg.max_angle_error_deg:
+                reason = FailureReason.ANGLE_ERROR
+        elif scaled and step_t > cfg.max_step_translation_error_m:
+            reason = FailureReason.STEP_TRANSLATION_ERROR
+        elif step_r > cfg.max_step_rotation_error_deg:
+            reason = FailureReason.STEP_ROTATION_ERROR
+        v = self._verdict(reason, t, pos_err, ang_err, aligned, step_t, step_r, scaled)
+        if not self._explicit_steps and (float(np.linalg.norm(rel_gt[:3, 3])) >= cfg.auto_step_m
+                                         or math.degrees(rotation_angle_rad(rel_gt[:3, :3])) >= cfg.auto_step_deg):
+            self.step_index += 1  # a drive without explicit steps: this frame ends the step and starts the next
+            self._set_anchor(T, gt)
+        return v

@@ -363,6 +363,8 @@ class OwnSlam:
             points_slam=pts if pts is not None else np.zeros((0, 3)),
             n_keyframes=len(self._kfs),
             map_id=self.map_id,
+            point_ids=(self._last_ids.copy() if state is TrackingState.OK and pts is not None
+                       and len(self._last_ids) == len(pts) else None),
         )
         emit(self.hub, "slam.own.frame", float(timestamp_s), frame_index=frame.index, tracking=state,
              n_inliers=self.last_stats.n_inliers, n_keyframes=len(self._kfs), time_ms=self.last_stats.time_ms)

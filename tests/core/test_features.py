@@ -341,3 +341,40 @@ def test_a_cut_a_rounding_error_past_a_sample_keeps_time_strictly_increasing():
     st_ = next_step(tr, 1.0)
     assert len(st_) == 52 and st_.t_s[-1] > st_.t_s[-2]
     Trajectory(st_.t_s, st_.poses, st_.direction)
+
+
+def test_viewing_ray_rule_matches_a_per_point_angle_loop():
+    """N3DConfig.max_view_angle_deg: a point counts only if its viewing rays from now and from the candidate
+    differ by at most the angle (ORB-SLAM's 60 deg visibility test)."""
+    rng = np.random.default_rng(11)
+    pts = rng.uniform([-4, -4, 0], [4, 4, 2.5], size=(400, 3))
+    poses = rng.uniform([-2, -2, -math.pi], [2, 2, math.pi], size=(15, 3))
+    W = world_from_cameras(poses, CAM)
+    now = world_from_cameras(np.array([[0.1, -0.2, 0.3]]), CAM)[0]
+    for angle in (20.0, 60.0):
+        cfg = N3DConfig(max_view_angle_deg=angle)
+        got = predict_n3d(pts, W, CAM, cfg, world_from_camera_now=now)
+        for j in range(15):
+            seen = [bool(x) for x in np.atleast_2d(visible_mask(pts, W[j], CAM))[0]]
+            n = 0
+            for p, ok in zip(pts, seen):
+                a, b = p - now[:3, 3], p - W[j][:3, 3]
+                ang = math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+                n += ok and ang <= angle
+            assert got[j] == n
+        assert got.sum() < predict_n3d(pts, W, CAM).sum()  # the rule removes points on these random poses
+
+
+def test_viewing_ray_rule_drops_a_point_seen_from_the_side_and_needs_the_current_pose():
+    pts = np.array([[2.0, 0.0, 0.3]])
+    now = cam_at()  # looking along +x at the point, 2 m away
+    side = world_from_cameras(np.array([[2.0, -2.0, math.pi / 2]]), CAM)  # 90 deg around the point: same pixel row
+    assert predict_n3d(pts, side, CAM).tolist() == [1]
+    cfg = N3DConfig(max_view_angle_deg=60.0)
+    assert predict_n3d(pts, side, CAM, cfg, world_from_camera_now=now).tolist() == [0]
+    assert predict_n3d(pts, now, CAM, cfg, world_from_camera_now=now).tolist() == [1]
+    with pytest.raises(InvalidInputError, match="world_from_camera_now"):
+        predict_n3d(pts, side, CAM, cfg)
+    for bad in (0, 90, -5, True, float("nan")):
+        with pytest.raises(ConfigError):
+            N3DConfig(max_view_angle_deg=bad)

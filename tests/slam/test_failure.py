@@ -9,7 +9,9 @@ from splam_filter.core.alignment import Sim3, project_to_so3
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import TrackingState, camera_mount, se2_to_se3
-from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureReason
+from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureReason, FailureRule
+
+ABSOLUTE = FailureConfig(rule=FailureRule.ABSOLUTE)
 
 MOUNT = camera_mount(0.0, 0.0, 0.3)
 
@@ -78,7 +80,7 @@ def test_lost_is_a_failure_and_tolerance_is_configurable():
 
 
 def test_drift_beyond_the_threshold_is_a_position_error():
-    mon = FailureMonitor(FailureConfig(max_position_error_m=0.3))
+    mon = FailureMonitor(FailureConfig(max_position_error_m=0.3, rule=FailureRule.ABSOLUTE))
     gts = gt_poses(80, speed=0.05)
     first = None
     for i, T in enumerate(gts):
@@ -95,7 +97,7 @@ def test_drift_beyond_the_threshold_is_a_position_error():
 
 def test_a_wrong_heading_is_an_angle_error_even_without_baseline():
     # in-place turn: no baseline, so only the angle can be judged
-    mon = FailureMonitor()
+    mon = FailureMonitor(ABSOLUTE)
     gts = gt_poses(40, turn=0.05, speed=0.0)
     reasons = []
     for i, T in enumerate(gts):
@@ -123,6 +125,12 @@ def test_config_and_input_validation():
         FailureConfig(max_position_error_m=0)
     with pytest.raises(ConfigError):
         FailureConfig(min_frames_for_alignment=1)
+    with pytest.raises(ConfigError):
+        FailureConfig(rule="step")
+    with pytest.raises(ConfigError):
+        FailureConfig(max_step_translation_error_m=-0.1)
+    with pytest.raises(ConfigError):
+        FailureConfig(scale_window_frames=2)
     mon = FailureMonitor()
     with pytest.raises(InvalidInputError):
         mon.update(out(0, None, TrackingState.OK), np.eye(4))
@@ -136,7 +144,7 @@ def test_the_running_judgement_matches_a_batch_realignment_on_a_long_noisy_drive
 
     rng = np.random.default_rng(7)
     gts = gt_poses(n=400, turn=0.01)
-    mon = FailureMonitor(FailureConfig(max_position_error_m=10.0, max_angle_error_deg=90.0))
+    mon = FailureMonitor(FailureConfig(max_position_error_m=10.0, max_angle_error_deg=90.0, rule=FailureRule.ABSOLUTE))
     cs, cg, rel = [], [], []
     for i, T in enumerate(gts):
         noisy = to_slam(T)
@@ -150,3 +158,117 @@ def test_the_running_judgement_matches_a_batch_realignment_on_a_long_noisy_drive
         ang = math.degrees(rotation_angle_rad(T[:3, :3].T @ rotation_average(np.array(rel)) @ noisy[:3, :3]))
         assert abs(v.angle_error_deg - ang) < 1e-6
     assert v.aligned and v.position_error_m > 0.01
+
+
+# ----------------------------------------------------------------- the step rule
+
+
+def test_slow_scale_drift_fails_the_absolute_rule_but_not_the_step_rule():
+    """Own SLAM's scale grows ~1.4x over the 22 m reference loop: harmless for the next step, fatal for an
+    absolute Sim(3) fit of the whole trajectory."""
+    gts = gt_poses(n=500, turn=0.006, speed=0.04)  # 20 m
+    step, absolute = FailureMonitor(), FailureMonitor(ABSOLUTE)
+    c = gts[0][:3, 3].copy()
+    for i, T in enumerate(gts):
+        if i:  # SLAM's motion increments are scaled by a factor drifting from 1.0 to 1.5
+            c = c + (1.0 + 0.5 * i / len(gts)) * (T[:3, 3] - gts[i - 1][:3, 3])
+        M = T.copy()
+        M[:3, 3] = c
+        vs = step.update(out(i, to_slam(M)), T)
+        absolute.update(out(i, to_slam(M)), T)
+        assert not vs.failed, vs
+        assert vs.failed_under(ABSOLUTE, FailureRule.ABSOLUTE) == (absolute.first_failure is not None
+                                                                    and absolute.first_failure.frame_index <= i
+                                                                    and vs.failed_under(ABSOLUTE, FailureRule.ABSOLUTE))
+    assert absolute.first_failure is not None and absolute.first_failure.reason is FailureReason.POSITION_ERROR
+    assert step.step_index > 10  # automatic 1 m steps on a drive without explicit ones
+    assert vs.step_scaled and vs.step_translation_error_m < 0.05
+
+
+def test_an_error_accrued_within_one_step_fails_it():
+    gts = gt_poses(n=120, speed=0.02)
+    mon = FailureMonitor()
+    first = None
+    for i, T in enumerate(gts):
+        if i == 60:
+            mon.begin_step()
+            k = mon.step_index
+        Ts = T.copy()
+        if i >= 60:  # inside the step the estimate slides sideways, 2 cm per frame
+            Ts[:3, 3] += (i - 59) * 0.02 * T[:3, 0]
+        v = mon.update(out(i, to_slam(Ts)), T)
+        if v.failed and first is None:
+            first = v
+    assert first is not None and first.reason is FailureReason.STEP_TRANSLATION_ERROR
+    assert first.step_index == k and first.frame_index in (72, 73)  # the error reaches 0.25 m on the 13th frame
+    assert first.step_translation_error_m > 0.25
+
+
+def test_errors_do_not_carry_over_from_one_step_to_the_next():
+    """0.15 m of error in each of two steps passes; 0.3 m in one step fails."""
+    gts = gt_poses(n=100, speed=0.02)
+
+    def run(jumps_at, steps_at):
+        mon = FailureMonitor()
+        for i, T in enumerate(gts):
+            if i in steps_at:
+                mon.begin_step()
+            Ts = T.copy()
+            Ts[:3, 3] += 0.15 * sum(i >= j for j in jumps_at) * T[:3, 0]
+            mon.update(out(i, to_slam(Ts)), T)
+        return mon.first_failure
+
+    assert run(jumps_at=(55, 85), steps_at=(50, 80)) is None
+    f = run(jumps_at=(55, 65), steps_at=(50, 80))
+    assert f is not None and f.reason is FailureReason.STEP_TRANSLATION_ERROR and f.frame_index == 65
+
+
+def test_an_under_estimated_turn_is_a_step_rotation_error():
+    """SLAM sees a third of a 15 deg turn (own SLAM at some starts): a 10 deg error within one step."""
+    turn = math.radians(15) / 30
+    gts = gt_poses(n=60, turn=0.0, speed=0.02) + []
+    T0 = gts[-1]
+    mon = FailureMonitor()
+    for i, T in enumerate(gts):
+        mon.update(out(i, to_slam(T)), T)
+    mon.begin_step()
+    first = None
+    for k in range(1, 31):
+        T = T0 @ se2_to_se3(0.0, 0.0, k * turn)
+        Ts = T0 @ se2_to_se3(0.0, 0.0, k * turn / 3)
+        v = mon.update(out(60 + k, to_slam(Ts)), T)
+        if v.failed and first is None:
+            first = v
+    assert first is not None and first.reason is FailureReason.STEP_ROTATION_ERROR
+    assert 6.0 < first.step_rotation_error_deg < 7.0
+
+
+def test_the_steps_scale_comes_from_before_the_step():
+    """A sudden 50% scale change inside a 1 m step is an error of ~0.5 m: it must not be fitted away."""
+    gts = gt_poses(n=100, speed=0.02)  # 2 m
+    mon = FailureMonitor()
+    for i, T in enumerate(gts):
+        if i == 50:
+            mon.begin_step()
+        if i < 50:
+            Ts = to_slam(T)
+        else:  # from the step's start on, SLAM's motion is 1.3x the true one
+            rel = np.linalg.inv(gts[50]) @ T
+            rel[:3, 3] *= 1.5
+            Ts = to_slam(gts[50] @ rel)
+        mon.update(out(i, Ts), T)
+    f = mon.first_failure
+    assert f is not None and f.reason is FailureReason.STEP_TRANSLATION_ERROR
+    # 0.5 * distance travelled in the step > 0.25 m after ~0.5 m (25 frames of 2 cm)
+    assert 50 + 24 <= f.frame_index <= 50 + 27
+    assert mon.last_step_scale is not None and abs(mon.last_step_scale - 1 / SLAM_FROM_WORLD.scale) < 1e-6
+
+
+def test_without_a_usable_scale_only_the_rotation_is_judged():
+    gts = gt_poses(n=20, speed=0.0, turn=0.01)  # turning in place: no baseline for the scale
+    mon = FailureMonitor()
+    for i, T in enumerate(gts):
+        Ts = T.copy()
+        Ts[:3, 3] += 0.5  # a large, constant offset: no step error
+        v = mon.update(out(i, to_slam(Ts)), T)
+        assert not v.step_scaled and math.isnan(v.step_translation_error_m) and not v.failed

@@ -1,0 +1,156 @@
+"""Collect labelled random-walk transitions: the data the learning issue's tables, thresholds and baselines use.
+
+    python scripts/collect_transitions.py --out docs/results/transitions/training_fast_own_s1.jsonl \
+        [--map training] [--profile fast] [--backend own] [--seed 1] [--episodes 100] [--max-steps 50] \
+        [--max-minutes 60]
+
+Random walks in the paper's episodic environment (:class:`~splam_filter.learning.env.StepEnv`): a random start,
+a fresh SLAM per episode, then actions drawn uniformly over the collision-free ones until SLAM fails under the
+step rule (:class:`~splam_filter.slam.failure.FailureRule`), the robot collides or 50 steps pass.  Episode ``e``
+resets the env with seed ``seed * 100000 + e`` and draws its actions from ``default_rng(seed * 100000 + e + 7)``:
+deterministic per episode with own SLAM (ORB-SLAM3 is multi-threaded and is not).  Keep collection seeds apart
+from training seeds.
+
+One JSON line per executed step (``"kind": "step"``; fields in :data:`STEP_FIELDS`) and one per episode end
+(``"kind": "episode"``).  Resumable: rerun the same command; finished episodes are kept, a half-written one is
+dropped and redone.  The first line (``"kind": "header"``) records the configuration, machine and commit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from splam_filter.core.errors import SimulationError  # noqa: E402
+from splam_filter.core.features import N3DConfig, predict_n3d, world_from_cameras  # noqa: E402
+from splam_filter.demo import machine_info  # noqa: E402
+from splam_filter.learning.env import StepEnv, StepEnvConfig  # noqa: E402
+
+#: the fields of a step record
+STEP_FIELDS = (
+    "episode", "step", "action", "direction", "dtheta_rad", "n3d", "n3d_ray60", "n3d_all", "n3d_ray60_all", "valid",
+    "n_points_now", "failed", "reason", "absolute_failed", "step_translation_error_m", "step_rotation_error_deg",
+    "frames", "overlap", "ids_before", "collision", "terminated", "truncated", "wall_s",
+)
+RAY = N3DConfig(max_view_angle_deg=60.0)
+
+
+def _load(path: Path) -> tuple[list[dict], int]:
+    """Records of finished episodes and how many episodes are finished (a half-written episode is dropped)."""
+    if not path.exists():
+        return [], 0
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    done = {r["episode"] for r in rows if r.get("kind") == "episode"}
+    keep = [r for r in rows if r.get("kind") == "header" or r.get("episode") in done]
+    return keep, (max(done) + 1 if done else 0)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--map", default="training")
+    ap.add_argument("--profile", default="fast", choices=["fast", "default"])
+    ap.add_argument("--backend", default="own")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--max-steps", type=int, default=50)
+    ap.add_argument("--max-minutes", type=float, default=math.inf, help="stop cleanly after the episode running then")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows, start_ep = _load(out)
+    cfg = StepEnvConfig(map=args.map, camera_profile=args.profile, backend=args.backend,
+                        max_steps_per_episode=args.max_steps)
+    header = {"kind": "header", "map": args.map, "profile": args.profile, "backend": args.backend, "seed": args.seed,
+              "max_steps": args.max_steps, "failure": {k: getattr(v, "value", v) for k, v in vars(cfg.failure).items()},
+              "n3d": vars(cfg.n3d), "n3d_ray60": vars(RAY), "policy": "uniform over collision-free actions",
+              "machine": machine_info(), "command": " ".join(sys.argv)}
+    if not rows:
+        rows = [header]
+    elif rows[0].get("kind") == "header":
+        h = rows[0]
+        for k in ("map", "profile", "backend", "seed", "max_steps"):
+            if h[k] != header[k]:
+                raise SystemExit(f"{out} was collected with {k}={h[k]!r}, not {header[k]!r}: use another --out")
+        rows.append({**header, "kind": "header", "resumed_at_episode": start_ep})
+    with out.open("w") as f:  # rewrite without a half-written episode
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+    t_begin = time.perf_counter()
+    n_steps = sum(1 for r in rows if r.get("kind") == "step")
+    with StepEnv(cfg) as env, out.open("a") as f:
+        for ep in range(start_ep, args.episodes):
+            if (time.perf_counter() - t_begin) / 60.0 > args.max_minutes:
+                print(f"stopping: {args.max_minutes} min reached; rerun to resume at episode {ep}", flush=True)
+                break
+            seed = args.seed * 100000 + ep
+            rng = np.random.default_rng(seed + 7)
+            t0 = time.perf_counter()
+            try:
+                obs, info = env.reset(seed=seed)
+                sp = info["start_pose"]
+            except SimulationError as e:
+                f.write(json.dumps({"kind": "episode", "episode": ep, "steps": 0, "end": "no_init", "message": str(e)}) + "\n")
+                f.flush()
+                continue
+            steps, end = 0, "max_steps"
+            while True:
+                p = env.perception()
+                before = env.last_slam_output
+                ids_before = None if before is None or before.point_ids is None else set(before.point_ids.tolist())
+                ends = env.action_set.end_poses(env.robot.odometry)
+                n3d_ray = (predict_n3d(p.points_world, world_from_cameras(ends, env.camera_model), env.camera_model, RAY,
+                                       world_from_camera_now=p.world_from_camera)
+                           if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
+                valid = np.flatnonzero(obs["valid"])
+                a = int(rng.choice(valid))
+                ts = time.perf_counter()
+                obs2, reward, terminated, truncated, info = env.step(a)
+                after = env.last_slam_output
+                overlap = None
+                if (ids_before is not None and after is not None and after.point_ids is not None
+                        and after.map_id == before.map_id):
+                    overlap = len(ids_before.intersection(after.point_ids.tolist()))
+                steps += 1
+                rec = {
+                    "kind": "step", "episode": ep, "step": steps, "action": a, "direction": int(info["direction"]),
+                    "dtheta_rad": float(info["dtheta_rad"]), "n3d": float(info["n3d"]), "n3d_ray60": int(n3d_ray[a]),
+                    "n3d_all": [int(x) for x in obs["n3d"]], "n3d_ray60_all": [int(x) for x in n3d_ray],
+                    "valid": "".join("1" if v else "0" for v in obs["valid"]),
+                    "n_points_now": 0 if p is None else int(len(p.points_world)), "failed": bool(info["failed"]),
+                    "reason": info["failure"].reason.value if info["failure"] is not None else "none",
+                    "absolute_failed": bool(info["absolute_failed"]),
+                    "step_translation_error_m": float(info["step_translation_error_m"]),
+                    "step_rotation_error_deg": float(info["step_rotation_error_deg"]),
+                    "frames": int(info["frames"]), "overlap": overlap,
+                    "ids_before": None if ids_before is None else len(ids_before),
+                    "collision": info.get("collision"), "terminated": bool(terminated), "truncated": bool(truncated),
+                    "wall_s": round(time.perf_counter() - ts, 3),
+                }
+                f.write(json.dumps(rec) + "\n")
+                obs = obs2
+                if terminated or truncated:
+                    end = info["termination"] or info["truncation"]
+                    break
+            n_steps += steps
+            f.write(json.dumps({"kind": "episode", "episode": ep, "steps": steps, "end": end,
+                                "start_pose": [sp.x, sp.y, sp.yaw],
+                                "wall_s": round(time.perf_counter() - t0, 2)}) + "\n")
+            f.flush()
+            print(f"episode {ep}: {steps} steps, end {end}, {time.perf_counter() - t0:.0f} s; {n_steps} steps in all",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
