@@ -109,8 +109,11 @@ class FailureConfig:
       at twice the worst harmless step.
     * ``auto_step_m = 1.0``, ``auto_step_deg = 30``: on a drive without explicit steps, a new step
       begins once the true camera moved / turned this much since the step began (one paper step).
-    * ``scale_window_frames = 300`` (10 s at 30 Hz), ``min_scale_extent_m = 0.3``: the frames before
-      the step that fix the SLAM-to-true scale of the step's translation, and the spread they need.
+    * ``scale_window_frames = 300`` (10 s at 30 Hz), ``min_scale_extent_m = 0.5``: the frames before
+      the step that fix the SLAM-to-true scale of the step's translation, and the spread they need --
+      more than the 0.4 m initialisation manoeuvre, so the first step after initialisation is judged on
+      tracking and rotation only (with 0.3 m, random walks in ``training`` flagged 3 of 11 first steps
+      at 0.254-0.255 m: a scale fitted on the few tracked frames of the manoeuvre, not the step's fault).
     """
 
     max_position_error_m: float = 0.3
@@ -125,7 +128,7 @@ class FailureConfig:
     auto_step_m: float = 1.0
     auto_step_deg: float = 30.0
     scale_window_frames: int = 300
-    min_scale_extent_m: float = 0.3
+    min_scale_extent_m: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.rule, FailureRule):
