@@ -55,9 +55,48 @@ def _load(path: Path) -> tuple[list[dict], int]:
     return keep, (max(done) + 1 if done else 0)
 
 
+def export(log_path: Path, out_path: Path, *, n3d_field: str = "n3d") -> dict:
+    """Write the finished episodes of a collection log as a transitions file in the schema of
+    :mod:`splam_filter.learning.offline` (``n3d_field``: ``"n3d"`` or ``"n3d_ray60"``, the N3D rule to export).
+
+    Labels are re-judged against the failure configuration in force now, where the log allows: a step that
+    ended its episode with a first-step ``step_translation_error`` collected before ``min_scale_extent_m``
+    was raised to 0.5 m is CENSORED (dropped: under today's rule that step would not have ended there and
+    its outcome is unknown).  Returns counts."""
+    rows, _ = _load(log_path)
+    headers = [r for r in rows if r.get("kind") == "header"]
+    h = headers[0]
+    seed = int(h["seed"])
+    old_extent = [r for r in headers if r["failure"].get("min_scale_extent_m", 0.5) < 0.5]
+    censor_until = max((r.get("resumed_at_episode", 10**9) for r in headers[1:]
+                        if r["failure"].get("min_scale_extent_m", 0.5) >= 0.5), default=10**9) if old_extent else -1
+    n_out = n_censored = 0
+    with out_path.open("w") as f:
+        for r in rows:
+            if r.get("kind") != "step":
+                continue
+            if (r["episode"] < censor_until and r["failed"] and r["step"] == 1
+                    and r["reason"] == "step_translation_error"):
+                n_censored += 1
+                continue
+            rec = {"episode": r["episode"], "seed": seed * 100000 + r["episode"], "step": r["step"],
+                   "direction": r["direction"], "heading_change_rad": abs(r["dtheta_rad"]),
+                   "n3d": float(r[n3d_field]), "failed": r["failed"],
+                   "actions_n3d": [float(x) for x in r[f"{n3d_field}_all"]],
+                   "actions_valid": [c == "1" for c in r["valid"]], "action": r["action"],
+                   "collision": r["collision"] is not None, "map": h["map"], "backend": h["backend"],
+                   "camera_profile": h["profile"], "reason": r["reason"]}
+            f.write(json.dumps(rec) + "\n")
+            n_out += 1
+    return {"steps": n_out, "censored": n_censored, "n3d_field": n3d_field}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True)
+    ap.add_argument("--export", metavar="TRANSITIONS.jsonl",
+                    help="do not collect: write the finished episodes of --out in the learning.offline schema")
+    ap.add_argument("--export-n3d", default="n3d", choices=["n3d", "n3d_ray60"])
     ap.add_argument("--map", default="training")
     ap.add_argument("--profile", default="fast", choices=["fast", "default"])
     ap.add_argument("--backend", default="own")
@@ -67,6 +106,9 @@ def main() -> int:
     ap.add_argument("--max-minutes", type=float, default=math.inf, help="stop cleanly after the episode running then")
     args = ap.parse_args()
     out = Path(args.out)
+    if args.export:
+        print(export(out, Path(args.export), n3d_field=args.export_n3d))
+        return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     rows, start_ep = _load(out)
     cfg = StepEnvConfig(map=args.map, camera_profile=args.profile, backend=args.backend,
