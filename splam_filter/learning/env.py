@@ -53,7 +53,7 @@ from splam_filter.core.protocols import SlamBackend  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
 from splam_filter.core.types import CameraModel, PerceptionState, Pose2D  # noqa: E402
 from splam_filter.learning.actions import ActionSet  # noqa: E402
-from splam_filter.slam.failure import FailureConfig, FailureRule, FailureVerdict  # noqa: E402
+from splam_filter.slam.failure import FailureConfig, FailureVerdict  # noqa: E402
 from splam_filter.slam.session import SlamSession  # noqa: E402
 
 try:
@@ -262,14 +262,9 @@ class StepEnv(gym.Env):
         verdict: FailureVerdict | None = None
         failure: FailureVerdict | None = None
         frames = 0
-        step_t = step_r = 0.0
-        absolute_failed = False
         for fr in drive:
             verdict = self._feed(fr)
             frames += 1
-            step_t = max(step_t, verdict.step_translation_error_m) if verdict.step_scaled else step_t
-            step_r = max(step_r, verdict.step_rotation_error_deg) if not math.isnan(verdict.step_rotation_error_deg) else step_r
-            absolute_failed = absolute_failed or verdict.failed_under(cfg.failure, FailureRule.ABSOLUTE)
             if verdict.failed:
                 failure = verdict
                 drive.stop()
@@ -299,7 +294,7 @@ class StepEnv(gym.Env):
             "state_bin": int(n3d_bin(n3d)), "n3d": n3d, "direction": direction, "dtheta_rad": dtheta,
             "frames": frames, "step": self._steps,
             # both rules' evidence for this step (the configured rule decided ``failed``)
-            "step_translation_error_m": step_t, "step_rotation_error_deg": step_r, "absolute_failed": absolute_failed,
+            **self._step_evidence(),
         }
         if collided:
             info["collision"] = res.message
@@ -362,6 +357,11 @@ class StepEnv(gym.Env):
                 return False
         return (drive.result.status is DriveStatus.COMPLETED and self._session.tracking
                 and self._session.metric is not None)
+
+    def _step_evidence(self) -> dict[str, Any]:
+        sm = self._session.monitor.step_summary  # type: ignore[union-attr]
+        return {"step_translation_error_m": sm.max_translation_error_m,
+                "step_rotation_error_deg": sm.max_rotation_error_deg, "absolute_failed": sm.failed_absolute_rule}
 
     @property
     def last_slam_output(self):

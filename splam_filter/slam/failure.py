@@ -192,6 +192,25 @@ class FailureVerdict:
                     or self.step_rotation_error_deg > config.max_step_rotation_error_deg)
 
 
+@dataclass(frozen=True)
+class StepSummary:
+    """Both rules' evidence over the frames of one step: the largest step errors seen (0 before any),
+    and whether any frame failed under the step rule / the absolute rule (with the monitor's bounds)."""
+
+    frames: int = 0
+    max_translation_error_m: float = 0.0
+    max_rotation_error_deg: float = 0.0
+    failed_step_rule: bool = False
+    failed_absolute_rule: bool = False
+
+    def add(self, v: FailureVerdict, config: FailureConfig) -> "StepSummary":
+        t = v.step_translation_error_m if v.step_scaled and not math.isnan(v.step_translation_error_m) else 0.0
+        r = 0.0 if math.isnan(v.step_rotation_error_deg) else v.step_rotation_error_deg
+        return StepSummary(self.frames + 1, max(self.max_translation_error_m, t), max(self.max_rotation_error_deg, r),
+                           self.failed_step_rule or v.failed_under(config, FailureRule.STEP),
+                           self.failed_absolute_rule or v.failed_under(config, FailureRule.ABSOLUTE))
+
+
 def _check_pose(name: str, T) -> np.ndarray:
     M = np.asarray(T, dtype=float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
@@ -235,10 +254,17 @@ class FailureMonitor:
         self._anchor: tuple[np.ndarray, np.ndarray, float | None] | None = None  # step start: slam, gt, scale
         self._explicit_steps = False  # begin_step was called: steps are the caller's, no automatic ones
         self.last_step_scale: float | None = None
+        self._step_summary = StepSummary()
+
+    @property
+    def step_summary(self) -> "StepSummary":
+        """Both rules' evidence over the frames of the current step so far (reset by :meth:`begin_step`)."""
+        return self._step_summary
 
     def begin_step(self) -> None:
         """A new step starts now: its error is measured from the last tracked frame (or the next one)."""
         self.step_index += 1
+        self._step_summary = StepSummary()
         self._explicit_steps = True
         if self._last_tracked is not None:
             self._set_anchor(*self._last_tracked)
@@ -265,6 +291,7 @@ class FailureMonitor:
                            self.config.rule)
         if v.failed and self.first_failure is None:
             self.first_failure = v
+        self._step_summary = self._step_summary.add(v, self.config)
         return v
 
     def _new_map(self, map_id: int) -> None:

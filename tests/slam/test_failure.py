@@ -272,3 +272,24 @@ def test_without_a_usable_scale_only_the_rotation_is_judged():
         Ts[:3, 3] += 0.5  # a large, constant offset: no step error
         v = mon.update(out(i, to_slam(Ts)), T)
         assert not v.step_scaled and math.isnan(v.step_translation_error_m) and not v.failed
+
+
+def test_the_step_summary_collects_both_rules_evidence_and_resets_per_step():
+    gts = gt_poses(n=80, speed=0.02)
+    mon = FailureMonitor()
+    for i, T in enumerate(gts):
+        if i in (40, 60):
+            mon.begin_step()
+            assert mon.step_summary.frames == 0 and mon.step_summary.max_translation_error_m == 0.0
+        Ts = T.copy()
+        if 40 <= i < 60:  # 1 cm per frame sideways within the first explicit step only: 0.2 m at its end
+            Ts[:3, 3] += (i - 39) * 0.01 * T[:3, 0]
+        elif i >= 60:
+            Ts[:3, 3] += 0.2 * T[:3, 0]
+        mon.update(out(i, to_slam(Ts)), T)
+        if i == 59:
+            sm = mon.step_summary
+            assert sm.frames == 20 and 0.19 < sm.max_translation_error_m < 0.21
+            assert not sm.failed_step_rule  # 0.2 m < 0.25 m
+    sm = mon.step_summary  # the second step: the offset is constant (the scale, fitted over the slide, is ~1% off)
+    assert sm.frames == 20 and sm.max_translation_error_m < 0.02 and not sm.failed_step_rule
