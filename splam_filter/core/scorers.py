@@ -1,26 +1,53 @@
-"""Step scorers: the Q table (the paper's method) and the N3D baseline.
+"""Step scorers: the Q table (the paper's method) and its baselines (N3D, SVM, next-best-view, naive).
 
-Both implement :class:`~splam_filter.core.protocols.StepScorer`: they get the
-candidate :class:`~splam_filter.core.protocols.Step` objects (with features
-already computed by the filter) and the perception state, and return one
-float per step, higher is safer.  Later baselines (SVM, next-best-view) may use
-the perception state or the step trajectories directly.
+All implement :class:`~splam_filter.core.protocols.StepScorer`: they get the
+candidate :class:`~splam_filter.core.protocols.Step` objects (the filter
+passes a :class:`~splam_filter.core.features.StepBatch`, whose feature arrays
+``n3d``, ``heading_change_rad``, ``direction`` and ``end_poses`` are already
+computed) and the perception state, and return one float per step, higher is
+safer.  So any of them can be given to
+:class:`~splam_filter.core.filter.SlamSafetyFilter`, each with its own
+threshold (:mod:`splam_filter.learning.calibration` chooses it).
+
+* :class:`QTableScorer`: ``Q(bin(N3D), eta, bin(|dtheta|))``, with a rule for
+  cells training never visited (:class:`~splam_filter.core.qtable.UnvisitedRule`)
+  and a check that the table was trained with the same N3D configuration and
+  camera as it is used with.
+* :class:`N3DScorer`: N3D alone (the paper's baseline).
+* :class:`SvmScorer`: an RBF support-vector machine on (eta, |dtheta|, N3D),
+  evaluated here in numpy from its support vectors (fitted with scikit-learn
+  in :mod:`splam_filter.learning.baselines`).
+* :class:`NbvScorer`: a localisation-quality next-best-view score after
+  Mostegel et al. 2014 (our reconstruction: see its docstring).
+* :class:`NaiveScorer`: accepts everything.
 
 Imports numpy only.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import warnings
+from dataclasses import asdict, dataclass
+from enum import Enum
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError
-from splam_filter.core.features import StepBatch
+from splam_filter.core.errors import ConfigError, InvalidInputError, QTableError
+from splam_filter.core.features import N3DConfig, StepBatch, _visibility, prepared_points, world_from_cameras
 from splam_filter.core.protocols import Step
-from splam_filter.core.qtable import DTHETA_BINS, DTHETA_MAX_RAD, N3D_BINS, N3D_MAX, QTable
-from splam_filter.core.types import PerceptionState
+from splam_filter.core.qtable import (
+    DTHETA_BINS,
+    DTHETA_MAX_RAD,
+    N3D_BINS,
+    QTable,
+    UnvisitedRule,
+    fallback_values,
+)
+from splam_filter.core.types import CameraModel, PerceptionState
 
 
 def step_arrays(steps: Sequence[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -34,48 +61,140 @@ def step_arrays(steps: Sequence[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarr
             np.fromiter((s.heading_change_rad for s in steps), dtype=float, count=m))
 
 
+class OnMismatch(Enum):
+    """What :class:`QTableScorer` does when the table was trained with another N3D configuration or camera."""
+
+    RAISE = "raise"  # default: a QTableError naming both configurations
+    WARN = "warn"  # a UserWarning (once per camera), then score anyway
+    IGNORE = "ignore"
+
+
+_CAMERA_KEYS = ("width_px", "height_px", "fx", "fy", "cx", "cy")
+
+
+def _camera_mismatch(recorded: dict | None, camera: CameraModel) -> str | None:
+    if not recorded:
+        return None
+    diff = []
+    for k in _CAMERA_KEYS:
+        if k in recorded and recorded[k] is not None:
+            a, b = float(recorded[k]), float(getattr(camera, k))
+            if not math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6):
+                diff.append(f"{k} {a:g} (table) vs {b:g}")
+    return ", ".join(diff) or None
+
+
+def _n3d_mismatch(recorded: dict | None, cfg: N3DConfig) -> str | None:
+    if not recorded:
+        return None
+    mine = asdict(cfg)
+    diff = [f"{k}={recorded[k]!r} (table) vs {mine.get(k, '<absent>')!r}" for k in sorted(recorded)
+            if mine.get(k, object()) != recorded[k]]
+    diff += [f"{k} absent from the table's N3D config" for k in sorted(set(mine) - set(recorded))]
+    return ", ".join(diff) or None
+
+
 class QTableScorer:
     """Scores a step with its Q value ``Q(bin(N3D), eta, bin(|dtheta|))``.
 
-    A heading change beyond the table's range (30 deg) has no learned value;
-    such a step scores ``beyond_range_score`` (default ``-inf``: the worst
-    score, below any threshold).  Pass ``beyond_range_score=None`` to clip it
-    to the last bin instead.
+    ``beyond_range_score``: a heading change beyond the table's range (30 deg)
+    has no learned value; such a step scores ``beyond_range_score`` (default
+    ``-inf``: the worst score, below any threshold).  ``None`` clips it to the
+    last bin instead.
+
+    ``unvisited`` / ``min_visits`` / ``unvisited_score``: how a cell with fewer
+    than ``min_visits`` recorded updates is valued
+    (:class:`~splam_filter.core.qtable.UnvisitedRule`; default ``DOMINATED``:
+    the best visited value of a motion at least as risky, else -inf).  An
+    all-zero start table is optimistic, so without this rule a cell training
+    never tried would score 0 and pass any threshold.  Tables without visit
+    counts (the reward prior, hand-made arrays) are used as they are.  The
+    values are resolved once, at construction (:attr:`effective`).
+
+    ``n3d``: the N3D configuration of the filter this scorer serves (pass
+    ``FilterConfig.n3d``); compared with the table's recorded one at
+    construction.  The camera of each perception state is compared with the
+    table's recorded camera profile when scoring.  ``on_mismatch``: RAISE
+    (default; a :class:`~splam_filter.core.errors.QTableError`, which the
+    filter reports as a ScorerError), WARN or IGNORE.  A table that records
+    neither (unknown) is not checked.
     """
 
-    def __init__(self, table: QTable, *, beyond_range_score: float | None = -math.inf) -> None:
+    def __init__(self, table: QTable, *, beyond_range_score: float | None = -math.inf,
+                 unvisited: UnvisitedRule = UnvisitedRule.DOMINATED, min_visits: int = 1,
+                 unvisited_score: float = -math.inf, n3d: N3DConfig | None = None,
+                 on_mismatch: OnMismatch = OnMismatch.RAISE) -> None:
         if not isinstance(table, QTable):
             raise ConfigError(f"QTableScorer needs a QTable, got {type(table).__name__}")
         if beyond_range_score is not None and math.isnan(beyond_range_score):
             raise ConfigError("beyond_range_score must not be NaN")
+        if not isinstance(on_mismatch, OnMismatch):
+            raise ConfigError(f"on_mismatch must be an OnMismatch, got {on_mismatch!r}")
+        if n3d is not None and not isinstance(n3d, N3DConfig):
+            raise ConfigError(f"n3d must be an N3DConfig (the filter's FilterConfig.n3d), got {type(n3d).__name__}")
         self.table = table
         self.beyond_range_score = beyond_range_score
+        self.unvisited = unvisited
+        self.min_visits = min_visits
+        self.on_mismatch = on_mismatch
+        eff = fallback_values(table, unvisited, min_visits=min_visits, unvisited_score=unvisited_score)
+        eff.setflags(write=False)
+        self.effective = eff  # (20, 2, 20) values actually scored
+        self._bin_width = table.n3d_max / N3D_BINS
+        meta = table.metadata
+        self._camera_meta = meta.get("camera_profile")
+        self._camera_ok: CameraModel | None = None
+        if n3d is not None:
+            why = _n3d_mismatch(meta.get("n3d_config"), n3d)
+            if why:
+                self._mismatch(f"the Q table was trained with another N3D configuration ({why})")
+
+    def _mismatch(self, what: str) -> None:
+        msg = (f"{what}; its values and threshold do not transfer. Use the table with the configuration it was "
+               f"trained with, retrain/recalibrate for this one, or pass on_mismatch=OnMismatch.WARN to score anyway")
+        if self.on_mismatch is OnMismatch.RAISE:
+            raise QTableError(msg)
+        if self.on_mismatch is OnMismatch.WARN:
+            warnings.warn(msg, UserWarning, stacklevel=3)
+
+    def _check_camera(self, perception: PerceptionState | None) -> None:
+        if self._camera_meta is None or perception is None or perception.camera is self._camera_ok:
+            return
+        why = _camera_mismatch(self._camera_meta, perception.camera)
+        if why:
+            self._mismatch(f"the Q table was trained with camera profile {self._camera_meta.get('name')!r} and is used "
+                           f"with another camera ({why})")
+        self._camera_ok = perception.camera  # checked (or warned about) once per camera object
 
     def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
         if len(steps) == 0:
             return np.zeros(0)
+        if self._camera_meta is not None:
+            self._check_camera(perception)
+        eff, w = self.effective, self._bin_width
         if isinstance(steps, StepBatch):  # features computed by the filter: finite, n3d >= 0, d in {+1, -1}
             f = steps.features
             if len(f) == 1:  # the filter's safe path: the same lookup on Python scalars
                 th1 = float(f.heading_change_rad[0])
                 if self.beyond_range_score is not None and abs(th1) > DTHETA_MAX_RAD + 1e-9:
                     return np.array((float(self.beyond_range_score),))
-                i1 = min(int(f.n3d[0]) // int(N3D_MAX / N3D_BINS), N3D_BINS - 1)
+                i1 = min(int(float(f.n3d[0]) // w), N3D_BINS - 1)
                 k1 = min(int(th1 * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9), DTHETA_BINS - 1)
-                return np.array((float(self.table.array[i1, 1 if f.direction[0] == -1 else 0, k1]),))
+                return np.array((float(eff[i1, 1 if f.direction[0] == -1 else 0, k1]),))
             th = f.heading_change_rad
-            i = np.minimum(f.n3d // int(N3D_MAX / N3D_BINS), N3D_BINS - 1)
+            i = np.minimum((f.n3d // w).astype(np.intp), N3D_BINS - 1)
             k = np.minimum((th * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9).astype(np.intp), DTHETA_BINS - 1)
-            q = self.table.array[i, (f.direction == -1).view(np.int8), k]
+            q = eff[i, (f.direction == -1).view(np.int8), k]
         else:
             n3d, d, th = step_arrays(steps)
-            q = np.array(self.table.values(n3d, d, th), dtype=float)
+            i, j, k = self.table.indices(n3d, d, th)
+            q = np.array(eff[i, j, k], dtype=float)
         if self.beyond_range_score is not None:
             q[np.abs(th) > DTHETA_MAX_RAD + 1e-9] = self.beyond_range_score
         return q
 
     def __repr__(self) -> str:
-        return f"QTableScorer({self.table.provenance!r})"
+        return f"QTableScorer({self.table.provenance!r}, unvisited={self.unvisited.value})"
 
 
 class N3DScorer:
@@ -91,4 +210,223 @@ class N3DScorer:
         return "N3DScorer()"
 
 
-__all__ = ["N3DScorer", "QTableScorer", "step_arrays"]
+class NaiveScorer:
+    """Accepts every step: scores ``+inf`` (safe at any threshold).  The "no filter" baseline;
+    a filter with it changes nothing."""
+
+    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+        return np.full(len(steps), np.inf)
+
+    def __repr__(self) -> str:
+        return "NaiveScorer()"
+
+
+# ------------------------------------------------------------------- SVM
+SVM_FILE_VERSION = 1
+
+
+def svm_features(direction, heading_change_rad, n3d, n3d_cap: float) -> np.ndarray:
+    """(M, 3) raw SVM features: eta (+1 / -1), |dtheta| in degrees, N3D capped at ``n3d_cap`` -- the Q table's inputs."""
+    d = np.asarray(direction, dtype=float).reshape(-1)
+    th = np.degrees(np.abs(np.asarray(heading_change_rad, dtype=float).reshape(-1)))
+    n = np.minimum(np.asarray(n3d, dtype=float).reshape(-1), float(n3d_cap))
+    if not (d.shape == th.shape == n.shape):
+        raise InvalidInputError(f"svm_features: arrays of one length needed, got {d.shape}, {th.shape}, {n.shape}")
+    return np.column_stack([d, th, n])
+
+
+@dataclass(frozen=True, eq=False)
+class SvmModel:
+    """An RBF SVM's decision function, ``f(x) = sum_i c_i exp(-gamma |z(x) - sv_i|^2) + b`` with ``z`` the
+    standardised features (``(x - mean) / scale``).  ``f > 0`` means FAILURE (class 1); the scorer negates it."""
+
+    support_vectors: np.ndarray  # (S, 3), standardised
+    dual_coef: np.ndarray  # (S,)
+    intercept: float
+    gamma: float
+    mean: np.ndarray  # (3,)
+    scale: np.ndarray  # (3,)
+    n3d_cap: float = 600.0
+    info: str = "{}"  # JSON: hyper-parameters, CV scores, training set size
+
+    def __post_init__(self) -> None:
+        sv = np.asarray(self.support_vectors, dtype=float)
+        c = np.asarray(self.dual_coef, dtype=float).reshape(-1)
+        mu, sc = np.asarray(self.mean, dtype=float).reshape(-1), np.asarray(self.scale, dtype=float).reshape(-1)
+        if sv.ndim != 2 or sv.shape[1] != 3 or c.shape != (sv.shape[0],) or mu.shape != (3,) or sc.shape != (3,):
+            raise InvalidInputError(f"SvmModel: support vectors (S, 3), dual coefficients (S,), mean and scale (3,) needed; "
+                                    f"got {sv.shape}, {c.shape}, {mu.shape}, {sc.shape}")
+        for name, a in (("support_vectors", sv), ("dual_coef", c), ("mean", mu), ("scale", sc)):
+            if not np.all(np.isfinite(a)):
+                raise InvalidInputError(f"SvmModel.{name} contains NaN or infinite values")
+        if not (math.isfinite(self.intercept) and math.isfinite(self.gamma) and self.gamma > 0 and np.all(sc > 0)):
+            raise InvalidInputError("SvmModel: intercept finite, gamma > 0 and scale > 0 needed")
+        for name, a in (("support_vectors", sv), ("dual_coef", c), ("mean", mu), ("scale", sc)):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        # |z - sv|^2 = |z|^2 - 2 z.sv + |sv|^2: precompute sv rows scaled to the raw features
+        object.__setattr__(self, "_sv_sq", (sv * sv).sum(axis=1))
+
+    def decision(self, X: np.ndarray) -> np.ndarray:
+        """(M,) decision values of raw features (M, 3) (:func:`svm_features`); > 0: failure predicted."""
+        Z = (np.asarray(X, dtype=float) - self.mean) / self.scale
+        d2 = (Z * Z).sum(axis=1)[:, None] - 2.0 * (Z @ self.support_vectors.T) + self._sv_sq[None, :]
+        return np.exp(-self.gamma * np.maximum(d2, 0.0)) @ self.dual_coef + self.intercept
+
+    def save(self, path) -> Path:
+        """One ``.npz`` of arrays only (no pickle)."""
+        p = Path(path)
+        if p.suffix != ".npz":
+            p = p.with_suffix(".npz")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(p, kind=np.array("svm_rbf"), version=np.array(SVM_FILE_VERSION), support_vectors=self.support_vectors,
+                 dual_coef=self.dual_coef, intercept=np.array(self.intercept), gamma=np.array(self.gamma),
+                 mean=self.mean, scale=self.scale, n3d_cap=np.array(self.n3d_cap), info=np.array(self.info))
+        return p
+
+    @classmethod
+    def load(cls, path) -> "SvmModel":
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except FileNotFoundError as e:
+            raise InvalidInputError(f"{p}: no such SVM model file") from e
+        except (OSError, ValueError, EOFError) as e:
+            raise InvalidInputError(f"{p}: not a readable .npz SVM model ({e}); write it with SvmModel.save") from e
+        need = ["kind", "version", "support_vectors", "dual_coef", "intercept", "gamma", "mean", "scale", "n3d_cap"]
+        missing = [k for k in need if k not in d]
+        if missing or str(d.get("kind")) != "svm_rbf":
+            raise InvalidInputError(f"{p}: not an SVM model file (missing {missing}); write it with SvmModel.save")
+        if int(d["version"]) != SVM_FILE_VERSION:
+            raise InvalidInputError(f"{p}: SVM file version {int(d['version'])} is not supported ({SVM_FILE_VERSION})")
+        return cls(d["support_vectors"], d["dual_coef"], float(d["intercept"]), float(d["gamma"]), d["mean"],
+                   d["scale"], float(d["n3d_cap"]), str(d.get("info", "{}")))
+
+
+class SvmScorer:
+    """The paper's SVM baseline: an RBF SVM trained on the Q table's inputs (eta, |dtheta|, N3D), "the
+    distance of samples from the decision boundary" as the score -- negated, so that higher is safer.
+
+    Fit it with :func:`splam_filter.learning.baselines.fit_svm` (scikit-learn, cross-validated, balanced
+    classes); scoring needs numpy only (:class:`SvmModel`).
+    """
+
+    def __init__(self, model: SvmModel) -> None:
+        if not isinstance(model, SvmModel):
+            raise ConfigError(f"SvmScorer needs an SvmModel, got {type(model).__name__}")
+        self.model = model
+
+    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+        if len(steps) == 0:
+            return np.zeros(0)
+        n3d, d, th = step_arrays(steps)
+        return -self.model.decision(svm_features(d, th, n3d, self.model.n3d_cap))
+
+    @classmethod
+    def load(cls, path) -> "SvmScorer":
+        return cls(SvmModel.load(path))
+
+    def __repr__(self) -> str:
+        return f"SvmScorer({self.model.support_vectors.shape[0]} support vectors, gamma={self.model.gamma:.3g})"
+
+
+# ------------------------------------------------------------------- next-best-view
+@dataclass(frozen=True)
+class NbvConfig:
+    """Parameters of :class:`NbvScorer` (our reconstruction; not from Mostegel et al., whose formulas we do not have).
+
+    ``triangulation_scale_rad``: the geometric quality ``1 - exp(-alpha / a0)`` reaches 63 % at
+    ``alpha = a0`` (default 5 deg: small baselines triangulate badly, a few degrees suffice).
+    ``viewing_angle_sigma_rad``: recognition falls as ``exp(-(alpha / s)^2 / 2)`` with the change of viewing
+    angle (default 30 deg: exp(-2) = 0.14 at 60 deg, the angle beyond which ORB-SLAM stops matching a point).
+    ``log_scale_sigma``: and as ``exp(-(ln(d1 / d0) / s)^2 / 2)`` with the scale change (default 0.5:
+    0.61 for a distance ratio of 1.65, about half of ORB's 8-level, 1.2-factor pyramid).
+    ``n3d``: the visibility test (the filter's :class:`~splam_filter.core.features.N3DConfig`).
+    """
+
+    triangulation_scale_rad: float = math.radians(5.0)
+    viewing_angle_sigma_rad: float = math.radians(30.0)
+    log_scale_sigma: float = 0.5
+    n3d: N3DConfig = N3DConfig()
+
+    def __post_init__(self) -> None:
+        for name in ("triangulation_scale_rad", "viewing_angle_sigma_rad", "log_scale_sigma"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"NbvConfig.{name} must be a finite number > 0, got {v!r}")
+        if not isinstance(self.n3d, N3DConfig):
+            raise ConfigError(f"NbvConfig.n3d must be an N3DConfig, got {type(self.n3d).__name__}")
+
+
+class NbvScorer:
+    """Localisation-quality next-best-view score, after Mostegel, Wendel and Bischof, "Active monocular
+    localization: towards autonomous monocular exploration for multirotor MAVs" (ICRA 2014), as the paper
+    summarises it: per map point a Geometric Point Quality that penalises low triangulation angles, times a
+    Point Recognition Probability that falls with the viewing angle and the scale at which the point was
+    first seen.
+
+    Our reconstruction (their exact formulas are not available here), from the current perception only:
+    for a candidate end camera centre ``c1``, the current camera centre ``c0`` and each map point ``p``
+    predicted visible from the end pose (the N3D visibility test of :mod:`splam_filter.core.features`),
+
+    * ``alpha`` = the angle at ``p`` between the viewing rays ``p - c0`` and ``p - c1``: the triangulation
+      angle of the two views and, the current view standing in for the one the point was found in, the
+      change of viewing angle;
+    * ``q_geo = 1 - exp(-alpha / a0)``, ``p_angle = exp(-(alpha / s_a)^2 / 2)``,
+      ``p_scale = exp(-(ln(|p - c1| / |p - c0|) / s_s)^2 / 2)`` (:class:`NbvConfig`);
+    * score = ``sum_p q_geo * p_angle * p_scale`` (an expected number of well-conditioned, recognisable
+      points; higher is safer).
+
+    It trades baseline against recognisability (a pure rotation scores 0: no triangulation) and needs the
+    perception state; without one every step scores 0.  Candidate end poses come from the filter's
+    :class:`~splam_filter.core.features.StepBatch` (``features.end_poses``) or, for plain Steps, the
+    trajectories' last poses.
+    """
+
+    def __init__(self, config: NbvConfig | None = None) -> None:
+        self.config = config or NbvConfig()
+        if not isinstance(self.config, NbvConfig):
+            raise ConfigError(f"NbvScorer needs an NbvConfig, got {type(self.config).__name__}")
+
+    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+        m = len(steps)
+        if m == 0:
+            return np.zeros(0)
+        if perception is None or perception.points_world.shape[0] == 0:
+            return np.zeros(m)
+        if isinstance(steps, StepBatch):
+            ends = steps.features.end_poses
+        else:
+            ends = np.array([s.trajectory.poses[-1] for s in steps], dtype=float)
+        cfg = self.config
+        cam = perception.camera
+        wfc = world_from_cameras(ends, cam)  # (M, 4, 4)
+        pp = prepared_points(perception)  # points centred on the current camera, float32, cached per state
+        vis = _visibility(pp, wfc, cam, cfg.n3d)  # (M, N): the features module's visibility test
+        v0 = pp.P[:3].T  # (N, 3) p - c0 (float32)
+        n0sq = pp.P[4]  # (N,) |p - c0|^2
+        delta = (pp.origin_m[None, :] - wfc[:, :3, 3]).astype(np.float32)  # (M, 3) c0 - c1
+        D = delta @ v0.T  # (M, N) (c0 - c1) . (p - c0)
+        dd = (delta * delta).sum(axis=1)[:, None]
+        # p - c1 = v0 + delta: |p - c1|^2 = n0^2 + 2 D + |delta|^2 and v0 . (p - c1) = n0^2 + D
+        n1sq = n0sq[None, :] + 2.0 * D + dd
+        n0sq_safe = np.maximum(n0sq, np.float32(1e-12))[None, :]
+        n1sq = np.maximum(n1sq, np.float32(1e-12))
+        cosa = (n0sq[None, :] + D) / np.sqrt(n0sq_safe * n1sq)
+        alpha = np.arccos(np.clip(cosa, -1.0, 1.0))
+        q = -np.expm1(alpha * np.float32(-1.0 / cfg.triangulation_scale_rad))
+        log_s = np.float32(0.5) * np.log(n1sq / n0sq_safe)
+        expo = (alpha * np.float32(1.0 / cfg.viewing_angle_sigma_rad)) ** 2 + (log_s * np.float32(1.0 / cfg.log_scale_sigma)) ** 2
+        q *= np.exp(np.float32(-0.5) * expo)
+        q *= vis
+        return q.sum(axis=1, dtype=np.float64)
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"NbvScorer(a0={math.degrees(c.triangulation_scale_rad):g} deg, "
+                f"s_angle={math.degrees(c.viewing_angle_sigma_rad):g} deg, s_scale={c.log_scale_sigma:g})")
+
+
+__all__ = ["N3DScorer", "NaiveScorer", "NbvConfig", "NbvScorer", "OnMismatch", "QTableScorer", "SvmModel", "SvmScorer",
+           "step_arrays", "svm_features"]

@@ -148,7 +148,7 @@ class ActionSet:
         n = np.asarray(n3d, dtype=float).reshape(-1)
         if n.shape != (self.n_actions,):
             raise InvalidInputError(f"n3d must have one value per action, shape ({self.n_actions},), got {n.shape}")
-        s, _, _ = QTable.index(n, self.signs, self.dthetas_rad)
+        s, _, _ = table.indices(n, self.signs, self.dthetas_rad)
         j, k = self.table_indices
         return table.array[s, j, k]
 
