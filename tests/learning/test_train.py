@@ -14,68 +14,8 @@ from gymnasium import spaces
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.qtable import PaperReward, QTable, n3d_bin
 from splam_filter.learning.actions import ActionSet
-from splam_filter.learning.train import EpsilonGreedyPolicy, TrainConfig, TrainResult, train
-
-
-@dataclass(frozen=True)
-class FakeVerdict:
-    reason: "FakeReason"
-
-
-@dataclass(frozen=True)
-class FakeReason:
-    value: str
-
-
-class FakeStepEnv(gym.Env):
-    """Observations: N3D uniform in [0, 600) per action, all actions valid (or the mask ``valid``).
-    An action fails SLAM iff its |dtheta| bin is >= ``fail_from_bin``; episodes are capped at ``max_steps``."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, fail_from_bin: int = 14, max_steps: int = 20, valid: np.ndarray | None = None,
-                 n3d_max: float = 600.0) -> None:
-        self.n3d_max = float(n3d_max)
-        self.action_set = ActionSet()
-        n = self.action_set.n_actions
-        self.action_space = spaces.Discrete(n)
-        self.observation_space = spaces.Dict({"n3d": spaces.Box(0.0, np.inf, (n,), np.float64),
-                                              "valid": spaces.MultiBinary(n)})
-        self.fail_from_bin = fail_from_bin
-        self.max_steps = max_steps
-        self.valid = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        self.reward_fn = PaperReward()
-        self.resets = 0
-        self.actions_taken: list[int] = []
-
-    def _obs(self):
-        return {"n3d": self.np_random.uniform(0.0, self.n3d_max, self.action_set.n_actions), "valid": self.valid.copy()}
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.resets += 1
-        self._t = 0
-        self._o = self._obs()
-        return self._o, {}
-
-    def step(self, action):
-        a = int(action)
-        self.actions_taken.append(a)
-        j, k = self.action_set.table_index(a)
-        _, dtheta = self.action_set.decode(a)
-        n3d = float(self._o["n3d"][a])
-        failed = k >= self.fail_from_bin
-        r = float(self.reward_fn.reward(n3d, np.degrees(abs(dtheta)), failed))
-        self._t += 1
-        self._o = self._obs()
-        truncated = not failed and self._t >= self.max_steps
-        info = {"table_index": (j, k), "state_bin": int(n3d_bin(n3d)), "failed": failed,
-                "termination": "slam_failure" if failed else None, "truncation": "max_steps" if truncated else None,
-                "failure": FakeVerdict(FakeReason("lost" if failed else "none"))}
-        return self._o, r, failed, truncated, info
-
-    def __repr__(self) -> str:
-        return f"<FakeStepEnv fail_from_bin={self.fail_from_bin}>"
+from splam_filter.learning.train import EpsilonGreedyPolicy, ExploitPolicy, TrainConfig, TrainResult, train
+from splam_filter.testing.fake_env import FakeStepEnv
 
 
 # ------------------------------------------------------------------ config and schedule
@@ -106,7 +46,7 @@ def test_policy_epsilon_one_is_greedy_and_respects_validity():
     aset = ActionSet()
     rng = np.random.default_rng(0)
     table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
-    pol = EpsilonGreedyPolicy(aset, 3)
+    pol = EpsilonGreedyPolicy(aset, 3, exploit=ExploitPolicy.ARGMAX)
     for _ in range(20):
         valid = rng.random(82) < 0.5
         valid[0] = True
@@ -114,6 +54,26 @@ def test_policy_epsilon_one_is_greedy_and_respects_validity():
         a = pol.act(obs, table, 1.0)
         q = aset.q_values(table, obs["n3d"])
         assert valid[a] and q[a] == q[valid].max()
+
+
+def test_filtered_exploitation_is_uniform_over_the_safe_valid_actions_and_greedy_if_none():
+    """The paper's training policy: random walks with an action filter derived from the learnt Q values."""
+    aset = ActionSet()
+    obs = _obs(np.random.default_rng(0))
+    v = np.full((20, 2, 20), -20.0)
+    v[:, 0, 3] = -5.0  # forward, |dtheta| bin 3: safe at -10 (actions with heading change 4.5 and -4.5 deg)
+    v[:, 1, 3] = -9.0  # backward, same bin: safe too
+    table = QTable(v)
+    pol = EpsilonGreedyPolicy(aset, 1)  # FILTERED_RANDOM with threshold -10 by default
+    safe = set(pol.safe_actions(obs, table).tolist())
+    j, k = aset.table_indices
+    assert safe == set(np.flatnonzero(k == 3).tolist()) and len(safe) == 4
+    picks = np.array([pol.act(obs, table, 1.0) for _ in range(2000)])
+    assert set(picks.tolist()) == safe
+    assert np.all(np.abs(np.bincount(picks, minlength=82)[sorted(safe)] - 500) < 100)  # uniform, not best-Q only
+    none_safe = QTable(np.where(v > -10, v - 6.0, v))  # forward bin 3 at -11 is the best, nothing >= -10
+    best = set(np.flatnonzero((k == 3) & (j == 0)).tolist())
+    assert {pol.act(obs, none_safe, 1.0) for _ in range(100)} == best
 
 
 def test_policy_epsilon_zero_is_uniform_over_valid():
@@ -133,7 +93,7 @@ def test_policy_exploitation_fraction_matches_epsilon():
     aset = ActionSet()
     obs = _obs(np.random.default_rng(0))
     table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
-    pol = EpsilonGreedyPolicy(aset, 5)
+    pol = EpsilonGreedyPolicy(aset, 5, exploit=ExploitPolicy.ARGMAX)
     best = pol.greedy(obs, table)
     picks = np.array([pol.act(obs, table, 0.7) for _ in range(4000)])
     # greedy with prob 0.7, plus the random branch hitting it with prob 0.3/82
@@ -154,12 +114,16 @@ def test_policy_is_deterministic_for_a_seed_and_rejects_no_valid_action():
 
 
 # ------------------------------------------------------------------ trainer
-def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest():
+@pytest.mark.parametrize("exploit,min_visited,gain", [(ExploitPolicy.FILTERED_RANDOM, 0.8, 1.5),
+                                                      (ExploitPolicy.ARGMAX, 0.95, 2.0)])
+def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest(exploit, min_visited, gain):
     env = FakeStepEnv(fail_from_bin=14, max_steps=20)
-    res = train(env, TrainConfig(random_episodes=300, episodes_per_epsilon=20, alpha=0.5, seed=0))
+    res = train(env, TrainConfig(random_episodes=300, episodes_per_epsilon=20, alpha=0.5, seed=0, exploit=exploit))
     A = res.table.array
-    touched = A != 0.0
-    assert touched.mean() > 0.9
+    touched = res.table.visits > 0
+    assert touched.mean() > min_visited
+    assert np.array_equal(touched, A != 0.0)  # the visit counts say which cells were updated
+    assert res.table.visits.sum() == sum(e.updates for e in res.episodes)
     safe, fail = A[:, :, :14][touched[:, :, :14]], A[:, :, 14:][touched[:, :, 14:]]
     assert fail.max() < 0 and safe.max() < 0  # every reward is negative
     assert fail.mean() < safe.mean() - 3.0
@@ -167,7 +131,7 @@ def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest():
     assert fail.min() < -15.0
     assert res.table.provenance.startswith("learned:") and "FakeStepEnv" in res.table.provenance
     steps = res.steps_until_failure()
-    assert np.mean(steps[-40:]) > 2.0 * np.mean(steps[:300])  # learning keeps SLAM alive longer
+    assert np.mean(steps[-40:]) > gain * np.mean(steps[:300])  # learning keeps SLAM alive longer
 
 
 def test_gamma_09_inverts_the_order_with_moderate_overlap():
