@@ -14,7 +14,8 @@ from gymnasium import spaces
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.qtable import PaperReward, QTable, n3d_bin
 from splam_filter.learning.actions import ActionSet
-from splam_filter.learning.train import EpsilonGreedyPolicy, ExploitPolicy, TrainConfig, TrainResult, train
+from splam_filter.learning.train import (EpsilonGreedyPolicy, ExploitPolicy, TerminalMode, TrainConfig, TrainResult,
+                                         Transition, apply_transition, train)
 from splam_filter.testing.fake_env import FakeStepEnv
 
 
@@ -210,3 +211,99 @@ def test_the_update_bootstraps_from_each_next_action_s_own_state_bin():
     policy = EpsilonGreedyPolicy(acts, 0)
     b, v = policy.best(obs2, start)
     assert v == pytest.approx(q_next.max()) and b == n3d_bin(obs2["n3d"][np.flatnonzero(valid)[np.argmax(q_next)]])
+
+
+# ------------------------------------------------------------------ rounds, workers, resume
+def _strip(records):
+    return [{**e.__dict__, "wall_s": 0} for e in records]
+
+
+@pytest.mark.slow
+def test_parallel_workers_merge_deterministically_and_equal_the_in_process_run():
+    """Same seed and round size -> the same table and log, whatever the number of worker processes."""
+    import functools
+
+    cfg = TrainConfig(random_episodes=4, episodes_per_epsilon=2, max_episodes=10, round_episodes=2, seed=11)
+    factory = functools.partial(FakeStepEnv, fail_from_bin=12, max_steps=8)
+    inproc = train(factory(), cfg)
+    two = train(env_factory=factory, config=cfg, workers=2)
+    two_again = train(env_factory=factory, config=cfg, workers=2)
+    one = train(env_factory=factory, config=cfg, workers=1)
+    assert two.table == inproc.table == one.table == two_again.table
+    assert _strip(two.episodes) == _strip(inproc.episodes) == _strip(one.episodes)
+    assert two.workers == 2 and [e.round for e in two.episodes] == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+    assert len({e.env_seed for e in two.episodes}) == 10  # every episode its own reset seed
+
+
+def test_resuming_at_a_round_boundary_continues_the_same_run(tmp_path):
+    cfg = TrainConfig(random_episodes=2, episodes_per_epsilon=2, max_episodes=8, round_episodes=2, seed=3)
+    full = train(FakeStepEnv(), cfg)
+    saved = {}
+    train(FakeStepEnv(), TrainConfig(**{**cfg.__dict__, "max_episodes": 4}),
+          on_round=lambda recs, q: saved.update(table=q.save(tmp_path / "q.npz")))
+    half = QTable.load(saved["table"])
+    assert half.metadata["episodes"] == 4
+    first = train(FakeStepEnv(), TrainConfig(**{**cfg.__dict__, "max_episodes": 4}))
+    rest = train(FakeStepEnv(), cfg, half, start_episode=4, previous=first.episodes)
+    assert rest.table == full.table and _strip(rest.episodes) == _strip(full.episodes)
+    with pytest.raises(ConfigError, match="multiple of round_episodes"):
+        train(FakeStepEnv(), cfg, half, start_episode=3)
+
+
+def test_train_checks_its_arguments():
+    with pytest.raises(ConfigError, match="exactly one"):
+        train(None, TrainConfig(max_episodes=1))
+    with pytest.raises(ConfigError, match="env_factory"):
+        train(FakeStepEnv(), TrainConfig(max_episodes=1), workers=2)
+    for kw in (dict(round_episodes=0), dict(terminal=TerminalMode.ABSORBING, gamma=1.0), dict(exploit="argmax"),
+               dict(safe_threshold=float("inf"))):
+        with pytest.raises(ConfigError):
+            TrainConfig(**kw)
+
+
+def test_progress_bar_and_metadata(capsys):
+    res = train(FakeStepEnv(), TrainConfig(random_episodes=2, episodes_per_epsilon=1, max_episodes=4), progress=True)
+    err = capsys.readouterr().err
+    assert "4/4" in err and "steps_to_failure" in err and "eps=" in err
+    m = res.table.metadata
+    assert m["episodes"] == 4 and m["gamma"] == 0.5 and m["terminal"] == {"mode": "terminal", "value": 0.0}
+    assert m["policy"] == {"exploit": "filtered_random", "safe_threshold": -10.0}
+    assert m["schedule"]["random_episodes"] == 2 and m["seed"] == 0 and m["visits_shape"] == [20, 2, 20]
+
+
+# ------------------------------------------------------------------ the update rule on a tiny hand-made MDP
+def test_terminal_and_absorbing_updates_converge_to_their_hand_computed_fixed_points():
+    """A two-state chain: from state bin 10 the action (0, 0) is safe and leads to a state whose only valid
+    action is (0, 5) in bin 10; the action (0, 5) fails.  Rewards r_safe = -4, r_fail = -12.
+
+    TERMINAL (gamma = 0.5): Q_fail = -12; Q_safe = -4 + 0.5 * max(Q_safe, Q_fail) -> -8 (> -12: safe ranks higher).
+    gamma = 0.9: Q_safe = -4 + 0.9 * max(Q_safe, -12) -> -4 + 0.9 * -12 = -14.8 < Q_fail = -12: failing ranks ABOVE
+    safe, and the bootstrap even prefers the failing action (why gamma = 0.9 is wrong with TERMINAL).
+    ABSORBING (gamma = 0.9, c = -23): Q_fail = -12 + 0.9 * -230 = -219; Q_safe = -40 > Q_fail: the order is right.
+    """
+    aset = ActionSet()
+    j, k = aset.table_indices
+    a_safe = int(np.flatnonzero((j == 0) & (k == 0))[0])
+    a_fail = int(np.flatnonzero((j == 0) & (k == 5))[0])
+    n3d = np.full(82, 310.0)  # bin 10 for every action
+    both = np.zeros(82, bool)
+    both[[a_safe, a_fail]] = True
+    safe_t = Transition(310.0, 0, 0, -4.0, False, next_n3d=n3d, next_valid=both)
+    fail_t = Transition(310.0, 0, 5, -12.0, True)
+    for gamma, mode, want_safe, want_fail in ((0.5, TerminalMode.TERMINAL, -8.0, -12.0),
+                                              (0.9, TerminalMode.TERMINAL, -14.8, -12.0),
+                                              (0.9, TerminalMode.ABSORBING, -40.0, -12.0 + 0.9 * -230.0)):
+        cfg = TrainConfig(gamma=gamma, terminal=mode, alpha=0.5)
+        q = QTable.constant(0.0)
+        for _ in range(400):
+            for t in (safe_t, fail_t):
+                q, up = apply_transition(q, t, aset, alpha=cfg.alpha, gamma=cfg.gamma, terminal_value=cfg.terminal_value())
+                assert up
+        assert q.array[10, 0, 0] == pytest.approx(want_safe, abs=1e-6)
+        assert q.array[10, 0, 5] == pytest.approx(want_fail, abs=1e-6)
+        assert q.visits[10, 0, 0] == q.visits[10, 0, 5] == 400 and q.visits.sum() == 800
+    # a collision and a non-failing step without a logged next state are not learned from
+    q0 = QTable.constant(0.0)
+    for t in (Transition(310.0, 0, 0, -4.0, False, collision=True), Transition(310.0, 0, 0, -4.0, False)):
+        q1, up = apply_transition(q0, t, aset, alpha=0.5, gamma=0.5)
+        assert not up and q1 is q0
