@@ -4,7 +4,9 @@
                       [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
     splam-filter train --out DIR [--episodes N] [--random-episodes 10] [--episodes-per-epsilon 10]
                        [--max-steps 50] [--map training] [--profile fast|default] [--backend own|orbslam3]
-                       [--seed 0] [--resume QTABLE.npz] [--no-rrd]
+                       [--seed 0] [--resume QTABLE.npz] [--workers 2] [--round-episodes 2]
+                       [--exploit filtered_random|argmax] [--gamma 0.5] [--terminal terminal|absorbing]
+                       [--no-progress] [--no-rrd]
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -69,39 +71,52 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_train(args) -> int:
+    import functools
     import json
     import time
-    from dataclasses import asdict
 
     from splam_filter.core.qtable import QTable
     from splam_filter.learning.env import StepEnv, StepEnvConfig
-    from splam_filter.learning.train import TrainConfig, train
+    from splam_filter.learning.train import ExploitPolicy, TerminalMode, TrainConfig, load_episode_log, train
 
     env_cfg = StepEnvConfig(map=args.map, camera_profile=args.profile, backend=args.backend,
                             max_steps_per_episode=args.max_steps)
     cfg = TrainConfig(random_episodes=args.random_episodes, episodes_per_epsilon=args.episodes_per_epsilon,
-                      max_episodes=args.episodes, seed=args.seed)
-    table = QTable.load(args.resume) if args.resume else None
+                      max_episodes=args.episodes, seed=args.seed, exploit=ExploitPolicy(args.exploit),
+                      gamma=args.gamma, terminal=TerminalMode(args.terminal), round_episodes=args.round_episodes)
     out = Path(args.out)
+    table = QTable.load(args.resume) if args.resume else None
+    start, previous = 0, []
+    if table is not None:
+        start = int(table.metadata.get("episodes") or 0)
+        log_path = Path(args.resume).with_name("train_log.json")
+        if start and log_path.exists():
+            previous = load_episode_log(log_path)[:start]
+        if start % cfg.round_episodes:
+            start = 0  # not saved at a round boundary by this trainer: start the schedule over from this table
     out.mkdir(parents=True, exist_ok=True)
-    episodes: list[dict] = []
+    episodes: list[dict] = [dict(e.__dict__) for e in previous]
     t0 = time.perf_counter()
     n_total = len(cfg.schedule())
+    workers = max(1, int(args.workers))
     print(f"train: {n_total} episodes on {env_cfg.map!r} with {env_cfg.backend} SLAM ({env_cfg.camera_profile} camera), "
-          f"writing {out}/qtable.npz and {out}/train_log.json after every episode", flush=True)
+          f"{workers} worker process(es), starting at episode {start}; writing {out}/qtable.npz and "
+          f"{out}/train_log.json after every round of {cfg.round_episodes} episodes", flush=True)
 
     def log(status: str) -> None:
         (out / "train_log.json").write_text(json.dumps({
-            "status": status, "config": asdict(cfg), "env_config": repr(env_cfg), "resumed_from": args.resume,
-            "wall_s": time.perf_counter() - t0, "episodes": episodes}, indent=2, default=str))
+            "status": status, "config": cfg.to_dict(), "env_config": repr(env_cfg), "resumed_from": args.resume,
+            "workers": workers, "wall_s": time.perf_counter() - t0, "episodes": episodes}, indent=2, default=str))
 
-    def on_episode(rec, q) -> None:  # save as we go: a long run stopped early loses nothing learned
-        episodes.append(asdict(rec))
-        QTable(q.array, provenance=f"partial: {len(episodes)} of {n_total} training episodes").save(out / "qtable.npz")
+    def on_round(recs, q) -> None:  # save as we go: a long run stopped early resumes exactly from here
+        episodes.extend(dict(r.__dict__) for r in recs)
+        q.save(out / "qtable.npz")
         log("running")
-        eps = "random" if rec.epsilon is None else f"eps={rec.epsilon:.1f}"
-        print(f"episode {rec.index + 1:4d}/{n_total} {eps:>8}: {rec.steps:3d} steps, return {rec.return_:8.2f}, "
-              f"ended by {rec.termination or rec.truncation} ({rec.failure_reason}), {rec.wall_s:.0f} s", flush=True)
+        if args.no_progress:
+            for rec in recs:
+                eps = "random" if rec.epsilon is None else f"eps={rec.epsilon:.1f}"
+                print(f"episode {rec.index + 1:4d}/{n_total} {eps:>8}: {rec.steps:3d} steps, return {rec.return_:8.2f}, "
+                      f"ended by {rec.termination or rec.truncation} ({rec.failure_reason}), {rec.wall_s:.0f} s", flush=True)
 
     hub = logger = None
     if not args.no_rrd:  # per-step and per-episode figures only: a long run's SLAM frames would make it huge
@@ -111,17 +126,26 @@ def _cmd_train(args) -> int:
         hub = EventHub()
         logger = RerunLogger(out / "train.rrd").attach(hub, prefix="learning.")
     try:
-        with StepEnv(env_cfg, hub=hub) as env:
+        kw = dict(start_episode=start, previous=previous, on_round=on_round, progress=not args.no_progress)
+        if workers == 1:
+            with StepEnv(env_cfg, hub=hub) as env:
+                if logger is not None:
+                    logger.log_map(env.spec_map)
+                result = train(env, cfg, table, **kw)
+        else:
             if logger is not None:
-                logger.log_map(env.spec_map)
-            result = train(env, cfg, table, on_episode=on_episode)
+                from splam_filter.sim.maps import load_map
+
+                logger.log_map(load_map(env_cfg.map))
+            result = train(env_factory=functools.partial(StepEnv, env_cfg), config=cfg, table=table, workers=workers,
+                           hub=hub, **kw)
     finally:
         if logger is not None:
             logger.close()
     result.table.save(out / "qtable.npz")
     log("finished")
     print(f"wrote {out / 'qtable.npz'} ({result.table.provenance[:60]}...) and {out / 'train_log.json'}"
-          + ("" if logger is None else f", {out / 'train.rrd'}"))
+          + ("" if logger is None else f", {out / 'train.rrd'}") + f" in {time.perf_counter() - t0:.0f} s")
     return 0
 
 
@@ -151,7 +175,15 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--profile", default="fast", choices=["default", "fast"], help="camera profile")
     t.add_argument("--backend", default="own", choices=["own", "orbslam3"], help="SLAM backend trained with")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--resume", default=None, help="start from this saved Q table")
+    t.add_argument("--resume", default=None,
+                   help="continue from this saved Q table (at the episode it records; its train_log.json alongside)")
+    t.add_argument("--workers", type=int, default=2, help="worker processes collecting episodes (one per core)")
+    t.add_argument("--round-episodes", type=int, default=2, help="episodes per round from one table snapshot")
+    t.add_argument("--exploit", default="filtered_random", choices=["filtered_random", "argmax"],
+                   help="exploiting step: random safe action (paper) or best-Q")
+    t.add_argument("--gamma", type=float, default=0.5, help="discount factor")
+    t.add_argument("--terminal", default="terminal", choices=["terminal", "absorbing"], help="failure bootstrap")
+    t.add_argument("--no-progress", action="store_true", help="one line per episode instead of a progress bar")
     t.add_argument("--no-rrd", action="store_true", help="do not write train.rrd (rerun log of steps and episodes)")
     t.set_defaults(func=_cmd_train)
 

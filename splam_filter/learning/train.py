@@ -593,7 +593,7 @@ def train(env=None, config: TrainConfig | None = None, table: QTable | None = No
           env_factory: Callable[[], Any] | None = None, workers: int | None = None, start_episode: int = 0,
           previous: Sequence[EpisodeRecord] = (), on_episode: Callable[[EpisodeRecord, QTable], None] | None = None,
           on_round: Callable[[Sequence[EpisodeRecord], QTable], None] | None = None,
-          progress: bool = False) -> TrainResult:
+          progress: bool = False, hub: Any = None) -> TrainResult:
     """Run Algorithm 1 and return the learned table and the per-episode log.
 
     Either ``env`` (an environment with :class:`~splam_filter.learning.env.StepEnv`'s interface, run in this
@@ -602,7 +602,10 @@ def train(env=None, config: TrainConfig | None = None, table: QTable | None = No
     ``start_episode``: resume at this episode index (a multiple of ``round_episodes``; ``table`` is then the
     table saved after the episode before; ``previous``: the earlier episode records, kept in the result).
     ``on_episode(record, table)`` after every episode's updates; ``on_round(records, table)`` after every
-    round (save there to resume exactly).  ``progress``: a tqdm bar.  Determinism: module docstring.
+    round (save there to resume exactly).  ``progress``: a tqdm bar.  ``hub``: with ``env_factory`` the
+    environments live in the workers, so the parent emits ``learning.step`` (reward, n3d, failed) and
+    ``learning.episode`` events on this :class:`~splam_filter.core.events.EventHub` as it applies each
+    episode (an in-process ``env`` emits its own).  Determinism: module docstring.
     """
     cfg = config or TrainConfig()
     if not isinstance(cfg, TrainConfig):
@@ -651,6 +654,8 @@ def train(env=None, config: TrainConfig | None = None, table: QTable | None = No
                         q, up = apply_transition(q, t, actions, alpha=cfg.alpha, gamma=cfg.gamma, terminal_value=tv)
                         n_up += up
                     rec = replace(o.record, updates=n_up)
+                    if hub is not None and pool is not None:
+                        _emit_episode(hub, o, rec)
                     records.append(rec)
                     done.append(rec)
                     q = _describe(q, cfg, desc, len(records), "partial")
@@ -666,6 +671,16 @@ def train(env=None, config: TrainConfig | None = None, table: QTable | None = No
             pool.close()
     final = _describe(q, cfg, desc, len(records), "learned")
     return TrainResult(final, tuple(records), cfg, desc["repr"], time.perf_counter() - t_start, n_workers)
+
+
+def _emit_episode(hub, o: _Outcome, rec: EpisodeRecord) -> None:
+    from splam_filter.core.events import Kinds, emit
+
+    for i, t in enumerate(o.transitions):
+        emit(hub, Kinds.LEARNING_STEP, float(i), reward=t.reward, n3d=t.n3d, failed=t.failed, step=i + 1,
+             episode=rec.index)
+    emit(hub, Kinds.LEARNING_EPISODE, float(len(o.transitions)), steps=rec.steps, return_=rec.return_,
+         termination=rec.termination, truncation=rec.truncation, reason=rec.failure_reason)
 
 
 def _describe(q: QTable, cfg: TrainConfig, desc: dict[str, Any], n_episodes: int, status: str) -> QTable:
