@@ -4,6 +4,15 @@
 * :class:`~splam_filter.learning.env.StepEnv`: a ``gymnasium.Env`` over the simulated robot, a SLAM backend and
   the failure judgement (needs the ``learning`` extra: gymnasium).  Imported lazily.
 * :func:`~splam_filter.learning.train.train`: the paper's incremental epsilon-greedy Q-learning (Algorithm 1).
+* :mod:`~splam_filter.learning.calibration` (thresholds, ROC), :mod:`~splam_filter.learning.baselines` (the SVM
+  fit, scikit-learn), :mod:`~splam_filter.learning.offline` (logged transitions, offline Q-learning).
+
+Importing this package registers the environment with gymnasium (when gymnasium is installed; the
+environment module itself, with MuJoCo, is imported only by ``make``)::
+
+    import gymnasium, splam_filter.learning
+    env = gymnasium.make("splam_filter/StepEnv-v0", config=StepEnvConfig(...))
+    # or, without importing first: gymnasium.make("splam_filter.learning:splam_filter/StepEnv-v0")
 """
 
 from __future__ import annotations
@@ -12,6 +21,23 @@ from splam_filter.learning.actions import ActionSet
 from splam_filter.learning.train import EpisodeRecord, EpsilonGreedyPolicy, TrainConfig, TrainResult, train
 
 _LAZY = {"StepEnv", "StepEnvConfig", "default_backend_factory"}
+
+#: the gymnasium id of :class:`~splam_filter.learning.env.StepEnv`
+ENV_ID = "splam_filter/StepEnv-v0"
+
+
+def register_envs() -> bool:
+    """Register :data:`ENV_ID` with gymnasium (idempotent); False if gymnasium is not installed."""
+    try:
+        import gymnasium
+    except ImportError:
+        return False
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="splam_filter.learning.env:StepEnv", disable_env_checker=False)
+    return True
+
+
+register_envs()
 
 
 def __getattr__(name: str):
@@ -22,5 +48,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'splam_filter.learning' has no attribute {name!r}")
 
 
-__all__ = ["ActionSet", "EpisodeRecord", "EpsilonGreedyPolicy", "StepEnv", "StepEnvConfig", "TrainConfig",
+__all__ = ["ENV_ID", "ActionSet", "register_envs", "EpisodeRecord", "EpsilonGreedyPolicy", "StepEnv", "StepEnvConfig", "TrainConfig",
            "TrainResult", "default_backend_factory", "train"]

@@ -94,12 +94,21 @@ def test_reset_and_two_real_steps():
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:.*maximum value is infinity")  # N3D has no upper bound (points tracked)
-def test_gymnasium_check_env_passes():
-    """gymnasium's own checker: spaces, seeding, deterministic resets and steps (infos included) for a seed."""
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")  # made by gymnasium.make: wrapped
+def test_gymnasium_check_env_passes_on_the_registered_env():
+    """gymnasium's own checker on the env made through gymnasium.make (the id another RL library would use):
+    spaces, seeding, deterministic resets and steps (infos included) for a seed."""
+    import gymnasium
     from gymnasium.utils.env_checker import check_env
 
-    with StepEnv(StepEnvConfig(max_steps_per_episode=2)) as env:
+    from splam_filter.learning import ENV_ID
+
+    env = gymnasium.make(ENV_ID, config=StepEnvConfig(max_steps_per_episode=2))
+    try:
+        assert isinstance(env.unwrapped, StepEnv) and env.unwrapped.config.max_steps_per_episode == 2
         check_env(env, skip_render_check=True)
+    finally:
+        env.close()
 
 
 @pytest.mark.slow
