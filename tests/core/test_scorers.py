@@ -80,3 +80,163 @@ def test_single_step_fast_path_equals_the_generic_path():
             fast = sc.score(StepBatch([TR], ft), None)
             slow = sc.score([step(n3d, d, float(th))], None)
             assert fast.shape == (1,) and fast.dtype == float and np.array_equal(fast, slow), (th, n3d, d, beyond)
+
+
+# ------------------------------------------------------------------ unvisited cells, configuration checks
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import warnings  # noqa: E402
+
+from splam_filter.core.errors import NoSafeActionError, QTableError, ScorerError  # noqa: E402
+from splam_filter.core.features import FeatureTable, N3DConfig, StepBatch  # noqa: E402
+from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict  # noqa: E402
+from splam_filter.core.qtable import UnvisitedRule, camera_profile_dict  # noqa: E402
+from splam_filter.core.scorers import NaiveScorer, NbvConfig, NbvScorer, OnMismatch, SvmModel, SvmScorer  # noqa: E402
+from splam_filter.core.types import CameraModel, Goal, PerceptionState, PlanningRequest, Pose2D, camera_mount  # noqa: E402
+from splam_filter.testing.fakes import FakeStraightLineGenerator, fake_wall_perception  # noqa: E402
+
+PER = fake_wall_perception()
+
+
+def _batch(n3d, d, th):
+    n = len(n3d)
+    th = np.asarray(th, float)
+    return StepBatch([TR] * n, FeatureTable(np.asarray(d, np.int8), th, th, th, np.asarray(n3d, np.int64),
+                                            np.zeros(n), np.zeros(n), np.zeros((n, 3))))
+
+
+def test_an_unvisited_cell_is_not_safe_by_default():
+    v = np.zeros(SHAPE)  # all-zero start: optimistic
+    vis = np.zeros(SHAPE, int)
+    v[10, 0, 0], vis[10, 0, 0] = -8.0, 4  # forward straight with ~300 points was tried
+    t = QTable(v, visits=vis)
+    b = _batch([305, 400, 305, 100], [1, 1, -1, 1], [0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(QTableScorer(t).score(b, None), [-8.0, -8.0, -np.inf, -np.inf])
+    np.testing.assert_array_equal(QTableScorer(t).score(list(b), None), [-8.0, -8.0, -np.inf, -np.inf])
+    np.testing.assert_array_equal(QTableScorer(t, unvisited=UnvisitedRule.RAW).score(b, None), [-8.0, 0.0, 0.0, 0.0])
+    one = QTableScorer(t).score(_batch([100], [1], [0.0]), None)  # the filter's single-step path
+    assert one.tolist() == [-np.inf]
+    assert "unvisited=dominated" in repr(QTableScorer(t))
+
+
+def _recorded(n3d=None, camera=None):
+    meta = {"n3d_config": dataclasses.asdict(n3d or N3DConfig()),
+            "camera_profile": camera_profile_dict(camera or PER.camera, "test")}
+    return QTable.from_reward_prior().with_metadata(**meta)
+
+
+def test_the_scorer_refuses_or_warns_on_another_n3d_configuration_or_camera():
+    t = _recorded()
+    QTableScorer(t, n3d=N3DConfig())  # the same: fine
+    with pytest.raises(QTableError, match="max_range_m=10.0 \\(table\\) vs 5.0"):
+        QTableScorer(t, n3d=N3DConfig(max_range_m=5.0))
+    with pytest.warns(UserWarning, match="another N3D configuration"):
+        QTableScorer(t, n3d=N3DConfig(margin_px=8.0), on_mismatch=OnMismatch.WARN)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        QTableScorer(t, n3d=N3DConfig(margin_px=8.0), on_mismatch=OnMismatch.IGNORE)
+    small = CameraModel.from_fovy(320, 240, 60.0, camera_mount(0.0, 0.0, 0.3))
+    other = fake_wall_perception(camera=small)
+    sc = QTableScorer(t)
+    b = _batch([300], [1], [0.0])
+    assert sc.score(b, PER).shape == (1,)  # the recorded camera
+    with pytest.raises(QTableError, match="width_px 640 \\(table\\) vs 320"):
+        sc.score(b, other)
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), sc)
+    with pytest.raises(ScorerError, match="camera profile 'test'"):
+        f.plan(PlanningRequest(Pose2D(0, 0, 0), Goal(2.0, 0.0), perception=other))
+    warn = QTableScorer(t, on_mismatch=OnMismatch.WARN)
+    with pytest.warns(UserWarning):
+        warn.score(b, other)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn.score(b, other)  # once per camera
+    QTableScorer(QTable.from_reward_prior()).score(b, other)  # a table that records nothing is not checked
+
+
+# ------------------------------------------------------------------ naive, SVM (numpy), NBV
+def test_naive_scorer_accepts_everything_and_the_filter_changes_nothing():
+    sc = NaiveScorer()
+    assert isinstance(sc, StepScorer) and np.all(np.isposinf(sc.score(_batch([0, 5], [1, -1], [0.0, 1.0]), None)))
+    inner = FakeStraightLineGenerator()
+    f = SlamSafetyFilter(inner, sc, FilterConfig(threshold=1e9))
+    r = PlanningRequest(Pose2D(0, 0, 0), Goal(-3.0, 0.0), perception=PER)  # a 180 deg turn: accepted anyway
+    out = f.plan(r)
+    assert out.decisions[-1].verdict is Verdict.SAFE
+    assert np.array_equal(out.trajectory.poses, inner.plan(r).trajectory.poses)
+
+
+def _tiny_svm():
+    # one "failure" support vector at (forward, 20 deg, 50 points), one "safe" one at (forward, 0 deg, 500 points)
+    mean, scale = np.array([0.0, 10.0, 300.0]), np.array([1.0, 10.0, 200.0])
+    sv = (np.array([[1.0, 20.0, 50.0], [1.0, 0.0, 500.0]]) - mean) / scale
+    return SvmModel(sv, np.array([1.0, -1.0]), 0.0, 0.5, mean, scale, 600.0)
+
+
+def test_svm_scorer_is_the_negated_rbf_decision_function_and_round_trips(tmp_path):
+    m = _tiny_svm()
+    sc = SvmScorer(m)
+    b = _batch([50, 500, 300], [1, 1, 1], np.radians([20.0, 0.0, 10.0]))
+    got = sc.score(b, None)
+    z = (np.array([[1, 20, 50], [1, 0, 500], [1, 10, 300]], float) - m.mean) / m.scale
+    k = np.exp(-0.5 * ((z[:, None, :] - m.support_vectors[None]) ** 2).sum(-1))
+    np.testing.assert_allclose(got, -(k @ m.dual_coef + m.intercept), atol=1e-12)
+    assert got[1] > got[2] > got[0]  # the safe prototype scores highest
+    back = SvmScorer.load(m.save(tmp_path / "svm.npz"))
+    np.testing.assert_array_equal(back.score(b, None), got)
+    with np.load(tmp_path / "svm.npz", allow_pickle=False) as zf:
+        assert str(zf["kind"]) == "svm_rbf"
+    np.savez(tmp_path / "bad.npz", values=np.zeros(3))
+    with pytest.raises(Exception, match="not an SVM model"):
+        SvmModel.load(tmp_path / "bad.npz")
+    with pytest.raises(Exception, match="NaN"):
+        SvmModel(np.full((1, 3), np.nan), np.ones(1), 0.0, 1.0, np.zeros(3), np.ones(3))
+
+
+def test_nbv_score_trades_baseline_against_recognisability():
+    sc = NbvScorer()
+    # poses: stay (no baseline), 1 m forward towards the wall, 1 m sideways, turned 60 deg away
+    ends = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, math.radians(60)]])
+    n = len(ends)
+    b = StepBatch([TR] * n, FeatureTable(np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n),
+                                         np.zeros(n, np.int64), np.zeros(n), np.zeros(n), ends))
+    s = sc.score(b, PER)
+    assert s[0] == pytest.approx(0.0, abs=1e-3)  # no triangulation angle: no localisation quality
+    assert s[2] > s[1] > 0  # sideways gives more triangulation angle than moving along the rays
+    assert s[3] < s[2]  # turning away loses visible points
+    assert np.all(sc.score(b, None) == 0)  # no perception: nothing to judge
+    # only points visible from the end pose count: the features module's test
+    from splam_filter.core.features import predict_n3d, world_from_cameras
+
+    n3d = predict_n3d(PER.points_world, world_from_cameras(ends, PER.camera), PER.camera)
+    assert np.all(s <= n3d + 1e-6)
+    with pytest.raises(ConfigError):
+        NbvConfig(log_scale_sigma=0.0)
+
+
+@pytest.mark.parametrize("name", ["q", "q_visits", "n3d", "svm", "nbv", "naive"])
+def test_each_scorer_plugs_into_the_filter(name):
+    """One protocol: each scorer decides the filter's verdict through its own threshold, scores recorded."""
+    vis = np.zeros(SHAPE, int)
+    vis[:, :, :10] = 1  # visited up to 15 deg
+    scorers = {"q": (QTableScorer(QTable.from_reward_prior()), -10.0),
+               "q_visits": (QTableScorer(QTable(QTable.from_reward_prior().array, visits=vis)), -10.0),
+               "n3d": (N3DScorer(), 100.0), "svm": (SvmScorer(_tiny_svm()), 0.0), "nbv": (NbvScorer(), 5.0),
+               "naive": (NaiveScorer(), 0.0)}
+    sc, th = scorers[name]
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, FilterConfig(threshold=th))
+    safe = f.plan(PlanningRequest(Pose2D(0, 0, 0), Goal(2.0, 0.3), perception=PER))  # a gentle step to the wall
+    d = safe.decisions[-1]
+    assert d.step_score is not None and d.verdict in (Verdict.SAFE, Verdict.VETOED_RECOVERED)
+    assert (d.step_score >= th) == (d.verdict is Verdict.SAFE)
+    if name != "naive":
+        # turning around, away from every mapped point: vetoed; a recovery towards the wall is chosen
+        try:
+            out = f.plan(PlanningRequest(Pose2D(0, 0, 0), Goal(-3.0, 0.0), perception=PER))
+        except NoSafeActionError as e:
+            d2 = e.decision
+        else:
+            d2 = out.decisions[-1]
+            assert d2.chosen.score >= th and d2.chosen.safe
+        assert d2.vetoed and d2.step_score < th
+        assert len(d2.candidates) > 0 and np.all(np.isfinite(d2.candidates.score) | np.isneginf(d2.candidates.score))
