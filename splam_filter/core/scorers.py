@@ -376,7 +376,9 @@ class NbvScorer:
     * ``q_geo = 1 - exp(-alpha / a0)``, ``p_angle = exp(-(alpha / s_a)^2 / 2)``,
       ``p_scale = exp(-(ln(|p - c1| / |p - c0|) / s_s)^2 / 2)`` (:class:`NbvConfig`);
     * score = ``sum_p q_geo * p_angle * p_scale`` (an expected number of well-conditioned, recognisable
-      points; higher is safer).
+      points; higher is safer).  The two factors are tabulated (``alpha`` to ~0.02 deg up to 90 deg, the
+      distance ratio to 0.4 % up to 4, clipped beyond), so the 58 x 2000 evaluation is arithmetic and
+      lookups only (:meth:`point_quality` gives the exact formula).
 
     It trades baseline against recognisability (a pure rotation scores 0: no triangulation) and needs the
     perception state; without one every step scores 0.  Candidate end poses come from the filter's
@@ -384,10 +386,44 @@ class NbvScorer:
     trajectories' last poses.
     """
 
+    #: lookup resolution: sin(alpha / 2) in [0, sin 45 deg] and the distance ratio in [0, 4] (clipped beyond)
+    _N_ANGLE = 2048
+    _N_RATIO = 1024
+    _MAX_HALF_SIN = math.sin(math.radians(45.0))
+    _MAX_RATIO = 4.0
+
     def __init__(self, config: NbvConfig | None = None) -> None:
         self.config = config or NbvConfig()
         if not isinstance(self.config, NbvConfig):
             raise ConfigError(f"NbvScorer needs an NbvConfig, got {type(self.config).__name__}")
+        c = self.config
+        # the per-point quality is separable: (q_geo * p_angle)(alpha) * p_scale(ratio); tabulated (alpha to
+        # ~0.02 deg, ratio to 0.4 %, nearest node), so scoring needs no transcendental per point and view
+        hs = np.arange(self._N_ANGLE + 1) * (self._MAX_HALF_SIN / self._N_ANGLE)  # nodes; looked up to the nearest
+        alpha = 2.0 * np.arcsin(np.minimum(hs, 1.0))
+        ang = -np.expm1(-alpha / c.triangulation_scale_rad) * np.exp(-0.5 * (alpha / c.viewing_angle_sigma_rad) ** 2)
+        ratio = np.arange(self._N_RATIO + 1) * (self._MAX_RATIO / self._N_RATIO)
+        with np.errstate(divide="ignore"):
+            scale = np.exp(-0.5 * (np.log(ratio) / c.log_scale_sigma) ** 2)  # 0 at ratio 0
+        self._angle_lut = ang.astype(np.float32)
+        self._ratio_lut = scale.astype(np.float32)
+
+    def _buffers(self, m: int, n: int):
+        """Work arrays (M, N) reused across calls (a scorer instance is not for concurrent threads)."""
+        buf = getattr(self, "_buf", None)
+        if buf is None or buf[0].shape != (m, n):
+            f = lambda: np.empty((m, n), dtype=np.float32)  # noqa: E731
+            buf = (f(), f(), f(), np.empty((m, n), dtype=np.intp), np.empty((m, n), dtype=np.intp))
+            self._buf = buf
+        return buf
+
+    def point_quality(self, alpha_rad, distance_ratio) -> np.ndarray:
+        """The per-point quality ``q_geo * p_angle * p_scale`` by the formulas (exact; for tests and plots)."""
+        c = self.config
+        a = np.asarray(alpha_rad, dtype=float)
+        r = np.asarray(distance_ratio, dtype=float)
+        return (-np.expm1(-a / c.triangulation_scale_rad) * np.exp(-0.5 * (a / c.viewing_angle_sigma_rad) ** 2)
+                * np.exp(-0.5 * (np.log(r) / c.log_scale_sigma) ** 2))
 
     def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
         m = len(steps)
@@ -399,28 +435,42 @@ class NbvScorer:
             ends = steps.features.end_poses
         else:
             ends = np.array([s.trajectory.poses[-1] for s in steps], dtype=float)
-        cfg = self.config
         cam = perception.camera
         wfc = world_from_cameras(ends, cam)  # (M, 4, 4)
         pp = prepared_points(perception)  # points centred on the current camera, float32, cached per state
-        vis = _visibility(pp, wfc, cam, cfg.n3d)  # (M, N): the features module's visibility test
+        vis = _visibility(pp, wfc, cam, self.config.n3d)  # (M, N): the features module's visibility test
         v0 = pp.P[:3].T  # (N, 3) p - c0 (float32)
-        n0sq = pp.P[4]  # (N,) |p - c0|^2
+        n0sq = np.maximum(pp.P[4], np.float32(1e-12))  # (N,) |p - c0|^2
+        inv_n0 = np.float32(1.0) / np.sqrt(n0sq)
         delta = (pp.origin_m[None, :] - wfc[:, :3, 3]).astype(np.float32)  # (M, 3) c0 - c1
-        D = delta @ v0.T  # (M, N) (c0 - c1) . (p - c0)
-        dd = (delta * delta).sum(axis=1)[:, None]
+        D, n1, q, ia, ib = self._buffers(m, pp.n)
+        np.matmul(delta, v0.T, out=D)  # (M, N) (c0 - c1) . (p - c0)
         # p - c1 = v0 + delta: |p - c1|^2 = n0^2 + 2 D + |delta|^2 and v0 . (p - c1) = n0^2 + D
-        n1sq = n0sq[None, :] + 2.0 * D + dd
-        n0sq_safe = np.maximum(n0sq, np.float32(1e-12))[None, :]
-        n1sq = np.maximum(n1sq, np.float32(1e-12))
-        cosa = (n0sq[None, :] + D) / np.sqrt(n0sq_safe * n1sq)
-        alpha = np.arccos(np.clip(cosa, -1.0, 1.0))
-        q = -np.expm1(alpha * np.float32(-1.0 / cfg.triangulation_scale_rad))
-        log_s = np.float32(0.5) * np.log(n1sq / n0sq_safe)
-        expo = (alpha * np.float32(1.0 / cfg.viewing_angle_sigma_rad)) ** 2 + (log_s * np.float32(1.0 / cfg.log_scale_sigma)) ** 2
-        q *= np.exp(np.float32(-0.5) * expo)
+        np.multiply(D, np.float32(2.0), out=n1)
+        n1 += n0sq
+        n1 += (delta * delta).sum(axis=1)[:, None]
+        np.maximum(n1, np.float32(1e-12), out=n1)
+        np.sqrt(n1, out=n1)  # |p - c1|
+        D += n0sq
+        D *= inv_n0
+        D /= n1  # cos(alpha)
+        # the angle index from sin(alpha / 2) = sqrt((1 - cos alpha) / 2), clamped against rounding
+        np.subtract(np.float32(1.0), D, out=D)
+        np.maximum(D, np.float32(0.0), out=D)
+        np.sqrt(D, out=D)
+        D *= np.float32(math.sqrt(0.5) * self._N_ANGLE / self._MAX_HALF_SIN)
+        D += np.float32(0.5)  # nearest node
+        np.minimum(D, np.float32(self._N_ANGLE), out=D)
+        ia[...] = D
+        n1 *= inv_n0 * np.float32(self._N_RATIO / self._MAX_RATIO)  # the distance ratio |p - c1| / |p - c0|
+        n1 += np.float32(0.5)
+        np.minimum(n1, np.float32(self._N_RATIO), out=n1)
+        ib[...] = n1
+        self._angle_lut.take(ia, out=q, mode="clip")
+        self._ratio_lut.take(ib, out=D, mode="clip")
+        q *= D
         q *= vis
-        return q.sum(axis=1, dtype=np.float64)
+        return q.sum(axis=1).astype(np.float64)  # float32 sums of <= N terms in [0, 1]: ample
 
     def __repr__(self) -> str:
         c = self.config

@@ -201,7 +201,7 @@ def test_nbv_score_trades_baseline_against_recognisability():
     b = StepBatch([TR] * n, FeatureTable(np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n),
                                          np.zeros(n, np.int64), np.zeros(n), np.zeros(n), ends))
     s = sc.score(b, PER)
-    assert s[0] == pytest.approx(0.0, abs=1e-3)  # no triangulation angle: no localisation quality
+    assert s[0] < 0.01 * s[2]  # no triangulation angle: no localisation quality (float32: alpha to ~0.02 deg)
     assert s[2] > s[1] > 0  # sideways gives more triangulation angle than moving along the rays
     assert s[3] < s[2]  # turning away loses visible points
     assert np.all(sc.score(b, None) == 0)  # no perception: nothing to judge
