@@ -283,9 +283,32 @@ class QTable:
 
     def replace(self, values=None, *, visits: Any = "keep", provenance: str | None = None) -> "QTable":
         """A copy with new values and/or visit counts (metadata kept)."""
+        keep = isinstance(visits, str) and visits == "keep"
+        if provenance is None and isinstance(values, np.ndarray) and values.shape == SHAPE and (
+                keep or (isinstance(visits, np.ndarray) and visits.shape == SHAPE and visits.dtype == np.int64)):
+            return self._derived(values, self._visits if keep else visits)
         return QTable(self._values if values is None else values, provenance=self.provenance if provenance is None else provenance,
-                      visits=self._visits if isinstance(visits, str) and visits == "keep" else visits,
-                      metadata=self._metadata, n3d_max=self.n3d_max)
+                      visits=self._visits if keep else visits, metadata=self._metadata, n3d_max=self.n3d_max)
+
+    def _derived(self, values: np.ndarray, visits: np.ndarray | None) -> "QTable":
+        """The hot path of :func:`q_update`: same metadata (shared: it is never mutated in place), arrays
+        checked for finiteness and sign only."""
+        v = np.array(values, dtype=float)
+        if not np.isfinite(v).all():
+            return QTable(v, provenance=self.provenance, visits=visits, metadata=self._metadata, n3d_max=self.n3d_max)
+        v.setflags(write=False)
+        if visits is not None and visits is not self._visits:
+            if (visits < 0).any():
+                raise QTableError("visit counts must be >= 0")
+            visits = visits.copy()
+            visits.setflags(write=False)
+        t = object.__new__(QTable)
+        t._values, t._visits, t.provenance, t.n3d_max = v, visits, self.provenance, self.n3d_max
+        meta = self._metadata
+        if (meta["visits_shape"] is None) != (visits is None):
+            meta = {**meta, "visits_shape": None if visits is None else list(SHAPE)}
+        t._metadata = meta
+        return t
 
     # -- indexing
     @staticmethod

@@ -1,0 +1,305 @@
+"""Learning report: what the labelled random-walk transitions say, and how well each scorer predicts failures.
+
+    python scripts/learning_report.py TRANSITIONS.jsonl [MORE.jsonl ...] [--table QTABLE.npz]
+        [--out-json docs/results/learning_report.json] [--out-png docs/results/learning_report.png]
+        [--gamma 0.5] [--alpha 0.1] [--passes 20] [--terminal terminal|absorbing] [--seed 0]
+        [--fractions 0.6,0.2,0.2] [--min-safe-acceptance 0.8] [--n3d-max 600]
+
+Input: the transitions JSONL of :mod:`splam_filter.learning.offline` (one line per executed step; exact
+field names there).  Output (printed, and written as JSON + PNG):
+
+* failure rate per |dtheta| bin, per N3D bin and per direction, with counts, and a heat map
+  (N3D bin x |dtheta| bin) per direction -- over ALL transitions;
+* a split BY EPISODE (never by row) into train / calibration / test parts (``--fractions``, seeded);
+* scorers: ``q`` (offline Q-learning on the train part: the logged transitions replayed through the online
+  update, :func:`~splam_filter.learning.offline.offline_q_learning`; unvisited cells by the default
+  DOMINATED rule), ``q_table`` (``--table``, if given), ``n3d``, ``svm`` (fitted on the train part,
+  cross-validated by episode), ``naive``; ``nbv`` needs the perception state (map points, camera pose),
+  which the transitions file does not carry, and is listed as not evaluated;
+* per scorer: the threshold chosen on the calibration part by the paper's rule
+  (:mod:`splam_filter.learning.calibration`: fewest unsafe steps accepted subject to accepting at least
+  ``--min-safe-acceptance`` of the safe ones, then fewest safe steps vetoed), and on the test part the ROC
+  AUC, the ROC curve and the confusion matrix at that threshold (FP = unsafe judged safe, FN = safe vetoed);
+  for the Q table also the mean Q of failing and of safe test steps (the ranking section 3 asks for).
+
+Nothing is hard-coded: every number comes from the input file(s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from splam_filter.core.features import FeatureTable, StepBatch  # noqa: E402
+from splam_filter.core.qtable import DTHETA_BINS, N3D_BINS, N3D_MAX, QTable, dtheta_bin, n3d_bin  # noqa: E402
+from splam_filter.core.scorers import N3DScorer, NaiveScorer, QTableScorer  # noqa: E402
+from splam_filter.learning.calibration import ThresholdRule, choose_threshold, confusion, roc_auc, roc_curve  # noqa: E402
+from splam_filter.learning.offline import StepRecord, offline_q_learning, read_transitions, split_episodes  # noqa: E402
+from splam_filter.learning.train import TerminalMode  # noqa: E402
+
+DEFAULT_JSON = ROOT / "docs" / "results" / "learning_report.json"
+DEFAULT_PNG = ROOT / "docs" / "results" / "learning_report.png"
+
+
+# ------------------------------------------------------------------ failure rates
+def _rate(f: int, n: int) -> float | None:
+    return None if n == 0 else f / n
+
+
+def failure_rates(records: Sequence[StepRecord], n3d_max: float = N3D_MAX) -> dict[str, Any]:
+    steps = [r for r in records if not r.collision]
+    failed = np.array([r.failed for r in steps], dtype=bool)
+    kb = np.array([dtheta_bin(r.heading_change_rad) for r in steps], dtype=int)
+    ib = np.array([n3d_bin(r.n3d, n3d_max) for r in steps], dtype=int)
+    dr = np.array([r.direction for r in steps], dtype=int)
+    w_deg, w_n = 30.0 / DTHETA_BINS, n3d_max / N3D_BINS
+    by_dtheta = [{"bin": k, "dtheta_deg": [k * w_deg, (k + 1) * w_deg], "steps": int((kb == k).sum()),
+                  "failures": int(failed[kb == k].sum()), "rate": _rate(int(failed[kb == k].sum()), int((kb == k).sum()))}
+                 for k in range(DTHETA_BINS)]
+    by_n3d = [{"bin": i, "n3d": [i * w_n, (i + 1) * w_n] if i < N3D_BINS - 1 else [i * w_n, None],
+               "steps": int((ib == i).sum()), "failures": int(failed[ib == i].sum()),
+               "rate": _rate(int(failed[ib == i].sum()), int((ib == i).sum()))} for i in range(N3D_BINS)]
+    by_dir = [{"direction": name, "steps": int((dr == d).sum()), "failures": int(failed[dr == d].sum()),
+               "rate": _rate(int(failed[dr == d].sum()), int((dr == d).sum()))} for name, d in (("forward", 1), ("backward", -1))]
+    heat = {}
+    for name, d in (("forward", 1), ("backward", -1)):
+        n = np.zeros((N3D_BINS, DTHETA_BINS), int)
+        f = np.zeros((N3D_BINS, DTHETA_BINS), int)
+        m = dr == d
+        np.add.at(n, (ib[m], kb[m]), 1)
+        np.add.at(f, (ib[m], kb[m]), failed[m].astype(int))
+        heat[name] = {"steps": n.tolist(), "failures": f.tolist()}
+    return {"steps": len(steps), "failures": int(failed.sum()), "rate": _rate(int(failed.sum()), len(steps)),
+            "collisions_excluded": len(records) - len(steps), "by_dtheta_bin": by_dtheta, "by_n3d_bin": by_n3d,
+            "by_direction": by_dir, "heatmap_n3d_bin_x_dtheta_bin": heat}
+
+
+# ------------------------------------------------------------------ scorers
+def batch_of(records: Sequence[StepRecord]) -> StepBatch:
+    n = len(records)
+    th = np.array([r.heading_change_rad for r in records], dtype=float)
+    ft = FeatureTable(np.array([r.direction for r in records], dtype=np.int8), th, th, th,
+                      np.array([int(round(r.n3d)) for r in records], dtype=np.int64), np.zeros(n), np.zeros(n),
+                      np.zeros((n, 3)))
+    return StepBatch([None] * n, ft)  # type: ignore[list-item]  # the trajectories are not logged
+
+
+def evaluate(name: str, scorer, calib: Sequence[StepRecord], test: Sequence[StepRecord],
+             rule: ThresholdRule) -> dict[str, Any]:
+    yc = np.array([r.failed for r in calib], dtype=bool)
+    yt = np.array([r.failed for r in test], dtype=bool)
+    sc = np.asarray(scorer.score(batch_of(calib), None), dtype=float)
+    st = np.asarray(scorer.score(batch_of(test), None), dtype=float)
+    choice = choose_threshold(sc, yc, rule)
+    out = {"repr": repr(scorer), "calibration": {**choice.to_dict(), "auc": _num(roc_auc(sc, yc))},
+           "test": {"auc": _num(roc_auc(st, yt)), "confusion": confusion(st, yt, choice.threshold).to_dict(),
+                    "roc": roc_curve(st, yt).to_dict()}}
+    if name.startswith("q"):
+        fin = np.isfinite(st)
+        out["test"]["mean_score_failed"] = _num(float(st[yt & fin].mean())) if (yt & fin).any() else None
+        out["test"]["mean_score_safe"] = _num(float(st[~yt & fin].mean())) if (~yt & fin).any() else None
+        out["test"]["vetoed_as_unvisited"] = int((~fin).sum())
+    return out
+
+
+def _num(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, gamma: float = 0.5,
+                 alpha: float = 0.1, passes: int = 20, terminal: str = "terminal", seed: int = 0,
+                 fractions: Sequence[float] = (0.6, 0.2, 0.2), min_safe_acceptance: float = 0.8,
+                 n3d_max: float = N3D_MAX, inputs: Sequence[str] = ()) -> dict[str, Any]:
+    if not records:
+        raise SystemExit("learning_report: no transitions in the input")
+    usable = [r for r in records if not r.collision]
+    train_p, calib_p, test_p = split_episodes(records, fractions, seed=seed)
+    calib = [r for r in calib_p if not r.collision]
+    test = [r for r in test_p if not r.collision]
+    rule = ThresholdRule(min_safe_acceptance=min_safe_acceptance)
+    off = offline_q_learning(train_p, alpha=alpha, gamma=gamma, terminal=TerminalMode(terminal), passes=passes,
+                             n3d_max=n3d_max)
+    report: dict[str, Any] = {
+        "date_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "commit": _commit(), "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                                         "cpus": os.cpu_count()},
+        "inputs": {"files": list(inputs), "steps": len(records), "episodes": len({r.episode_key for r in records}),
+                   "failures": int(sum(r.failed for r in usable)),
+                   "maps": sorted({r.map for r in records}), "backends": sorted({r.backend for r in records}),
+                   "camera_profiles": sorted({r.camera_profile for r in records})},
+        "failure_rates": failure_rates(records, n3d_max),
+        "split": {"by": "episode (map, backend, seed, episode)", "fractions": list(fractions), "seed": seed,
+                  **{name: {"episodes": len({r.episode_key for r in part}), "steps": len(part),
+                            "failures": int(sum(r.failed for r in part))}
+                     for name, part in (("train", train_p), ("calibration", calib_p), ("test", test_p))}},
+        "threshold_rule": rule.describe(),
+        "offline_q": {"alpha": alpha, "gamma": gamma, "terminal": terminal, "passes": passes, "updates": off.updates,
+                      "skipped_per_pass": off.skipped, "visited_cells": int((off.table.visits > 0).sum()),
+                      "n3d_max": n3d_max},
+        "scorers": {}, "not_evaluated": {
+            "nbv": "needs the perception state (map points and camera pose), which the transitions file does not carry"},
+    }
+    scorers: dict[str, Any] = {"q": QTableScorer(off.table), "n3d": N3DScorer(), "naive": NaiveScorer()}
+    if table is not None:
+        scorers["q_table"] = QTableScorer(table)
+    try:
+        from splam_filter.learning.baselines import fit_svm
+
+        tr = [r for r in train_p if not r.collision]
+        groups = [hash(r.episode_key) for r in tr]
+        try:
+            fit = fit_svm([r.direction for r in tr], [r.heading_change_rad for r in tr], [r.n3d for r in tr],
+                          [r.failed for r in tr], seed=seed, groups=groups, n_splits=10, n3d_cap=n3d_max)
+        except Exception:  # noqa: BLE001 - too few episodes with failures to group: stratified rows instead
+            fit = fit_svm([r.direction for r in tr], [r.heading_change_rad for r in tr], [r.n3d for r in tr],
+                          [r.failed for r in tr], seed=seed, n_splits=10, n3d_cap=n3d_max)
+        scorers["svm"] = fit.scorer
+        report["svm_fit"] = json.loads(fit.scorer.model.info)
+    except Exception as e:  # noqa: BLE001 - reported, not hidden
+        report["not_evaluated"]["svm"] = f"{type(e).__name__}: {e}"
+    if not calib or not test:
+        raise SystemExit("learning_report: the calibration or test part is empty; give more episodes")
+    for name, sc in scorers.items():
+        report["scorers"][name] = evaluate(name, sc, calib, test, rule)
+    return report
+
+
+def _commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+# ------------------------------------------------------------------ printing and the picture
+def print_report(rep: dict[str, Any]) -> None:
+    i, fr = rep["inputs"], rep["failure_rates"]
+    print(f"{i['steps']} steps in {i['episodes']} episodes, {fr['failures']} failures "
+          f"({100 * (fr['rate'] or 0):.1f} % per step); maps {i['maps']}, backends {i['backends']}")
+
+    def rows(title, items, label):
+        print(f"\n{title}\n{'':14s} {'steps':>6s} {'fail':>5s} {'rate':>7s}")
+        for it in items:
+            r = "-" if it["rate"] is None else f"{100 * it['rate']:6.1f}%"
+            print(f"{label(it):14s} {it['steps']:6d} {it['failures']:5d} {r:>7s}")
+
+    rows("failure rate per |dtheta| bin", fr["by_dtheta_bin"], lambda it: "%4.1f-%4.1f deg" % tuple(it["dtheta_deg"]))
+    def n3d_label(it) -> str:
+        lo, hi = it["n3d"]
+        return f"{lo:4.0f}-" + ("" if hi is None else f"{hi:.0f}")
+
+    rows("failure rate per N3D bin", fr["by_n3d_bin"], n3d_label)
+    rows("failure rate per direction", fr["by_direction"], lambda it: it["direction"])
+    s = rep["split"]
+    print(f"\nsplit by episode: train {s['train']['episodes']} ep / {s['train']['failures']} failures, calibration "
+          f"{s['calibration']['episodes']} / {s['calibration']['failures']}, test {s['test']['episodes']} / "
+          f"{s['test']['failures']}; threshold rule: {rep['threshold_rule']}")
+    print(f"\n{'scorer':8s} {'threshold':>10s} {'AUC test':>9s} {'FP (unsafe acc.)':>17s} {'FN (safe vetoed)':>17s}")
+    for name, r in rep["scorers"].items():
+        c = r["test"]["confusion"]
+        auc = "-" if r["test"]["auc"] is None else f"{r['test']['auc']:.3f}"
+        fp = "-" if c["fp_rate"] is None else f"{c['fp_unsafe_accepted']}/{c['n_unsafe']} {100 * c['fp_rate']:.0f}%"
+        fn = "-" if c["fn_rate"] is None else f"{c['fn_safe_vetoed']}/{c['n_safe']} {100 * c['fn_rate']:.0f}%"
+        th = r["calibration"]["threshold"]
+        print(f"{name:8s} {th if isinstance(th, str) else f'{th:10.3f}':>10} {auc:>9s} {fp:>17s} {fn:>17s}")
+    for name, why in rep["not_evaluated"].items():
+        print(f"{name:8s} not evaluated: {why}")
+
+
+def draw_png(rep: dict[str, Any], path: Path) -> Path:
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.load_default()
+    cell, pad = 18, 40
+    hm_w = DTHETA_BINS * cell
+    W = 2 * (hm_w + pad) + 360 + pad
+    H = N3D_BINS * cell + 2 * pad + 40
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    heat = rep["failure_rates"]["heatmap_n3d_bin_x_dtheta_bin"]
+    for p, name in enumerate(("forward", "backward")):
+        x0 = pad + p * (hm_w + pad)
+        d.text((x0, 8), f"failure rate, {name} (grey: no steps)", fill="black", font=font)
+        n = np.array(heat[name]["steps"])
+        f = np.array(heat[name]["failures"])
+        for i in range(N3D_BINS):
+            for k in range(DTHETA_BINS):
+                y = pad + (N3D_BINS - 1 - i) * cell  # N3D grows upwards
+                if n[i, k] == 0:
+                    col = (220, 220, 220)
+                else:
+                    t = f[i, k] / n[i, k]
+                    col = (255, int(255 * (1 - t)), int(255 * (1 - t)))
+                d.rectangle([x0 + k * cell, y, x0 + (k + 1) * cell - 1, y + cell - 1], fill=col)
+        d.text((x0, pad + N3D_BINS * cell + 4), "|dtheta| 0 -> 30 deg", fill="black", font=font)
+        d.text((x0 - 36, pad), "N3D", fill="black", font=font)
+    # ROC curves on the test part
+    x0, y0, s = 2 * (hm_w + pad) + pad, pad, 320
+    d.rectangle([x0, y0, x0 + s, y0 + s], outline="black")
+    d.line([x0, y0 + s, x0 + s, y0], fill=(180, 180, 180))
+    d.text((x0, 8), "ROC on test (x: unsafe accepted, y: safe accepted)", fill="black", font=font)
+    colours = [(200, 0, 0), (0, 120, 0), (0, 0, 200), (200, 120, 0), (120, 0, 160), (0, 150, 150)]
+    for j, (name, r) in enumerate(rep["scorers"].items()):
+        roc = r["test"]["roc"]
+        fx, ty = roc["fpr_unsafe_accepted"], roc["tpr_safe_accepted"]
+        if any(v is None or (isinstance(v, float) and math.isnan(v)) for v in fx + ty):
+            continue
+        pts = [(x0 + a * s, y0 + s - b * s) for a, b in zip(fx, ty)]
+        col = colours[j % len(colours)]
+        if len(pts) > 1:
+            d.line(pts, fill=col, width=2)
+        auc = r["test"]["auc"]
+        d.text((x0 + 8, y0 + s + 8 + 12 * j), f"{name}: AUC {'-' if auc is None else f'{auc:.3f}'}", fill=col, font=font)
+    img = img.resize((W, max(H, y0 + s + 20 + 12 * len(rep["scorers"]))))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img.save(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("transitions", nargs="+", help="transitions JSONL file(s)")
+    ap.add_argument("--table", default=None, help="also evaluate this trained Q table")
+    ap.add_argument("--out-json", default=str(DEFAULT_JSON))
+    ap.add_argument("--out-png", default=str(DEFAULT_PNG))
+    ap.add_argument("--gamma", type=float, default=0.5)
+    ap.add_argument("--alpha", type=float, default=0.1)
+    ap.add_argument("--passes", type=int, default=20, help="offline Q-learning passes over the train part")
+    ap.add_argument("--terminal", default="terminal", choices=["terminal", "absorbing"])
+    ap.add_argument("--seed", type=int, default=0, help="seed of the episode split and the SVM's CV")
+    ap.add_argument("--fractions", default="0.6,0.2,0.2", help="train,calibration,test shares of the episodes")
+    ap.add_argument("--min-safe-acceptance", type=float, default=0.8)
+    ap.add_argument("--n3d-max", type=float, default=N3D_MAX, help="upper edge of the N3D bins")
+    args = ap.parse_args(argv)
+    records = read_transitions(args.transitions)
+    table = QTable.load(args.table) if args.table else None
+    rep = build_report(records, table=table, gamma=args.gamma, alpha=args.alpha, passes=args.passes,
+                       terminal=args.terminal, seed=args.seed,
+                       fractions=[float(x) for x in args.fractions.split(",")],
+                       min_safe_acceptance=args.min_safe_acceptance, n3d_max=args.n3d_max, inputs=args.transitions)
+    print_report(rep)
+    out = Path(args.out_json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rep, indent=1))
+    png = draw_png(rep, Path(args.out_png))
+    print(f"\nwrote {out} and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

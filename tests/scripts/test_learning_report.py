@@ -1,0 +1,51 @@
+"""scripts/learning_report.py end to end on a tiny synthetic transitions file (FakeStepEnv random walks)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from splam_filter.learning.offline import record_random_walks, write_transitions
+from splam_filter.testing.fake_env import FakeStepEnv
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "learning_report.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("learning_report", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(tmp_path, capsys):
+    # the fake fails every step with |dtheta| bin >= 12 (18 deg and more), whatever N3D
+    recs = list(record_random_walks(FakeStepEnv(fail_from_bin=12, max_steps=6), 60, seed=1, map="fake", backend="none"))
+    p = write_transitions(recs, tmp_path / "t.jsonl")
+    mod = _load()
+    out_json, out_png = tmp_path / "r.json", tmp_path / "r.png"
+    assert mod.main([str(p), "--out-json", str(out_json), "--out-png", str(out_png), "--passes", "5"]) == 0
+    rep = json.loads(out_json.read_text())
+    fr = rep["failure_rates"]
+    assert fr["steps"] == len(recs) and fr["failures"] == sum(r.failed for r in recs)
+    by = fr["by_dtheta_bin"]
+    assert all(b["rate"] in (None, 0.0) for b in by[:12]) and all(b["rate"] in (None, 1.0) for b in by[12:])
+    assert sum(b["steps"] for b in fr["by_n3d_bin"]) == fr["steps"] == sum(b["steps"] for b in fr["by_direction"])
+    hm = np.array(fr["heatmap_n3d_bin_x_dtheta_bin"]["forward"]["steps"])
+    assert hm.shape == (20, 20) and hm.sum() == fr["by_direction"][0]["steps"]
+    s = rep["split"]
+    assert s["train"]["episodes"] + s["calibration"]["episodes"] + s["test"]["episodes"] == 60
+    assert set(rep["scorers"]) == {"q", "n3d", "naive", "svm"} and "nbv" in rep["not_evaluated"]
+    # the label depends on |dtheta| only: the Q table and the SVM separate it, N3D cannot
+    assert rep["scorers"]["q"]["test"]["auc"] > 0.9 and rep["scorers"]["svm"]["test"]["auc"] > 0.9
+    assert rep["scorers"]["n3d"]["test"]["auc"] < 0.75
+    assert rep["scorers"]["naive"]["test"]["confusion"]["fn_safe_vetoed"] == 0
+    q = rep["scorers"]["q"]["test"]
+    assert q["mean_score_failed"] < q["mean_score_safe"]
+    c = q["confusion"]
+    assert c["n_safe"] + c["n_unsafe"] == s["test"]["steps"] and c["n_unsafe"] == s["test"]["failures"]
+    assert out_png.exists() and out_png.stat().st_size > 1000
+    printed = capsys.readouterr().out
+    assert "failure rate per |dtheta| bin" in printed and "AUC test" in printed
