@@ -14,7 +14,10 @@ with an Action Filter derived from the learnt Q values", so by default
 the valid ones the current table deems safe (``Q >= safe_threshold``, -10 by
 default: the paper's filter threshold), and the best-Q action only if none
 is.  ``ARGMAX`` (always the best-Q action, ties at random) is the textbook
-alternative.
+alternative.  Both read the table as it is: a cell never visited keeps the
+optimistic initial value and so looks safe -- which is what makes training try
+it.  (The filter's :class:`~splam_filter.core.scorers.QTableScorer` does the
+opposite: it does not trust unvisited cells.)
 
 After every step: ``Q(s,a) += alpha * (r + gamma * max_a' Q(s',a') - Q(s,a))``
 (:func:`~splam_filter.core.qtable.q_update`, through :func:`apply_transition`,
