@@ -28,7 +28,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from splam_filter.core.features import StepBatch, feature_table, prepared_points  # noqa: E402
+from splam_filter.core.features import StepBatch, feature_table, predict_n3d, prepared_points, world_from_cameras  # noqa: E402
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict  # noqa: E402
 from splam_filter.core.qtable import SHAPE, QTable  # noqa: E402
 from splam_filter.core.recovery import RecoveryConfig, recovery_set  # noqa: E402
@@ -65,6 +65,14 @@ def run(repeats: int) -> dict:
                        prepared=prepared_points(per))
     batch = StepBatch(trajs, ft)
     out = {"n_candidates": len(trajs), "n_points": int(per.points_world.shape[0]), "scorers": {}}
+    # a load reference: the same N3D prediction bench_filter.py times (58 x 2000), measured in this run
+    W = world_from_cameras(ft.end_poses, per.camera)
+    ref = []
+    for _ in range(repeats):
+        w = time.perf_counter()
+        predict_n3d(per.points_world, W, per.camera)
+        ref.append(time.perf_counter() - w)
+    out["reference_predict_n3d_58x2000"] = stats_us(ref)
     req = PlanningRequest(Pose2D(0.0, 0.0, 0.0), Goal(3.0, 2.0), perception=per)  # turns 34 deg in place
     for name, (sc, th) in scorers().items():
         for _ in range(10):
@@ -111,11 +119,27 @@ def main() -> None:
                        "load_avg_before": os.getloadavg() if hasattr(os, "getloadavg") else None}}
     res.update(run(20 if args.quick else args.repeats))
     res["machine"]["load_avg_after"] = os.getloadavg() if hasattr(os, "getloadavg") else None
+    # on a shared machine, scale by the reference measured here against the one in filter.json (if any)
+    ref_file = ROOT / "benchmarks" / "results" / "filter.json"
+    if ref_file.exists():
+        try:
+            base = json.loads(ref_file.read_text())["components"]["predict_n3d_58x2000"]["median_us"]
+            factor = res["reference_predict_n3d_58x2000"]["median_us"] / base
+            res["load_factor_vs_filter_json"] = factor
+            res["load_normalised_score_median_us"] = {k: v["score_wall"]["median_us"] / factor
+                                                      for k, v in res["scorers"].items()}
+        except (KeyError, ValueError, ZeroDivisionError):
+            pass
     print(f"{res['n_candidates']} candidates, {res['n_points']} points (commit {commit}, load {res['machine']['load_avg_before']})")
     print(f"{'scorer':10s} {'score median':>13s} {'p95':>9s} {'cpu median':>11s} {'decision median':>16s}")
     for k, v in res["scorers"].items():
         print(f"{k:10s} {v['score_wall']['median_us']:11.0f}us {v['score_wall']['p95_us']:7.0f}us "
               f"{v['score_cpu']['median_us']:9.0f}us {v['decision_wall']['median_us']:14.0f}us  ({v['verdict']})")
+    if "load_factor_vs_filter_json" in res:
+        f = res["load_factor_vs_filter_json"]
+        print(f"reference predict_n3d 58x2000: {res['reference_predict_n3d_58x2000']['median_us']:.0f}us here, "
+              f"{f:.1f}x filter.json's; load-normalised score medians: "
+              + ", ".join(f"{k} {v:.0f}us" for k, v in res["load_normalised_score_median_us"].items()))
     if not args.quick:
         RESULTS.parent.mkdir(parents=True, exist_ok=True)
         RESULTS.write_text(json.dumps(res, indent=2))

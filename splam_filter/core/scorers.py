@@ -391,6 +391,8 @@ class NbvScorer:
     _N_RATIO = 1024
     _MAX_HALF_SIN = math.sin(math.radians(45.0))
     _MAX_RATIO = 4.0
+    #: candidates per block of work (speed only: the result does not depend on it)
+    chunk_candidates = 64
 
     def __init__(self, config: NbvConfig | None = None) -> None:
         self.config = config or NbvConfig()
@@ -410,11 +412,13 @@ class NbvScorer:
 
     def _buffers(self, m: int, n: int):
         """Work arrays (M, N) reused across calls (a scorer instance is not for concurrent threads)."""
-        buf = getattr(self, "_buf", None)
-        if buf is None or buf[0].shape != (m, n):
+        bufs = self.__dict__.setdefault("_bufs", {})
+        buf = bufs.get((m, n))
+        if buf is None:
+            if len(bufs) > 8:
+                bufs.clear()
             f = lambda: np.empty((m, n), dtype=np.float32)  # noqa: E731
-            buf = (f(), f(), f(), np.empty((m, n), dtype=np.intp), np.empty((m, n), dtype=np.intp))
-            self._buf = buf
+            buf = bufs[(m, n)] = (f(), f(), f(), np.empty((m, n), dtype=np.intp), np.empty((m, n), dtype=np.intp))
         return buf
 
     def point_quality(self, alpha_rad, distance_ratio) -> np.ndarray:
@@ -443,7 +447,16 @@ class NbvScorer:
         n0sq = np.maximum(pp.P[4], np.float32(1e-12))  # (N,) |p - c0|^2
         inv_n0 = np.float32(1.0) / np.sqrt(n0sq)
         delta = (pp.origin_m[None, :] - wfc[:, :3, 3]).astype(np.float32)  # (M, 3) c0 - c1
-        D, n1, q, ia, ib = self._buffers(m, pp.n)
+        out = np.empty(m)
+        step = max(1, min(m, self.chunk_candidates))
+        for c0 in range(0, m, step):  # a few candidates at a time: the work arrays stay in cache
+            c1 = min(m, c0 + step)
+            out[c0:c1] = self._rows(delta[c0:c1], v0, n0sq, inv_n0, vis[c0:c1])
+        return out
+
+    def _rows(self, delta, v0, n0sq, inv_n0, vis) -> np.ndarray:
+        """The summed per-point quality of the candidates whose camera centres are ``c0 - delta``."""
+        D, n1, q, ia, ib = self._buffers(delta.shape[0], v0.shape[0])
         np.matmul(delta, v0.T, out=D)  # (M, N) (c0 - c1) . (p - c0)
         # p - c1 = v0 + delta: |p - c1|^2 = n0^2 + 2 D + |delta|^2 and v0 . (p - c1) = n0^2 + D
         np.multiply(D, np.float32(2.0), out=n1)
