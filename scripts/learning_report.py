@@ -20,7 +20,9 @@ field names there).  Output (printed, and written as JSON + PNG):
   (:mod:`splam_filter.learning.calibration`: fewest unsafe steps accepted subject to accepting at least
   ``--min-safe-acceptance`` of the safe ones, then fewest safe steps vetoed), and on the test part the ROC
   AUC, the ROC curve and the confusion matrix at that threshold (FP = unsafe judged safe, FN = safe vetoed);
-  for the Q table also the mean Q of failing and of safe test steps (the ranking section 3 asks for).
+  for the Q table also the mean Q of failing and of safe test steps (the ranking section 3 asks for);
+* ``--sweep``: the Q table learned with other gamma / terminal settings on the same train part, evaluated
+  the same way -- the evidence to settle them.
 
 Nothing is hard-coded: every number comes from the input file(s).
 """
@@ -123,7 +125,8 @@ def _num(x: float) -> float | None:
 def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, gamma: float = 0.5,
                  alpha: float = 0.1, passes: int = 20, terminal: str = "terminal", seed: int = 0,
                  fractions: Sequence[float] = (0.6, 0.2, 0.2), min_safe_acceptance: float = 0.8,
-                 n3d_max: float = N3D_MAX, inputs: Sequence[str] = ()) -> dict[str, Any]:
+                 n3d_max: float = N3D_MAX, inputs: Sequence[str] = (),
+                 sweep: Sequence[tuple[float, str]] = ()) -> dict[str, Any]:
     if not records:
         raise SystemExit("learning_report: no transitions in the input")
     usable = [r for r in records if not r.collision]
@@ -154,6 +157,10 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
             "nbv": "needs the perception state (map points and camera pose), which the transitions file does not carry"},
     }
     scorers: dict[str, Any] = {"q": QTableScorer(off.table), "n3d": N3DScorer(), "naive": NaiveScorer()}
+    for g, term in sweep:  # the evidence for gamma and the terminal handling: each learned on the same train part
+        t = offline_q_learning(train_p, alpha=alpha, gamma=g, terminal=TerminalMode(term), passes=passes,
+                               n3d_max=n3d_max).table
+        scorers[f"q[gamma={g:g},{term}]"] = QTableScorer(t)
     if table is not None:
         scorers["q_table"] = QTableScorer(table)
     try:
@@ -209,14 +216,14 @@ def print_report(rep: dict[str, Any]) -> None:
     print(f"\nsplit by episode: train {s['train']['episodes']} ep / {s['train']['failures']} failures, calibration "
           f"{s['calibration']['episodes']} / {s['calibration']['failures']}, test {s['test']['episodes']} / "
           f"{s['test']['failures']}; threshold rule: {rep['threshold_rule']}")
-    print(f"\n{'scorer':8s} {'threshold':>10s} {'AUC test':>9s} {'FP (unsafe acc.)':>17s} {'FN (safe vetoed)':>17s}")
+    print(f"\n{'scorer':24s} {'threshold':>10s} {'AUC test':>9s} {'FP (unsafe acc.)':>17s} {'FN (safe vetoed)':>17s}")
     for name, r in rep["scorers"].items():
         c = r["test"]["confusion"]
         auc = "-" if r["test"]["auc"] is None else f"{r['test']['auc']:.3f}"
         fp = "-" if c["fp_rate"] is None else f"{c['fp_unsafe_accepted']}/{c['n_unsafe']} {100 * c['fp_rate']:.0f}%"
         fn = "-" if c["fn_rate"] is None else f"{c['fn_safe_vetoed']}/{c['n_safe']} {100 * c['fn_rate']:.0f}%"
         th = r["calibration"]["threshold"]
-        print(f"{name:8s} {th if isinstance(th, str) else f'{th:10.3f}':>10} {auc:>9s} {fp:>17s} {fn:>17s}")
+        print(f"{name:24s} {th if isinstance(th, str) else f'{th:10.3f}':>10} {auc:>9s} {fp:>17s} {fn:>17s}")
     for name, why in rep["not_evaluated"].items():
         print(f"{name:8s} not evaluated: {why}")
 
@@ -285,13 +292,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fractions", default="0.6,0.2,0.2", help="train,calibration,test shares of the episodes")
     ap.add_argument("--min-safe-acceptance", type=float, default=0.8)
     ap.add_argument("--n3d-max", type=float, default=N3D_MAX, help="upper edge of the N3D bins")
+    ap.add_argument("--sweep", default="", help="also learn and evaluate these gamma:terminal settings, e.g. "
+                                                "'0.5:terminal,0.9:terminal,0.9:absorbing'")
     args = ap.parse_args(argv)
     records = read_transitions(args.transitions)
     table = QTable.load(args.table) if args.table else None
     rep = build_report(records, table=table, gamma=args.gamma, alpha=args.alpha, passes=args.passes,
                        terminal=args.terminal, seed=args.seed,
                        fractions=[float(x) for x in args.fractions.split(",")],
-                       min_safe_acceptance=args.min_safe_acceptance, n3d_max=args.n3d_max, inputs=args.transitions)
+                       min_safe_acceptance=args.min_safe_acceptance, n3d_max=args.n3d_max, inputs=args.transitions,
+                       sweep=[(float(a), b) for a, b in (x.split(":") for x in args.sweep.split(",") if x)])
     print_report(rep)
     out = Path(args.out_json)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,8 @@ def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(
     p = write_transitions(recs, tmp_path / "t.jsonl")
     mod = _load()
     out_json, out_png = tmp_path / "r.json", tmp_path / "r.png"
-    assert mod.main([str(p), "--out-json", str(out_json), "--out-png", str(out_png), "--passes", "5"]) == 0
+    assert mod.main([str(p), "--out-json", str(out_json), "--out-png", str(out_png), "--passes", "5",
+                     "--sweep", "0.9:absorbing"]) == 0
     rep = json.loads(out_json.read_text())
     fr = rep["failure_rates"]
     assert fr["steps"] == len(recs) and fr["failures"] == sum(r.failed for r in recs)
@@ -37,7 +38,7 @@ def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(
     assert hm.shape == (20, 20) and hm.sum() == fr["by_direction"][0]["steps"]
     s = rep["split"]
     assert s["train"]["episodes"] + s["calibration"]["episodes"] + s["test"]["episodes"] == 60
-    assert set(rep["scorers"]) == {"q", "n3d", "naive", "svm"} and "nbv" in rep["not_evaluated"]
+    assert set(rep["scorers"]) == {"q", "n3d", "naive", "svm", "q[gamma=0.9,absorbing]"} and "nbv" in rep["not_evaluated"]
     # the label depends on |dtheta| only: the Q table and the SVM separate it, N3D cannot
     assert rep["scorers"]["q"]["test"]["auc"] > 0.9 and rep["scorers"]["svm"]["test"]["auc"] > 0.9
     assert rep["scorers"]["n3d"]["test"]["auc"] < 0.75

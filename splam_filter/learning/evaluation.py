@@ -1,0 +1,172 @@
+"""The paper's "steps till SLAM failure" experiment: each scorer filters a random walk.
+
+"Comparison of average steps to SLAM failure using SVM, Localization Quality
+based Next-best-view (NBV) and RL. The results are averaged over 10 episodes
+each" (Prasad et al. 2018, Fig. 5).  Here, per episode: the environment is
+reset with a seed derived from ``(seed, episode index)`` only -- so every
+scorer starts from the same poses -- then at every step all actions are scored
+(:func:`action_batch`: the environment's per-action N3D, each action's
+direction and |dtheta|, its end pose from the odometry pose, and the current
+perception state for scorers that need it, e.g.
+:class:`~splam_filter.core.scorers.NbvScorer`), and a uniformly random action
+among the valid ones scoring ``>= threshold`` is driven (the paper's filtered
+random walk); if none is safe, the valid action with the best score (counted
+in ``no_safe_steps``).  An episode ends as the environment says (SLAM failure,
+collision, step cap).  Reported: steps per episode, how each ended, and the
+distance driven.
+
+Works with :class:`~splam_filter.learning.env.StepEnv` or anything with its
+interface (:class:`~splam_filter.testing.fake_env.FakeStepEnv`).  Imports numpy
+only (plus the environment's own dependencies).
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from splam_filter.core.errors import ConfigError, ScorerError
+from splam_filter.core.features import FeatureTable, StepBatch
+from splam_filter.core.protocols import StepScorer
+from splam_filter.core.types import Pose2D
+from splam_filter.learning.actions import ActionSet
+
+
+class _LazyArcs(collections.abc.Sequence):
+    """The actions' trajectories from ``pose``, built only if a scorer reads them."""
+
+    def __init__(self, action_set: ActionSet, pose: Pose2D) -> None:
+        self.action_set, self.pose = action_set, pose
+        self._cache: dict[int, Any] = {}
+
+    def __len__(self) -> int:
+        return self.action_set.n_actions
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        i = int(i)
+        if i not in self._cache:
+            self._cache[i] = self.action_set.trajectory(self.pose, i)
+        return self._cache[i]
+
+
+def action_batch(action_set: ActionSet, pose: Pose2D, n3d) -> StepBatch:
+    """Every action of ``action_set`` from ``pose`` as the filter's :class:`StepBatch` (features: direction,
+    |dtheta|, the given per-action N3D, end poses; trajectories built on access)."""
+    n = action_set.n_actions
+    th = np.abs(np.asarray(action_set.dthetas_rad, dtype=float))
+    n3d = np.asarray(n3d, dtype=float).reshape(-1)
+    if n3d.shape != (n,):
+        raise ConfigError(f"n3d must have one value per action ({n}), got {n3d.shape}")
+    length = np.full(n, action_set.step_length_m)
+    dur = np.full(n, float(action_set.times_s[-1]))
+    ft = FeatureTable(np.asarray(action_set.signs, dtype=np.int8), th, th, th, np.round(n3d).astype(np.int64), length,
+                      dur, action_set.end_poses(pose))
+    return StepBatch(_LazyArcs(action_set, pose), ft)
+
+
+@dataclass(frozen=True)
+class WalkEpisode:
+    index: int
+    env_seed: int
+    steps: int
+    termination: str | None
+    truncation: str | None
+    distance_m: float
+    no_safe_steps: int  # steps where no valid action scored >= threshold (the best-scoring one was driven)
+
+
+@dataclass(frozen=True, eq=False)
+class WalkResult:
+    scorer: str
+    threshold: float
+    episodes: tuple[WalkEpisode, ...]
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.array([e.steps for e in self.episodes])
+
+    def summary(self) -> dict[str, Any]:
+        s = self.steps
+        fails = [e for e in self.episodes if e.termination == "slam_failure"]
+        dist = sum(e.distance_m for e in self.episodes)
+        return {"scorer": self.scorer, "threshold": self.threshold, "episodes": len(self.episodes),
+                "steps_mean": float(s.mean()) if s.size else math.nan, "steps_std": float(s.std()) if s.size else math.nan,
+                "steps_min": int(s.min()) if s.size else None, "steps_max": int(s.max()) if s.size else None,
+                "slam_failures": len(fails), "distance_m": dist,
+                "distance_per_failure_m": dist / len(fails) if fails else None,
+                "no_safe_steps": int(sum(e.no_safe_steps for e in self.episodes)),
+                "per_episode": [asdict(e) for e in self.episodes]}
+
+
+def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes: int = 10, seed: int = 0) -> WalkResult:
+    """Run ``episodes`` random walks filtered by ``scorer`` at ``threshold`` (module docstring)."""
+    from splam_filter.learning.train import _env_action_set
+
+    if not isinstance(scorer, StepScorer):
+        raise TypeError(f"filtered_random_walk needs a StepScorer, got {type(scorer).__name__}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if not (isinstance(threshold, (int, float)) and not math.isnan(threshold)):
+        raise ConfigError(f"threshold must be a number, got {threshold!r}")
+    aset = _env_action_set(env)
+    u = getattr(env, "unwrapped", env)
+    perception = getattr(u, "perception", None)
+    out = []
+    for i in range(episodes):
+        ss = np.random.SeedSequence([int(seed), int(i), 11])
+        env_seed = int(ss.generate_state(1)[0] & 0x7FFFFFFF)
+        rng = np.random.default_rng(ss.spawn(1)[0])
+        obs, info = env.reset(seed=env_seed)
+        pose = info.get("pose", Pose2D(0.0, 0.0, 0.0))
+        steps = no_safe = 0
+        dist = 0.0
+        term = trunc = None
+        done = False
+        while not done:
+            valid = np.asarray(obs["valid"], dtype=bool)
+            if not valid.any():
+                trunc = "no_valid_action"
+                break
+            per = perception() if callable(perception) else None
+            try:
+                scores = np.asarray(scorer.score(action_batch(aset, pose, obs["n3d"]), per), dtype=float)
+            except Exception as e:  # noqa: BLE001 - a failing scorer is a typed error
+                raise ScorerError(f"scorer {scorer!r} raised {type(e).__name__}: {e}") from e
+            if scores.shape != (aset.n_actions,) or np.isnan(scores).any():
+                raise ScorerError(f"scorer {scorer!r} returned shape {scores.shape} or NaN for {aset.n_actions} actions")
+            safe = np.flatnonzero(valid & (scores >= threshold))
+            if safe.size:
+                a = int(rng.choice(safe))
+            else:
+                no_safe += 1
+                idx = np.flatnonzero(valid)
+                best = idx[scores[idx] == scores[idx].max()]
+                a = int(best[0] if best.size == 1 else rng.choice(best))
+            obs, _r, te, tr, info = env.step(a)
+            steps += 1
+            new_pose = info.get("pose")
+            if isinstance(new_pose, Pose2D) and isinstance(pose, Pose2D):
+                dist += math.hypot(new_pose.x - pose.x, new_pose.y - pose.y)
+                pose = new_pose
+            else:
+                dist += aset.step_length_m
+            term, trunc = info.get("termination"), info.get("truncation")
+            done = bool(te or tr)
+        out.append(WalkEpisode(i, env_seed, steps, term, trunc, dist, no_safe))
+    return WalkResult(repr(scorer), float(threshold), tuple(out))
+
+
+def compare_scorers(env, scorers: dict[str, tuple[StepScorer, float]], *, episodes: int = 10,
+                    seed: int = 0) -> dict[str, dict[str, Any]]:
+    """:func:`filtered_random_walk` for every ``name -> (scorer, threshold)``, the same seeded starts for all."""
+    return {name: filtered_random_walk(env, sc, th, episodes=episodes, seed=seed).summary()
+            for name, (sc, th) in scorers.items()}
+
+
+__all__ = ["WalkEpisode", "WalkResult", "action_batch", "compare_scorers", "filtered_random_walk"]

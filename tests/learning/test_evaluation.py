@@ -1,0 +1,52 @@
+"""Steps till SLAM failure with each scorer filtering a random walk (on FakeStepEnv)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from splam_filter.core.errors import ConfigError, ScorerError
+from splam_filter.core.qtable import SHAPE, QTable
+from splam_filter.core.scorers import N3DScorer, NaiveScorer, NbvScorer, QTableScorer
+from splam_filter.core.types import Pose2D
+from splam_filter.learning.actions import ActionSet
+from splam_filter.learning.evaluation import action_batch, compare_scorers, filtered_random_walk
+from splam_filter.testing.fake_env import FakeStepEnv
+from splam_filter.testing.fakes import FakeNaNScorer
+
+
+def test_action_batch_carries_every_action_s_features():
+    aset = ActionSet()
+    n3d = np.arange(82.0)
+    b = action_batch(aset, Pose2D(1.0, 2.0, 0.5), n3d)
+    f = b.features
+    assert len(b) == 82 and np.array_equal(f.n3d, np.arange(82)) and np.array_equal(f.direction, aset.signs)
+    np.testing.assert_allclose(f.heading_change_rad, np.abs(aset.dthetas_rad))
+    np.testing.assert_allclose(f.end_poses, aset.end_poses(Pose2D(1.0, 2.0, 0.5)))
+    tr = b.trajectories[5]
+    np.testing.assert_allclose(tr.poses[-1], f.end_poses[5], atol=1e-9)
+    with pytest.raises(ConfigError):
+        action_batch(aset, Pose2D(0, 0, 0), np.zeros(3))
+
+
+def test_a_scorer_that_knows_the_failure_rule_walks_longer_than_naive_from_the_same_starts():
+    # the fake fails every step with |dtheta| bin >= 12; a table that scores those bins low knows the rule
+    v = np.zeros(SHAPE)
+    v[:, :, 12:] = -20.0
+    knows = QTableScorer(QTable(v))
+    env = FakeStepEnv(fail_from_bin=12, max_steps=15)
+    res = compare_scorers(env, {"q": (knows, -10.0), "naive": (NaiveScorer(), 0.0), "n3d": (N3DScorer(), 100.0),
+                                "nbv": (NbvScorer(), 0.0)}, episodes=10, seed=3)
+    assert res["q"]["steps_mean"] == 15 and res["q"]["slam_failures"] == 0  # never fails: every episode capped
+    assert res["naive"]["steps_mean"] < 5 and res["naive"]["slam_failures"] >= 8
+    assert res["n3d"]["slam_failures"] >= 5  # N3D carries no signal in this fake
+    seeds = {k: [e["env_seed"] for e in r["per_episode"]] for k, r in res.items()}
+    assert seeds["q"] == seeds["naive"] == seeds["n3d"]  # the same starts for every scorer
+    assert res["naive"]["distance_m"] == pytest.approx(sum(e["steps"] for e in res["naive"]["per_episode"]))
+    again = filtered_random_walk(env, NaiveScorer(), 0.0, episodes=10, seed=3).summary()
+    assert again["per_episode"] == res["naive"]["per_episode"]  # seeded
+    # a threshold nothing passes: the best-scoring valid action each step, counted
+    strict = filtered_random_walk(env, knows, 1.0, episodes=2, seed=0).summary()
+    assert strict["no_safe_steps"] == sum(e["steps"] for e in strict["per_episode"])
+    with pytest.raises(ScorerError):
+        filtered_random_walk(env, FakeNaNScorer(), 0.0, episodes=1)
