@@ -2,7 +2,7 @@
 
     python scripts/learning_report.py TRANSITIONS.jsonl [MORE.jsonl ...] [--table QTABLE.npz]
         [--out-json docs/results/learning_report.json] [--out-png docs/results/learning_report.png]
-        [--gamma 0.5] [--alpha 0.1] [--passes 20] [--terminal terminal|absorbing] [--seed 0]
+        [--gamma 0.5] [--alpha 0.1] [--passes 50] [--terminal terminal|absorbing] [--seed 0]
         [--fractions 0.6,0.2,0.2] [--min-safe-acceptance 0.8] [--n3d-max 600]
 
 Input: the transitions JSONL of :mod:`splam_filter.learning.offline` (one line per executed step; exact
@@ -123,7 +123,7 @@ def _num(x: float) -> float | None:
 
 
 def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, gamma: float = 0.5,
-                 alpha: float = 0.1, passes: int = 20, terminal: str = "terminal", seed: int = 0,
+                 alpha: float = 0.1, passes: int = 50, terminal: str = "terminal", seed: int = 0,
                  fractions: Sequence[float] = (0.6, 0.2, 0.2), min_safe_acceptance: float = 0.8,
                  n3d_max: float = N3D_MAX, inputs: Sequence[str] = (),
                  sweep: Sequence[tuple[float, str]] = ()) -> dict[str, Any]:
@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-png", default=str(DEFAULT_PNG))
     ap.add_argument("--gamma", type=float, default=0.5)
     ap.add_argument("--alpha", type=float, default=0.1)
-    ap.add_argument("--passes", type=int, default=20, help="offline Q-learning passes over the train part")
+    ap.add_argument("--passes", type=int, default=50, help="offline Q-learning passes over the train part")
     ap.add_argument("--terminal", default="terminal", choices=["terminal", "absorbing"])
     ap.add_argument("--seed", type=int, default=0, help="seed of the episode split and the SVM's CV")
     ap.add_argument("--fractions", default="0.6,0.2,0.2", help="train,calibration,test shares of the episodes")

@@ -287,6 +287,43 @@ def record_random_walks(env, n_episodes: int, *, seed: int = 0, start_episode: i
             done = term or trunc
 
 
+def _replay(q: QTable, ts: Sequence[Transition], aset: ActionSet, alpha: float, gamma: float, tv: float,
+            passes: int) -> tuple[QTable, int, int]:
+    """``passes`` x :func:`~splam_filter.learning.train.apply_transition` over ``ts``, on one array: the same
+    arithmetic in the same order (tests compare bit for bit), without a table object per update."""
+    J, K = (np.asarray(x, dtype=np.intp) for x in aset.table_indices)
+    prep = []
+    for t in ts:
+        if t.collision or (not t.failed and t.next_n3d is None):
+            prep.append(None)
+            continue
+        s = int(q.state_bin(t.n3d))
+        if t.failed:
+            prep.append((s, t.direction_index, t.dtheta_bin, float(t.reward), None))
+            continue
+        sb = np.asarray(q.state_bin(t.next_n3d), dtype=np.intp)
+        v = None if t.next_valid is None else np.asarray(t.next_valid, dtype=bool)
+        idx = np.flatnonzero(v) if v is not None and v.any() else np.arange(aset.n_actions)
+        prep.append((s, t.direction_index, t.dtheta_bin, float(t.reward), (sb[idx], J[idx], K[idx])))
+    V = q.array.astype(float, copy=True)
+    N = np.zeros(V.shape, dtype=np.int64) if q.visits is None else q.visits.astype(np.int64, copy=True)
+    updates = skipped = 0
+    for _ in range(passes):
+        for p in prep:
+            if p is None:
+                skipped += 1
+                continue
+            s, j, k, r, nxt = p
+            if nxt is None:
+                target = r + gamma * float(tv) if tv else r
+            else:
+                target = r + gamma * float(V[nxt].max())
+            V[s, j, k] += alpha * (target - V[s, j, k])
+            N[s, j, k] += 1
+            updates += 1
+    return q.replace(V, visits=N), updates, skipped
+
+
 @dataclass(frozen=True, eq=False)
 class OfflineResult:
     table: QTable
@@ -315,12 +352,7 @@ def offline_q_learning(records: Sequence[StepRecord], *, alpha: float = 0.1, gam
                                     f"{aset.n_actions} (log with the same ActionSet)")
     q = table if table is not None else QTable.constant(0.0, n3d_max=n3d_max)
     tv = cfg.terminal_value()
-    updates = skipped = 0
-    for _ in range(passes):
-        for t in ts:
-            q, up = apply_transition(q, t, aset, alpha=cfg.alpha, gamma=cfg.gamma, terminal_value=tv)
-            updates += up
-            skipped += not up
+    q, updates, skipped = _replay(q, ts, aset, cfg.alpha, cfg.gamma, tv, passes)
     n_eps = len({r.episode_key for r in records})
     prov = (f"learned offline: Q-learning replay of {len(ts)} logged transitions ({n_eps} episodes) x {passes} "
             f"passes, alpha={alpha}, gamma={gamma}, terminal={terminal.value}")
