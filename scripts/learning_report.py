@@ -46,11 +46,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from splam_filter.core.features import FeatureTable, StepBatch  # noqa: E402
+from splam_filter.core.features import StepBatch  # noqa: E402
 from splam_filter.core.qtable import DTHETA_BINS, N3D_BINS, N3D_MAX, QTable, dtheta_bin, n3d_bin  # noqa: E402
 from splam_filter.core.scorers import N3DScorer, NaiveScorer, QTableScorer  # noqa: E402
 from splam_filter.learning.calibration import ThresholdRule, choose_threshold, confusion, roc_auc, roc_curve  # noqa: E402
-from splam_filter.learning.offline import StepRecord, offline_q_learning, read_transitions, split_episodes  # noqa: E402
+from splam_filter.learning.offline import (  # noqa: E402
+    StepRecord,
+    offline_q_learning,
+    read_transitions,
+    split_episodes,
+    step_batch,
+)
 from splam_filter.learning.train import TerminalMode  # noqa: E402
 
 DEFAULT_JSON = ROOT / "docs" / "results" / "learning_report.json"
@@ -92,12 +98,7 @@ def failure_rates(records: Sequence[StepRecord], n3d_max: float = N3D_MAX) -> di
 
 # ------------------------------------------------------------------ scorers
 def batch_of(records: Sequence[StepRecord]) -> StepBatch:
-    n = len(records)
-    th = np.array([r.heading_change_rad for r in records], dtype=float)
-    ft = FeatureTable(np.array([r.direction for r in records], dtype=np.int8), th, th, th,
-                      np.array([int(round(r.n3d)) for r in records], dtype=np.int64), np.zeros(n), np.zeros(n),
-                      np.zeros((n, 3)))
-    return StepBatch([None] * n, ft)  # type: ignore[list-item]  # the trajectories are not logged
+    return step_batch(records)
 
 
 def evaluate(name: str, scorer, calib: Sequence[StepRecord], test: Sequence[StepRecord],

@@ -82,6 +82,10 @@ def test_train_one_short_episode_writes_table_and_log(tmp_path):
     assert ep["steps"] == 1 and ep["epsilon"] is None  # the schedule starts with random episodes
     table = QTable.load(out / "qtable.npz")
     assert "1 episodes" in table.provenance
+    m = table.metadata  # the artifact records what it was trained with
+    assert m["camera_profile"]["width_px"] == 320 and m["camera_profile"]["name"] == "fast"
+    assert m["n3d_config"]["max_range_m"] == 10.0 and m["slam_backend"] == "own" and m["map"] == "training"
+    assert m["episodes"] == 1 and m["policy"]["exploit"] == "filtered_random" and log["workers"] == 2
     from rerun.chunk import RrdReader
 
     paths = {str(c.entity_path).lstrip("/") for c in RrdReader(out / "train.rrd").stream()}

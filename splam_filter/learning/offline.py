@@ -324,6 +324,35 @@ def _replay(q: QTable, ts: Sequence[Transition], aset: ActionSet, alpha: float, 
     return q.replace(V, visits=N), updates, skipped
 
 
+def step_batch(records: Sequence[StepRecord]):
+    """The logged steps as the filter's :class:`~splam_filter.core.features.StepBatch` (direction, |dtheta|,
+    N3D; no trajectories or end poses are logged), for scoring them with any scorer that needs only those."""
+    from splam_filter.core.features import FeatureTable, StepBatch
+
+    n = len(records)
+    th = np.array([r.heading_change_rad for r in records], dtype=float)
+    ft = FeatureTable(np.array([r.direction for r in records], dtype=np.int8), th, th, th,
+                      np.array([int(round(r.n3d)) for r in records], dtype=np.int64), np.zeros(n), np.zeros(n),
+                      np.zeros((n, 3)))
+    return StepBatch([None] * n, ft)  # type: ignore[list-item]
+
+
+def calibrate_table(table: QTable, records: Sequence[StepRecord], backend: str, rule=None, **scorer_kwargs):
+    """Choose ``table``'s threshold for SLAM ``backend`` on labelled ``records`` (separate from training)
+    by :func:`~splam_filter.learning.calibration.choose_threshold` of a
+    :class:`~splam_filter.core.scorers.QTableScorer` (``scorer_kwargs``), and record it in the metadata.
+    Returns ``(the table with thresholds[backend] set, the ThresholdChoice)``."""
+    from splam_filter.core.scorers import QTableScorer
+    from splam_filter.learning.calibration import choose_threshold
+
+    usable = [r for r in records if not r.collision]
+    if not usable:
+        raise InvalidInputError("calibrate_table needs labelled transitions")
+    scores = QTableScorer(table, **scorer_kwargs).score(step_batch(usable), None)
+    choice = choose_threshold(scores, [r.failed for r in usable], rule)
+    return table.with_metadata(thresholds={backend: choice.threshold}), choice
+
+
 @dataclass(frozen=True, eq=False)
 class OfflineResult:
     table: QTable
@@ -366,5 +395,6 @@ def offline_q_learning(records: Sequence[StepRecord], *, alpha: float = 0.1, gam
     return OfflineResult(q.with_metadata(**meta), updates, skipped // passes, passes)
 
 
-__all__ = ["OPTIONAL_FIELDS", "REQUIRED_FIELDS", "OfflineResult", "StepRecord", "episodes", "offline_q_learning",
+__all__ = ["OPTIONAL_FIELDS", "REQUIRED_FIELDS", "OfflineResult", "StepRecord", "calibrate_table", "episodes",
+           "offline_q_learning", "step_batch",
            "parse_record", "read_transitions", "record_random_walks", "split_episodes", "transitions", "write_transitions"]

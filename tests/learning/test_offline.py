@@ -11,6 +11,7 @@ from splam_filter.core.qtable import PaperReward, QTable
 from splam_filter.learning.actions import ActionSet
 from splam_filter.learning.offline import (
     StepRecord,
+    calibrate_table,
     episodes,
     offline_q_learning,
     read_transitions,
@@ -123,3 +124,15 @@ def test_offline_converges_on_a_hand_made_log_to_the_known_values():
     assert res.table.visits[10, 0, 0] == res.table.visits[10, 0, 5] == 180 and res.skipped == 0
     ab = offline_q_learning(lines, alpha=0.5, gamma=0.5, passes=60, terminal=TerminalMode.ABSORBING)
     assert ab.table.array[10, 0, 5] == pytest.approx(r_fail + 0.5 * -23.0 / 0.5, abs=1e-9)
+
+
+def test_calibrate_table_records_the_backend_threshold():
+    recs = list(record_random_walks(FakeStepEnv(fail_from_bin=12, max_steps=6), 40, seed=4, backend="own"))
+    train_p, calib_p = split_episodes(recs, (0.5, 0.5), seed=0)
+    table = offline_q_learning(train_p, passes=30).table
+    calibrated, choice = calibrate_table(table, calib_p, "own")
+    assert calibrated.threshold("own") == choice.threshold and choice.feasible
+    assert choice.confusion.n_safe + choice.confusion.n_unsafe == len(calib_p)
+    assert choice.confusion.safe_acceptance >= 0.8  # the default rule's floor
+    with pytest.raises(InvalidInputError):
+        calibrate_table(table, [], "own")
