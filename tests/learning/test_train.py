@@ -307,3 +307,18 @@ def test_terminal_and_absorbing_updates_converge_to_their_hand_computed_fixed_po
     for t in (Transition(310.0, 0, 0, -4.0, False, collision=True), Transition(310.0, 0, 0, -4.0, False)):
         q1, up = apply_transition(q0, t, aset, alpha=0.5, gamma=0.5)
         assert not up and q1 is q0
+
+
+class _ExplodingEnv(FakeStepEnv):
+    def reset(self, *, seed=None, options=None):
+        from splam_filter.core.errors import SimulationError
+
+        raise SimulationError("SLAM did not initialise (fake)")
+
+
+@pytest.mark.slow
+def test_a_worker_s_error_reaches_the_caller_typed():
+    from splam_filter.core.errors import SimulationError
+
+    with pytest.raises(SimulationError, match="did not initialise"):
+        train(env_factory=_ExplodingEnv, config=TrainConfig(max_episodes=2), workers=2)
