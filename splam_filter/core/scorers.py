@@ -26,7 +26,6 @@ Imports numpy only.
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from dataclasses import asdict, dataclass

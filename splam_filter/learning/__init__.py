@@ -18,7 +18,8 @@ environment module itself, with MuJoCo, is imported only by ``make``)::
 from __future__ import annotations
 
 from splam_filter.learning.actions import ActionSet
-from splam_filter.learning.train import EpisodeRecord, EpsilonGreedyPolicy, TrainConfig, TrainResult, train
+from splam_filter.learning.train import (EpisodeRecord, EpsilonGreedyPolicy, ExploitPolicy, TerminalMode, TrainConfig,
+                                         TrainResult, train)
 
 _LAZY = {"StepEnv", "StepEnvConfig", "default_backend_factory"}
 
@@ -48,5 +49,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'splam_filter.learning' has no attribute {name!r}")
 
 
-__all__ = ["ENV_ID", "ActionSet", "register_envs", "EpisodeRecord", "EpsilonGreedyPolicy", "StepEnv", "StepEnvConfig", "TrainConfig",
-           "TrainResult", "default_backend_factory", "train"]
+__all__ = ["ENV_ID", "ActionSet", "EpisodeRecord", "EpsilonGreedyPolicy", "ExploitPolicy", "StepEnv", "StepEnvConfig",
+           "TerminalMode", "TrainConfig", "TrainResult", "default_backend_factory", "register_envs", "train"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import collections.abc
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

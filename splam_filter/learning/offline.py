@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -53,7 +53,7 @@ import numpy as np
 from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.qtable import N3D_MAX, PaperReward, QTable, direction_index, dtheta_bin
 from splam_filter.learning.actions import ActionSet
-from splam_filter.learning.train import TerminalMode, Transition, apply_transition
+from splam_filter.learning.train import TerminalMode, Transition
 
 REQUIRED_FIELDS = ("episode", "seed", "step", "direction", "heading_change_rad", "n3d", "failed", "actions_n3d")
 OPTIONAL_FIELDS = ("actions_valid", "action", "collision", "map", "backend", "camera_profile", "reason",

@@ -1,13 +1,27 @@
+import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
 
-from splam_filter.core.errors import ConfigError
+from splam_filter.core.errors import ConfigError, NoSafeActionError, QTableError, ScorerError
+from splam_filter.core.features import FeatureTable, N3DConfig, StepBatch
+from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
 from splam_filter.core.protocols import Step, StepScorer
-from splam_filter.core.qtable import SHAPE, QTable
-from splam_filter.core.scorers import N3DScorer, QTableScorer
-from splam_filter.core.types import Direction, Trajectory
+from splam_filter.core.qtable import SHAPE, QTable, UnvisitedRule, camera_profile_dict
+from splam_filter.core.scorers import (
+    N3DScorer,
+    NaiveScorer,
+    NbvConfig,
+    NbvScorer,
+    OnMismatch,
+    QTableScorer,
+    SvmModel,
+    SvmScorer,
+)
+from splam_filter.core.types import CameraModel, Direction, Goal, PlanningRequest, Pose2D, Trajectory, camera_mount
+from splam_filter.testing.fakes import FakeStraightLineGenerator, fake_wall_perception
 
 TR = Trajectory([0.0, 1.0], [[0, 0, 0], [1, 0, 0]], [1, 1])
 
@@ -83,18 +97,6 @@ def test_single_step_fast_path_equals_the_generic_path():
 
 
 # ------------------------------------------------------------------ unvisited cells, configuration checks
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import warnings  # noqa: E402
-
-from splam_filter.core.errors import NoSafeActionError, QTableError, ScorerError  # noqa: E402
-from splam_filter.core.features import FeatureTable, N3DConfig, StepBatch  # noqa: E402
-from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict  # noqa: E402
-from splam_filter.core.qtable import UnvisitedRule, camera_profile_dict  # noqa: E402
-from splam_filter.core.scorers import NaiveScorer, NbvConfig, NbvScorer, OnMismatch, SvmModel, SvmScorer  # noqa: E402
-from splam_filter.core.types import CameraModel, Goal, PerceptionState, PlanningRequest, Pose2D, camera_mount  # noqa: E402
-from splam_filter.testing.fakes import FakeStraightLineGenerator, fake_wall_perception  # noqa: E402
-
 PER = fake_wall_perception()
 
 
