@@ -135,16 +135,20 @@ def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest(exploi
     assert np.mean(steps[-40:]) > gain * np.mean(steps[:300])  # learning keeps SLAM alive longer
 
 
-def test_gamma_09_inverts_the_order_with_moderate_overlap():
-    """Why gamma defaults to 0.5: all rewards are negative and failing ends the episode."""
+@pytest.mark.slow
+def test_gamma_09_inverts_the_order_with_moderate_overlap_unless_failure_is_absorbing():
+    """Why gamma defaults to 0.5 with TERMINAL: all rewards are negative and failing ends the episode.
+    An absorbing failure state (the lost future as a penalty) keeps the order at gamma 0.9 too."""
     out = {}
-    for g in (0.9, 0.5):
+    for g, mode in ((0.9, TerminalMode.TERMINAL), (0.5, TerminalMode.TERMINAL), (0.9, TerminalMode.ABSORBING)):
         env = FakeStepEnv(fail_from_bin=14, max_steps=50, n3d_max=150.0)
-        cfg = TrainConfig(random_episodes=2000, episodes_per_epsilon=1, epsilon_start=0.9, alpha=0.5, gamma=g, seed=1)
+        cfg = TrainConfig(random_episodes=2000, episodes_per_epsilon=1, epsilon_start=0.9, alpha=0.5, gamma=g, seed=1,
+                          terminal=mode)
         A = train(env, cfg).table.array[:5]  # N3D < 150: the visited bins
-        out[g] = (A[:, :, :14].mean(), A[:, :, 14:].mean())
-    assert out[0.9][0] < out[0.9][1]  # safe below failing: wrong
-    assert out[0.5][0] > out[0.5][1] + 2.0
+        out[g, mode] = (A[:, :, :14].mean(), A[:, :, 14:].mean())
+    assert out[0.9, TerminalMode.TERMINAL][0] < out[0.9, TerminalMode.TERMINAL][1]  # safe below failing: wrong
+    assert out[0.5, TerminalMode.TERMINAL][0] > out[0.5, TerminalMode.TERMINAL][1] + 2.0
+    assert out[0.9, TerminalMode.ABSORBING][0] > out[0.9, TerminalMode.ABSORBING][1] + 2.0
 
 
 def test_training_is_reproducible_and_records_episodes(tmp_path):
