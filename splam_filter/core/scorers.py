@@ -399,13 +399,13 @@ class NbvScorer:
             raise ConfigError(f"NbvScorer needs an NbvConfig, got {type(self.config).__name__}")
         c = self.config
         # the per-point quality is separable: (q_geo * p_angle)(alpha) * p_scale(ratio); tabulated (alpha to
-        # ~0.02 deg, ratio to 0.4 %, nearest node), so scoring needs no transcendental per point and view
-        hs = np.arange(self._N_ANGLE + 1) * (self._MAX_HALF_SIN / self._N_ANGLE)  # nodes; looked up to the nearest
+        # ~0.02 deg, ratio to 0.4 %), so scoring needs no transcendental per point and view
+        hs = (np.arange(self._N_ANGLE + 1) + 0.5) * (self._MAX_HALF_SIN / self._N_ANGLE)  # cell centres (floor lookup)
         alpha = 2.0 * np.arcsin(np.minimum(hs, 1.0))
         ang = -np.expm1(-alpha / c.triangulation_scale_rad) * np.exp(-0.5 * (alpha / c.viewing_angle_sigma_rad) ** 2)
-        ratio = np.arange(self._N_RATIO + 1) * (self._MAX_RATIO / self._N_RATIO)
-        with np.errstate(divide="ignore"):
-            scale = np.exp(-0.5 * (np.log(ratio) / c.log_scale_sigma) ** 2)  # 0 at ratio 0
+        ratio = (np.arange(self._N_RATIO + 1) + 0.5) * (self._MAX_RATIO / self._N_RATIO)
+        scale = np.exp(-0.5 * (np.log(ratio) / c.log_scale_sigma) ** 2)
+        ang[0] = 0.0  # alpha below ~0.02 deg (float32 noise of cos near 1): no triangulation
         self._angle_lut = ang.astype(np.float32)
         self._ratio_lut = scale.astype(np.float32)
 
@@ -457,28 +457,24 @@ class NbvScorer:
         """The summed per-point quality of the candidates whose camera centres are ``c0 - delta``."""
         D, n1, q, ia, ib = self._buffers(delta.shape[0], v0.shape[0])
         np.matmul(delta, v0.T, out=D)  # (M, N) (c0 - c1) . (p - c0)
-        # p - c1 = v0 + delta: |p - c1|^2 = n0^2 + 2 D + |delta|^2 and v0 . (p - c1) = n0^2 + D
-        np.multiply(D, np.float32(2.0), out=n1)
-        n1 += n0sq
-        n1 += (delta * delta).sum(axis=1)[:, None]
-        np.maximum(n1, np.float32(1e-12), out=n1)
-        np.sqrt(n1, out=n1)  # |p - c1|
-        D += n0sq
-        D *= inv_n0
-        D /= n1  # cos(alpha)
-        # the angle index from sin(alpha / 2) = sqrt((1 - cos alpha) / 2), clamped against rounding
-        np.subtract(np.float32(1.0), D, out=D)
-        np.maximum(D, np.float32(0.0), out=D)
-        np.sqrt(D, out=D)
-        D *= np.float32(math.sqrt(0.5) * self._N_ANGLE / self._MAX_HALF_SIN)
-        D += np.float32(0.5)  # nearest node
-        np.minimum(D, np.float32(self._N_ANGLE), out=D)
-        ia[...] = D
-        n1 *= inv_n0 * np.float32(self._N_RATIO / self._MAX_RATIO)  # the distance ratio |p - c1| / |p - c0|
-        n1 += np.float32(0.5)
-        np.minimum(n1, np.float32(self._N_RATIO), out=n1)
-        ib[...] = n1
-        self._angle_lut.take(ia, out=q, mode="clip")
+        # p - c1 = v0 + delta: |p - c1|^2 = n0^2 + 2 D + |delta|^2 and v0 . (p - c1) = n0^2 + D.  A point at a
+        # camera centre (never visible) may give inf / NaN here: its index is clipped and its quality masked
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.multiply(D, np.float32(2.0), out=n1)
+            n1 += n0sq
+            n1 += (delta * delta).sum(axis=1)[:, None]
+            np.sqrt(n1, out=n1)  # |p - c1|
+            D += n0sq
+            D *= inv_n0
+            D /= n1  # cos(alpha)
+            # the angle cell from sin(alpha / 2) = sqrt((1 - cos alpha) / 2); rounding below 0 gives NaN -> cell 0
+            np.subtract(np.float32(1.0), D, out=D)
+            np.sqrt(D, out=D)
+            D *= np.float32(math.sqrt(0.5) * self._N_ANGLE / self._MAX_HALF_SIN)
+            ia[...] = D
+            n1 *= inv_n0 * np.float32(self._N_RATIO / self._MAX_RATIO)  # the distance ratio |p - c1| / |p - c0|
+            ib[...] = n1
+        self._angle_lut.take(ia, out=q, mode="clip")  # clip: beyond the table -> its last cell, NaN casts -> cell 0
         self._ratio_lut.take(ib, out=D, mode="clip")
         q *= D
         q *= vis
