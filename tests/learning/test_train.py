@@ -14,68 +14,9 @@ from gymnasium import spaces
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.qtable import PaperReward, QTable, n3d_bin
 from splam_filter.learning.actions import ActionSet
-from splam_filter.learning.train import EpsilonGreedyPolicy, TrainConfig, TrainResult, train
-
-
-@dataclass(frozen=True)
-class FakeVerdict:
-    reason: "FakeReason"
-
-
-@dataclass(frozen=True)
-class FakeReason:
-    value: str
-
-
-class FakeStepEnv(gym.Env):
-    """Observations: N3D uniform in [0, 600) per action, all actions valid (or the mask ``valid``).
-    An action fails SLAM iff its |dtheta| bin is >= ``fail_from_bin``; episodes are capped at ``max_steps``."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, fail_from_bin: int = 14, max_steps: int = 20, valid: np.ndarray | None = None,
-                 n3d_max: float = 600.0) -> None:
-        self.n3d_max = float(n3d_max)
-        self.action_set = ActionSet()
-        n = self.action_set.n_actions
-        self.action_space = spaces.Discrete(n)
-        self.observation_space = spaces.Dict({"n3d": spaces.Box(0.0, np.inf, (n,), np.float64),
-                                              "valid": spaces.MultiBinary(n)})
-        self.fail_from_bin = fail_from_bin
-        self.max_steps = max_steps
-        self.valid = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        self.reward_fn = PaperReward()
-        self.resets = 0
-        self.actions_taken: list[int] = []
-
-    def _obs(self):
-        return {"n3d": self.np_random.uniform(0.0, self.n3d_max, self.action_set.n_actions), "valid": self.valid.copy()}
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.resets += 1
-        self._t = 0
-        self._o = self._obs()
-        return self._o, {}
-
-    def step(self, action):
-        a = int(action)
-        self.actions_taken.append(a)
-        j, k = self.action_set.table_index(a)
-        _, dtheta = self.action_set.decode(a)
-        n3d = float(self._o["n3d"][a])
-        failed = k >= self.fail_from_bin
-        r = float(self.reward_fn.reward(n3d, np.degrees(abs(dtheta)), failed))
-        self._t += 1
-        self._o = self._obs()
-        truncated = not failed and self._t >= self.max_steps
-        info = {"table_index": (j, k), "state_bin": int(n3d_bin(n3d)), "failed": failed,
-                "termination": "slam_failure" if failed else None, "truncation": "max_steps" if truncated else None,
-                "failure": FakeVerdict(FakeReason("lost" if failed else "none"))}
-        return self._o, r, failed, truncated, info
-
-    def __repr__(self) -> str:
-        return f"<FakeStepEnv fail_from_bin={self.fail_from_bin}>"
+from splam_filter.learning.train import (EpsilonGreedyPolicy, ExploitPolicy, TerminalMode, TrainConfig, TrainResult,
+                                         Transition, apply_transition, train)
+from splam_filter.testing.fake_env import FakeStepEnv
 
 
 # ------------------------------------------------------------------ config and schedule
@@ -106,7 +47,7 @@ def test_policy_epsilon_one_is_greedy_and_respects_validity():
     aset = ActionSet()
     rng = np.random.default_rng(0)
     table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
-    pol = EpsilonGreedyPolicy(aset, 3)
+    pol = EpsilonGreedyPolicy(aset, 3, exploit=ExploitPolicy.ARGMAX)
     for _ in range(20):
         valid = rng.random(82) < 0.5
         valid[0] = True
@@ -114,6 +55,26 @@ def test_policy_epsilon_one_is_greedy_and_respects_validity():
         a = pol.act(obs, table, 1.0)
         q = aset.q_values(table, obs["n3d"])
         assert valid[a] and q[a] == q[valid].max()
+
+
+def test_filtered_exploitation_is_uniform_over_the_safe_valid_actions_and_greedy_if_none():
+    """The paper's training policy: random walks with an action filter derived from the learnt Q values."""
+    aset = ActionSet()
+    obs = _obs(np.random.default_rng(0))
+    v = np.full((20, 2, 20), -20.0)
+    v[:, 0, 3] = -5.0  # forward, |dtheta| bin 3: safe at -10 (actions with heading change 4.5 and -4.5 deg)
+    v[:, 1, 3] = -9.0  # backward, same bin: safe too
+    table = QTable(v)
+    pol = EpsilonGreedyPolicy(aset, 1)  # FILTERED_RANDOM with threshold -10 by default
+    safe = set(pol.safe_actions(obs, table).tolist())
+    j, k = aset.table_indices
+    assert safe == set(np.flatnonzero(k == 3).tolist()) and len(safe) == 4
+    picks = np.array([pol.act(obs, table, 1.0) for _ in range(2000)])
+    assert set(picks.tolist()) == safe
+    assert np.all(np.abs(np.bincount(picks, minlength=82)[sorted(safe)] - 500) < 100)  # uniform, not best-Q only
+    none_safe = QTable(np.where(v > -10, v - 6.0, v))  # forward bin 3 at -11 is the best, nothing >= -10
+    best = set(np.flatnonzero((k == 3) & (j == 0)).tolist())
+    assert {pol.act(obs, none_safe, 1.0) for _ in range(100)} == best
 
 
 def test_policy_epsilon_zero_is_uniform_over_valid():
@@ -133,7 +94,7 @@ def test_policy_exploitation_fraction_matches_epsilon():
     aset = ActionSet()
     obs = _obs(np.random.default_rng(0))
     table = QTable(np.random.default_rng(1).normal(size=(20, 2, 20)))
-    pol = EpsilonGreedyPolicy(aset, 5)
+    pol = EpsilonGreedyPolicy(aset, 5, exploit=ExploitPolicy.ARGMAX)
     best = pol.greedy(obs, table)
     picks = np.array([pol.act(obs, table, 0.7) for _ in range(4000)])
     # greedy with prob 0.7, plus the random branch hitting it with prob 0.3/82
@@ -154,12 +115,16 @@ def test_policy_is_deterministic_for_a_seed_and_rejects_no_valid_action():
 
 
 # ------------------------------------------------------------------ trainer
-def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest():
+@pytest.mark.parametrize("exploit,min_visited,gain", [(ExploitPolicy.FILTERED_RANDOM, 0.8, 1.5),
+                                                      (ExploitPolicy.ARGMAX, 0.95, 2.0)])
+def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest(exploit, min_visited, gain):
     env = FakeStepEnv(fail_from_bin=14, max_steps=20)
-    res = train(env, TrainConfig(random_episodes=300, episodes_per_epsilon=20, alpha=0.5, seed=0))
+    res = train(env, TrainConfig(random_episodes=300, episodes_per_epsilon=20, alpha=0.5, seed=0, exploit=exploit))
     A = res.table.array
-    touched = A != 0.0
-    assert touched.mean() > 0.9
+    touched = res.table.visits > 0
+    assert touched.mean() > min_visited
+    assert np.array_equal(touched, A != 0.0)  # the visit counts say which cells were updated
+    assert res.table.visits.sum() == sum(e.updates for e in res.episodes)
     safe, fail = A[:, :, :14][touched[:, :, :14]], A[:, :, 14:][touched[:, :, 14:]]
     assert fail.max() < 0 and safe.max() < 0  # every reward is negative
     assert fail.mean() < safe.mean() - 3.0
@@ -167,19 +132,23 @@ def test_q_values_move_toward_the_rewards_and_failing_actions_rank_lowest():
     assert fail.min() < -15.0
     assert res.table.provenance.startswith("learned:") and "FakeStepEnv" in res.table.provenance
     steps = res.steps_until_failure()
-    assert np.mean(steps[-40:]) > 2.0 * np.mean(steps[:300])  # learning keeps SLAM alive longer
+    assert np.mean(steps[-40:]) > gain * np.mean(steps[:300])  # learning keeps SLAM alive longer
 
 
-def test_gamma_09_inverts_the_order_with_moderate_overlap():
-    """Why gamma defaults to 0.5: all rewards are negative and failing ends the episode."""
+@pytest.mark.slow
+def test_gamma_09_inverts_the_order_with_moderate_overlap_unless_failure_is_absorbing():
+    """Why gamma defaults to 0.5 with TERMINAL: all rewards are negative and failing ends the episode.
+    An absorbing failure state (the lost future as a penalty) keeps the order at gamma 0.9 too."""
     out = {}
-    for g in (0.9, 0.5):
+    for g, mode in ((0.9, TerminalMode.TERMINAL), (0.5, TerminalMode.TERMINAL), (0.9, TerminalMode.ABSORBING)):
         env = FakeStepEnv(fail_from_bin=14, max_steps=50, n3d_max=150.0)
-        cfg = TrainConfig(random_episodes=2000, episodes_per_epsilon=1, epsilon_start=0.9, alpha=0.5, gamma=g, seed=1)
+        cfg = TrainConfig(random_episodes=2000, episodes_per_epsilon=1, epsilon_start=0.9, alpha=0.5, gamma=g, seed=1,
+                          terminal=mode)
         A = train(env, cfg).table.array[:5]  # N3D < 150: the visited bins
-        out[g] = (A[:, :, :14].mean(), A[:, :, 14:].mean())
-    assert out[0.9][0] < out[0.9][1]  # safe below failing: wrong
-    assert out[0.5][0] > out[0.5][1] + 2.0
+        out[g, mode] = (A[:, :, :14].mean(), A[:, :, 14:].mean())
+    assert out[0.9, TerminalMode.TERMINAL][0] < out[0.9, TerminalMode.TERMINAL][1]  # safe below failing: wrong
+    assert out[0.5, TerminalMode.TERMINAL][0] > out[0.5, TerminalMode.TERMINAL][1] + 2.0
+    assert out[0.9, TerminalMode.ABSORBING][0] > out[0.9, TerminalMode.ABSORBING][1] + 2.0
 
 
 def test_training_is_reproducible_and_records_episodes(tmp_path):
@@ -246,3 +215,114 @@ def test_the_update_bootstraps_from_each_next_action_s_own_state_bin():
     policy = EpsilonGreedyPolicy(acts, 0)
     b, v = policy.best(obs2, start)
     assert v == pytest.approx(q_next.max()) and b == n3d_bin(obs2["n3d"][np.flatnonzero(valid)[np.argmax(q_next)]])
+
+
+# ------------------------------------------------------------------ rounds, workers, resume
+def _strip(records):
+    return [{**e.__dict__, "wall_s": 0} for e in records]
+
+
+@pytest.mark.slow
+def test_parallel_workers_merge_deterministically_and_equal_the_in_process_run():
+    """Same seed and round size -> the same table and log, whatever the number of worker processes."""
+    import functools
+
+    cfg = TrainConfig(random_episodes=4, episodes_per_epsilon=2, max_episodes=10, round_episodes=2, seed=11)
+    factory = functools.partial(FakeStepEnv, fail_from_bin=12, max_steps=8)
+    inproc = train(factory(), cfg)
+    two = train(env_factory=factory, config=cfg, workers=2)
+    two_again = train(env_factory=factory, config=cfg, workers=2)
+    one = train(env_factory=factory, config=cfg, workers=1)
+    assert two.table == inproc.table == one.table == two_again.table
+    assert _strip(two.episodes) == _strip(inproc.episodes) == _strip(one.episodes)
+    assert two.workers == 2 and [e.round for e in two.episodes] == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+    assert len({e.env_seed for e in two.episodes}) == 10  # every episode its own reset seed
+
+
+def test_resuming_at_a_round_boundary_continues_the_same_run(tmp_path):
+    cfg = TrainConfig(random_episodes=2, episodes_per_epsilon=2, max_episodes=8, round_episodes=2, seed=3)
+    full = train(FakeStepEnv(), cfg)
+    saved = {}
+    train(FakeStepEnv(), TrainConfig(**{**cfg.__dict__, "max_episodes": 4}),
+          on_round=lambda recs, q: saved.update(table=q.save(tmp_path / "q.npz")))
+    half = QTable.load(saved["table"])
+    assert half.metadata["episodes"] == 4
+    first = train(FakeStepEnv(), TrainConfig(**{**cfg.__dict__, "max_episodes": 4}))
+    rest = train(FakeStepEnv(), cfg, half, start_episode=4, previous=first.episodes)
+    assert rest.table == full.table and _strip(rest.episodes) == _strip(full.episodes)
+    with pytest.raises(ConfigError, match="multiple of round_episodes"):
+        train(FakeStepEnv(), cfg, half, start_episode=3)
+
+
+def test_train_checks_its_arguments():
+    with pytest.raises(ConfigError, match="exactly one"):
+        train(None, TrainConfig(max_episodes=1))
+    with pytest.raises(ConfigError, match="env_factory"):
+        train(FakeStepEnv(), TrainConfig(max_episodes=1), workers=2)
+    for kw in (dict(round_episodes=0), dict(terminal=TerminalMode.ABSORBING, gamma=1.0), dict(exploit="argmax"),
+               dict(safe_threshold=float("inf"))):
+        with pytest.raises(ConfigError):
+            TrainConfig(**kw)
+
+
+def test_progress_bar_and_metadata(capsys):
+    res = train(FakeStepEnv(), TrainConfig(random_episodes=2, episodes_per_epsilon=1, max_episodes=4), progress=True)
+    err = capsys.readouterr().err
+    assert "4/4" in err and "steps_to_failure" in err and "eps=" in err
+    m = res.table.metadata
+    assert m["episodes"] == 4 and m["gamma"] == 0.5 and m["terminal"] == {"mode": "terminal", "value": 0.0}
+    assert m["policy"] == {"exploit": "filtered_random", "safe_threshold": -10.0}
+    assert m["schedule"]["random_episodes"] == 2 and m["seed"] == 0 and m["visits_shape"] == [20, 2, 20]
+
+
+# ------------------------------------------------------------------ the update rule on a tiny hand-made MDP
+def test_terminal_and_absorbing_updates_converge_to_their_hand_computed_fixed_points():
+    """A two-state chain: from state bin 10 the action (0, 0) is safe and leads to a state whose only valid
+    action is (0, 5) in bin 10; the action (0, 5) fails.  Rewards r_safe = -4, r_fail = -12.
+
+    TERMINAL (gamma = 0.5): Q_fail = -12; Q_safe = -4 + 0.5 * max(Q_safe, Q_fail) -> -8 (> -12: safe ranks higher).
+    gamma = 0.9: Q_safe = -4 + 0.9 * max(Q_safe, -12) -> -4 + 0.9 * -12 = -14.8 < Q_fail = -12: failing ranks ABOVE
+    safe, and the bootstrap even prefers the failing action (why gamma = 0.9 is wrong with TERMINAL).
+    ABSORBING (gamma = 0.9, c = -23): Q_fail = -12 + 0.9 * -230 = -219; Q_safe = -40 > Q_fail: the order is right.
+    """
+    aset = ActionSet()
+    j, k = aset.table_indices
+    a_safe = int(np.flatnonzero((j == 0) & (k == 0))[0])
+    a_fail = int(np.flatnonzero((j == 0) & (k == 5))[0])
+    n3d = np.full(82, 310.0)  # bin 10 for every action
+    both = np.zeros(82, bool)
+    both[[a_safe, a_fail]] = True
+    safe_t = Transition(310.0, 0, 0, -4.0, False, next_n3d=n3d, next_valid=both)
+    fail_t = Transition(310.0, 0, 5, -12.0, True)
+    for gamma, mode, want_safe, want_fail in ((0.5, TerminalMode.TERMINAL, -8.0, -12.0),
+                                              (0.9, TerminalMode.TERMINAL, -14.8, -12.0),
+                                              (0.9, TerminalMode.ABSORBING, -40.0, -12.0 + 0.9 * -230.0)):
+        cfg = TrainConfig(gamma=gamma, terminal=mode, alpha=0.5)
+        q = QTable.constant(0.0)
+        for _ in range(400):
+            for t in (safe_t, fail_t):
+                q, up = apply_transition(q, t, aset, alpha=cfg.alpha, gamma=cfg.gamma, terminal_value=cfg.terminal_value())
+                assert up
+        assert q.array[10, 0, 0] == pytest.approx(want_safe, abs=1e-6)
+        assert q.array[10, 0, 5] == pytest.approx(want_fail, abs=1e-6)
+        assert q.visits[10, 0, 0] == q.visits[10, 0, 5] == 400 and q.visits.sum() == 800
+    # a collision and a non-failing step without a logged next state are not learned from
+    q0 = QTable.constant(0.0)
+    for t in (Transition(310.0, 0, 0, -4.0, False, collision=True), Transition(310.0, 0, 0, -4.0, False)):
+        q1, up = apply_transition(q0, t, aset, alpha=0.5, gamma=0.5)
+        assert not up and q1 is q0
+
+
+class _ExplodingEnv(FakeStepEnv):
+    def reset(self, *, seed=None, options=None):
+        from splam_filter.core.errors import SimulationError
+
+        raise SimulationError("SLAM did not initialise (fake)")
+
+
+@pytest.mark.slow
+def test_a_worker_s_error_reaches_the_caller_typed():
+    from splam_filter.core.errors import SimulationError
+
+    with pytest.raises(SimulationError, match="did not initialise"):
+        train(env_factory=_ExplodingEnv, config=TrainConfig(max_episodes=2), workers=2)
