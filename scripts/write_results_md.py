@@ -227,12 +227,62 @@ def failure_rule_section(lines: list[str]) -> None:
         lines.append("")
 
 
+def learning_section(lines: list[str]) -> None:
+    d = load(REPO / "docs" / "results" / "learning_report.json")
+    if not d:
+        return
+    inp, fr = d["inputs"], d["failure_rates"]
+    lines += ["## Labelled random walks and prediction quality (issue 8, sections 1, 2, 5)", "",
+              f"Produced by `scripts/collect_transitions.py` (random walks, uniform over the collision-free actions, "
+              f"in `training` with own SLAM at 320x240; the step failure rule labels) and `scripts/learning_report.py` "
+              f"on {d.get('date_utc')}, commit {d.get('commit')}. **Partial data: {inp['steps']} steps in "
+              f"{inp['episodes']} episodes, {inp['failures']} failures** ({f(fr['rate'], 1, pct=True)} per step); "
+              "the collection is resumable and grows session by session: every figure below is for these counts "
+              "only, nothing is extrapolated.", ""]
+
+    def bands(rows, key, edges, unit):
+        out = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = [r for r in rows if lo <= r[key][0] < hi]
+            n = sum(r["steps"] for r in sel)
+            k = sum(r["failures"] for r in sel)
+            label = f"{lo:g}+ {unit}" if hi >= 1e8 else f"{lo:g}-{min(hi, 30) if unit == 'deg' else hi:g} {unit}"
+            out.append(f"| {label} | {n} | {k} | {f(k / n, 1, pct=True) if n else '–'} |")
+        return out
+
+    lines += ["| heading change (abs) | steps | failures | rate |", "|---|---|---|---|"]
+    lines += bands(fr["by_dtheta_bin"], "dtheta_deg", [0, 7.5, 15, 22.5, 30.01], "deg")
+    lines += ["", "| predicted N3D | steps | failures | rate |", "|---|---|---|---|"]
+    rows = [{**r, "n3d": [r["n3d"][0], r["n3d"][1] if r["n3d"][1] is not None else 1e9]} for r in fr["by_n3d_bin"]]
+    lines += bands(rows, "n3d", [0, 60, 150, 300, 1e9], "points")
+    lines += ["", "| direction | steps | failures | rate |", "|---|---|---|---|"]
+    for r in fr["by_direction"]:
+        lines.append(f"| {r['direction']} | {r['steps']} | {r['failures']} | {f(r['rate'], 1, pct=True)} |")
+    sp = d["split"]
+    lines += ["", f"Split by episode (seed {sp['seed']}): train {sp['train']['episodes']} episodes / "
+              f"{sp['train']['failures']} failures, calibration {sp['calibration']['episodes']} / "
+              f"{sp['calibration']['failures']}, test {sp['test']['episodes']} / {sp['test']['failures']}. "
+              f"Threshold per scorer chosen on the calibration part: {d['threshold_rule']}. "
+              f"`q`: {d['offline_q'].get('passes')} passes of offline Q-learning over the train part "
+              f"(gamma {d['offline_q'].get('gamma')}, {d['offline_q'].get('terminal')}), "
+              f"{d['offline_q'].get('visited_cells')} cells visited.", "",
+              "| scorer | threshold | test ROC AUC | unsafe accepted (FP) | safe vetoed (FN) |", "|---|---|---|---|---|"]
+    for name, sc in d["scorers"].items():
+        c = sc["test"]["confusion"]
+        lines.append(f"| {name} | {f(sc['calibration']['threshold'], 3)} | {f(sc['test']['auc'], 3)} | "
+                     f"{c['fp_unsafe_accepted']}/{c['n_unsafe']} | {c['fn_safe_vetoed']}/{c['n_safe']} |")
+    for name, why in d.get("not_evaluated", {}).items():
+        lines.append(f"| {name} | – | – | – | not evaluated: {why} |")
+    lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
              "renders this page; do not edit it by hand). Machine and date are given per section.", ""]
     slam_section(lines)
     failure_rule_section(lines)
+    learning_section(lines)
     speed_section(lines)
     planning_section(lines)
     OUT.write_text("\n".join(lines) + "\n")
