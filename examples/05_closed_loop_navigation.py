@@ -33,7 +33,7 @@ from splam_filter.core.filter import FilterConfig, SlamSafetyFilter  # noqa: E40
 from splam_filter.core.qtable import QTable  # noqa: E402
 from splam_filter.core.scorers import QTableScorer  # noqa: E402
 from splam_filter.core.types import Goal, Pose2D  # noqa: E402
-from splam_filter.demo import make_backend  # noqa: E402
+from splam_filter.slam.registry import make_backend  # noqa: E402
 from splam_filter.sim.maps import get_task, load_map  # noqa: E402
 from splam_filter.sim.navigator import Navigator, NavigatorConfig, NavResult  # noqa: E402
 from splam_filter.sim.robot import DiffDriveRobot  # noqa: E402

@@ -126,6 +126,9 @@ def _cmd_train(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from splam_filter.slam.registry import backend_names
+
+    names = backend_names()  # the SLAM backend registry (built-ins and any registered before the parser is built)
     p = argparse.ArgumentParser(prog="splam-filter", description=__doc__.split("\n\n")[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
@@ -133,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
     d.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
     d.add_argument("--drive", default="reference_loop", help="scripted drive: reference_loop, plain_wall_turn")
-    d.add_argument("--backends", default="own,orbslam3", help="comma-separated: own, orbslam3")
+    d.add_argument("--backends", default="own,orbslam3", help=f"comma-separated: {', '.join(names)}")
     d.add_argument("--no-rrd", action="store_true", help="do not write the rerun log")
     d.add_argument("--profile", default="default", choices=["default", "fast"], help="camera profile")
     d.add_argument("--out", default="runs/demo", help="output folder")
@@ -149,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-steps", type=int, default=50, help="step cap per episode")
     t.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
     t.add_argument("--profile", default="fast", choices=["default", "fast"], help="camera profile")
-    t.add_argument("--backend", default="own", choices=["own", "orbslam3"], help="SLAM backend trained with")
+    t.add_argument("--backend", default="own", choices=list(names), help="SLAM backend trained with")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", default=None, help="start from this saved Q table")
     t.add_argument("--no-rrd", action="store_true", help="do not write train.rrd (rerun log of steps and episodes)")

@@ -27,7 +27,9 @@ import numpy as np  # noqa: E402
 
 from splam_filter.core.errors import ConfigError  # noqa: E402
 from splam_filter.core.events import EventHub, Kinds  # noqa: E402
+from splam_filter.slam.registry import check_backend, make_backend  # noqa: E402,F401  (make_backend: re-exported)
 
+#: the built-in backends the demo runs by default (any registered name may be asked for)
 BACKENDS = ("own", "orbslam3")
 
 
@@ -52,27 +54,13 @@ class DemoConfig:
         if not self.backends:
             raise ConfigError("demo needs at least one backend (own, orbslam3)")
         for b in self.backends:
-            if b not in BACKENDS:
-                raise ConfigError(f"unknown SLAM backend {b!r}; choose from {', '.join(BACKENDS)}")
+            check_backend(b)  # UnknownBackendError (a ConfigError) lists the registered names
         if self.profile not in ("default", "fast"):
             raise ConfigError(f"unknown camera profile {self.profile!r}; choose default or fast")
         if self.drive not in DRIVES:
             raise ConfigError(f"unknown drive {self.drive!r}; choose from {', '.join(DRIVES)}")
         if not (isinstance(self.runs, int) and self.runs >= 1):
             raise ConfigError(f"runs must be an integer >= 1, got {self.runs!r}")
-
-
-def make_backend(name: str, camera_model, hub: EventHub | None = None, seed: int = 0):
-    """A fresh SLAM backend by name (``own`` or ``orbslam3``)."""
-    if name == "own":
-        from splam_filter.slam.own import OwnSlam, OwnSlamConfig
-
-        return OwnSlam(camera_model, OwnSlamConfig(seed=seed), hub=hub)
-    if name == "orbslam3":
-        from splam_filter.slam.orbslam3 import OrbSlam3Backend, OrbSlam3Config
-
-        return OrbSlam3Backend(camera_model, OrbSlam3Config(), hub=hub)
-    raise ConfigError(f"unknown SLAM backend {name!r}; choose from {', '.join(BACKENDS)}")
 
 
 def run_drive_with_backend(world, drive, backend_name: str, *, seed: int, hub: EventHub | None = None,

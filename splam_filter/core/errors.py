@@ -162,6 +162,16 @@ class VocabularyError(SlamError):
     """The ORB vocabulary file is missing or malformed."""
 
 
+class UnknownBackendError(ConfigError):
+    """A SLAM backend name that is not registered (:mod:`splam_filter.slam.registry`); lists the registered ones."""
+
+    def __init__(self, name: object, known: tuple[str, ...]) -> None:
+        super().__init__(f"unknown SLAM backend {name!r}; registered: {', '.join(known)} "
+                         "(add yours with splam_filter.slam.registry.register_backend)")
+        self.name = name
+        self.known = tuple(known)
+
+
 # --------------------------------------------------------------- simulation
 class SimulationError(SplamError):
     """The simulated world was asked for something impossible."""

@@ -5,6 +5,9 @@
   all implement it, so they stack.
 * :class:`StepScorer`: judges candidate steps (Q table, SVM, N3D, NBV).
 * :class:`SlamBackend`: a monocular SLAM system fed frame by frame.
+* :class:`PerceptionSource`: where perception comes from in a closed loop (fed
+  :class:`SensorFrame` objects, which carry no ground truth); the SLAM session
+  is one, a user's metric VIO, stereo rig or real robot can be another.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from splam_filter.core.types import (
     PerceptionState,
     Plan,
     PlanningRequest,
+    Pose2D,
     TrackingState,
     Trajectory,
 )
@@ -88,3 +92,41 @@ class SlamBackend(Protocol):
     def reset(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+@dataclass(frozen=True, eq=False)
+class SensorFrame:
+    """What the robot's sensors deliver with one camera frame -- and nothing else (no ground truth).
+
+    ``index``: frame number (0-based, on the robot's clock).  ``timestamp_s``: the robot's clock.
+    ``image``: (H, W, 3) uint8 RGB.  ``odometry``: the wheel-odometry pose of the base (odometry frame).
+    """
+
+    index: int
+    timestamp_s: float
+    image: np.ndarray
+    odometry: Pose2D
+
+
+@runtime_checkable
+class PerceptionSource(Protocol):
+    """Where a closed loop's perception comes from (deployment: sensors only, never ground truth).
+
+    :meth:`feed` is called with every :class:`SensorFrame` the robot produces, in order.
+    :meth:`perception` is what the planner and the filter get: the points and camera pose in the
+    odometry (metric world) frame, or None when the source cannot say (not tracking, no metric frame yet).
+    :attr:`tracking_state` is the state after the last frame.  :meth:`pose_estimate` is the source's
+    estimate of the robot BASE pose in the odometry frame, or None when it has none it trusts (a
+    navigator localising from the source then falls back to wheel odometry).
+
+    Judging the source against ground truth is a separate object (the loop composes both).
+    """
+
+    def feed(self, frame: SensorFrame) -> None: ...
+
+    def perception(self) -> PerceptionState | None: ...
+
+    @property
+    def tracking_state(self) -> TrackingState: ...
+
+    def pose_estimate(self) -> Pose2D | None: ...

@@ -5,12 +5,12 @@ steps until SLAM failure"): the robot is placed at a random free pose of the
 training map, a FRESH SLAM backend is initialised with a short forward-back
 manoeuvre, then every :meth:`StepEnv.step` drives one action of the
 :class:`~splam_filter.learning.actions.ActionSet` (a 1 m arc, forward or
-backward, 0-30 deg to either side) frame by frame: each rendered frame goes
-to SLAM, to the one failure judgement
-(:class:`~splam_filter.slam.failure.FailureMonitor`, the only user of ground
-truth) and, with wheel odometry, to the metric frame
-(:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`), as the
-closed-loop navigator does.
+backward, 0-30 deg to either side) frame by frame with the closed-loop step the
+navigator uses (:mod:`splam_filter.loop`): each rendered frame's sensor data goes
+to SLAM and, with wheel odometry, to the metric frame
+(:class:`~splam_filter.slam.session.SlamSession`), and the frame with its ground
+truth to the one failure judgement (:class:`~splam_filter.slam.session.SlamJudge`,
+the only user of ground truth).
 
 Observation (a dict, before each step): ``n3d`` (A,) float -- for every
 action, the map points SLAM tracks in the current frame (mapped into the
@@ -30,8 +30,10 @@ paper notes such a cap) or when no action is collision free
 (``"no_valid_action"``).
 
 The robot executes each arc relative to where it truly is (a perfect path
-follower, as in :mod:`splam_filter.sim.navigator`); everything the agent sees
-(observation, ``info["pose"]``) comes from SLAM and odometry.
+follower, as in :mod:`splam_filter.sim.navigator`): an action is a motion relative
+to the robot, so its arc is laid from the true pose; everything the agent sees
+(observation, ``info["pose"]``) comes from SLAM and odometry.  A start pose whose
+initialisation manoeuvre collides is abandoned for the next random start.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -51,10 +53,11 @@ from splam_filter.core.events import EventHub, Kinds, emit  # noqa: E402
 from splam_filter.core.features import N3DConfig, predict_n3d, world_from_cameras  # noqa: E402
 from splam_filter.core.protocols import SlamBackend  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
-from splam_filter.core.types import CameraModel, PerceptionState, Pose2D  # noqa: E402
+from splam_filter.core.types import PerceptionState, Pose2D  # noqa: E402
 from splam_filter.learning.actions import ActionSet  # noqa: E402
-from splam_filter.slam.failure import FailureConfig, FailureVerdict  # noqa: E402
-from splam_filter.slam.session import SlamSession  # noqa: E402
+from splam_filter.loop import InitRule, Perception, StepStatus, execute, initialise, slam_perception  # noqa: E402
+from splam_filter.slam.failure import FailureConfig  # noqa: E402
+from splam_filter.slam.registry import BackendFactory, backend_factory, backend_names, check_backend  # noqa: E402
 
 try:
     import gymnasium as gym
@@ -67,10 +70,6 @@ LEARNING_STEP = Kinds.LEARNING_STEP
 LEARNING_EPISODE = Kinds.LEARNING_EPISODE
 
 CAMERA_PROFILES = ("fast", "default")
-BACKENDS = ("own", "orbslam3")
-
-BackendFactory = Callable[[CameraModel, int], SlamBackend]
-"""(camera model, seed) -> a fresh SLAM backend; one is made per episode (and per initialisation attempt)."""
 
 
 def _pos_int(name: str, v: Any, lo: int = 1) -> None:
@@ -85,7 +84,8 @@ class StepEnvConfig:
     * ``map = "training"``: the built-in 7 m x 10 m training room (the paper trains in a 7 m x 10 m map),
       or a path to a map ``.toml``;
     * ``camera_profile = "fast"`` (320x240 at 30 Hz; ``"default"``: 640x480);
-    * ``backend = "own"`` (our keyframe SLAM; ``"orbslam3"`` needs the extra), used by the default factory;
+    * ``backend = "own"`` (our keyframe SLAM; ``"orbslam3"`` needs the extra; any name registered with
+      :func:`splam_filter.slam.registry.register_backend`), used by the default factory;
     * ``failure``: the one failure rule's defaults (:class:`FailureConfig`);
     * ``max_steps_per_episode = 50``: the cap the paper suggests (its episodes end only at SLAM failure);
     * ``init_attempts = 3`` manoeuvres (each with a fresh backend) per start pose, ``max_start_samples = 5``
@@ -115,8 +115,7 @@ class StepEnvConfig:
         object.__setattr__(self, "map", str(self.map))
         if self.camera_profile not in CAMERA_PROFILES:
             raise ConfigError(f"StepEnvConfig.camera_profile must be one of {CAMERA_PROFILES}, got {self.camera_profile!r}")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"StepEnvConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
+        check_backend(self.backend)  # UnknownBackendError (a ConfigError) names the registered ones
         for name, typ in (("failure", FailureConfig), ("actions", ActionSet), ("n3d", N3DConfig), ("reward", PaperReward)):
             if not isinstance(getattr(self, name), typ):
                 raise ConfigError(f"StepEnvConfig.{name} must be a {typ.__name__}, got {type(getattr(self, name)).__name__}")
@@ -132,16 +131,8 @@ class StepEnvConfig:
 
 
 def default_backend_factory(name: str) -> BackendFactory:
-    """The factory of a backend by name (:func:`splam_filter.demo.make_backend`)."""
-    if name not in BACKENDS:
-        raise ConfigError(f"unknown SLAM backend {name!r}; choose from {', '.join(BACKENDS)}")
-
-    def make(camera: CameraModel, seed: int) -> SlamBackend:
-        from splam_filter.demo import make_backend
-
-        return make_backend(name, camera, seed=seed)
-
-    return make
+    """The factory of a registered backend by name (:func:`splam_filter.slam.registry.backend_factory`)."""
+    return backend_factory(name)
 
 
 class StepEnv(gym.Env):
@@ -164,8 +155,8 @@ class StepEnv(gym.Env):
     ``reward``, ``reason``) and ``learning.episode`` (``steps``, ``return_``, ``termination``,
     ``truncation``, ``reason``) when an episode ends.
 
-    ``backend_factory``: (camera model, seed) -> a fresh backend (default: ``config.backend`` through
-    :func:`splam_filter.demo.make_backend`).  Call :meth:`close` (or use ``with``) to free the backend and the
+    ``backend_factory``: (camera model, seed) -> a fresh backend (default: ``config.backend`` from
+    :mod:`splam_filter.slam.registry`).  Call :meth:`close` (or use ``with``) to free the backend and the
     MuJoCo world.
     """
 
@@ -210,7 +201,7 @@ class StepEnv(gym.Env):
             raise ConfigError(f"map {self.spec_map.name!r} has no cell {cfg.start_clearance_m} m clear of obstacles; "
                               "lower StepEnvConfig.start_clearance_m")
         self._backend: SlamBackend | None = None
-        self._session: SlamSession | None = None  # the episode's SLAM: backend + failure judgement + metric frame
+        self._perception: Perception | None = None  # the episode's SLAM session (source) and its failure judge
         self._obs: dict[str, np.ndarray] | None = None
         self._steps = 0
         self._return = 0.0
@@ -229,17 +220,20 @@ class StepEnv(gym.Env):
         attempts = 0
         for k in range(cfg.max_start_samples):
             start = self._sample_start()
-            for _ in range(cfg.init_attempts):
-                attempts += 1
-                backend_seed = int(self.np_random.integers(2**31))
-                if self._initialise(start, backend_seed):
-                    self._steps, self._return, self._done = 0, 0.0, False
-                    self._obs = self._observe()
-                    info = {"pose": self.robot.odometry, "start_pose": start, "init_attempts": attempts,
-                            "start_samples": k + 1, "backend_seed": backend_seed}
-                    self.last_wall_s = time.perf_counter() - t0
-                    return self._obs, info
-                self._close_backend()
+            seeds: list[int] = []
+            init = initialise(self.robot, self.np_random, lambda: self._open_perception(seeds),
+                              attempts=cfg.init_attempts, distance_m=cfg.init_distance_m, rule=InitRule.READY,
+                              start=start)
+            attempts += init.attempts
+            if init.initialized:
+                self._perception = init.perception
+                self._steps, self._return, self._done = 0, 0.0, False
+                self._obs = self._observe()
+                info = {"pose": self.robot.odometry, "start_pose": start, "init_attempts": attempts,
+                        "start_samples": k + 1, "backend_seed": seeds[-1]}
+                self.last_wall_s = time.perf_counter() - t0
+                return self._obs, info
+            self._close_backend()
         raise SimulationError(
             f"SLAM did not initialise at {cfg.max_start_samples} random start poses ({cfg.init_attempts} manoeuvres "
             f"each) in map {self.spec_map.name!r}; check the map's textures, or raise init_attempts / max_start_samples"
@@ -248,31 +242,18 @@ class StepEnv(gym.Env):
     def step(self, action):
         if self._done or self._obs is None:
             raise SimulationError("StepEnv.step called before reset() or after the episode ended; call reset()")
-        from splam_filter.sim.robot import DriveStatus
-
         t0 = time.perf_counter()
         cfg = self.config
         a = self.action_set._check(action)
         direction, dtheta = self.action_set.decode(a)
         n3d = float(self._obs["n3d"][a])
-        # the arc relative to where the robot truly is: the simulated path follower executes the relative motion
-        traj = self.action_set.trajectory(self.robot.pose, a)
-        drive = self.robot.drive(traj, self.np_random)
-        verdict: FailureVerdict | None = None
-        failure: FailureVerdict | None = None
-        frames = 0
-        for fr in drive:
-            verdict = self._feed(fr)
-            frames += 1
-            if verdict.failed:
-                failure = verdict
-                drive.stop()
-                break
-        res = drive.result
-        if res.status is DriveStatus.LIMIT_VIOLATION:
-            raise SimulationError(f"action {a} violates the robot's limits ({res.message}); slow the ActionSet down")
-        collided = res.status is DriveStatus.COLLISION
-        failed = failure is not None
+        # the arc laid from where the robot truly is: the simulated path follower executes the relative motion
+        out = execute(self.robot, self.action_set.trajectory(self.robot.pose, a), self.np_random,
+                      self._perception)  # type: ignore[arg-type]
+        if out.status is StepStatus.LIMIT_VIOLATION:
+            raise SimulationError(f"action {a} violates the robot's limits ({out.message}); slow the ActionSet down")
+        collided = out.status is StepStatus.COLLISION
+        failed = out.failed
         reward = float(cfg.reward.reward(n3d, math.degrees(abs(dtheta)), failed))
         self._steps += 1
         self._return += reward
@@ -288,13 +269,13 @@ class StepEnv(gym.Env):
         truncated = truncation is not None
         j, k = self.action_set.table_index(a)
         info = {
-            "pose": self.robot.odometry, "failure": failure if failed else verdict, "failed": failed,
+            "pose": self.robot.odometry, "failure": out.failure if failed else out.verdict, "failed": failed,
             "termination": termination, "truncation": truncation, "table_index": (j, k),
             "state_bin": int(n3d_bin(n3d)), "n3d": n3d, "direction": direction, "dtheta_rad": dtheta,
-            "frames": frames, "step": self._steps,
+            "frames": out.frames, "step": self._steps,
         }
         if collided:
-            info["collision"] = res.message
+            info["collision"] = out.collision
         v = info["failure"]
         reason = v.reason.value if v is not None else "none"
         self.last_wall_s = time.perf_counter() - t0
@@ -331,33 +312,23 @@ class StepEnv(gym.Env):
 
     def _close_backend(self) -> None:
         b, self._backend = self._backend, None
+        self._perception = None
         if b is not None:
             b.close()
 
-    def _feed(self, fr) -> FailureVerdict:
-        return self._session.feed(fr)  # type: ignore[union-attr]  # ground truth: the failure judgement only
-
-    def _initialise(self, start: Pose2D, backend_seed: int) -> bool:
-        """One manoeuvre with a fresh backend at ``start``: True if SLAM initialised, never failed after
-        initialising, tracks the last frame and the metric frame has an estimate."""
-        from splam_filter.sim.robot import DriveStatus, init_manoeuvre
-
-        self.robot.reset(start)
-        self._backend = self.backend_factory(self.camera_model, backend_seed)
-        self._session = SlamSession(self._backend, self.world.camera.base_from_camera(), self.camera_model,
-                                    failure=self.config.failure, metric_window=600, hub=self.hub,
-                                    backend_name=self.config.backend)
-        drive = self.robot.drive(init_manoeuvre(start, self.config.init_distance_m), self.np_random)
-        for fr in drive:
-            if self._feed(fr).failed:
-                drive.stop()
-                return False
-        return (drive.result.status is DriveStatus.COMPLETED and self._session.tracking
-                and self._session.metric is not None)
+    def _open_perception(self, seeds: list[int]) -> Perception:
+        """A fresh backend (its seed drawn from the env's generator and appended to ``seeds``) as the episode's
+        SLAM session and failure judge; the previous attempt's backend is closed first."""
+        seed = int(self.np_random.integers(2**31))
+        seeds.append(seed)
+        self._close_backend()
+        self._backend = self.backend_factory(self.camera_model, seed)
+        return slam_perception(self._backend, self.world, failure=self.config.failure, hub=self.hub,
+                               backend_name=self.config.backend)
 
     def perception(self) -> PerceptionState | None:
         """The current perception state (SLAM points and pose in the odometry frame), None without a tracked frame."""
-        return None if self._session is None else self._session.perception()
+        return None if self._perception is None else self._perception.source.perception()
 
     def _empty_obs(self) -> dict[str, np.ndarray]:
         n = self.action_set.n_actions

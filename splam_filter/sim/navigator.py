@@ -1,11 +1,12 @@
 """The closed loop: a (filtered or bare) trajectory generator driving the simulated robot.
 
-Each cycle: build the perception state from SLAM (its points and pose mapped
-into the odometry frame by the SLAM-to-odometry Sim(3), see
-:mod:`splam_filter.slam.metric_frame`), plan from the robot's believed pose,
-execute the first ``execute_m`` of the plan (or the whole recovery arc when
-the filter spliced one in), feeding every camera frame to SLAM and the one
-failure judgement, then replan.  The run ends when the goal is reached, SLAM
+Each cycle: build the perception state from the perception source (by default
+SLAM: its points and pose mapped into the odometry frame by the SLAM-to-odometry
+Sim(3), see :mod:`splam_filter.slam.metric_frame`), plan from the robot's
+believed pose, execute the first ``execute_m`` of the plan (or the whole
+recovery arc when the filter spliced one in) with the closed-loop step of
+:mod:`splam_filter.loop` (every camera frame to the source, then to the one
+failure judgement), then replan.  The run ends when the goal is reached, SLAM
 fails, the robot collides, planning fails or the time limit passes.
 
 Localisation (``NavigatorConfig.localization``):
@@ -14,20 +15,29 @@ Localisation (``NavigatorConfig.localization``):
   stacks fuse it; here it is used alone, so SLAM failure does not blind the
   robot -- the run still ends on SLAM failure unless ``stop_on_slam_failure``
   is off).
-* ``"slam"``: the believed pose is SLAM's camera pose mapped through the
-  metric frame, falling back to odometry until that frame is trustworthy.
+* ``"slam"``: the believed pose is the source's pose estimate (SLAM's camera
+  pose mapped through the metric frame), falling back to odometry while it has
+  none it trusts.
+
+Perception: pass a :class:`~splam_filter.core.protocols.SlamBackend` (the
+navigator wraps it in a :class:`~splam_filter.slam.session.SlamSession` judged by
+a :class:`~splam_filter.slam.session.SlamJudge`, fresh for every run) or a
+:class:`~splam_filter.loop.Perception` (a user's
+:class:`~splam_filter.core.protocols.PerceptionSource` -- metric VIO, stereo, a
+real robot -- and optionally a judge; without a judge nothing ends the run for
+perception).
 
 The planned trajectory is expressed in the believed frame; the robot executes
 it relative to where it really is (a path-following controller with
 perfect tracking), so localisation error shows up as real position error.
-Ground truth is used only by the failure judgement and the final scoring.
+Ground truth is used only by the judge and the final scoring.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any
 
@@ -35,7 +45,7 @@ import numpy as np
 
 from splam_filter.core.errors import ConfigError, PlanningError
 from splam_filter.core.events import EventHub, Kinds, emit
-from splam_filter.core.protocols import SlamBackend, TrajectoryGenerator
+from splam_filter.core.protocols import PerceptionSource, SlamBackend, TrajectoryGenerator
 from splam_filter.core.types import (
     Goal,
     OccupancyGrid,
@@ -43,11 +53,10 @@ from splam_filter.core.types import (
     PlanStatus,
     Pose2D,
     Trajectory,
-    wrap_angle,
 )
-from splam_filter.sim.robot import DiffDriveRobot, DriveStatus, init_manoeuvre
+from splam_filter.loop import InitRule, InitStatus, Perception, StepStatus, execute, initialise, slam_perception
+from splam_filter.sim.robot import DiffDriveRobot
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
-from splam_filter.slam.session import SlamSession
 
 
 class NavOutcome(Enum):
@@ -61,13 +70,14 @@ class NavOutcome(Enum):
 
 @dataclass(frozen=True)
 class NavigatorConfig:
-    """``execute_m``: how much of each plan runs before replanning (1.0 m, the paper's step).
+    """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
+    ``step_length_m`` (1.0 m, the paper's step; 1.0 m without a filter); see :class:`Navigator`.
     ``max_time_s`` / ``max_cycles``: limits.  ``init_attempts``: initialisation manoeuvres tried.
     ``localization``: "odometry" or "slam" (module docstring).  ``stop_on_slam_failure``:
     end the run at the first failure verdict (True: the paper counts a run with a SLAM failure as failed).
     ``plan_time_budget_s``: passed to each request."""
 
-    execute_m: float = 1.0
+    execute_m: float | None = None
     max_time_s: float = 300.0
     max_cycles: int = 200
     init_attempts: int = 3
@@ -78,8 +88,10 @@ class NavigatorConfig:
     failure: FailureConfig = field(default_factory=FailureConfig)
 
     def __post_init__(self) -> None:
-        if not (self.execute_m > 0 and self.max_time_s > 0 and self.max_cycles >= 1 and self.init_attempts >= 1):
-            raise ConfigError("NavigatorConfig: execute_m and max_time_s must be > 0, max_cycles and init_attempts >= 1")
+        if self.execute_m is not None and not (isinstance(self.execute_m, (int, float)) and self.execute_m > 0):
+            raise ConfigError(f"NavigatorConfig.execute_m must be None (derived) or a number > 0, got {self.execute_m!r}")
+        if not (self.max_time_s > 0 and self.max_cycles >= 1 and self.init_attempts >= 1):
+            raise ConfigError("NavigatorConfig: max_time_s must be > 0, max_cycles and init_attempts >= 1")
         if self.localization not in ("odometry", "slam"):
             raise ConfigError(f"NavigatorConfig.localization must be 'odometry' or 'slam', got {self.localization!r}")
 
@@ -107,19 +119,6 @@ class NavResult:
         return self.outcome is NavOutcome.REACHED
 
 
-def _relative_transform(true: Pose2D, belief: Pose2D):
-    """Maps belief-frame poses to true-frame poses so that ``belief`` lands on ``true``."""
-    dyaw = float(wrap_angle(true.yaw - belief.yaw))
-    c, s = math.cos(dyaw), math.sin(dyaw)
-
-    def apply(poses: np.ndarray) -> np.ndarray:
-        d = poses[:, :2] - (belief.x, belief.y)
-        xy = np.column_stack([c * d[:, 0] - s * d[:, 1] + true.x, s * d[:, 0] + c * d[:, 1] + true.y])
-        return np.column_stack([xy, wrap_angle(poses[:, 2] + dyaw)])
-
-    return apply
-
-
 def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
     """The first ``length_m`` of arc length (at least two samples), cut at a sample."""
     s = traj.arc_length_m()
@@ -131,8 +130,10 @@ def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
 
 
 class Navigator:
-    """Runs ``generator`` in ``robot``'s world with ``slam`` until the task ends.
+    """Runs ``generator`` in ``robot``'s world until the task ends.
 
+    ``slam``: a :class:`SlamBackend` (wrapped per run in a SLAM session and its failure judge) or a
+    :class:`~splam_filter.loop.Perception` (a user's perception source and optional judge; module docstring).
     ``grid``: what the planner knows of the map in advance (None: nothing).
     ``range_sensor`` + ``costmap``: the navigation-stack setting: before every
     plan the robot scans with its planar range sensor and the scan is
@@ -140,27 +141,45 @@ class Navigator:
     that costmap (unknown space free), never the map.  ``hub``: receives
     ``plan.trajectory`` and ``filter.decision`` events (and the robot's and
     SLAM's if they share it).
+
+    ``config.execute_m`` is resolved here (:attr:`config` holds the result): None derives it from the
+    smallest ``FilterConfig.step_length_m`` of the safety filters in ``generator``'s stack (1.0 m without a
+    filter); an explicit value larger than that raises :class:`ConfigError` (the robot would drive motion no
+    filter scored).
     """
 
-    def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator, slam: SlamBackend,
+    def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator, slam: SlamBackend | Perception,
                  config: NavigatorConfig | None = None, *, grid: OccupancyGrid | None = None,
                  range_sensor=None, costmap=None,
                  hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not isinstance(generator, TrajectoryGenerator):
             raise TypeError(f"Navigator needs a TrajectoryGenerator, got {type(generator).__name__}")
+        if not isinstance(slam, Perception) and not hasattr(slam, "track"):
+            raise TypeError(f"Navigator needs a SlamBackend or a loop.Perception (a PerceptionSource and its judge), "
+                            f"got {type(slam).__name__}")
         if (range_sensor is None) != (costmap is None):
             raise ConfigError("Navigator: pass both range_sensor and costmap (online costmap) or neither")
         if grid is not None and costmap is not None:
             raise ConfigError("Navigator: a known grid and an online costmap exclude each other; choose one")
+        config = config or NavigatorConfig()
+        if not isinstance(config, NavigatorConfig):
+            raise TypeError(f"Navigator needs a NavigatorConfig, got {type(config).__name__}")
         self.range_sensor = range_sensor
         self.costmap = costmap
         self.robot = robot
         self.generator = generator
         self.slam = slam
-        self.config = config or NavigatorConfig()
+        self.config = replace(config, execute_m=resolve_execute_m(config.execute_m, generator))
         self.grid = grid
         self.hub = hub
         self.backend_name = backend_name
+
+    def _perception(self) -> Perception:
+        """The run's perception: a fresh SLAM session and judge around the backend, or the user's."""
+        if isinstance(self.slam, Perception):
+            return self.slam
+        return slam_perception(self.slam, self.robot.world, failure=self.config.failure, hub=self.hub,
+                               backend_name=self.backend_name)
 
     def run(self, start: Pose2D, goal: Goal, rng: np.random.Generator) -> NavResult:
         cfg = self.config
@@ -169,26 +188,13 @@ class Navigator:
         robot.reset(start)
         if self.costmap is not None:
             self.costmap.reset()
-        st = _State(SlamSession(self.slam, robot.world.camera.base_from_camera(), robot.world.camera_model(),
-                                failure=cfg.failure, metric_window=600, hub=self.hub, backend_name=self.backend_name))
-        xy = [(start.x, start.y)]
-
-        def feed(traj: Trajectory) -> tuple[DriveStatus, str]:
-            drive = robot.drive(traj, rng)
-            for fr in drive:
-                verdict = st.session.feed(fr)
-                xy.append((fr.world_from_base.x, fr.world_from_base.y))
-                if verdict.failed and st.failure is None:
-                    st.failure = verdict
-                    if cfg.stop_on_slam_failure:
-                        drive.stop()
-                        return DriveStatus.STOPPED, f"SLAM failure: {verdict.reason.name} at t={verdict.timestamp_s:.2f}s"
-            res = drive.result
-            return res.status, res.message
+        perception = self._perception()
+        st = _State(perception.source)
+        xy = [np.array([[start.x, start.y]])]
 
         def finish(outcome: NavOutcome, msg: str, status: PlanStatus | None = None) -> NavResult:
             pose = robot.pose
-            pts = np.asarray(xy)
+            pts = np.concatenate(xy)
             dist = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
             emit(self.hub, Kinds.TEXT, robot.clock_s, text=f"navigation: {outcome.value}: {msg}",
                  level="info" if outcome is NavOutcome.REACHED else "warn")
@@ -196,19 +202,17 @@ class Navigator:
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status)
 
-        # ---- monocular initialisation: a short translation, retried
-        for _ in range(cfg.init_attempts):
-            status, msg = feed(init_manoeuvre(robot.pose, cfg.init_distance_m))
-            if status is DriveStatus.COLLISION:
-                return finish(NavOutcome.COLLISION, msg)
-            if st.session.initialized:
-                break
-        if not st.session.initialized:
-            return finish(NavOutcome.SLAM_NOT_INITIALIZED, f"SLAM did not initialise in {cfg.init_attempts} manoeuvres")
-        st.failure = None  # failures before initialisation are not failures of navigation
+        # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's)
+        init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,
+                          rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure)
+        xy.extend(o.true_xy for o in init.steps)
+        if init.status is InitStatus.COLLISION:
+            return finish(NavOutcome.COLLISION, init.message)
+        if not init.initialized:
+            return finish(NavOutcome.SLAM_NOT_INITIALIZED, init.message)
 
         while True:
-            belief = st.belief(robot.odometry, robot.world.camera.base_from_camera(), cfg.localization)
+            belief = st.belief(robot.odometry, cfg.localization)
             if goal.reached_by(belief):
                 return finish(NavOutcome.REACHED, f"goal reached after {st.cycles} cycles")
             if robot.clock_s >= cfg.max_time_s or st.cycles >= cfg.max_cycles:
@@ -218,7 +222,7 @@ class Navigator:
                 scan = self.range_sensor.scan(robot.pose, rng)
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
-            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.session.perception(),
+            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.source.perception(),
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s)
             try:
                 plan = self.generator.plan(req)
@@ -237,32 +241,67 @@ class Navigator:
                 step = plan.trajectory.slice(0, max(1, min(i, len(plan.trajectory) - 1)))
             else:
                 step = _prefix(plan.trajectory, cfg.execute_m)
-            to_true = _relative_transform(robot.pose, belief)
-            step_true = Trajectory(step.t_s, to_true(step.poses), step.direction)
-            status, msg = feed(step_true)
-            if status is DriveStatus.COLLISION:
-                return finish(NavOutcome.COLLISION, msg)
-            if status is DriveStatus.LIMIT_VIOLATION:
-                return finish(NavOutcome.PLANNING_FAILED, f"the plan violates the robot's limits: {msg}",
+            # the prefix is in the believed frame: the robot executes it relative to where it truly is
+            out = execute(robot, step, rng, perception, planned_from=belief, stop_on_failure=cfg.stop_on_slam_failure)
+            xy.append(out.true_xy)
+            if st.failure is None:
+                st.failure = out.failure
+            if out.status is StepStatus.COLLISION:
+                return finish(NavOutcome.COLLISION, out.message)
+            if out.status is StepStatus.LIMIT_VIOLATION:
+                return finish(NavOutcome.PLANNING_FAILED, f"the plan violates the robot's limits: {out.message}",
                               PlanStatus.INNER_FAILED)
             if st.failure is not None and cfg.stop_on_slam_failure:
-                return finish(NavOutcome.SLAM_FAILED, msg if status is DriveStatus.STOPPED else
+                return finish(NavOutcome.SLAM_FAILED, out.message if out.status is StepStatus.FAILED else
                               f"SLAM failure: {st.failure.reason.name}")
 
 
-class _State:
-    """What the navigator remembers: the SLAM session (last output, failure judgement, metric frame) and counts."""
+def _filters_in(generator: Any) -> list[Any]:
+    """The safety filters anywhere in ``generator``'s stack, outermost first (walks the explicit ``inner``
+    accessor of every wrapper and a navigation stack's ``global_planner``)."""
+    from splam_filter.core.filter import SlamSafetyFilter
 
-    def __init__(self, session: SlamSession) -> None:
-        self.session = session
+    # TODO(merge): walk the wrapper base's layers once GeneratorWrapper lands (wrapper work)
+    out, seen, todo = [], set(), [generator]
+    while todo:
+        g = todo.pop(0)
+        if g is None or id(g) in seen:
+            continue
+        seen.add(id(g))
+        if isinstance(g, SlamSafetyFilter):
+            out.append(g)
+        todo.extend(getattr(g, name, None) for name in ("inner", "global_planner"))
+    return out
+
+
+def resolve_execute_m(execute_m: float | None, generator: Any) -> float:
+    """How far each plan is executed: the filters' step length (the motion they scored) unless set smaller.
+
+    None: the smallest ``step_length_m`` of the safety filters in the stack, or 1.0 m (the paper's step)
+    without one.  A value larger than a filter's step length raises :class:`ConfigError`.
+    """
+    steps = [f.config.step_length_m for f in _filters_in(generator)]
+    if execute_m is None:
+        return float(min(steps)) if steps else 1.0
+    if steps and execute_m > min(steps) + 1e-9:
+        raise ConfigError(f"NavigatorConfig.execute_m={execute_m:g} m exceeds the safety filter's step length "
+                          f"{min(steps):g} m (FilterConfig.step_length_m): the robot would drive motion no filter "
+                          "scored; leave execute_m None to derive it, or lengthen the filter's step")
+    return float(execute_m)
+
+
+class _State:
+    """What the navigator remembers: the perception source, the first failure verdict and counts."""
+
+    def __init__(self, source: PerceptionSource) -> None:
+        self.source = source
         self.failure: FailureVerdict | None = None
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []
 
-    def belief(self, odom: Pose2D, base_from_camera: np.ndarray, mode: str) -> Pose2D:
-        s = self.session
-        if mode == "odometry" or s.metric is None or not s.metric.trustworthy or not s.tracking:
+    def belief(self, odom: Pose2D, mode: str) -> Pose2D:
+        if mode == "odometry":
             return odom
-        T = s.metric.world_from_slam.transform_pose(s.last.slam_from_camera) @ np.linalg.inv(base_from_camera)
-        return Pose2D(float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
+        est = self.source.pose_estimate()
+        return odom if est is None else est

@@ -47,6 +47,7 @@ import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError, InvalidTrajectoryError, SimulationError
 from splam_filter.core.events import EventHub, Kinds, emit
+from splam_filter.core.protocols import SensorFrame
 from splam_filter.core.types import Direction, Pose2D, Trajectory, wrap_angle
 from splam_filter.sim.grid import obstacle_rectangles, rectangles_distance_m
 from splam_filter.sim.mapspec import MapSpec
@@ -146,6 +147,10 @@ class Frame:
     world_from_camera: np.ndarray
     odometry: Pose2D
     direction: Direction
+
+    def sensors(self) -> SensorFrame:
+        """What the robot's sensors deliver with this frame (image, time, odometry): no ground truth."""
+        return SensorFrame(self.index, self.timestamp_s, self.image, self.odometry)
 
 
 @dataclass(frozen=True)

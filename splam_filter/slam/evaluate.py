@@ -20,7 +20,7 @@ from splam_filter.core.events import EventHub
 from splam_filter.core.protocols import SlamBackend
 from splam_filter.core.types import TrackingState
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
-from splam_filter.slam.session import SlamSession
+from splam_filter.slam.session import SlamJudge, SlamSession
 
 _TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
@@ -81,8 +81,9 @@ def evaluate_frames(
     """Feed ``frames`` (objects with ``image``, ``timestamp_s``, ``index``,
     ``world_from_camera`` (4x4 ground truth) and ``odometry`` (Pose2D), e.g. :class:`~splam_filter.sim.robot.Frame`) to ``backend`` and score it.
     """
-    session = SlamSession(backend, base_from_camera, failure=failure, metric_window=None, hub=hub,
+    session = SlamSession(backend, base_from_camera, metric_window=None, hub=hub,
                           backend_name=backend_name)  # metric frame from wheel odometry: what the filter would see
+    judge = SlamJudge(session, failure)  # ground truth: the judgement (and the ATE below) only
     first_fail: FailureVerdict | None = None
     first_map_metric = None  # the metric frame's last estimate on the first map (its residual is reported)
     t0_wall = time.perf_counter()
@@ -96,8 +97,8 @@ def evaluate_frames(
         if n == 0:
             t_first = float(fr.timestamp_s)
         t_last = float(fr.timestamp_s)
-        verdict = session.feed(fr)  # tracks, judges, keeps the metric frame, emits slam.frame
-        out = session.last
+        out = session.feed(fr)  # tracks, keeps the metric frame, emits slam.frame
+        verdict = judge.judge(fr)
         n += 1
         if verdict.failed and first_fail is None:
             first_fail = verdict

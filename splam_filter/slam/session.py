@@ -1,24 +1,27 @@
-"""One SLAM backend fed frame by frame, with the failure judgement and the metric frame kept current.
+"""A SLAM backend as a perception source, and the failure judgement as a separate judge.
 
-The loop body that the drive evaluation (:mod:`splam_filter.slam.evaluate`), the
-closed-loop navigator (:mod:`splam_filter.sim.navigator`) and the training
-environment (:mod:`splam_filter.learning.env`) share, in one place:
+Deployment and evaluation are two objects:
 
-1. the backend tracks the frame's image;
-2. the ONE failure judgement (:class:`~splam_filter.slam.failure.FailureMonitor`)
-   compares what it said with the frame's ground truth -- the only use of
-   ground truth here;
-3. the SLAM pose is paired with the frame's wheel odometry to keep the
-   SLAM-to-odometry Sim(3) current (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`);
-4. a ``slam.frame`` event carries the pose and points mapped into the world
-   frame through that Sim(3) (wheel odometry, not ground truth).
+* :class:`SlamSession` (a :class:`~splam_filter.core.protocols.PerceptionSource`) is
+  fed sensor frames only (image, time, wheel odometry -- no ground truth): the
+  backend tracks the image, the SLAM pose is paired with the wheel odometry to keep
+  the SLAM-to-odometry Sim(3) current
+  (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`), and a ``slam.frame``
+  event carries the pose and points mapped into the world frame through that Sim(3)
+  (wheel odometry, not ground truth).  What it offers a planner is
+  :meth:`SlamSession.perception`: the map points tracked now and the camera pose, in
+  metres, in the odometry frame.
+* :class:`SlamJudge` is the evaluation side: the ONE failure judgement
+  (:class:`~splam_filter.slam.failure.FailureMonitor`) of what the session's backend
+  said on a frame against that frame's ground truth -- the only use of ground truth.
 
-What the session offers a planner is :meth:`SlamSession.perception`: the map
-points tracked now and the camera pose, in metres, in the odometry frame.
+The drive evaluation (:mod:`splam_filter.slam.evaluate`) and the closed loop
+(:mod:`splam_filter.loop`, used by the navigator and the training environment) compose both.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -27,31 +30,35 @@ import numpy as np
 from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import SlamBackend, SlamOutput
-from splam_filter.core.types import CameraModel, PerceptionState, TrackingState
+from splam_filter.core.types import CameraModel, PerceptionState, Pose2D, TrackingState
 from splam_filter.slam.failure import FailureConfig, FailureMonitor, FailureVerdict
 from splam_filter.slam.metric_frame import MetricFrameEstimate, MetricFrameTracker, perception_from_slam
 
 TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
+#: pairs (SLAM pose, wheel odometry) the closed loop fits the metric frame over (the last 20 s at 30 Hz)
+METRIC_WINDOW = 600
+
 
 class SlamSession:
-    """Feed it frames (objects with ``image``, ``timestamp_s``, ``index``, ``world_from_camera`` (4x4 ground
-    truth) and ``odometry`` (Pose2D), e.g. :class:`~splam_filter.sim.robot.Frame`) with :meth:`feed`.
+    """A SLAM backend fed sensor frames, with the metric frame kept current: a perception source.
 
-    ``camera``: the camera model the perception states carry (default: none, then :meth:`perception`
-    needs one passed).  ``metric_window``: pairs the metric frame is fitted over (None: all of the current
-    map).  ``hub`` / ``backend_name``: where ``slam.frame`` events go and the backend's name in them.
-    The session does not own the backend: close it yourself.
+    :meth:`feed` takes objects with ``image``, ``timestamp_s``, ``index`` and ``odometry`` (Pose2D) --
+    a :class:`~splam_filter.core.protocols.SensorFrame`, or anything carrying those (it reads nothing else).
+    ``base_from_camera``: the camera mount (4x4).  ``camera``: the camera model the perception states
+    carry (default: none, then :meth:`perception` needs one passed).  ``metric_window``: pairs the metric
+    frame is fitted over (None: all of the current map).  ``hub`` / ``backend_name``: where ``slam.frame``
+    events go and the backend's name in them.  The session does not own the backend: close it yourself.
     """
 
     def __init__(self, backend: SlamBackend, base_from_camera, camera: CameraModel | None = None, *,
-                 failure: FailureConfig | None = None, metric_window: int | None = 600,
-                 hub: EventHub | None = None, backend_name: str = "slam") -> None:
+                 metric_window: int | None = METRIC_WINDOW, hub: EventHub | None = None,
+                 backend_name: str = "slam") -> None:
         if not hasattr(backend, "track"):
             raise InvalidInputError(f"SlamSession needs a SlamBackend (with track()), got {type(backend).__name__}")
         self.backend = backend
         self.camera = camera
-        self.monitor = FailureMonitor(failure)
+        self.base_from_camera = np.asarray(base_from_camera, dtype=float)
         self.tracker = MetricFrameTracker(base_from_camera, window=metric_window)
         self.hub = hub
         self.backend_name = backend_name
@@ -60,13 +67,11 @@ class SlamSession:
         self.n_frames = 0
         self.backend_time_s = 0.0  # wall time spent inside backend.track
 
-    def feed(self, frame: Any) -> FailureVerdict:
-        """Track one frame, judge it and update the metric frame; returns the judgement of this frame
-        (the SLAM output is :attr:`last`)."""
+    def feed(self, frame: Any) -> SlamOutput:
+        """Track one frame and update the metric frame; returns the backend's output (also :attr:`last`)."""
         t0 = time.perf_counter()
         out = self.backend.track(frame.image, frame.timestamp_s)
         self.backend_time_s += time.perf_counter() - t0
-        verdict = self.monitor.update(out, frame.world_from_camera)  # ground truth: the judgement only
         self.tracker.observe(out, frame.odometry)
         self.last = out
         self.n_frames += 1
@@ -81,7 +86,7 @@ class SlamSession:
                 pts = w.apply(out.points_slam) if len(out.points_slam) else np.zeros((0, 3))
             emit(self.hub, Kinds.SLAM_FRAME, frame.timestamp_s, backend=self.backend_name, frame_index=frame.index,
                  tracking=out.tracking, world_from_camera=T, points_world=pts)
-        return verdict
+        return out
 
     @property
     def tracking(self) -> bool:
@@ -89,13 +94,14 @@ class SlamSession:
         return self.last is not None and self.last.tracking in TRACKED
 
     @property
+    def tracking_state(self) -> TrackingState:
+        """What the backend said on the last frame (NOT_INITIALIZED before the first)."""
+        return TrackingState.NOT_INITIALIZED if self.last is None else self.last.tracking
+
+    @property
     def metric(self) -> MetricFrameEstimate | None:
         """The current SLAM-to-odometry Sim(3) and its residual (None before the first fit)."""
         return self.tracker.estimate
-
-    @property
-    def first_failure(self) -> FailureVerdict | None:
-        return self.monitor.first_failure
 
     def perception(self, camera: CameraModel | None = None) -> PerceptionState | None:
         """The map points tracked in the last frame and its camera pose in the odometry frame; None when the
@@ -107,5 +113,50 @@ class SlamSession:
             return None
         return perception_from_slam(self.last, self.metric, cam)  # type: ignore[arg-type]
 
+    def pose_estimate(self) -> Pose2D | None:
+        """The base pose SLAM implies, mapped into the odometry frame by the metric frame; None unless the last
+        frame was tracked and the metric frame is trustworthy."""
+        m = self.metric
+        if m is None or not m.trustworthy or not self.tracking:
+            return None
+        T = m.world_from_slam.transform_pose(self.last.slam_from_camera) @ np.linalg.inv(self.base_from_camera)  # type: ignore[union-attr]
+        return Pose2D(float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
 
-__all__ = ["SlamSession", "TRACKED"]
+    def __repr__(self) -> str:
+        return f"SlamSession({self.backend_name}, {self.n_frames} frames)"
+
+
+class SlamJudge:
+    """The evaluation side: judges what ``session``'s backend said on each frame against the frame's ground truth.
+
+    :meth:`judge` takes the frame just fed to the session (an object with ``world_from_camera``, the true 4x4
+    camera pose, e.g. :class:`~splam_filter.sim.robot.Frame`) and returns the one failure judgement's verdict
+    (:class:`~splam_filter.slam.failure.FailureMonitor`).  ``first_failure``: the first failed verdict.
+    """
+
+    def __init__(self, session: SlamSession, failure: FailureConfig | None = None) -> None:
+        if not isinstance(session, SlamSession):
+            raise InvalidInputError(f"SlamJudge judges a SlamSession, got {type(session).__name__}")
+        self.session = session
+        self.monitor = FailureMonitor(failure)
+
+    def judge(self, frame: Any) -> FailureVerdict:
+        out = self.session.last
+        if out is None:
+            raise InvalidInputError("SlamJudge.judge: feed the frame to the session first")
+        return self.monitor.update(out, frame.world_from_camera)  # ground truth: the judgement only
+
+    def begin_step(self) -> None:
+        """Mark where an executed step (one action / one committed prefix) begins."""
+        if hasattr(self.monitor, "begin_step"):  # TODO(merge): FailureMonitor.begin_step lands with the lead's branch
+            self.monitor.begin_step()
+
+    @property
+    def first_failure(self) -> FailureVerdict | None:
+        return self.monitor.first_failure
+
+    def __repr__(self) -> str:
+        return f"SlamJudge({self.session.backend_name})"
+
+
+__all__ = ["METRIC_WINDOW", "SlamJudge", "SlamSession", "TRACKED"]

@@ -1,4 +1,4 @@
-"""SlamSession: the shared loop body (track, judge, metric frame, event) on a scripted fake backend."""
+"""SlamSession (a perception source: track, metric frame, event) and SlamJudge (the failure judgement), on a scripted fake."""
 
 import math
 
@@ -9,7 +9,8 @@ from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.events import EventHub, Kinds
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import CameraModel, Pose2D, TrackingState, camera_mount
-from splam_filter.slam.session import SlamSession
+from splam_filter.core.protocols import PerceptionSource, SensorFrame
+from splam_filter.slam.session import SlamJudge, SlamSession
 
 MOUNT = camera_mount(0.0, 0.0, 0.3)
 CAM = CameraModel.from_fovy(320, 240, math.radians(45.0))
@@ -45,14 +46,23 @@ def test_session_judges_fits_the_metric_frame_and_emits_world_poses():
     got = []
     hub.subscribe(got.append, Kinds.SLAM_FRAME)
     s = SlamSession(FakeScriptedSlam(frames, lost_from=50), MOUNT, CAM, hub=hub, backend_name="fake")
+    judge = SlamJudge(s)
+    assert isinstance(s, PerceptionSource) and s.tracking_state is TrackingState.NOT_INITIALIZED
     for fr in frames[:50]:
-        assert not s.feed(fr).failed
+        s.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))  # sensor data only
+        assert not judge.judge(fr).failed
     assert s.initialized and s.tracking and s.metric is not None and s.metric.world_from_slam.scale == pytest.approx(2.0)
     p = s.perception()
     assert np.allclose(p.points_world, [[2.0, 0.0, 0.3], [2.0, 0.5, 0.6]], atol=1e-6)
     assert np.allclose(p.world_from_camera, frames[49].world_from_camera, atol=1e-6)
-    v = s.feed(frames[50])
-    assert v.failed and v.reason.name == "LOST" and s.first_failure is v and s.perception() is None
+    assert s.tracking_state is TrackingState.OK
+    est = s.pose_estimate()  # the base pose through the metric frame: the true one (the fake is a similarity of it)
+    assert est is not None and np.allclose(est.as_array(), frames[49].odometry.as_array(), atol=1e-6)
+    out = s.feed(frames[50])
+    v = judge.judge(frames[50])
+    assert out.tracking is TrackingState.LOST and s.tracking_state is TrackingState.LOST
+    assert v.failed and v.reason.name == "LOST" and judge.first_failure is v and s.perception() is None
+    assert s.pose_estimate() is None
     assert len(got) == 51 and got[-1].payload["world_from_camera"] is None and got[-1].payload["backend"] == "fake"
     assert s.backend_time_s >= 0 and s.n_frames == 51
 
@@ -63,3 +73,7 @@ def test_session_needs_a_backend_and_a_camera_for_perception():
     s = SlamSession(FakeScriptedSlam([], 0), MOUNT)
     with pytest.raises(InvalidInputError, match="CameraModel"):
         s.perception()
+    with pytest.raises(InvalidInputError, match="feed the frame"):
+        SlamJudge(s).judge(object())  # nothing fed yet
+    with pytest.raises(InvalidInputError, match="SlamSession"):
+        SlamJudge(object())
