@@ -21,11 +21,10 @@ Localisation (``NavigatorConfig.localization``):
 
 Perception: pass a :class:`~splam_filter.core.protocols.SlamBackend` (the
 navigator wraps it in a :class:`~splam_filter.slam.session.SlamSession` judged by
-a :class:`~splam_filter.slam.session.SlamJudge`, fresh for every run) or a
-:class:`~splam_filter.loop.Perception` (a user's
-:class:`~splam_filter.core.protocols.PerceptionSource` -- metric VIO, stereo, a
-real robot -- and optionally a judge; without a judge nothing ends the run for
-perception).
+a :class:`~splam_filter.slam.session.SlamJudge`, fresh for every run), a user's
+:class:`~splam_filter.core.protocols.PerceptionSource` (metric VIO, stereo, a
+real robot: nothing judges it, so nothing ends the run for perception) or a
+:class:`~splam_filter.loop.Perception` (a source and the judge that evaluates it).
 
 The planned trajectory is expressed in the believed frame; the robot executes
 it relative to where it really is (a path-following controller with
@@ -132,8 +131,9 @@ def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
 class Navigator:
     """Runs ``generator`` in ``robot``'s world until the task ends.
 
-    ``slam``: a :class:`SlamBackend` (wrapped per run in a SLAM session and its failure judge) or a
-    :class:`~splam_filter.loop.Perception` (a user's perception source and optional judge; module docstring).
+    ``slam``: a :class:`SlamBackend` (wrapped per run in a SLAM session and its failure judge), a user's
+    :class:`PerceptionSource` (nothing judges it) or a :class:`~splam_filter.loop.Perception` (a source and its
+    judge); module docstring.  A user's source is fed as it is: give each run a fresh one.
     ``grid``: what the planner knows of the map in advance (None: nothing).
     ``range_sensor`` + ``costmap``: the navigation-stack setting: before every
     plan the robot scans with its planar range sensor and the scan is
@@ -148,15 +148,18 @@ class Navigator:
     filter scored).
     """
 
-    def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator, slam: SlamBackend | Perception,
+    def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator,
+                 slam: SlamBackend | PerceptionSource | Perception,
                  config: NavigatorConfig | None = None, *, grid: OccupancyGrid | None = None,
                  range_sensor=None, costmap=None,
                  hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not isinstance(generator, TrajectoryGenerator):
             raise TypeError(f"Navigator needs a TrajectoryGenerator, got {type(generator).__name__}")
         if not isinstance(slam, Perception) and not hasattr(slam, "track"):
-            raise TypeError(f"Navigator needs a SlamBackend or a loop.Perception (a PerceptionSource and its judge), "
-                            f"got {type(slam).__name__}")
+            if not isinstance(slam, PerceptionSource):
+                raise TypeError(f"Navigator needs a SlamBackend, a PerceptionSource or a loop.Perception (a source "
+                                f"and its judge), got {type(slam).__name__}")
+            slam = Perception(slam)  # a source alone: deployment, nothing judges it
         if (range_sensor is None) != (costmap is None):
             raise ConfigError("Navigator: pass both range_sensor and costmap (online costmap) or neither")
         if grid is not None and costmap is not None:

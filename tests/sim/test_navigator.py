@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from splam_filter.core import Goal, Pose2D, TrackingState
+from splam_filter.core.errors import ConfigError
 from splam_filter.core.alignment import Sim3
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
 from splam_filter.core.protocols import SlamOutput
@@ -183,3 +184,56 @@ def test_veto_everything_reports_no_safe_action_as_planning_failure(world):
 def test_slam_localization_uses_the_metric_frame(world):
     res = _run(world, line(), localization="slam")
     assert res.outcome is NavOutcome.REACHED, res.message
+
+
+def test_execute_m_is_derived_from_the_filter_step_and_a_longer_one_is_refused(world):
+    robot = DiffDriveRobot(world)
+    slam = FakeGroundTruthSlam(robot, _wall_points(world.spec))
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0, step_length_m=0.7))
+    assert Navigator(robot, filt, slam).config.execute_m == pytest.approx(0.7)
+    assert Navigator(robot, line(), slam).config.execute_m == 1.0  # no filter: the paper's step
+    assert Navigator(robot, filt, slam, NavigatorConfig(execute_m=0.5)).config.execute_m == 0.5  # less is scored
+    outer = RuckigTimeParametrizer(SlamSafetyFilter(filt, N3DScorer(), FilterConfig(step_length_m=1.0)))
+    assert Navigator(robot, outer, slam).config.execute_m == pytest.approx(0.7)  # the smallest scored step
+    with pytest.raises(ConfigError, match="step length"):
+        Navigator(robot, filt, slam, NavigatorConfig(execute_m=1.0))
+    with pytest.raises(ConfigError):
+        NavigatorConfig(execute_m=0.0)
+
+
+class PerfectMetricSource:
+    """A fake perception source: ground-truth wall points and the true camera pose (no SLAM at all)."""
+
+    def __init__(self, robot, points_world):
+        self.robot, self.points, self.n = robot, points_world, 0
+
+    def feed(self, frame):
+        self.n += 1
+
+    @property
+    def tracking_state(self):
+        return TrackingState.OK
+
+    def perception(self):
+        from splam_filter.core.types import PerceptionState
+
+        return PerceptionState(self.points, self.robot.world.world_from_camera(self.robot.pose),
+                               self.robot.world.camera_model())
+
+    def pose_estimate(self):
+        return self.robot.pose
+
+
+def test_a_users_perception_source_feeds_the_navigator_without_a_judge(world):
+    from splam_filter.loop import Perception
+
+    robot = DiffDriveRobot(world)
+    src = PerfectMetricSource(robot, _wall_points(world.spec, plain=True))
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0))
+    nav = Navigator(robot, filt, Perception(src), NavigatorConfig(localization="slam"), grid=map_to_grid(world.spec))
+    res = nav.run(START, GOAL, np.random.default_rng(0))
+    assert res.outcome is NavOutcome.REACHED, res.message
+    assert res.failure is None and src.n > 100 and all(d.verdict is Verdict.SAFE for d in res.decisions)
+    assert Navigator(robot, filt, src).slam.source is src and Navigator(robot, filt, src).slam.judge is None
+    with pytest.raises(TypeError, match="PerceptionSource"):
+        Navigator(robot, filt, object())
