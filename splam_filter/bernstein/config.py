@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, fields
 
 from splam_filter.core.errors import ConfigError
+from splam_filter.core.robot import ROBOT_RADIUS_M
 
 _DIRECTIONS = ("forward", "backward", "auto")
 
@@ -16,16 +17,18 @@ class BernsteinConfig:
 
     The paper (Prasad et al. 2018) uses Bernstein curves (Gopalakrishnan et
     al. 2014) as one trajectory generator but gives none of their parameters;
-    these defaults suit a small indoor robot (0.2 m radius, 0.5 m turning
+    these defaults suit a small indoor robot (0.18 m radius, 0.5 m turning
     radius, 0.3 m/s) in rooms of a few metres.
 
     Geometry
       * ``degree``: Bezier degree per segment (>= 4; 7 is the usual choice).
       * ``max_curvature_per_m``: curvature bound, 1 / minimum turning radius.
-      * ``robot_radius_m``: the robot's bounding circle.
+      * ``robot_radius_m``: the robot's bounding circle (:data:`~splam_filter.core.robot.ROBOT_RADIUS_M`).
       * ``clearance_margin_m``: added to the radius inside the optimisation
         (the final dense check uses the bare radius, so the margin absorbs
-        sampling and distance-field interpolation errors).
+        sampling and distance-field interpolation errors).  0.10 m: radius +
+        margin stays the 0.28 m the solver was tuned with when the radius was
+        a rounded-up 0.2 m (the real body is 0.18 m).
       * ``curvature_safety``: the NLP bounds curvature by
         ``(1 - curvature_safety) * max_curvature_per_m``; the dense check
         then enforces ``max_curvature_per_m`` exactly.
@@ -69,8 +72,8 @@ class BernsteinConfig:
 
     degree: int = 7
     max_curvature_per_m: float = 2.0
-    robot_radius_m: float = 0.2
-    clearance_margin_m: float = 0.08
+    robot_radius_m: float = ROBOT_RADIUS_M
+    clearance_margin_m: float = 0.10
     curvature_safety: float = 0.05
     n_samples: int = 20
     check_samples: int = 400

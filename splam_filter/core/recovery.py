@@ -41,6 +41,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
+from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Direction, OccupancyGrid, Pose2D, Trajectory
 
 Validity = Callable[[np.ndarray], np.ndarray]
@@ -59,8 +60,8 @@ class RecoveryConfig:
     constant speed (ours: the project's 0.3 m/s; 0.5 m/s^2 like the simulated
     robot's profiles).
     ``sample_spacing_m`` 0.05: arc-length spacing of the samples.
-    ``robot_radius_m`` 0.2 and ``min_clearance_m`` 0.05: footprint disc for the
-    grid check (ours; a TurtleBot-sized robot).  ``max_curvature_per_m``: robot
+    ``robot_radius_m`` (:data:`~splam_filter.core.robot.ROBOT_RADIUS_M`, 0.18 m: the robot's body) and
+    ``min_clearance_m`` 0.05: footprint disc for the grid check (ours).  ``max_curvature_per_m``: robot
     limit, inf by default (a 30 deg, 1 m arc has curvature 0.52 1/m).
     """
 
@@ -71,7 +72,7 @@ class RecoveryConfig:
     speed_mps: float = 0.3
     accel_mps2: float | None = 0.5
     sample_spacing_m: float = 0.05
-    robot_radius_m: float = 0.2
+    robot_radius_m: float = ROBOT_RADIUS_M
     min_clearance_m: float = 0.05
     max_curvature_per_m: float = math.inf
 

@@ -21,7 +21,7 @@ Imports numpy only (``splam_filter.core``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -31,8 +31,6 @@ from splam_filter.core.qtable import DTHETA_MAX_RAD, QTable
 from splam_filter.core.recovery import RecoveryConfig, arc_poses, arc_times, grid_validity
 from splam_filter.core.types import Direction, OccupancyGrid, Pose2D, Trajectory
 
-_RECOVERY = RecoveryConfig()
-
 
 @dataclass(frozen=True)
 class ActionSet:
@@ -41,31 +39,26 @@ class ActionSet:
     * ``step_length_m = 1.0`` (paper), ``max_heading_change_rad = 30 deg`` (paper),
       ``heading_step_rad = 1.5 deg`` (ours: one Q-table |dtheta| bin, so all 20 bins are reachable);
     * ``directions``: forward and backward (paper);
-    * ``speed_mps``, ``accel_mps2``, ``sample_spacing_m``, ``robot_radius_m``, ``min_clearance_m``:
-      :class:`~splam_filter.core.recovery.RecoveryConfig`'s defaults (0.3 m/s, 0.5 m/s^2, 0.05 m,
-      0.2 m + 0.05 m), so an action is driven like a recovery arc.
+    * ``recovery``: the :class:`~splam_filter.core.recovery.RecoveryConfig` whose timing and footprint the
+      arcs use -- ``speed_mps``, ``accel_mps2``, ``sample_spacing_m``, ``robot_radius_m``, ``min_clearance_m``
+      are read from it (defaults 0.3 m/s, 0.5 m/s^2, 0.05 m, the robot's 0.18 m + 0.05 m), so an action is
+      driven like a recovery arc; pass the filter's ``FilterConfig.recovery`` to keep them identical.
     """
 
     step_length_m: float = 1.0
     max_heading_change_rad: float = math.radians(30.0)
     heading_step_rad: float = math.radians(1.5)
     directions: tuple[Direction, ...] = (Direction.FORWARD, Direction.BACKWARD)
-    speed_mps: float = _RECOVERY.speed_mps
-    accel_mps2: float | None = _RECOVERY.accel_mps2
-    sample_spacing_m: float = _RECOVERY.sample_spacing_m
-    robot_radius_m: float = _RECOVERY.robot_radius_m
-    min_clearance_m: float = _RECOVERY.min_clearance_m
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
 
     def __post_init__(self) -> None:
-        for name in ("step_length_m", "heading_step_rad", "speed_mps", "sample_spacing_m"):
+        if not isinstance(self.recovery, RecoveryConfig):
+            raise ConfigError(f"ActionSet.recovery must be a RecoveryConfig, got {type(self.recovery).__name__}")
+        for name in ("step_length_m", "heading_step_rad"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"ActionSet.{name} must be a finite number > 0, got {v!r}")
-        if self.accel_mps2 is not None and not (
-            isinstance(self.accel_mps2, (int, float)) and math.isfinite(self.accel_mps2) and self.accel_mps2 > 0
-        ):
-            raise ConfigError(f"ActionSet.accel_mps2 must be None or a finite number > 0, got {self.accel_mps2!r}")
-        for name in ("max_heading_change_rad", "robot_radius_m", "min_clearance_m"):
+        for name in ("max_heading_change_rad",):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"ActionSet.{name} must be a finite number >= 0, got {v!r}")
@@ -84,12 +77,33 @@ class ActionSet:
             raise ConfigError("ActionSet.directions must be a non-empty tuple of distinct Directions")
         object.__setattr__(self, "directions", dirs)
 
+    # ------------------------------------------------- read from the RecoveryConfig
+    @property
+    def speed_mps(self) -> float:
+        return self.recovery.speed_mps
+
+    @property
+    def accel_mps2(self) -> float | None:
+        return self.recovery.accel_mps2
+
+    @property
+    def sample_spacing_m(self) -> float:
+        return self.recovery.sample_spacing_m
+
+    @property
+    def robot_radius_m(self) -> float:
+        return self.recovery.robot_radius_m
+
+    @property
+    def min_clearance_m(self) -> float:
+        return self.recovery.min_clearance_m
+
     # ------------------------------------------------------------ the table
     @cached_property
     def heading_changes_rad(self) -> np.ndarray:
         """(H,) signed heading changes, ascending, symmetric about 0 (left > 0)."""
-        out = RecoveryConfig(length_m=self.step_length_m, max_deviation_rad=self.max_heading_change_rad,
-                             deviation_step_rad=self.heading_step_rad).deviations_rad()  # the recovery arcs' rule
+        out = replace(self.recovery, length_m=self.step_length_m, max_deviation_rad=self.max_heading_change_rad,
+                      deviation_step_rad=self.heading_step_rad).deviations_rad()  # the recovery arcs' rule
         out.setflags(write=False)
         return out
 

@@ -62,6 +62,7 @@ from splam_filter.core.errors import (
     StartInvalidError,
 )
 from splam_filter.core.events import EventHub, Kinds, emit
+from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import OccupancyGrid, Plan, PlanningRequest, Trajectory
 from splam_filter.planners._common import (
     DistanceField,
@@ -85,7 +86,7 @@ class InformedRRTConfig:
     * ``turning_radius_m``: Reeds-Shepp minimum turning radius (0.5 m; the
       paper's robot turns 30 deg over a 1 m step, radius ~1.9 m - use that for
       a car-like base, a small value for a differential drive).
-    * ``robot_radius_m``: disc that must be free (0.2 m).
+    * ``robot_radius_m``: disc that must be free (:data:`~splam_filter.core.robot.ROBOT_RADIUS_M`, 0.18 m).
     * ``collision_check_resolution_m``: spacing of validity checks along a motion (0.05 m).
     * ``max_iterations``: planner iterations (the reproducible budget; 1000).
     * ``time_budget_s``: optional wall-clock cap on top (None; not reproducible).
@@ -104,7 +105,7 @@ class InformedRRTConfig:
 
     planner: str = "informed_rrtstar"
     turning_radius_m: float = 0.5
-    robot_radius_m: float = 0.2
+    robot_radius_m: float = ROBOT_RADIUS_M
     collision_check_resolution_m: float = 0.05
     max_iterations: int = 1000
     time_budget_s: float | None = None

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from splam_filter.core.errors import CollisionError
+from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Pose2D, Trajectory
 from splam_filter.sim.grid import obstacle_distance_m
 from splam_filter.sim.mapspec import MapSpec
@@ -34,7 +35,7 @@ def _join(parts: list[Trajectory]) -> Trajectory:
     return tr
 
 
-def _check_clear(spec: MapSpec, tr: Trajectory, name: str, radius_m: float = 0.18, margin_m: float = 0.1) -> None:
+def _check_clear(spec: MapSpec, tr: Trajectory, name: str, radius_m: float = ROBOT_RADIUS_M, margin_m: float = 0.1) -> None:
     d = obstacle_distance_m(spec, tr.poses[:, :2])
     i = int(d.argmin())
     if d[i] < radius_m + margin_m:

@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 
 from splam_filter.core.errors import MapFileError
+from splam_filter.core.robot import ROBOT_RADIUS_M as _ROBOT_RADIUS_M
 from splam_filter.sim.mapspec import TEXTURE_CLASSES, Box, Light, MapSpec, Task, Texture, Wall
 
-#: robot radius (m) used for the start/goal clearance check (a TurtleBot-sized disc)
-ROBOT_RADIUS_M = 0.18
+#: robot radius (m) used for the start/goal clearance check: the one value of :mod:`splam_filter.core.robot`
+ROBOT_RADIUS_M = _ROBOT_RADIUS_M
 #: the only format version so far
 FORMAT_VERSION = 1
 #: image files a texture may name

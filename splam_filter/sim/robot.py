@@ -48,6 +48,7 @@ import numpy as np
 from splam_filter.core.errors import ConfigError, InvalidInputError, InvalidTrajectoryError, SimulationError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import SensorFrame
+from splam_filter.core.robot import ROBOT_RADIUS_M, RobotGeometry
 from splam_filter.core.types import Direction, Pose2D, Trajectory, wrap_angle
 from splam_filter.sim.grid import obstacle_rectangles, rectangles_distance_m
 from splam_filter.sim.mapspec import MapSpec
@@ -67,10 +68,12 @@ class RobotConfig:
     Odometry noise (modest, seedable): ``odom_translation_std_per_m`` m after
     1 m, ``odom_rotation_std_per_rad`` rad after 1 rad of turning,
     ``odom_rotation_std_per_m`` rad of heading drift after 1 m.
-    ``collision_step_m``: spacing of the exact collision checks.
+    ``collision_step_m``: spacing of the exact collision checks.  ``radius_m``: the footprint disc
+    (:data:`~splam_filter.core.robot.ROBOT_RADIUS_M`, the MuJoCo body's radius); :attr:`geometry` is what
+    planners should be given.
     """
 
-    radius_m: float = 0.18
+    radius_m: float = ROBOT_RADIUS_M
     max_speed_mps: float = 0.5
     max_turn_rate_radps: float = 1.0
     max_accel_mps2: float = 1.0
@@ -93,6 +96,11 @@ class RobotConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 1):
                 raise ConfigError(f"RobotConfig.{name} must be within 0..1, got {v!r}")
+
+    @property
+    def geometry(self) -> RobotGeometry:
+        """The footprint as planners see it."""
+        return RobotGeometry(self.radius_m)
 
     def noiseless(self) -> "RobotConfig":
         """The same robot with perfect odometry."""

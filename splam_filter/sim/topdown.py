@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from splam_filter.core.errors import InvalidInputError
+from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.sim.mapspec import MapSpec, Texture
 
 #: fill colours (RGB) per texture class
@@ -94,7 +95,7 @@ def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40) -
         dr.text((x, y), "*", fill=(200, 170, 0), font=f_mid, anchor="mm")
 
     # tasks
-    r_robot = float(spec.metadata.get("robot_radius_m", 0.18))
+    r_robot = float(spec.metadata.get("robot_radius_m", ROBOT_RADIUS_M))
     for k, t in enumerate(spec.tasks):
         col = _TASK_COLOURS[k % len(_TASK_COLOURS)]
         gx, gy = px(t.goal_x, t.goal_y)

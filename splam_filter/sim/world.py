@@ -19,7 +19,8 @@ Surfaces and textures
     pixels, so changing the densities changes their metric scale.
 
 The robot
-    A mocap body ``robot`` (cylinder radius 0.18 m, height 0.3 m, geom group
+    A mocap body ``robot`` (cylinder of radius :data:`~splam_filter.core.robot.ROBOT_RADIUS_M` = 0.18 m,
+    height 0.3 m, geom group
     3, hidden from its own camera) carrying the camera ``robot_camera``.
     The base frame is on the floor at the axle centre, x forward.
 
@@ -55,6 +56,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from splam_filter.core.errors import ConfigError, InvalidInputError, SimulationError  # noqa: E402
+from splam_filter.core.robot import ROBOT_RADIUS_M  # noqa: E402
 from splam_filter.core.types import CameraModel, Pose2D, camera_mount  # noqa: E402
 from splam_filter.sim.mapspec import Box, MapSpec, Texture, Wall  # noqa: E402
 from splam_filter.sim.textures import make_texture  # noqa: E402
@@ -155,7 +157,7 @@ class WorldConfig:
     light_ambient: float = 0.05
     msaa_samples: int = 4
     shadows: bool = False
-    robot_radius_m: float = 0.18
+    robot_radius_m: float = ROBOT_RADIUS_M
     robot_height_m: float = 0.3
 
     def __post_init__(self) -> None:

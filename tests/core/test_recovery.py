@@ -185,11 +185,12 @@ def test_grid_mask_is_built_once_per_grid_and_dropped_with_it():
     occ = np.zeros((40, 40), dtype=bool)
     occ[10:12, :] = True
     g = OccupancyGrid(occ, 0.05, (0.0, 0.0))
+    r = RecoveryConfig().robot_radius_m + RecoveryConfig().min_clearance_m  # the footprint the arcs are checked with
     recovery_set(Pose2D(1.0, 1.5, 0.0), grid=g)
-    m = rec._MASKS[g][0.25]
+    m = rec._MASKS[g][r]
     recovery_set(Pose2D(1.0, 1.2, 0.3), grid=g)
-    grid_validity(g, 0.25)
-    assert rec._MASKS[g][0.25] is m and len(rec._MASKS[g]) == 1
+    grid_validity(g, r)
+    assert rec._MASKS[g][r] is m and len(rec._MASKS[g]) == 1
     grid_validity(g, 0.1)
     assert len(rec._MASKS[g]) == 2  # one per radius
     ref = weakref.ref(g)

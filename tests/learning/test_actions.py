@@ -77,7 +77,8 @@ def test_q_values_read_the_table_per_action():
 
 
 @pytest.mark.parametrize("kw", [dict(step_length_m=0.0), dict(max_heading_change_rad=math.radians(40)),
-                                dict(heading_step_rad=-1.0), dict(directions=()), dict(accel_mps2=0.0),
+                                dict(heading_step_rad=-1.0), dict(directions=()), dict(recovery="slow"),
+                                dict(step_length_m=0.01),
                                 dict(directions=(Direction.FORWARD, Direction.FORWARD))])
 def test_config_validation(kw):
     with pytest.raises(ConfigError):
@@ -89,3 +90,15 @@ def test_bad_actions_are_rejected():
     for bad in (-1, 82, 1.5, True, "3"):
         with pytest.raises(InvalidInputError):
             a.decode(bad)
+
+
+def test_timing_and_footprint_are_read_from_the_recovery_config():
+    from splam_filter.core.recovery import RecoveryConfig
+    from splam_filter.core.robot import ROBOT_RADIUS_M
+
+    a = ActionSet()
+    assert a.robot_radius_m == RecoveryConfig().robot_radius_m == ROBOT_RADIUS_M  # the robot body, one value
+    rec = RecoveryConfig(speed_mps=0.2, accel_mps2=None, robot_radius_m=0.3, min_clearance_m=0.0)
+    b = ActionSet(recovery=rec)
+    assert (b.speed_mps, b.accel_mps2, b.robot_radius_m, b.min_clearance_m) == (0.2, None, 0.3, 0.0)
+    assert b.times_s[-1] == pytest.approx(1.0 / 0.2)  # constant speed over the 1 m arc
