@@ -145,7 +145,8 @@ class Navigator:
     ``config.execute_m`` is resolved here (:attr:`config` holds the result): None derives it from the
     smallest ``FilterConfig.step_length_m`` of the safety filters in ``generator``'s stack (1.0 m without a
     filter); an explicit value larger than that raises :class:`ConfigError` (the robot would drive motion no
-    filter scored).
+    filter scored).  A layer of the stack configured with a smaller robot radius than ``robot``'s raises
+    :class:`ConfigError` too.
     """
 
     def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator,
@@ -173,6 +174,7 @@ class Navigator:
         self.generator = generator
         self.slam = slam
         self.config = replace(config, execute_m=resolve_execute_m(config.execute_m, generator))
+        check_robot_radius(generator, robot.config.radius_m)
         self.grid = grid
         self.hub = hub
         self.backend_name = backend_name
@@ -259,11 +261,9 @@ class Navigator:
                               f"SLAM failure: {st.failure.reason.name}")
 
 
-def _filters_in(generator: Any) -> list[Any]:
-    """The safety filters anywhere in ``generator``'s stack, outermost first (walks the explicit ``inner``
-    accessor of every wrapper and a navigation stack's ``global_planner``)."""
-    from splam_filter.core.filter import SlamSafetyFilter
-
+def _layers(generator: Any) -> list[Any]:
+    """Every layer of ``generator``'s stack, outermost first (walks the explicit ``inner`` accessor of every
+    wrapper and a navigation stack's ``global_planner`` / ``local_optimizer``)."""
     # TODO(merge): walk the wrapper base's layers once GeneratorWrapper lands (wrapper work)
     out, seen, todo = [], set(), [generator]
     while todo:
@@ -271,10 +271,29 @@ def _filters_in(generator: Any) -> list[Any]:
         if g is None or id(g) in seen:
             continue
         seen.add(id(g))
-        if isinstance(g, SlamSafetyFilter):
-            out.append(g)
-        todo.extend(getattr(g, name, None) for name in ("inner", "global_planner"))
+        out.append(g)
+        todo.extend(getattr(g, name, None) for name in ("inner", "global_planner", "local_optimizer"))
     return out
+
+
+def _filters_in(generator: Any) -> list[Any]:
+    """The safety filters anywhere in ``generator``'s stack, outermost first."""
+    from splam_filter.core.filter import SlamSafetyFilter
+
+    return [g for g in _layers(generator) if isinstance(g, SlamSafetyFilter)]
+
+
+def check_robot_radius(generator: Any, radius_m: float) -> None:
+    """Raise :class:`ConfigError` when a layer of the stack plans with a smaller robot radius than the robot's
+    (its ``config.robot_radius_m``, or a filter's ``config.recovery.robot_radius_m``): its plans could touch."""
+    for g in _layers(generator):
+        cfg = getattr(g, "config", None)
+        for owner, r in ((cfg, getattr(cfg, "robot_radius_m", None)),
+                         (getattr(cfg, "recovery", None), getattr(getattr(cfg, "recovery", None), "robot_radius_m", None))):
+            if isinstance(r, (int, float)) and r < radius_m - 1e-12:
+                raise ConfigError(f"{g!r} plans with robot_radius_m={r:g} m ({type(owner).__name__}) but the robot's "
+                                  f"radius is {radius_m:g} m (RobotConfig.radius_m); give the planner the robot's "
+                                  "geometry (splam_filter.core.robot.ROBOT_RADIUS_M by default)")
 
 
 def resolve_execute_m(execute_m: float | None, generator: Any) -> float:

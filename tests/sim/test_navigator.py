@@ -201,6 +201,17 @@ def test_execute_m_is_derived_from_the_filter_step_and_a_longer_one_is_refused(w
         NavigatorConfig(execute_m=0.0)
 
 
+def test_a_planner_with_a_smaller_robot_radius_than_the_robot_is_refused(world):
+    from splam_filter.core.recovery import RecoveryConfig
+
+    robot = DiffDriveRobot(world)
+    slam = FakeGroundTruthSlam(robot, _wall_points(world.spec))
+    small = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(recovery=RecoveryConfig(robot_radius_m=0.1)))
+    with pytest.raises(ConfigError, match="robot_radius_m=0.1"):
+        Navigator(robot, RuckigTimeParametrizer(small), slam)
+    Navigator(robot, SlamSafetyFilter(line(), N3DScorer()), slam)  # the defaults are the robot's radius
+
+
 class PerfectMetricSource:
     """A fake perception source: ground-truth wall points and the true camera pose (no SLAM at all)."""
 
