@@ -59,10 +59,10 @@ def decision_bench(n_candidates_deg: float, n_points: int, repeats: int) -> dict
     f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(QTable.from_reward_prior()), cfg)
     req = PlanningRequest(Pose2D(0.0, 0.0, 0.0), Goal(3.0, 2.0), perception=per)  # turns 34 deg in place: vetoed
     wall, cpu, plans = timed(lambda: f.plan(req), repeats)
-    d = plans[-1].decisions[-1]
+    d = plans[-1].interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED, d.verdict
-    own = [p.decisions[-1].elapsed_s for p in plans]
-    inner = [p.decisions[-1].inner_elapsed_s for p in plans]
+    own = [p.interventions[-1].elapsed_s for p in plans]
+    inner = [p.interventions[-1].inner_elapsed_s for p in plans]
     return {
         "n_candidates": len(d.candidates), "n_points": n_points,
         "decision_wall": stats_us(own), "plan_wall": stats_us(wall), "plan_cpu": stats_us(cpu),
@@ -83,7 +83,7 @@ def component_bench(repeats: int) -> dict:
 def passthrough_bench(name: str, inner, req: PlanningRequest, repeats: int) -> dict:
     f = SlamSafetyFilter(inner, QTableScorer(QTable.from_reward_prior()))
     p = f.plan(req)
-    assert p.decisions[-1].verdict is Verdict.SAFE, (name, p.decisions[-1].verdict, p.decisions[-1].reason)
+    assert p.interventions[-1].verdict is Verdict.SAFE, (name, p.interventions[-1].verdict, p.interventions[-1].reason)
     # interleave bare and filtered calls so machine load hits both alike
     bare, filt, own = [], [], []
     for _ in range(repeats):
@@ -93,7 +93,7 @@ def passthrough_bench(name: str, inner, req: PlanningRequest, repeats: int) -> d
         t = time.perf_counter()
         out = f.plan(req)
         filt.append(time.perf_counter() - t)
-        own.append(out.decisions[-1].elapsed_s)
+        own.append(out.interventions[-1].elapsed_s)
     b, fl = float(np.median(bare)), float(np.median(filt))
     return {"inner": name, "bare_wall": stats_us(bare), "filtered_wall": stats_us(filt), "filter_own_wall": stats_us(own),
             "overhead_ratio_median": fl / b, "overhead_us_median": float(np.median(own)) * 1e6}

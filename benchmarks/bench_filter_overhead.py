@@ -99,7 +99,7 @@ def side_by_side(name: str, inner, request: PlanningRequest, repeats: int, warmu
         plan = filt.plan(request)
         filt_c.append(time.process_time() - c)
         filt_w.append(time.perf_counter() - w)
-        d = plan.decisions[-1]
+        d = plan.interventions[-1]
         assert d.verdict is Verdict.SAFE, (name, d.verdict, d.reason)
         own.append(d.elapsed_s)
 
@@ -133,7 +133,7 @@ def vetoed_decision(name: str, inner, request: PlanningRequest, config: FilterCo
         t = time.perf_counter()
         plan = filt.plan(request)
         whole.append(time.perf_counter() - t)
-        d = plan.decisions[-1]
+        d = plan.interventions[-1]
         assert d.verdict is Verdict.VETOED_RECOVERED, (name, d.verdict, d.reason)
         own.append(d.elapsed_s)
         inner_t.append(d.inner_elapsed_s)

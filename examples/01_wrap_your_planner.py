@@ -85,7 +85,7 @@ def main(args: Args) -> dict:
     start = Pose2D(0.0, 0.0, 0.0)
     request = PlanningRequest(start, Goal(args.goal_x, args.goal_y), perception=wall_of_points(start, args.n_points, args.seed))
     plan = planner(request)
-    d = plan.decisions[-1]
+    d = plan.interventions[-1]
     print(f"generator : {plan.generator}")
     print(f"scorer    : {planner.scorer!r}  (a reward PRIOR, not a learned table)")
     print(f"verdict   : {d.verdict.value}  ({d.reason or 'step is safe'})")
@@ -96,7 +96,8 @@ def main(args: Args) -> dict:
         n_safe = sum(x.safe for x in d.candidates)
         print(f"recovery  : {c.direction.name.lower()} arc, {math.degrees(c.deviation_rad):+.0f} deg, N3D {c.features.n3d}, "
               f"score {c.score:.2f} ({d.choice_rule}); {n_safe}/{len(d.candidates)} candidates safe")
-        print(f"splice    : at t = {d.splice_time_s:.2f} s, then replanned from ({c.features.end_pose.x:.2f}, "
+        print(f"commit    : the robot executes the recovery arc ({plan.commit.length_m:.2f} m, samples "
+              f"0..{plan.commit.end_index}), then plans again; replanned from ({c.features.end_pose.x:.2f}, "
               f"{c.features.end_pose.y:.2f})")
     print(f"trajectory: {plan.trajectory}; filter time {d.elapsed_s * 1e3:.2f} ms (first call: includes warm-up)")
     return {"verdict": d.verdict.value, "plan": plan}

@@ -12,7 +12,7 @@ the featureless (plain) north wall, facing the feature-rich east wall.  Two goal
 2. further left, towards the plain wall: the first metre turns ~24 deg and the
    camera would lose most of its map points -> VETOED, a 1 m recovery arc is
    executed instead and Bernstein replans from its end; the decision records
-   the verdict, the score, the chosen candidate and where the splice happens.
+   the verdict, the score, the chosen candidate and the committed prefix (the recovery arc the robot runs).
 
 The perception state is SYNTHETIC: random points on the map's rich (dense) and
 sparse (few) walls and boxes -- none on plain ones -- kept where the camera at
@@ -91,7 +91,8 @@ def describe(d: FilterDecision, plan: Plan) -> list[str]:
         lines.append(f"  recovery  : {c.direction.name.lower()} arc {math.degrees(c.deviation_rad):+.0f} deg, N3D {c.features.n3d}, "
                      f"score {c.score:.2f}; {n_safe}/{len(d.candidates)} candidates safe, {len(d.rejected)} rejected (collision)")
         lines.append(f"  rule      : '{d.choice_rule}' - {RULES.get(d.choice_rule, d.choice_rule)}")
-        lines.append(f"  splice    : at t = {d.splice_time_s:.2f} s; Bernstein replanned from "
+        lines.append(f"  commit    : the recovery arc ({plan.commit.length_m:.2f} m, until t = "
+                     f"{plan.trajectory.t_s[plan.commit.end_index]:.2f} s) runs first; Bernstein replanned from "
                      f"({c.features.end_pose.x:.2f}, {c.features.end_pose.y:.2f}, {math.degrees(c.features.end_pose.yaw):.0f} deg)")
     lines.append(f"  plan      : {plan.trajectory}, ends at ({plan.trajectory.end.x:.2f}, {plan.trajectory.end.y:.2f}); "
                  f"filter {d.elapsed_s * 1e3:.1f} ms, planners {d.inner_elapsed_s * 1e3:.0f} ms")
@@ -129,7 +130,7 @@ def run(args: Args) -> dict:
     for label, goal in (("gentle turn", Goal(args.safe_goal_x, args.safe_goal_y)),
                         ("turn towards the plain wall", Goal(args.turn_goal_x, args.turn_goal_y))):
         plan = planner.plan(dataclasses.replace(base, goal=goal))
-        d = plan.decisions[-1]
+        d = plan.interventions[-1]
         print(f"goal ({goal.x:.1f}, {goal.y:.1f}) - {label}:")
         print("\n".join(describe(d, plan)))
         out["decisions"].append(d)

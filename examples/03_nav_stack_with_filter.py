@@ -115,7 +115,7 @@ def run(args: Args) -> dict:
 
     request = PlanningRequest(start, Goal(args.goal_x, args.goal_y), world=grid, perception=perception, seed=args.seed)
     plan = stack.plan(request)
-    d = plan.decisions[-1]
+    d = plan.interventions[-1]
     s = d.step
     print(f"request    : ({start.x:.1f}, {start.y:.1f}, {math.degrees(start.yaw):.0f} deg) -> goal ({args.goal_x:.1f}, {args.goal_y:.1f})")
     print(f"verdict    : {d.verdict.value}  ({d.reason or 'step is safe'})")
@@ -124,7 +124,7 @@ def run(args: Args) -> dict:
     if d.chosen is not None:
         c = d.chosen
         print(f"recovery   : {c.direction.name.lower()} arc {math.degrees(c.deviation_rad):+.0f} deg, score {c.score:.2f} "
-              f"('{d.choice_rule}'), spliced at t = {d.splice_time_s:.2f} s, then the stack replanned")
+              f"('{d.choice_rule}'), committed ({plan.commit.length_m:.2f} m), then the stack replanned")
     info = plan.info
     print(f"plan       : {plan.trajectory}; global path {len(info['global_path'])} poses, TEB refined "
           f"{info['horizon_samples']} poses ({info['teb']['status']}, {info['teb']['iterations']} IPOPT iterations)")

@@ -122,6 +122,19 @@ class InnerGeneratorError(PlanningError):
         return _status("INNER_FAILED")
 
 
+class CommitmentError(PlanningError):
+    """A wrapper could not carry the inner plan's commitment onto its own trajectory.
+
+    Raised when a re-timer or reshaper would move, drop or change the prefix an
+    inner layer (a filter's recovery arc) committed the robot to; executing
+    anything else would run motion nobody scored.
+    """
+
+    @property
+    def status(self):  # type: ignore[override]
+        return _status("COMMITMENT_BROKEN")
+
+
 class ScorerError(PlanningError):
     """A scorer returned NaN, the wrong number of scores or raised."""
 

@@ -11,19 +11,24 @@ recovery's end.
 
 :class:`SlamSafetyFilter` *is* a :class:`~splam_filter.core.protocols.TrajectoryGenerator`,
 so filters stack (``SlamSafetyFilter<SlamSafetyFilter<Ruckig<Bernstein>>>``).
+It is a :class:`~splam_filter.core.wrapper.GeneratorWrapper` (checked inner
+calls, ``inner`` / ``unwrapped``, the stack in its repr, the commitment contract).
 Every intervention is recorded: each call appends one :class:`FilterDecision`
-to ``Plan.decisions`` and emits it on the hub as ``filter.decision``.
+to ``Plan.interventions`` and emits it on the hub as ``filter.decision``.
 
-``Plan.decisions`` describes the returned trajectory, innermost first:
+``Plan.interventions`` describes the returned trajectory, innermost first;
+``Plan.commit`` says what the robot must execute:
 
-* SAFE / UNSCORED: the inner plan's decisions, then this filter's; the
-  trajectory is the inner one, the very same object.
-* vetoed: the replanned plan's decisions (their recovery arcs and splice
-  times moved onto the spliced trajectory's timeline), then this filter's.
-  The decisions of the discarded inner plan are kept in
-  ``FilterDecision.superseded``.  The returned trajectory is
-  ``recovery.then(replan)``; a navigator that follows the paper executes it
-  up to this filter's ``splice_time_s`` (the first splice), then plans again.
+* SAFE / UNSCORED: the inner plan's interventions, then this filter's; the
+  trajectory is the inner one, the very same object, and the inner plan's
+  commitment (if any) is kept.
+* vetoed: the replanned plan's interventions (their recovery arcs moved onto
+  the spliced trajectory's timeline), then this filter's.  The interventions
+  of the discarded inner plan are kept in ``FilterDecision.superseded``.  The
+  returned trajectory is ``recovery.then(replan)`` and ``Plan.commit`` is the
+  recovery arc (samples ``0..len(recovery) - 1``): the paper's robot executes
+  the recovery, then plans again.  With stacked filters the first arc on the
+  trajectory is committed -- the outermost vetoing filter's, which runs first.
 
 Scoring: a step is safe iff ``score >= threshold`` (and, if set, its heading
 change is at most ``max_step_heading_change_rad``).  Scorers see the steps as
@@ -57,6 +62,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from splam_filter.core.errors import (
+    CommitmentError,
     ConfigError,
     InnerGeneratorError,
     InvalidInputError,
@@ -78,8 +84,10 @@ from splam_filter.core.features import (
     prepared_points,
 )
 from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
+from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
 from splam_filter.core.types import (
+    Commitment,
     Direction,
     PerceptionState,
     Plan,
@@ -90,7 +98,7 @@ from splam_filter.core.types import (
 )
 
 EVENT_DECISION = Kinds.FILTER_DECISION
-EVENT_REPLAN_FAILED = "filter.replan_failed"
+EVENT_REPLAN_FAILED = Kinds.FILTER_REPLAN_FAILED
 
 
 class Verdict(Enum):
@@ -266,13 +274,15 @@ class FilterDecision:
     arrays behind it as attributes);
     ``rejected``: candidates dropped before scoring (collision, curvature).
     ``choice_rule``: "alignment", "best_score" (the aligned choice was too
-    close to an unsafe candidate), "best_effort" or "".  ``splice_time_s``:
-    where the recovery arc ends and the replanned trajectory begins.
+    close to an unsafe candidate and was discarded), "alignment_near_unsafe"
+    (the discarded one was the only safe candidate), "best_effort" or "".  ``recovery``: the
+    chosen arc, as scored (moved in time onto the timeline of the trajectory it
+    is part of; where the robot runs it is ``Plan.commit``'s business).
     ``elapsed_s``: the filter's own time (features, scoring, recovery, splice);
     ``inner_elapsed_s``: time spent in the inner generator (plan and replan).
-    ``superseded``: after a veto, the decisions recorded in the inner plan that
-    was discarded (they describe a trajectory that is not executed, so they
-    are kept here rather than in ``Plan.decisions``).
+    ``superseded``: after a veto, the interventions recorded in the inner plan
+    that was discarded (they describe a trajectory that is not executed, so
+    they are kept here rather than in ``Plan.interventions``).
     """
 
     verdict: Verdict
@@ -284,12 +294,11 @@ class FilterDecision:
     rejected: tuple[RejectedCandidate, ...] = ()
     chosen_index: int | None = None
     recovery: Trajectory | None = None
-    splice_time_s: float | None = None
     choice_rule: str = ""
     reason: str = ""
     elapsed_s: float = 0.0
     inner_elapsed_s: float = 0.0
-    superseded: tuple[Any, ...] = ()
+    superseded: tuple["FilterDecision", ...] = ()
 
     @property
     def score(self) -> float | None:
@@ -320,11 +329,11 @@ class FilterDecision:
             "n_rejected": len(self.rejected), "choice_rule": self.choice_rule,
             "chosen": None if c is None else {"direction": int(c.direction), "deviation_deg": math.degrees(c.deviation_rad),
                                               "score": c.score, "safe": c.safe, "features": feat(c.features)},
-            "splice_time_s": self.splice_time_s, "elapsed_s": self.elapsed_s, "inner_elapsed_s": self.inner_elapsed_s,
+            "recovery_length_m": None if self.recovery is None else self.recovery.length_m, "elapsed_s": self.elapsed_s, "inner_elapsed_s": self.inner_elapsed_s,
         }
 
 
-class SlamSafetyFilter:
+class SlamSafetyFilter(GeneratorWrapper):
     """Vetoes unsafe next steps of ``inner``'s plans and splices in recovery arcs.
 
     ``inner``: any :class:`TrajectoryGenerator` (TypeError otherwise).
@@ -342,72 +351,30 @@ class SlamSafetyFilter:
         *,
         validity: Validity | None = None,
     ) -> None:
-        if not isinstance(inner, TrajectoryGenerator) or isinstance(inner, type):
-            hint = " (wrap a plain function with FunctionGenerator or @slam_safety_filter)" if callable(inner) else ""
-            raise TypeError(f"SlamSafetyFilter needs a TrajectoryGenerator (an object with plan(request) -> Plan), "
-                            f"got {type(inner).__name__}{hint}")
         if not isinstance(scorer, StepScorer):
             raise TypeError(f"SlamSafetyFilter needs a StepScorer (an object with score(steps, perception)), got {type(scorer).__name__}")
         if config is not None and not isinstance(config, FilterConfig):
             raise TypeError(f"config must be a FilterConfig, got {type(config).__name__}")
         if validity is not None and not callable(validity):
             raise TypeError("validity must be a callable (P, 3) poses -> (P,) bool")
-        self._inner = inner
+        cfg = config or FilterConfig()
+        super().__init__(inner, hub=hub, start_tolerance_m=cfg.start_tolerance_m,
+                         start_tolerance_rad=cfg.start_tolerance_rad)
         self.scorer = scorer
-        self.config = config or FilterConfig()
-        self.hub = hub
+        self.config = cfg
         self.validity = validity
-
-    @property
-    def inner(self) -> TrajectoryGenerator:
-        """The wrapped generator."""
-        return self._inner
-
-    @property
-    def unwrapped(self) -> Any:
-        """The innermost generator below any stack of filters."""
-        g: Any = self._inner
-        while isinstance(g, SlamSafetyFilter):
-            g = g.inner
-        return g
-
-    def __repr__(self) -> str:
-        return f"SlamSafetyFilter<{self._inner!r}>"
 
     def __call__(self, request: PlanningRequest) -> Plan:
         return self.plan(request)
 
-    # ------------------------------------------------------------------ calls
-    def _call_inner(self, request: PlanningRequest, clock: list[float]) -> Plan:
-        t0 = time.perf_counter()
-        try:
-            out = self._inner.plan(request)
-        except PlanningError:
-            raise
-        except Exception as e:  # noqa: BLE001 - any other failure of the inner generator is wrapped, with its cause
-            raise InnerGeneratorError(f"inner generator {self._inner!r} raised {type(e).__name__}: {e}",
-                                      generator=repr(self)) from e
-        finally:
-            clock[0] += time.perf_counter() - t0
-        if not isinstance(out, Plan):
-            raise InnerGeneratorError(f"inner generator {self._inner!r} returned {type(out).__name__}, not a Plan; "
-                                      "generators must return a Plan or raise a PlanningError", generator=repr(self))
-        tr = out.trajectory
-        if not isinstance(tr, Trajectory):
-            raise InnerGeneratorError(f"inner generator {self._inner!r} returned a Plan whose trajectory is a "
-                                      f"{type(tr).__name__}, not a Trajectory", generator=repr(self))
-        x0, y0, yaw0 = tr.poses[0].tolist()
-        s = request.start
-        gap = math.hypot(x0 - s.x, y0 - s.y)
-        dyaw = abs((yaw0 - s.yaw + math.pi) % (2.0 * math.pi) - math.pi)
-        if gap > self.config.start_tolerance_m or dyaw > self.config.start_tolerance_rad:
-            raise InnerGeneratorError(
-                f"inner generator {self._inner!r} returned a trajectory starting {gap:.3f} m / {math.degrees(dyaw):.2f} deg "
-                f"from the request's start (tolerance {self.config.start_tolerance_m} m / "
-                f"{math.degrees(self.config.start_tolerance_rad):.2f} deg); it must start at request.start",
-                generator=repr(self))
-        return out
+    def carry_commitment(self, inner_plan: Plan, new_trajectory: Trajectory) -> Commitment | None:
+        """The filter never changes an inner trajectory it passes on (SAFE / UNSCORED return it unchanged);
+        after a veto the plan carries the filter's own commitment (the recovery arc), not the inner one."""
+        if new_trajectory is inner_plan.trajectory:
+            return inner_plan.commit
+        raise CommitmentError("SlamSafetyFilter returns an inner trajectory only unchanged", generator=repr(self))
 
+    # ------------------------------------------------------------------ calls
     def _score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
         try:
             raw = self.scorer.score(steps, perception)
@@ -439,7 +406,7 @@ class SlamSafetyFilter:
     def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision, me: str) -> Plan:
         if self.hub is not None:
             emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=me)
-        return Plan(trajectory, me, tuple(plan_in.decisions) + (decision,), dict(plan_in.info))
+        return self.wrap_plan(plan_in, trajectory, interventions=plan_in.interventions + (decision,))
 
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:
@@ -452,7 +419,7 @@ class SlamSafetyFilter:
             return time.perf_counter() - t_begin - clock[0]
 
         cfg = self.config
-        inner_plan = self._call_inner(request, clock)
+        inner_plan = self.call_inner(request, clock=clock)
         traj = inner_plan.trajectory
         perception = request.perception
         me = repr(self)
@@ -514,7 +481,7 @@ class SlamSafetyFilter:
         rec: RecoveryCandidate = cands[chosen]
         replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction)
         try:
-            replan = self._call_inner(replan_request, clock)
+            replan = self.call_inner(replan_request, clock=clock)
         except PlanningError as e:
             emit(self.hub, EVENT_REPLAN_FAILED, float(traj.t_s[0]), error=e, recovery=rec.trajectory, generator=me)
             raise
@@ -522,11 +489,16 @@ class SlamSafetyFilter:
         verdict = Verdict.VETOED_RECOVERED if csafe[chosen] else Verdict.VETOED_NO_SAFE
         shift = float(rec.trajectory.t_s[-1] - replan.trajectory.t_s[0])
         d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
-                           float(rec.trajectory.t_s[-1]), rule,
-                           reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
-                           own(), clock[0], tuple(inner_plan.decisions))
-        out = Plan(spliced, me, tuple(_shifted(x, shift) for x in replan.decisions) + (d,), dict(replan.info))
+                           rule, reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
+                           own(), clock[0], inner_plan.interventions)
+        # the robot executes the recovery arc (what this filter scored), then plans again; the replanned
+        # part's own commitment (an inner filter's arc after the recovery) is superseded by this one
+        commit = Commitment(len(rec.trajectory) - 1, float(spliced.arc_length_m()[len(rec.trajectory) - 1]), me,
+                            "recovery arc" if csafe[chosen] else "recovery arc (best effort)")
+        out = Plan(spliced, me, tuple(_shifted(x, shift) for x in replan.interventions) + (d,), commit,
+                   dict(replan.info))
         emit(self.hub, EVENT_DECISION, float(spliced.t_s[0]), decision=d, generator=me)
+        emit(self.hub, Kinds.PLAN, float(spliced.t_s[0]), generator=me, trajectory=spliced)
         return out
 
     # ------------------------------------------------------------ choice rule
@@ -562,29 +534,38 @@ class SlamSafetyFilter:
 
     @staticmethod
     def _choose(scores: np.ndarray, safe: np.ndarray, cost: np.ndarray, near: np.ndarray) -> tuple[int | None, str]:
+        """The paper's choice among the scored recovery candidates: (index or None, rule).
+
+        1. Among the safe candidates, the best aligned one (least ``cost``): rule "alignment".
+        2. If it is too close to an unsafe candidate (``near``) it is discarded -- never re-picked --
+           and the safe candidate with the best score among the *others* is chosen (ties: the
+           better aligned): rule "best_score".
+        3. If the discarded one was the only safe candidate, it is kept after all (a safe arc
+           next to an unsafe one beats stopping): rule "alignment_near_unsafe".
+        None when no candidate is safe.
+        """
         idx = np.flatnonzero(safe)
         if idx.size == 0:
             return None, ""
         aligned = int(idx[np.argmin(cost[idx])])
         if not near[aligned]:
             return aligned, "alignment"
-        best = idx[scores[idx] == scores[idx].max()]
+        others = idx[idx != aligned]
+        if others.size == 0:
+            return aligned, "alignment_near_unsafe"
+        best = others[scores[others] == scores[others].max()]
         return int(best[np.argmin(cost[best])]), "best_score"
 
 
-def _shifted(decision: Any, dt_s: float) -> Any:
+def _shifted(decision: FilterDecision, dt_s: float) -> FilterDecision:
     """A FilterDecision of the replanned part, moved onto the spliced trajectory's timeline.
 
-    The recovery arc and the splice time move; the candidate arcs keep their
-    original times (they are alternatives, not part of the output).
+    The recovery arc moves; the candidate arcs keep their original times
+    (they are alternatives, not part of the output).
     """
-    if not isinstance(decision, FilterDecision) or dt_s == 0.0:
+    if dt_s == 0.0 or decision.recovery is None:
         return decision
-    return dataclasses.replace(
-        decision,
-        recovery=None if decision.recovery is None else decision.recovery.shifted(dt_s),
-        splice_time_s=None if decision.splice_time_s is None else decision.splice_time_s + dt_s,
-    )
+    return dataclasses.replace(decision, recovery=decision.recovery.shifted(dt_s))
 
 
 # ------------------------------------------------------------ function adapter

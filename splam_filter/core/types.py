@@ -14,13 +14,17 @@ Transforms are named ``a_from_b`` (a 4x4 matrix mapping points in ``b`` to ``a``
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from splam_filter.core.errors import InvalidInputError, InvalidTrajectoryError
+
+if TYPE_CHECKING:  # core/filter.py imports this module; the annotation only needs the name
+    from splam_filter.core.filter import FilterDecision
 
 
 def wrap_angle(a):
@@ -381,6 +385,7 @@ class PlanStatus(Enum):
     INNER_FAILED = "inner_failed"
     SCORER_FAILED = "scorer_failed"
     NO_SAFE_ACTION = "no_safe_action"
+    COMMITMENT_BROKEN = "commitment_broken"
 
 
 @dataclass(frozen=True, eq=False)
@@ -409,16 +414,139 @@ class PlanningRequest:
         _finite("PlanningRequest.time_budget_s", self.time_budget_s)
 
 
+# Tolerances of a commitment against its trajectory (the arc length is recomputed from the samples).
+COMMIT_LENGTH_TOL_M = 1e-6
+
+
+@dataclass(frozen=True)
+class Commitment:
+    """The prefix of a plan's trajectory the robot must execute before it plans again.
+
+    ``end_index``: the last committed sample of ``Plan.trajectory`` (the
+    prefix is samples ``0..end_index`` inclusive, so ``end_index >= 1``).
+    ``length_m``: the prefix's arc length (checked against the trajectory by
+    :class:`Plan`; 0 for an in-place rotation).  ``source``: repr of the layer
+    that made the commitment (e.g. the filter that spliced a recovery arc).
+    ``reason``: why, for logs (e.g. ``"recovery arc"``).
+
+    A commitment is what an inner layer scored and promised; a wrapper that
+    re-times or reshapes the trajectory must carry it onto its own output
+    (:meth:`splam_filter.core.wrapper.GeneratorWrapper.carry_commitment`) or
+    raise :class:`~splam_filter.core.errors.CommitmentError`.
+    """
+
+    end_index: int
+    length_m: float
+    source: str
+    reason: str = ""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.end_index, bool) or not isinstance(self.end_index, (int, np.integer)) or self.end_index < 1:
+            raise InvalidInputError(f"Commitment.end_index must be an int >= 1 (the last committed sample), "
+                                    f"got {self.end_index!r}")
+        object.__setattr__(self, "end_index", int(self.end_index))
+        _finite("Commitment.length_m", self.length_m)
+        if self.length_m < 0:
+            raise InvalidInputError(f"Commitment.length_m must be >= 0, got {self.length_m}")
+        object.__setattr__(self, "length_m", float(self.length_m))
+        if not isinstance(self.source, str) or not self.source:
+            raise InvalidInputError("Commitment.source must name the layer that committed (a non-empty str)")
+
+    @classmethod
+    def prefix(cls, trajectory: "Trajectory", end_index: int, source: str, reason: str = "") -> "Commitment":
+        """The commitment to samples ``0..end_index`` of ``trajectory`` (its arc length measured there)."""
+        if not 1 <= int(end_index) <= len(trajectory) - 1:
+            raise InvalidInputError(f"Commitment.prefix: end_index {end_index} outside 1..{len(trajectory) - 1}")
+        return cls(int(end_index), float(trajectory.arc_length_m()[int(end_index)]), source, reason)
+
+    def check(self, trajectory: "Trajectory") -> None:
+        """Raise :class:`InvalidInputError` unless this commitment describes a prefix of ``trajectory``."""
+        n = len(trajectory)
+        if self.end_index > n - 1:
+            raise InvalidInputError(f"Commitment from {self.source} ends at sample {self.end_index} but the trajectory "
+                                    f"has {n} samples; the wrapper that changed the trajectory must carry the "
+                                    "commitment (GeneratorWrapper.carry_commitment)")
+        s = float(trajectory.arc_length_m()[self.end_index])
+        if abs(s - self.length_m) > COMMIT_LENGTH_TOL_M + 1e-9 * self.length_m:
+            raise InvalidInputError(f"Commitment from {self.source}: length_m={self.length_m:.6f} but the trajectory's "
+                                    f"arc length at sample {self.end_index} is {s:.6f} m; the commitment does not "
+                                    "describe this trajectory")
+
+
+def prefix_by_length(trajectory: "Trajectory", length_m: float) -> "Trajectory":
+    """The first ``length_m`` of arc length (at least two samples), cut at a sample.
+
+    The cut is the first sample at or beyond ``length_m``.  A trajectory that
+    does not move (an in-place rotation) is returned whole: time decides.
+    """
+    s = trajectory.arc_length_m()
+    if s[-1] <= 1e-9:
+        return trajectory
+    i = int(np.searchsorted(s, length_m, side="left"))
+    i = min(max(i, 1), len(trajectory) - 1)
+    return trajectory.slice(0, i)
+
+
 @dataclass(frozen=True, eq=False)
 class Plan:
     """A successful plan: the trajectory plus the record of who made it and how.
 
-    ``generator``: repr of the generator stack.  ``decisions``: every filter
-    decision taken on the way (outermost last).  ``info``: free-form numbers
-    for logs (solver iterations, planning time).
+    ``generator``: repr of the generator stack.  ``interventions``: every
+    :class:`~splam_filter.core.filter.FilterDecision` taken on the way to this
+    trajectory, innermost first (outermost last).  ``commit``: the prefix of
+    ``trajectory`` the robot must execute before replanning (a filter's
+    recovery arc), or None: the caller chooses how much to execute.  Validated
+    against the trajectory.  ``info``: free-form numbers for logs (solver
+    iterations, planning time).
+
+    The closed loop asks :meth:`prefix_to_execute`; nothing downstream should
+    read an inner layer's bookkeeping.
     """
 
     trajectory: Trajectory
     generator: str
-    decisions: tuple[Any, ...] = ()
+    interventions: "tuple[FilterDecision, ...]" = ()
+    commit: Commitment | None = None
     info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        iv = self.interventions
+        if not isinstance(iv, tuple):
+            if isinstance(iv, (list,)):
+                iv = tuple(iv)
+                object.__setattr__(self, "interventions", iv)
+            else:
+                raise InvalidInputError(f"Plan.interventions must be a tuple of FilterDecision, got {type(iv).__name__}")
+        if iv:
+            from splam_filter.core.filter import FilterDecision  # lazy: core/filter.py imports this module
+
+            bad = [type(x).__name__ for x in iv if not isinstance(x, FilterDecision)]
+            if bad:
+                raise InvalidInputError(f"Plan.interventions must hold FilterDecision records, got {bad}")
+        if self.commit is not None:
+            if not isinstance(self.commit, Commitment):
+                raise InvalidInputError(f"Plan.commit must be a Commitment or None, got {type(self.commit).__name__}")
+            if not isinstance(self.trajectory, Trajectory):
+                raise InvalidInputError("Plan.commit needs Plan.trajectory to be a Trajectory")
+            self.commit.check(self.trajectory)
+
+    @property
+    def decisions(self) -> "tuple[FilterDecision, ...]":
+        """Deprecated: use :attr:`interventions` (and :attr:`commit` / :meth:`prefix_to_execute` for what to run)."""
+        warnings.warn("Plan.decisions is deprecated: read Plan.interventions; execute Plan.prefix_to_execute(...)",
+                      DeprecationWarning, stacklevel=2)
+        return self.interventions
+
+    def prefix_to_execute(self, default_length_m: float) -> Trajectory:
+        """What the robot runs before it plans again.
+
+        The committed prefix (samples ``0..commit.end_index``) when there is a
+        commitment, otherwise the first ``default_length_m`` of arc length (cut
+        at the first sample at or beyond it; an in-place rotation whole).
+        """
+        if self.commit is not None:
+            return self.trajectory.slice(0, self.commit.end_index)
+        _finite("prefix_to_execute.default_length_m", default_length_m)
+        if default_length_m <= 0:
+            raise InvalidInputError(f"prefix_to_execute needs default_length_m > 0, got {default_length_m}")
+        return prefix_by_length(self.trajectory, default_length_m)

@@ -1,7 +1,8 @@
 """The navigation stack: a global planner, then a TEB refinement of the first horizon.
 
-:class:`NavStack` is a :class:`~splam_filter.core.protocols.TrajectoryGenerator`
-(so a SLAM safety filter can wrap it):
+:class:`NavStack` is a :class:`~splam_filter.core.wrapper.GeneratorWrapper` around
+its global planner (so a SLAM safety filter can wrap it, and it can wrap one:
+``NavStack<SlamSafetyFilter<InformedRRT*>, TEB>``):
 
 1. the global planner (Informed RRT* by default) plans on ``request.world``
    - in the navigation loop, the online costmap's grid (unknown = free);
@@ -14,8 +15,16 @@
    navigator replans every cycle either way, so only the first part is
    ever executed.
 
-Errors of either stage propagate unchanged (typed ``PlanningError``s); a
-failed TEB solve is never replaced by the raw global path silently.
+Errors of either stage propagate as typed ``PlanningError``s (any other
+exception of the global planner becomes ``InnerGeneratorError``, with its
+cause); a failed TEB solve is never replaced by the raw global path silently.
+
+Commitment: TEB reshapes the path, so it cannot promise to keep a committed
+prefix (a filter's recovery arc from the global planner's plan).  When the
+global plan has one, NavStack keeps that prefix verbatim, refines only the
+horizon after it (from the committed end pose, at rest), and the plan's
+commitment is the same prefix.  One cycle publishes one ``plan.trajectory``
+(the global planner's plan arrives as ``plan.inner`` on a shared hub).
 """
 
 from __future__ import annotations
@@ -26,9 +35,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from splam_filter.core.errors import ConfigError
-from splam_filter.core.events import EventHub, Kinds, emit
+from splam_filter.core.events import EventHub
 from splam_filter.core.protocols import TrajectoryGenerator
-from splam_filter.core.types import Plan, PlanningRequest, Trajectory
+from splam_filter.core.types import Commitment, Plan, PlanningRequest, Trajectory
+from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.teb.optimizer import TebOptimizer
 
 __all__ = ["NavStackConfig", "NavStack"]
@@ -62,7 +72,7 @@ class NavStackConfig:
             raise ConfigError("NavStackConfig.min_horizon_poses must be an int >= 2")
 
 
-class NavStack:
+class NavStack(GeneratorWrapper):
     """``NavStack<global, local>``: plan globally, refine the first horizon with TEB."""
 
     def __init__(
@@ -73,8 +83,7 @@ class NavStack:
         *,
         hub: EventHub | None = None,
     ) -> None:
-        if not isinstance(global_planner, TrajectoryGenerator):
-            raise TypeError(f"global_planner must be a TrajectoryGenerator, got {type(global_planner).__name__}")
+        super().__init__(global_planner, hub=hub)
         if not isinstance(local_optimizer, TebOptimizer):
             raise TypeError(f"local_optimizer must be a TebOptimizer, got {type(local_optimizer).__name__}")
         if config is not None and not isinstance(config, NavStackConfig):
@@ -85,40 +94,56 @@ class NavStack:
                 "NavStack with append_remaining=True needs TebConfig(goal_fixed=True): the remaining global path "
                 "must start where the TEB band ends (splices are never bridged)"
             )
-        self.global_planner = global_planner
         self.local_optimizer = local_optimizer
-        self.hub = hub
 
-    def __repr__(self) -> str:
-        return f"NavStack<{self.global_planner!r}, {self.local_optimizer!r}>"
+    @property
+    def global_planner(self) -> TrajectoryGenerator:
+        """The global planner (the wrapped generator, also :attr:`inner`)."""
+        return self._inner  # type: ignore[return-value]
+
+    def _repr_args(self) -> str:
+        return repr(self.local_optimizer)
 
     def plan(self, request: PlanningRequest) -> Plan:
         cfg = self.config
-        gplan = self.global_planner.plan(request)
+        gplan = self.call_inner(request)
         gtraj = gplan.trajectory
-        s = gtraj.arc_length_m()
         last = len(gtraj) - 1
-        i_h = int(np.searchsorted(s, cfg.horizon_m, side="left"))
-        i_h = min(max(i_h, cfg.min_horizon_poses - 1), last)
-        reaches_goal = i_h == last
-        teb = self.local_optimizer.optimize(
-            gtraj.poses[: i_h + 1],
-            request.world,
-            start_velocity=(0.0, 0.0) if cfg.start_at_rest else None,
-            stop_at_end=reaches_goal,
-            warm_start=cfg.warm_start,
-            t0_s=float(gtraj.t_s[0]),
-        )
-        traj: Trajectory = teb.trajectory
-        if cfg.append_remaining and not reaches_goal:
-            traj = traj.then(gtraj.slice(i_h, last))
+        k = 0 if gplan.commit is None else gplan.commit.end_index  # the committed prefix is kept verbatim
+        traj: Trajectory | None = None
+        teb = None
+        i_h = k
+        if k < last:
+            free = gtraj.slice(k, last) if k else gtraj
+            s = free.arc_length_m()
+            n_last = len(free) - 1
+            j = int(np.searchsorted(s, cfg.horizon_m, side="left"))
+            j = min(max(j, cfg.min_horizon_poses - 1), n_last)
+            reaches_goal = j == n_last
+            teb = self.local_optimizer.optimize(
+                free.poses[: j + 1],
+                request.world,
+                start_velocity=(0.0, 0.0) if (cfg.start_at_rest or k) else None,
+                stop_at_end=reaches_goal,
+                warm_start=cfg.warm_start,
+                t0_s=float(free.t_s[0]),
+            )
+            traj = teb.trajectory
+            if cfg.append_remaining and not reaches_goal:
+                traj = traj.then(free.slice(j, n_last))
+            i_h = k + j
+        if k:
+            prefix = gtraj.slice(0, k)
+            traj = prefix if traj is None else prefix.then(traj)
+        assert traj is not None
         info = {
             "global_path": np.asarray(gtraj.poses),
             "global_trajectory": gtraj,
             "global_info": gplan.info,
             "horizon_index": i_h,
-            "horizon_samples": len(teb.trajectory),
-            "teb": {
+            "committed_index": k,
+            "horizon_samples": 0 if teb is None else len(teb.trajectory),
+            "teb": None if teb is None else {
                 "status": teb.status,
                 "iterations": teb.iterations,
                 "solve_time_s": teb.solve_time_s,
@@ -128,5 +153,10 @@ class NavStack:
             },
             "config": asdict(cfg),
         }
-        emit(self.hub, Kinds.PLAN, float(traj.t_s[0]), generator=repr(self), trajectory=traj)
-        return Plan(trajectory=traj, generator=repr(self), decisions=gplan.decisions, info=info)
+        return self.wrap_plan(gplan, traj, info=info)
+
+    def carry_commitment(self, inner_plan: Plan, new_trajectory: Trajectory) -> Commitment | None:
+        """The committed prefix is kept verbatim (samples ``0..end_index``): the same commitment, re-measured."""
+        c = inner_plan.commit
+        assert c is not None
+        return Commitment.prefix(new_trajectory, c.end_index, c.source, c.reason)

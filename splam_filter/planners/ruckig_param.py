@@ -1,10 +1,16 @@
 """Jerk-limited time parametrisation of a geometric path with ruckig (community edition).
 
-:class:`RuckigTimeParametrizer` is itself a
-:class:`~splam_filter.core.protocols.TrajectoryGenerator`: it wraps an inner
+:class:`RuckigTimeParametrizer` is a
+:class:`~splam_filter.core.wrapper.GeneratorWrapper`: it wraps an inner
 generator and re-times the inner trajectory's geometric path, so wrappers
-stack (``Ruckig<Bernstein(degree=7)>``).  ``parametrize(poses, directions)``
-times a bare path (e.g. an OMPL Reeds-Shepp path) without any inner generator.
+stack in any order (``Ruckig<Bernstein(degree=7)>``, ``Ruckig<SlamSafetyFilter<...>>``).
+``parametrize(poses, directions)`` times a bare path (e.g. an OMPL
+Reeds-Shepp path) without any inner generator.
+
+Commitment: when the inner plan commits the robot to a prefix (a filter's
+recovery arc), that prefix is re-timed as its own rest-to-rest piece and the
+rest after it, so the committed end pose is a sample of the output, reached at
+rest; the plan's commitment points at that sample (same path, new times).
 
 How: the path is split at cusps (direction changes) and in-place rotations;
 each piece is one 1-DOF problem along its arc length ``s``, solved offline
@@ -42,11 +48,12 @@ from splam_filter.core.errors import (
     DependencyNotInstalled,
     InnerGeneratorError,
     InvalidInputError,
-    PlanningError,
     SolverFailedError,
 )
+from splam_filter.core.events import EventHub
 from splam_filter.core.protocols import TrajectoryGenerator
-from splam_filter.core.types import Plan, PlanningRequest, Trajectory, wrap_angle
+from splam_filter.core.types import Commitment, Plan, PlanningRequest, Trajectory, wrap_angle
+from splam_filter.core.wrapper import GeneratorWrapper, commitment_at_end_pose
 from splam_filter.planners._common import motion_directions
 
 __all__ = ["RuckigConfig", "RuckigTimeParametrizer"]
@@ -125,22 +132,24 @@ class _Piece:
     direction: int
 
 
-class RuckigTimeParametrizer:
+class RuckigTimeParametrizer(GeneratorWrapper):
     """Re-times paths with jerk-limited 1-DOF ruckig profiles along arc length.
 
     ``inner``: the generator whose trajectories are re-timed (None: only
     :meth:`parametrize` is available).  ``inner`` is exposed explicitly as
-    :attr:`inner`; nothing is forwarded implicitly.
+    :attr:`inner`; nothing is forwarded implicitly.  ``hub``: optional event hub.
     """
 
-    def __init__(self, inner: TrajectoryGenerator | None = None, config: RuckigConfig | None = None) -> None:
-        if inner is not None and not isinstance(inner, TrajectoryGenerator):
-            raise TypeError(f"RuckigTimeParametrizer wraps a TrajectoryGenerator, got {type(inner).__name__}")
+    wrapper_name = "Ruckig"
+    inner_optional = True
+
+    def __init__(self, inner: TrajectoryGenerator | None = None, config: RuckigConfig | None = None, *,
+                 hub: EventHub | None = None) -> None:
+        super().__init__(inner, hub=hub)
         if config is None:
             config = RuckigConfig()
         if not isinstance(config, RuckigConfig):
             raise TypeError(f"RuckigTimeParametrizer needs a RuckigConfig, got {type(config).__name__}")
-        self._inner = inner
         self.config = config
         rk = _ruckig()
         self._rk = rk
@@ -148,38 +157,32 @@ class RuckigTimeParametrizer:
         self._inp = rk.InputParameter(1)
         self._traj = rk.Trajectory(1)
 
-    @property
-    def inner(self) -> TrajectoryGenerator | None:
-        return self._inner
-
-    def __repr__(self) -> str:
-        return f"Ruckig<{self._inner!r}>" if self._inner is not None else "Ruckig"
-
     # ------------------------------------------------------------------ API
     def plan(self, request: PlanningRequest) -> Plan:
         """Plan with the inner generator, then re-time its path.
 
         Planning errors of the inner generator propagate unchanged; any other
-        exception from it becomes :class:`InnerGeneratorError`.
+        exception from it becomes :class:`InnerGeneratorError`.  A committed
+        prefix is re-timed as its own piece (module docstring).
         """
         me = repr(self)
         if self._inner is None:
             raise InnerGeneratorError(
                 "no inner generator to plan with; pass inner= or call parametrize(poses, directions)", generator=me
             )
-        try:
-            inner_plan = self._inner.plan(request)
-        except PlanningError:
-            raise
-        except Exception as e:  # noqa: BLE001 - an inner bug must not look like a planning result
-            raise InnerGeneratorError(f"inner generator raised {type(e).__name__}: {e}", generator=me) from e
-        if not isinstance(inner_plan, Plan) or not isinstance(inner_plan.trajectory, Trajectory):
-            raise InnerGeneratorError(
-                f"inner generator returned {type(inner_plan).__name__}, not a Plan with a Trajectory", generator=me
-            )
+        inner_plan = self.call_inner(request)
         t0 = time.perf_counter()
         inner_tr = inner_plan.trajectory
-        traj = self.parametrize(inner_tr.poses, inner_tr.direction, t0_s=float(inner_tr.t_s[0]))
+        t_start = float(inner_tr.t_s[0])
+        c = inner_plan.commit
+        if c is None:
+            traj = self.parametrize(inner_tr.poses, inner_tr.direction, t0_s=t_start)
+        else:
+            k = c.end_index
+            traj = self.parametrize(inner_tr.poses[: k + 1], inner_tr.direction[: k + 1], t0_s=t_start)
+            rest = inner_tr.poses[k:]
+            if len(rest) >= 2 and _moves(rest):
+                traj = traj.then(self.parametrize(rest, inner_tr.direction[k:]))
         info = dict(inner_plan.info)
         info.update({
             "retimed_by": me,
@@ -187,7 +190,11 @@ class RuckigTimeParametrizer:
             "duration_s": traj.duration_s,
             "parametrization_time_s": time.perf_counter() - t0,
         })
-        return Plan(trajectory=traj, generator=me, decisions=inner_plan.decisions, info=info)
+        return self.wrap_plan(inner_plan, traj, info=info)
+
+    def carry_commitment(self, inner_plan: Plan, new_trajectory: Trajectory) -> Commitment | None:
+        """The committed end pose is the end of the first re-timed piece: that sample is the new commitment."""
+        return commitment_at_end_pose(inner_plan, new_trajectory, source=repr(self))
 
     def parametrize(self, poses, directions=None, *, t0_s: float = 0.0) -> Trajectory:
         """Time a geometric path: (N, 3) poses ``[x_m, y_m, yaw_rad]``, (N,) directions (+1/-1; None: inferred).
@@ -423,6 +430,12 @@ class RuckigTimeParametrizer:
         qq = self._eval(traj, tt)
         qq[-1] = angle
         return tt, qq
+
+
+def _moves(poses: np.ndarray) -> bool:
+    """True if a path has any translation or rotation (parametrize refuses one that does not)."""
+    return bool(np.any(np.hypot(*np.diff(poses[:, :2], axis=0).T) > 1e-9)
+                or np.any(np.abs(wrap_angle(np.diff(poses[:, 2]))) > 1e-9))
 
 
 def _dist_to_change(v0: float, v1: float, a: float, j: float) -> float:

@@ -120,16 +120,6 @@ def _relative_transform(true: Pose2D, belief: Pose2D):
     return apply
 
 
-def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
-    """The first ``length_m`` of arc length (at least two samples), cut at a sample."""
-    s = traj.arc_length_m()
-    i = int(np.searchsorted(s, length_m, side="left"))
-    i = min(max(i, 1), len(traj) - 1)
-    if s[-1] <= 1e-9:  # an in-place rotation: time decides
-        return traj
-    return traj.slice(0, i)
-
-
 class Navigator:
     """Runs ``generator`` in ``robot``'s world with ``slam`` until the task ends.
 
@@ -225,18 +215,12 @@ class Navigator:
             except PlanningError as e:
                 return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
             st.cycles += 1
-            new = [d for d in plan.decisions if getattr(d, "vetoed", False)]
+            new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
-            st.decisions.extend(plan.decisions)
+            st.decisions.extend(plan.interventions)
             emit(self.hub, Kinds.PLAN, robot.clock_s, generator=plan.generator, trajectory=plan.trajectory)
-            # execute only the first recovery arc (stacked filters may splice several): the earliest splice
-            splice = min((d.splice_time_s for d in plan.decisions if getattr(d, "splice_time_s", None) is not None),
-                         default=None)
-            if splice is not None:
-                i = int(np.searchsorted(plan.trajectory.t_s, splice - 1e-9))
-                step = plan.trajectory.slice(0, max(1, min(i, len(plan.trajectory) - 1)))
-            else:
-                step = _prefix(plan.trajectory, cfg.execute_m)
+            # the committed prefix (a filter's recovery arc, carried through every wrapper) or the first execute_m
+            step = plan.prefix_to_execute(cfg.execute_m)
             to_true = _relative_transform(robot.pose, belief)
             step_true = Trajectory(step.t_s, to_true(step.poses), step.direction)
             status, msg = feed(step_true)

@@ -129,7 +129,7 @@ def test_accept_everything_changes_nothing(gx, gy, yaw, seed):
     out = f.plan(r)
     np.testing.assert_array_equal(out.trajectory.poses, base.trajectory.poses)
     np.testing.assert_array_equal(out.trajectory.t_s, base.trajectory.t_s)
-    (d,) = out.decisions
+    (d,) = out.interventions
     assert d.verdict is Verdict.SAFE and d.step_score == 1e9 and d.threshold == 0.0
     assert [e.kind for e in seen] == [EVENT_DECISION] and seen[0].payload["decision"] is d
 
@@ -148,7 +148,7 @@ def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
     f = SlamSafetyFilter(inner, sc, CFG0)
     r = req(goal=(0.0, 3.0))  # the inner plan turns 90 deg in place first
     out = f.plan(r)
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED and d.step.heading_change_rad == pytest.approx(math.pi / 2)
     assert d.step_score == -1.0 and "threshold" in d.reason
     assert len(sc.batches) == 2 and len(sc.batches[1]) == 62  # one batched call for all candidates
@@ -161,17 +161,26 @@ def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
     # the output starts with the recovery arc, then continues from its end
     k = len(rec)
     np.testing.assert_allclose(out.trajectory.poses[:k], rec.poses)
-    assert out.trajectory.t_s[k - 1] == pytest.approx(d.splice_time_s)
+    # the plan commits the robot to exactly the recovery arc: that is what the closed loop executes
+    assert out.commit is not None and out.commit.end_index == k - 1 and out.commit.source == repr(f)
+    assert out.commit.length_m == pytest.approx(rec.length_m)
+    ex = out.prefix_to_execute(5.0)
+    np.testing.assert_array_equal(ex.poses, rec.poses)
+    np.testing.assert_array_equal(ex.t_s, rec.t_s)
     assert_continuous(out.trajectory, k - 1)
     assert Goal(0.0, 3.0).reached_by(out.trajectory.end)
     assert inner.calls == 2
     # the replanned part is what inner plans from the recovery's end
     again = inner.plan(dataclasses.replace(r, start=rec.end))
     np.testing.assert_allclose(out.trajectory.poses[k - 1:], again.trajectory.poses, atol=1e-12)
-    # the best-aligned safe arc (+10 deg, towards the goal) is adjacent to the unsafe +12 deg one, so the rule
-    # falls back to the best score; all safe scores tie, and ties go to the best-aligned: +10 deg again
-    assert d.choice_rule == "best_score" and d.chosen.deviation_rad == pytest.approx(10 * DEG)
-    assert d.chosen.alignment_cost == min(c.alignment_cost for c in d.candidates if c.safe)
+    # the best-aligned safe arc (+10 deg forward, towards the goal) is adjacent to the unsafe +12 deg one, so it is
+    # discarded (never re-picked) and the rule takes the best score among the other safe arcs; all safe scores tie,
+    # and ties go to the best-aligned of those
+    safe = [c for c in d.candidates if c.safe]
+    aligned = min(safe, key=lambda c: c.alignment_cost)
+    assert aligned.near_unsafe and aligned.direction is Direction.FORWARD and aligned.deviation_rad == pytest.approx(10 * DEG)
+    assert d.choice_rule == "best_score" and d.chosen is not aligned and d.chosen.chosen
+    assert d.chosen.alignment_cost == min(c.alignment_cost for c in safe if c is not aligned)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -183,7 +192,7 @@ def test_filtered_trajectory_never_starts_with_a_vetoed_step(gx, gy, yaw, limit_
     rc = RecoveryConfig(directions=(Direction.BACKWARD,)) if backward_only else RecoveryConfig()
     f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, FilterConfig(threshold=0.0, recovery=rc))
     out = f.plan(req((gx, gy), Pose2D(0.0, 0.0, yaw)))
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     tr = out.trajectory
     np.testing.assert_allclose(tr.poses[0], [0.0, 0.0, yaw], atol=1e-9)
     if d.verdict is Verdict.SAFE:
@@ -206,8 +215,8 @@ def test_stacked_filters_record_both_decisions():
     f1 = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)
     f2 = SlamSafetyFilter(f1, FakeConstantScorer(1.0), CFG0)
     out = f2.plan(req(goal=(0.0, 3.0)))
-    assert [d.generator for d in out.decisions] == [repr(f1), repr(f2)]
-    assert [d.verdict for d in out.decisions] == [Verdict.VETOED_RECOVERED, Verdict.SAFE]
+    assert [d.generator for d in out.interventions] == [repr(f1), repr(f2)]
+    assert [d.verdict for d in out.interventions] == [Verdict.VETOED_RECOVERED, Verdict.SAFE]
     assert out.generator == repr(f2)
 
 
@@ -217,27 +226,50 @@ def test_stacked_outer_veto_keeps_the_discarded_inner_decisions_as_superseded():
     # outer vetoes anything turning > 10 deg
     f2 = SlamSafetyFilter(f1, heading_scorer(10.0), CFG0)
     out = f2.plan(req(goal=(0.0, 3.0)))
-    assert [d.generator for d in out.decisions] == [repr(f1), repr(f2)]
-    d2 = out.decisions[-1]
+    assert [d.generator for d in out.interventions] == [repr(f1), repr(f2)]
+    d2 = out.interventions[-1]
     assert d2.verdict is Verdict.VETOED_RECOVERED
     assert [d.generator for d in d2.superseded] == [repr(f1)]  # f1's decision on the discarded plan
 
 
 def test_nested_vetoes_put_every_splice_on_the_output_timeline():
     inner = FakeStraightLineGenerator()
-    # the inner filter vetoes any turn > 10 deg; the outer one any step whose end is left of y = 0.05
+    # the inner filter vetoes any turn > 10 deg; the outer one any backward step (the inner's choice here)
     f1 = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)
-    f2 = SlamSafetyFilter(f1, FakeFunctionScorer(lambda s: 1.0 if s.trajectory.poses[-1, 1] < 0.05 else -1.0), CFG0)
+    f2 = SlamSafetyFilter(f1, FakeFunctionScorer(lambda s: 1.0 if s.direction is Direction.FORWARD else -1.0), CFG0)
     out = f2.plan(req(goal=(0.0, 3.0)))
-    d1, d2 = out.decisions
-    assert d1.vetoed and d2.vetoed and d2.chosen.features.end_pose.y < 0.05
+    d1, d2 = out.interventions
+    assert d1.vetoed and d2.vetoed and d2.chosen.direction is Direction.FORWARD
+    assert d2.superseded[0].chosen.direction is Direction.BACKWARD
     tr = out.trajectory
     for d in (d1, d2):
         k0 = int(np.searchsorted(tr.t_s, d.recovery.t_s[0] - 1e-9))
         np.testing.assert_allclose(tr.t_s[k0:k0 + len(d.recovery)], d.recovery.t_s, atol=1e-9)
         np.testing.assert_allclose(tr.poses[k0:k0 + len(d.recovery)], d.recovery.poses, atol=1e-9)
-        assert tr.t_s[k0 + len(d.recovery) - 1] == pytest.approx(d.splice_time_s)
-    assert d2.splice_time_s < d1.splice_time_s  # the outer recovery runs first
+    assert d2.recovery.t_s[-1] < d1.recovery.t_s[-1]  # the outer recovery runs first
+    # and it is the one committed: the robot executes f2's arc, then plans again
+    assert out.commit.source == repr(f2) and out.commit.end_index == len(d2.recovery) - 1
+    np.testing.assert_array_equal(out.prefix_to_execute(1.0).poses, d2.recovery.poses)
+
+
+def test_choose_never_re_picks_the_discarded_aligned_candidate():
+    # issue 8's case: candidate 0 is the best aligned safe one but lies next to an unsafe one; the paper discards it
+    # and takes the best Q value among the rest -- candidate 1 here, although 0 has the same score
+    T, F = True, False
+    chosen, rule = SlamSafetyFilter._choose(np.array([-5.0, -5.0, -20.0]), np.array([T, T, F]),
+                                            np.array([0.1, 0.5, 0.0]), np.array([T, F, F]))
+    assert (chosen, rule) == (1, "best_score")
+    # not near: alignment wins
+    assert SlamSafetyFilter._choose(np.array([-5.0, -5.0, -20.0]), np.array([T, T, F]),
+                                    np.array([0.1, 0.5, 0.0]), np.array([F, F, F])) == (0, "alignment")
+    # the discarded one was the only safe arc: kept after all, and said so
+    assert SlamSafetyFilter._choose(np.array([-5.0, -20.0]), np.array([T, F]), np.array([0.1, 0.0]),
+                                    np.array([T, F])) == (0, "alignment_near_unsafe")
+    # a better score elsewhere wins over alignment among the rest; ties among the rest go to the better aligned
+    assert SlamSafetyFilter._choose(np.array([-1.0, -5.0, -2.0, -2.0]), np.array([T, T, T, T]),
+                                    np.array([0.1, 0.2, 0.9, 0.4]), np.array([T, F, F, F])) == (3, "best_score")
+    assert SlamSafetyFilter._choose(np.array([-5.0, -5.0]), np.array([F, F]), np.array([0.1, 0.2]),
+                                    np.array([F, F])) == (None, "")
 
 
 def test_too_close_to_unsafe_takes_the_best_score_instead():
@@ -251,14 +283,14 @@ def test_too_close_to_unsafe_takes_the_best_score_instead():
     # goal straight ahead with a tiny left offset: the best-aligned safe arc is +4 deg, adjacent to unsafe +2 deg
     inner = FunctionGenerator(lambda r: _with_kink(r), "kinked")
     f = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0))
-    d = f.plan(req(goal=(4.0, 0.0))).decisions[-1]
+    d = f.plan(req(goal=(4.0, 0.0))).interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED
     assert d.choice_rule == "best_score" and d.chosen.deviation_rad == pytest.approx(30 * DEG)
     near = [c for c in d.candidates if c.safe and c.near_unsafe]
     assert [round(c.deviation_rad / DEG) for c in near] == [4]
     # with the margin off, alignment wins: +4 deg
     f0 = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0, unsafe_margin_rad=0.0))
-    d0 = f0.plan(req(goal=(4.0, 0.0))).decisions[-1]
+    d0 = f0.plan(req(goal=(4.0, 0.0))).interventions[-1]
     assert d0.choice_rule == "alignment" and d0.chosen.deviation_rad == pytest.approx(4 * DEG)
 
 
@@ -292,7 +324,7 @@ def test_no_safe_best_effort_executes_the_best_candidate_and_marks_it():
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeFunctionScorer(score),
                          FilterConfig(threshold=0.0, no_safe_policy=NoSafePolicy.BEST_EFFORT))
     out = f.plan(req())
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     assert d.verdict is Verdict.VETOED_NO_SAFE and d.choice_rule == "best_effort" and "best effort" in d.reason
     assert d.chosen.direction is Direction.BACKWARD and d.chosen.deviation_rad < -25 * DEG and not d.chosen.safe
     np.testing.assert_array_equal(out.trajectory.poses[: len(d.recovery)], d.recovery.poses)
@@ -317,7 +349,7 @@ def test_recovery_respects_the_request_grid():
     g = OccupancyGrid(occ, 0.05, (-2.5, -2.5))
     f = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0)
     out = f.plan(PlanningRequest(Pose2D(0.0, 0.0, 0.0), Goal(0.0, 1.5), world=g, perception=PER))
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     assert d.chosen.direction is Direction.BACKWARD and len(d.rejected) > 0
     assert all(c.direction is Direction.BACKWARD for c in d.candidates)
 
@@ -394,15 +426,15 @@ def test_no_perception_passes_through_recorded_unscored_or_raises():
     sc = FakeConstantScorer(-100.0)
     f = SlamSafetyFilter(inner, sc, CFG0)
     out = f.plan(req(perception=None))
-    (d,) = out.decisions
+    (d,) = out.interventions
     assert d.verdict is Verdict.UNSCORED and d.step is None and "no perception" in d.reason and sc.calls == 0
     pre = PerceptionState(np.zeros((0, 3)), PER.world_from_camera, PER.camera, TrackingState.NOT_INITIALIZED)
-    assert f.plan(req(perception=pre)).decisions[-1].verdict is Verdict.UNSCORED
+    assert f.plan(req(perception=pre)).interventions[-1].verdict is Verdict.UNSCORED
     off = PerceptionState(PER.points_world, PER.world_from_camera, PER.camera, alignment_residual_m=0.8)
     with pytest.raises(NoSafeActionError):  # the residual is not checked by default: scored (and vetoed) as usual
         f.plan(req(perception=off))
     fa = SlamSafetyFilter(inner, sc, FilterConfig(threshold=0.0, max_alignment_residual_m=0.5))
-    d = fa.plan(req(perception=off)).decisions[-1]
+    d = fa.plan(req(perception=off)).interventions[-1]
     assert d.verdict is Verdict.UNSCORED and "residual" in d.reason
     fr = SlamSafetyFilter(inner, sc, FilterConfig(threshold=0.0, no_perception_policy=NoPerceptionPolicy.RAISE))
     with pytest.raises(ScorerError, match="perception"):
@@ -413,16 +445,16 @@ def test_qtable_prior_vetoes_a_turn_away_from_the_wall_and_recovers_towards_it()
     f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(QTable.from_reward_prior()))
     # the goal is behind: the inner plan turns 180 deg in place -> out of the table's range -> -inf
     out = f.plan(req(goal=(-3.0, 0.0)))
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     assert d.step_score == -math.inf and d.verdict is Verdict.VETOED_RECOVERED
     assert d.chosen.features.n3d > 0 and d.chosen.score >= -10.0
     # a straight step towards the wall is safe and unchanged
-    assert f.plan(req(goal=(2.0, 0.0))).decisions[-1].verdict is Verdict.SAFE
+    assert f.plan(req(goal=(2.0, 0.0))).interventions[-1].verdict is Verdict.SAFE
 
 
 def test_n3d_scorer_counts_points_and_uses_a_point_threshold():
     f = SlamSafetyFilter(FakeStraightLineGenerator(), N3DScorer(), FilterConfig(threshold=100.0))
-    d = f.plan(req(goal=(2.0, 0.0))).decisions[-1]
+    d = f.plan(req(goal=(2.0, 0.0))).interventions[-1]
     assert d.verdict is Verdict.SAFE and d.step_score == d.step.n3d > 100
     empty = PerceptionState(np.zeros((0, 3)), PER.world_from_camera, PER.camera)
     with pytest.raises(NoSafeActionError):
@@ -432,7 +464,7 @@ def test_n3d_scorer_counts_points_and_uses_a_point_threshold():
 def test_max_step_heading_option_vetoes_large_turns_whatever_the_score():
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(1.0),
                          FilterConfig(threshold=0.0, max_step_heading_change_rad=30 * DEG))
-    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    d = f.plan(req(goal=(0.0, 3.0))).interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED and "heading change" in d.reason
 
 
@@ -445,7 +477,7 @@ def test_decorator_wraps_a_plain_function():
     assert isinstance(my_planner, SlamSafetyFilter)
     assert repr(my_planner) == "SlamSafetyFilter<FunctionGenerator(my_planner)>"
     out = my_planner(req(goal=(0.0, 3.0)))
-    assert isinstance(out, Plan) and out.decisions[-1].verdict is Verdict.VETOED_RECOVERED
+    assert isinstance(out, Plan) and out.interventions[-1].verdict is Verdict.VETOED_RECOVERED
 
     @slam_safety_filter(FakeConstantScorer(1.0), FilterConfig(threshold=0.0))
     def bad(request):
@@ -457,10 +489,10 @@ def test_decorator_wraps_a_plain_function():
 
 def test_decision_times_split_filter_and_inner():
     f = SlamSafetyFilter(FakeSlowGenerator(0.03), FakeConstantScorer(1.0), CFG0)
-    d = f.plan(req()).decisions[-1]
+    d = f.plan(req()).interventions[-1]
     assert d.inner_elapsed_s >= 0.03 and 0.0 < d.elapsed_s < d.inner_elapsed_s
     f = SlamSafetyFilter(FakeSlowGenerator(0.03), heading_scorer(10.0), CFG0)
-    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    d = f.plan(req(goal=(0.0, 3.0))).interventions[-1]
     assert d.vetoed and d.inner_elapsed_s >= 0.06  # plan and replan
 
 
@@ -492,7 +524,7 @@ def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
             assert d.step_score < thr
             n_none += 1
             continue
-        d = out.decisions[-1]
+        d = out.interventions[-1]
         tr = out.trajectory
         np.testing.assert_allclose(tr.poses[0], start.as_array(), atol=1e-9)
         assert goal.reached_by(tr.end)
@@ -516,9 +548,11 @@ def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
         aligned = min(safe, key=lambda c: c.alignment_cost)
         if d.choice_rule == "alignment":
             assert d.chosen.alignment_cost == aligned.alignment_cost and not d.chosen.near_unsafe
-        else:
-            assert d.choice_rule == "best_score" and aligned.near_unsafe
-            assert d.chosen.score == max(c.score for c in safe)
+        elif d.choice_rule == "alignment_near_unsafe":
+            assert safe == [aligned] and d.chosen is aligned
+        else:  # the aligned one is discarded and never re-picked
+            assert d.choice_rule == "best_score" and aligned.near_unsafe and d.chosen is not aligned
+            assert d.chosen.score == max(c.score for c in safe if c is not aligned)
     assert n_veto > 20 and n_safe > 10 and n_none > 5, (n_veto, n_safe, n_none)
 
 
@@ -526,12 +560,12 @@ def test_decision_summary_is_json_ready():
     import json
 
     f = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0)
-    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    d = f.plan(req(goal=(0.0, 3.0))).interventions[-1]
     s = json.loads(json.dumps(d.summary()))
     assert s["verdict"] == "vetoed_recovered" and s["n_candidates"] == 62 and s["chosen"]["safe"] is True
     assert s["chosen"]["deviation_deg"] == pytest.approx(10.0) and s["step"]["heading_change_deg"] == pytest.approx(90.0)
     u = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0).plan(req(perception=None))
-    assert json.loads(json.dumps(u.decisions[-1].summary()))["step"] is None
+    assert json.loads(json.dumps(u.interventions[-1].summary()))["step"] is None
 
 
 def test_scores_are_copied_not_frozen_in_the_scorer():
@@ -545,7 +579,7 @@ def test_scores_are_copied_not_frozen_in_the_scorer():
 
     sc = FakeCachingScorer()
     f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, CFG0)
-    d = f.plan(req(goal=(0.0, 3.0))).decisions[-1]
+    d = f.plan(req(goal=(0.0, 3.0))).interventions[-1]
     assert d.vetoed and sc.buf.flags.writeable
     sc.buf[:] = 7.0
     assert all(c.score == 1.0 for c in d.candidates)
@@ -561,7 +595,7 @@ def test_scorer_iterating_the_steps_sees_the_next_step_trajectory():
 
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeRecordingScorer(), CFG0)
     out = f.plan(req(goal=(3.0, 1.0)))
-    d = out.decisions[-1]
+    d = out.interventions[-1]
     assert d.verdict is Verdict.SAFE and len(seen) == 1 and len(seen[0]) == 1
     tr, direction, th, n3d = seen[0][0]
     ref = next_step(out.trajectory, 1.0)
@@ -585,7 +619,7 @@ def test_safe_step_features_equal_the_batch_features_on_random_requests():
                                    seed=int(rng.integers(1 << 30)))
         r = PlanningRequest(start, Goal(*rng.uniform(-4, 4, 2)), perception=per)
         out = f.plan(r)
-        d = out.decisions[-1]
+        d = out.interventions[-1]
         st_ = next_step(out.trajectory, 1.0)
         ft = feature_table([st_, st_], per.points_world, per.camera)  # the vectorised path
         assert d.step.n3d == int(ft.n3d[0])

@@ -27,7 +27,7 @@ def test_example_02_one_safe_step_and_one_vetoed_step_with_recovery(capsys, tmp_
     text = capsys.readouterr().out
     assert "SlamSafetyFilter<Ruckig<Bernstein(degree=7)>>" in text
     assert "PRIOR" in text and "SYNTHETIC" in text
-    assert "verdict   : safe" in text and "verdict   : vetoed_recovered" in text and "splice    : at t =" in text
+    assert "verdict   : safe" in text and "verdict   : vetoed_recovered" in text and "commit    : the recovery arc" in text
     assert rrd.is_file() and rrd.stat().st_size > 1000
 
     out = ex.run(ex.Args())
@@ -41,8 +41,9 @@ def test_example_02_one_safe_step_and_one_vetoed_step_with_recovery(capsys, tmp_
     tr = p_vetoed.trajectory
     rec = vetoed.recovery
     np.testing.assert_allclose(tr.poses[: len(rec)], rec.poses, atol=1e-9)
-    assert vetoed.splice_time_s == pytest.approx(rec.t_s[-1])
-    assert tr.t_s[0] < vetoed.splice_time_s < tr.t_s[-1]
+    assert p_vetoed.commit is not None and p_vetoed.commit.end_index == len(rec) - 1
+    np.testing.assert_allclose(p_vetoed.prefix_to_execute(1.0).poses, rec.poses, atol=1e-12)
+    assert tr.t_s[0] < tr.t_s[p_vetoed.commit.end_index] < tr.t_s[-1]
     for plan, (gx, gy) in ((p_safe, (args.safe_goal_x, args.safe_goal_y)), (p_vetoed, (args.turn_goal_x, args.turn_goal_y))):
         np.testing.assert_allclose(plan.trajectory.poses[0, :2], [3.5, 8.675], atol=1e-9)
         np.testing.assert_allclose(plan.trajectory.poses[-1, :2], [gx, gy], atol=1e-6)

@@ -157,7 +157,7 @@ class FakeInner:
             raise self.exc
         P = _line(20, 2.0) + [request.start.x, request.start.y, 0.0]
         tr = Trajectory(np.arange(20) * 0.01, P, np.ones(20, int))
-        return Plan(tr, "FakeInner", decisions=("d",), info={"inner_key": 1})
+        return Plan(tr, "FakeInner", info={"inner_key": 1})
 
     def __repr__(self):
         return "FakeInner"
@@ -170,7 +170,7 @@ def test_wraps_an_inner_generator():
     assert repr(r) == "Ruckig<FakeInner>" and r.inner is inner
     plan = r.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(3.0, 2.0)))
     assert plan.generator == "Ruckig<FakeInner>"
-    assert plan.decisions == ("d",) and plan.info["inner_key"] == 1 and plan.info["retimed_by"] == "Ruckig<FakeInner>"
+    assert plan.interventions == () and plan.commit is None and plan.info["inner_key"] == 1 and plan.info["retimed_by"] == "Ruckig<FakeInner>"
     tr = plan.trajectory
     np.testing.assert_allclose(tr.poses[0], [1.0, 2.0, 0.0])
     np.testing.assert_allclose(tr.poses[-1], [3.0, 2.0, 0.0])

@@ -50,7 +50,7 @@ def test_filter_stacks_over_fakes_pass_including_vetoes():
     for gen in (f, ff):
         rep = check_generator(gen, requests())
         assert rep.ok, rep.failures
-    verdicts = [p.decisions[-1].verdict for p in check_generator(f, requests()).plans]
+    verdicts = [p.interventions[-1].verdict for p in check_generator(f, requests()).plans]
     assert Verdict.VETOED_RECOVERED in verdicts and Verdict.SAFE in verdicts  # both paths were exercised
 
 
@@ -115,4 +115,4 @@ def test_goal_yaw_and_repr_and_non_generators():
 def test_unscored_filter_passes_too():
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(0.0), FilterConfig(threshold=1.0))
     rep = check_generator(f, requests(perception=False))
-    assert rep.ok and all(p.decisions[-1].verdict is Verdict.UNSCORED for p in rep.plans)
+    assert rep.ok and all(p.interventions[-1].verdict is Verdict.UNSCORED for p in rep.plans)

@@ -102,7 +102,7 @@ def test_planner_and_filter_stacks_pass_the_contract(name, wrap):
     rep = check_generator(gen, requests(), limits=LIMITS.get(name))
     assert rep.ok, "\n".join(rep.failures)
     if wrap != "bare":
-        verdicts = {d.verdict for p in rep.plans for d in p.decisions}
+        verdicts = {d.verdict for p in rep.plans for d in p.interventions}
         # both paths were exercised: a safe pass-through and a veto with a spliced recovery arc
         assert {Verdict.SAFE, Verdict.VETOED_RECOVERED} <= verdicts, verdicts
         assert repr(gen).startswith("SlamSafetyFilter<")
