@@ -1,5 +1,15 @@
 """Testing support: the generator contract checker and small fakes (named Fake...)."""
 
-from splam_filter.testing.contract import ContractLimits, ContractReport, check_generator, check_trajectory
+from splam_filter.testing.contract import (
+    ContractLimits,
+    ContractReport,
+    check_commitment,
+    check_generator,
+    check_stack_orders,
+    check_trajectory,
+    committing_decision,
+    stack_orders,
+)
 
-__all__ = ["ContractLimits", "ContractReport", "check_generator", "check_trajectory"]
+__all__ = ["ContractLimits", "ContractReport", "check_commitment", "check_generator", "check_stack_orders",
+           "check_trajectory", "committing_decision", "stack_orders"]

@@ -11,6 +11,18 @@ if given; ``repr`` is non-empty; and a start inside an obstacle or off the
 grid raises :class:`~splam_filter.core.errors.StartInvalidError` (checked for
 requests that carry a grid with an occupied cell).
 
+The commitment rules (:func:`check_commitment`, on by default): a plan's
+``commit`` describes a prefix of its trajectory; a plan with a vetoed
+intervention has a commitment; and the committed prefix -- what
+``plan.prefix_to_execute`` gives the robot -- is exactly the recovery arc the
+committing filter scored (same end pose within 1e-6 m / 1e-6 rad, same
+geometric path, whatever re-timed or reshaped it on the way out).
+
+:func:`stack_orders` builds every wrapping order of filters, ruckig and
+NavStack over one inner generator (``Filter<Ruckig<X>>``, ``Ruckig<Filter<X>>``,
+``NavStack<Filter<X>>``, ``Filter<Filter<X>>``, ...); :func:`check_stack_orders`
+runs the contract over all of them.
+
 Failures are collected in a :class:`ContractReport`; ``report.raise_if_failed()``
 (or ``check_generator(..., raise_on_failure=True)``) raises one
 ``AssertionError`` listing all of them.
@@ -21,13 +33,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from splam_filter.core.errors import PlanningError, StartInvalidError
 from splam_filter.core.protocols import TrajectoryGenerator
+from splam_filter.core.filter import FilterDecision, Verdict
 from splam_filter.core.types import Plan, PlanningRequest, Pose2D, Trajectory, wrap_angle
+from splam_filter.core.wrapper import same_motion
 
 
 @dataclass(frozen=True)
@@ -125,6 +139,48 @@ def check_trajectory(traj: Trajectory, request: PlanningRequest, *, start_tol_m:
     return f
 
 
+def committing_decision(plan: Plan) -> FilterDecision | None:
+    """The intervention that made ``plan.commit`` (the last vetoed decision of the committing filter), or None."""
+    c = plan.commit
+    if c is None:
+        return None
+    for d in reversed(plan.interventions):
+        if d.generator == c.source and d.recovery is not None and d.vetoed:
+            return d
+    return None
+
+
+def check_commitment(plan: Plan, *, default_length_m: float = 1.0, end_tol_m: float = 1e-6,
+                     end_tol_rad: float = 1e-6, path_tol_m: float = 1e-6) -> list[str]:
+    """The commitment rules (messages for the broken ones); see the module docstring."""
+    f: list[str] = []
+    tr = plan.trajectory
+    vetoed = [d for d in plan.interventions if isinstance(d, FilterDecision) and d.verdict is Verdict.VETOED_RECOVERED]
+    c = plan.commit
+    if c is None:
+        if vetoed:
+            f.append(f"{len(vetoed)} vetoed intervention(s) ({vetoed[0].generator}) but no commitment: the robot would "
+                     "execute an unscored prefix instead of the recovery arc")
+        return f
+    if c.end_index > len(tr) - 1:
+        f.append(f"commitment ends at sample {c.end_index} of a {len(tr)}-sample trajectory")
+        return f
+    s = float(tr.arc_length_m()[c.end_index])
+    if abs(s - c.length_m) > 1e-6:
+        f.append(f"commitment length {c.length_m:.6f} m but the prefix is {s:.6f} m long")
+    d = committing_decision(plan)
+    if d is None:
+        f.append(f"commitment from {c.source} ({c.reason}) but no vetoed intervention of that filter in the plan")
+        return f
+    ex = plan.prefix_to_execute(default_length_m)
+    why = same_motion(d.recovery, ex, end_tol_m=end_tol_m, end_tol_rad=end_tol_rad, path_tol_m=path_tol_m)
+    if why:
+        f.append(f"the executed prefix is not the recovery arc {c.source} scored: it {why}")
+    if d.chosen is not None and not d.chosen.safe and d.verdict is Verdict.VETOED_RECOVERED:
+        f.append("the committed recovery arc was not scored safe")
+    return f
+
+
 def check_generator(
     gen: TrajectoryGenerator,
     requests: Sequence[PlanningRequest],
@@ -136,6 +192,7 @@ def check_generator(
     start_tol_rad: float = math.radians(1.0),
     check_goal: bool = True,
     check_invalid_start: bool = True,
+    check_commit: bool = True,
     raise_on_failure: bool = False,
 ) -> ContractReport:
     """Check ``gen`` against the generator contract over ``requests`` (all must be solvable).
@@ -172,6 +229,9 @@ def check_generator(
         rep.failures.extend(f"{tag}: {m}" for m in check_trajectory(
             plan.trajectory, req, start_tol_m=start_tol_m, start_tol_rad=start_tol_rad, limits=limits,
             check_goal=check_goal))
+        if check_commit:
+            rep.n_checks += 1
+            rep.failures.extend(f"{tag}: {m}" for m in check_commitment(plan))
         if seed_check:
             rep.n_checks += 1
             try:
@@ -210,4 +270,66 @@ def check_generator(
     return rep
 
 
-__all__ = ["ContractLimits", "ContractReport", "check_generator", "check_trajectory"]
+# --------------------------------------------------------------- stack orders
+def stack_orders(
+    make_inner: Callable[[], Any],
+    make_scorer: Callable[[], Any],
+    *,
+    filter_config: Any = None,
+    ruckig_config: Any = None,
+    nav_stack: Callable[[Any], Any] | None = None,
+    orders: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Every wrapping order over a fresh ``make_inner()``: name -> generator.
+
+    Names: ``"Filter<X>"``, ``"Filter<Filter<X>>"``, ``"Filter<Ruckig<X>>"``,
+    ``"Ruckig<Filter<X>>"``, ``"Ruckig<Filter<Ruckig<X>>>"``,
+    ``"Filter<Ruckig<Filter<X>>>"`` and, with ``nav_stack`` (a function
+    ``global_planner -> NavStack``), ``"NavStack<Filter<X>>"`` and
+    ``"Filter<NavStack<Filter<X>>>"``.  ``orders`` selects some of them.
+    Ruckig and NavStack are imported here (they need the planner extras).
+    """
+    from splam_filter.core.filter import FilterConfig, SlamSafetyFilter
+    from splam_filter.planners.ruckig_param import RuckigTimeParametrizer
+
+    def F(g):
+        return SlamSafetyFilter(g, make_scorer(), filter_config or FilterConfig())
+
+    def R(g):
+        return RuckigTimeParametrizer(g, ruckig_config)
+
+    build: dict[str, Callable[[], Any]] = {
+        "Filter<X>": lambda: F(make_inner()),
+        "Filter<Filter<X>>": lambda: F(F(make_inner())),
+        "Filter<Ruckig<X>>": lambda: F(R(make_inner())),
+        "Ruckig<Filter<X>>": lambda: R(F(make_inner())),
+        "Ruckig<Filter<Ruckig<X>>>": lambda: R(F(R(make_inner()))),
+        "Filter<Ruckig<Filter<X>>>": lambda: F(R(F(make_inner()))),
+    }
+    if nav_stack is not None:
+        build["NavStack<Filter<X>>"] = lambda: nav_stack(F(make_inner()))
+        build["Filter<NavStack<Filter<X>>>"] = lambda: F(nav_stack(F(make_inner())))
+    names = list(build) if orders is None else list(orders)
+    unknown = [n for n in names if n not in build]
+    if unknown:
+        raise KeyError(f"unknown stack order(s) {unknown}; known: {sorted(build)}")
+    return {n: build[n]() for n in names}
+
+
+def check_stack_orders(make_inner: Callable[[], Any], make_scorer: Callable[[], Any],
+                       requests: Sequence[PlanningRequest], *, nav_stack: Callable[[Any], Any] | None = None,
+                       orders: Sequence[str] | None = None, filter_config: Any = None, ruckig_config: Any = None,
+                       limits: ContractLimits | None = None, seed_check: bool = True,
+                       determinism_atol: float = 0.0, check_goal: bool = True,
+                       check_invalid_start: bool = True) -> dict[str, ContractReport]:
+    """:func:`check_generator` (commitment rules included) over every order of :func:`stack_orders`:
+    order name -> report."""
+    gens = stack_orders(make_inner, make_scorer, filter_config=filter_config, ruckig_config=ruckig_config,
+                        nav_stack=nav_stack, orders=orders)
+    return {name: check_generator(gen, requests, seed_check=seed_check, determinism_atol=determinism_atol,
+                                  limits=limits, check_goal=check_goal, check_invalid_start=check_invalid_start)
+            for name, gen in gens.items()}
+
+
+__all__ = ["ContractLimits", "ContractReport", "check_commitment", "check_generator", "check_stack_orders",
+           "check_trajectory", "committing_decision", "stack_orders"]

@@ -110,3 +110,50 @@ def test_plans_on_an_online_costmap_built_from_scans(teb):
     plan = ns.plan(PlanningRequest(Pose2D(*start), Goal(7.0, 2.0), world=grid, seed=4))
     # the box was seen (its front face): the plan clears it in the true map
     assert DistanceField.from_grid(truth).query(plan.trajectory.poses[: plan.info["horizon_samples"], :2]).min() > 0.15
+
+
+def test_global_planner_bugs_come_out_typed(teb):
+    from splam_filter.core.errors import InnerGeneratorError
+    from splam_filter.testing.fakes import FakeRaisingGenerator
+
+    ns = NavStack(FakeRaisingGenerator(KeyError("oops")), teb)
+    with pytest.raises(InnerGeneratorError, match="KeyError") as ei:
+        ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=box_grid()))
+    assert isinstance(ei.value.__cause__, KeyError)
+    assert ns.inner is ns.global_planner and ns.unwrapped is ns.global_planner
+
+
+def test_a_committed_prefix_is_kept_verbatim_and_teb_refines_after_it(teb):
+    from splam_filter.core.filter import FilterConfig, SlamSafetyFilter
+    from splam_filter.core.wrapper import same_motion
+    from splam_filter.testing.fakes import FakeFunctionScorer, FakeStraightLineGenerator, fake_wall_perception
+
+    # the filter vetoes the fake's in-place turn towards the goal and commits to a recovery arc
+    f = SlamSafetyFilter(FakeStraightLineGenerator(),
+                         FakeFunctionScorer(lambda s: 1.0 if s.heading_change_rad <= math.radians(10) + 1e-9 else -1.0),
+                         FilterConfig(threshold=0.0))
+    ns = NavStack(f, teb, NavStackConfig(horizon_m=2.0, warm_start=False))
+    req = PlanningRequest(Pose2D(2.0, 2.0, 0.0), Goal(2.0, 0.8), world=box_grid(), perception=fake_wall_perception(
+        Pose2D(2.0, 2.0, 0.0)), seed=1)
+    plan = ns.plan(req)
+    gplan_commit = plan.info["committed_index"]
+    d = plan.interventions[-1]
+    assert d.vetoed and plan.commit is not None and plan.commit.end_index == gplan_commit == len(d.recovery) - 1
+    ex = plan.prefix_to_execute(1.0)
+    np.testing.assert_array_equal(ex.poses, d.recovery.poses)  # verbatim
+    assert same_motion(d.recovery, ex) == ""
+    assert plan.info["horizon_samples"] == teb.config.n_poses  # TEB refined the part after it
+    assert req.goal.reached_by(plan.trajectory.end)
+
+
+def test_one_cycle_publishes_one_plan_trajectory(teb):
+    from splam_filter.core.events import EventHub, Kinds
+
+    hub = EventHub()
+    kinds = []
+    hub.subscribe(lambda e: kinds.append(e.kind), prefix="plan.")
+    planner = InformedRRTPlanner(InformedRRTConfig(max_iterations=400, isolation="in_process", turning_radius_m=0.4),
+                                 hub=hub)
+    ns = NavStack(planner, teb, NavStackConfig(horizon_m=2.0), hub=hub)
+    ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=box_grid(), seed=2))
+    assert kinds == [Kinds.PLAN_INNER, Kinds.PLAN]  # the global path is an inner plan; the stack's plan once

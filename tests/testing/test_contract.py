@@ -116,3 +116,83 @@ def test_unscored_filter_passes_too():
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(0.0), FilterConfig(threshold=1.0))
     rep = check_generator(f, requests(perception=False))
     assert rep.ok and all(p.interventions[-1].verdict is Verdict.UNSCORED for p in rep.plans)
+
+
+# ------------------------------------------------------------- every order
+def stack_requests():
+    per = fake_wall_perception(Pose2D(2.0, 3.0, 0.0))
+    return [
+        PlanningRequest(Pose2D(2.0, 3.0, 0.0), Goal(5.0, 3.0), perception=per, seed=1),  # straight on: safe
+        PlanningRequest(Pose2D(2.0, 3.0, 0.0), Goal(3.0, 5.0), perception=per, seed=2),  # turn away: veto
+        PlanningRequest(Pose2D(2.0, 3.0, 0.0), Goal(0.5, 3.5), perception=per, seed=3),  # behind: veto
+        PlanningRequest(Pose2D(2.0, 3.0, 0.5), Goal(4.0, 1.5), perception=per, seed=4),
+    ]
+
+
+def nav_stack(global_planner):
+    from splam_filter.planners.nav_stack import NavStack, NavStackConfig
+    from splam_filter.teb import TebConfig, TebOptimizer
+
+    return NavStack(global_planner, TebOptimizer(TebConfig(n_poses=20, min_obstacle_dist_m=0.3)),
+                    NavStackConfig(horizon_m=2.0, warm_start=False))
+
+
+ORDERS = ["Filter<X>", "Filter<Filter<X>>", "Filter<Ruckig<X>>", "Ruckig<Filter<X>>", "Ruckig<Filter<Ruckig<X>>>",
+          "Filter<Ruckig<Filter<X>>>", "NavStack<Filter<X>>", "Filter<NavStack<Filter<X>>>"]
+
+
+@pytest.mark.parametrize("order", ORDERS)
+def test_every_stack_order_passes_the_contract_and_executes_what_a_filter_scored(order):
+    from splam_filter.core.wrapper import same_motion
+    from splam_filter.testing import check_stack_orders, committing_decision
+
+    rep = check_stack_orders(FakeStraightLineGenerator, lambda: QTableScorer(QTable.from_reward_prior()),
+                             stack_requests(), nav_stack=nav_stack, orders=[order])[order]
+    assert rep.ok, "\n".join(rep.failures)
+    vetoed = [p for p in rep.plans if any(d.vetoed for d in p.interventions)]
+    assert vetoed and len(vetoed) < len(rep.plans), order  # both paths exercised
+    for p in vetoed:
+        # the executed prefix is exactly the recovery arc the committing filter scored (and scored safe)
+        d = committing_decision(p)
+        ex = p.prefix_to_execute(1.0)
+        assert d is not None and d.chosen.safe
+        assert np.hypot(*(ex.poses[-1, :2] - d.recovery.poses[-1, :2])) <= 1e-6
+        assert abs(float(ex.poses[-1, 2] - d.recovery.poses[-1, 2])) <= 1e-6
+        assert same_motion(d.recovery, ex) == ""
+        # the committed arc is the first motion of the plan (an outer veto's arc runs before an inner one's)
+        np.testing.assert_allclose(d.recovery.poses[0], p.trajectory.poses[0], atol=1e-9)
+
+
+def test_the_commitment_check_catches_a_retimer_that_loses_the_commitment():
+    from splam_filter.core.wrapper import GeneratorWrapper
+
+    class NaiveRetimer(GeneratorWrapper):
+        """Today's bug, rebuilt: re-times (times stretched unevenly) and forgets what the inner plan committed."""
+
+        def plan(self, request):
+            p = self.call_inner(request)
+            t = p.trajectory
+            tt = t.t_s[0] + (t.t_s - t.t_s[0]) ** 1.1
+            return Plan(Trajectory(tt, t.poses, t.direction), repr(self), p.interventions)
+
+        def carry_commitment(self, inner_plan, new_trajectory):
+            raise AssertionError("not called: this wrapper bypasses wrap_plan")
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(QTable.from_reward_prior()))
+    rep = check_generator(NaiveRetimer(f), stack_requests(), check_invalid_start=False)
+    assert not rep.ok and any("no commitment" in m for m in rep.failures), rep.failures
+
+
+def test_the_commitment_check_catches_a_prefix_that_is_not_the_scored_arc():
+    from splam_filter.core.types import Commitment
+    from splam_filter.testing import check_commitment
+
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(QTable.from_reward_prior()))
+    p = f.plan(stack_requests()[2])
+    assert p.commit is not None and check_commitment(p) == []
+    longer = Plan(p.trajectory, p.generator, p.interventions,
+                  Commitment.prefix(p.trajectory, p.commit.end_index + 4, p.commit.source, "moved"))
+    assert any("not the recovery arc" in m for m in check_commitment(longer))
+    foreign = Plan(p.trajectory, p.generator, p.interventions,
+                   Commitment.prefix(p.trajectory, p.commit.end_index, "SomeoneElse", "x"))
+    assert any("no vetoed intervention" in m for m in check_commitment(foreign))
