@@ -233,7 +233,7 @@ class CandidateTable(collections.abc.Sequence):
         self.alignment_cost = alignment_cost
         self.near_unsafe = near_unsafe
         self.trajectories = tuple(trajectories) if trajectories else (None,) * len(score)
-        self._rows: list[CandidateRecord] | None = None
+        self._rows: list[CandidateRecord | None] | None = None
 
     @property
     def direction(self) -> np.ndarray:
@@ -242,19 +242,30 @@ class CandidateTable(collections.abc.Sequence):
     def __len__(self) -> int:
         return int(self.score.shape[0])
 
+    def _row(self, i: int) -> CandidateRecord:
+        f = self.features
+        return CandidateRecord(Direction.FORWARD if f.direction[i] == 1 else Direction.BACKWARD,
+                               float(self.deviation_rad[i]), f.record(i), float(self.score[i]), bool(self.safe[i]),
+                               i == self.chosen_index, float(self.alignment_cost[i]), bool(self.near_unsafe[i]),
+                               self.trajectories[i])
+
     def _all(self) -> list[CandidateRecord]:
-        if self._rows is None:
-            f = self.features
-            self._rows = [
-                CandidateRecord(Direction.FORWARD if f.direction[i] == 1 else Direction.BACKWARD,
-                                float(self.deviation_rad[i]), f.record(i), float(self.score[i]), bool(self.safe[i]),
-                                i == self.chosen_index, float(self.alignment_cost[i]), bool(self.near_unsafe[i]),
-                                self.trajectories[i])
-                for i in range(len(self))
-            ]
-        return self._rows
+        if self._rows is None or any(r is None for r in self._rows):
+            rows = self._rows or [None] * len(self)
+            self._rows = [r if r is not None else self._row(i) for i, r in enumerate(rows)]
+        return self._rows  # type: ignore[return-value]
 
     def __getitem__(self, i):
+        if isinstance(i, (int, np.integer)):  # one record: built alone (the chosen one is read often), then kept
+            n = len(self)
+            j = int(i) + n if i < 0 else int(i)
+            if not 0 <= j < n:
+                raise IndexError(f"candidate index {i} out of range ({n} candidates)")
+            if self._rows is None:
+                self._rows = [None] * n  # type: ignore[list-item]
+            if self._rows[j] is None:
+                self._rows[j] = self._row(j)  # type: ignore[call-overload]
+            return self._rows[j]
         return self._all()[i]
 
     def __iter__(self):

@@ -134,7 +134,7 @@ class Trajectory:
         if not np.all(np.diff(t) > 0):
             i = int(np.argmax(~(np.diff(t) > 0)))
             raise InvalidTrajectoryError(f"time must be strictly increasing; t[{i}]={t[i]} >= t[{i+1}]={t[i+1]}")
-        if not np.all(np.isin(d, (-1, 1))):
+        if not ((d == 1) | (d == -1)).all():
             raise InvalidTrajectoryError("direction entries must be +1 (forward) or -1 (backward)")
         d = d.astype(np.int8)
         for a in (t, p, d):

@@ -74,19 +74,66 @@ class FakeStraightLineGenerator:
 
 
 class FakeRandomGenerator:
-    """Straight line with seeded lateral noise in the middle: same seed, same plan."""
+    """Turn in place, then a straight line with seeded lateral noise in its middle: same seed, same plan.
+
+    The noise moves only the straight part (the in-place turn stays in place), sideways to the line.
+    """
 
     def plan(self, request: PlanningRequest) -> Plan:
         rng = np.random.default_rng(request.seed)
         tr = _turn_then_straight(request.start, request.goal, 0.4, 0.5, 0.05)
         P = np.array(tr.poses)
         n = len(P)
-        bump = np.sin(np.linspace(0, np.pi, n)) ** 2 * rng.normal(0, 0.05)
-        P[:, 1] += bump * (np.arange(n) > 0) * (np.arange(n) < n - 1)
+        moving = np.flatnonzero(np.hypot(P[:, 0] - P[0, 0], P[:, 1] - P[0, 1]) > 0)
+        if moving.size >= 2:
+            i0 = int(moving[0]) - 1  # the last in-place sample
+            m = n - i0
+            bump = np.sin(np.linspace(0, np.pi, m)) ** 2 * rng.normal(0, 0.05)
+            yaw = P[-1, 2]
+            P[i0:, 0] += -math.sin(yaw) * bump
+            P[i0:, 1] += math.cos(yaw) * bump
         return Plan(Trajectory(tr.t_s, P, tr.direction), repr(self))
 
     def __repr__(self) -> str:
         return "FakeRandom"
+
+
+class FakeSmoothCurveGenerator:
+    """A smooth forward curve (cubic Hermite) leaving the start along its heading and reaching the goal.
+
+    No in-place turns: the heading follows the tangent, so a plan spliced after a recovery arc joins it
+    without a rotation (what a re-timer must handle without a natural break at the splice).  Constant
+    speed ``speed_mps``; ``bend`` scales the tangents (curvier for larger values).
+    """
+
+    def __init__(self, speed_mps: float = 0.3, spacing_m: float = 0.05, bend: float = 1.0) -> None:
+        self.speed_mps = speed_mps
+        self.spacing_m = spacing_m
+        self.bend = bend
+
+    def plan(self, request: PlanningRequest) -> Plan:
+        s, g = request.start, request.goal
+        d = math.hypot(g.x - s.x, g.y - s.y)
+        p0, p1 = np.array([s.x, s.y]), np.array([g.x, g.y])
+        k = self.bend * max(d, 1e-3)
+        m0 = k * np.array([math.cos(s.yaw), math.sin(s.yaw)])
+        m1 = k * (p1 - p0) / max(d, 1e-9)
+        u = np.linspace(0.0, 1.0, 400)[:, None]
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        xy = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+        seg = np.hypot(*np.diff(xy, axis=0).T)
+        sc = np.concatenate([[0.0], np.cumsum(seg)])
+        n = max(2, int(math.ceil(sc[-1] / self.spacing_m)) + 1)
+        si = np.linspace(0.0, sc[-1], n)
+        P = np.column_stack([np.interp(si, sc, xy[:, 0]), np.interp(si, sc, xy[:, 1])])
+        dP = np.gradient(P, axis=0)
+        yaw = np.arctan2(dP[:, 1], dP[:, 0])
+        yaw[0] = s.yaw
+        t = si / self.speed_mps
+        return Plan(Trajectory(t, np.column_stack([P, wrap_angle(yaw)]), np.ones(n, dtype=np.int8)), repr(self))
+
+    def __repr__(self) -> str:
+        return "FakeSmoothCurve"
 
 
 class FakeNondeterministicGenerator(FakeRandomGenerator):
@@ -264,5 +311,5 @@ def fake_wall_perception(
 __all__ = [
     "FakeConstantScorer", "FakeFailOnCallGenerator", "FakeFunctionScorer", "FakeNaNScorer", "FakeNondeterministicGenerator",
     "FakeOffsetStartGenerator", "FakeRaisingGenerator", "FakeRaisingScorer", "FakeRandomGenerator", "FakeReturningGenerator",
-    "FakeSlowGenerator", "FakeStraightLineGenerator", "FakeWrongLengthScorer", "fake_wall_perception",
+    "FakeSlowGenerator", "FakeSmoothCurveGenerator", "FakeStraightLineGenerator", "FakeWrongLengthScorer", "fake_wall_perception",
 ]
