@@ -417,7 +417,7 @@ class SlamSafetyFilter(GeneratorWrapper):
     def _record(self, plan_in: Plan, trajectory: Trajectory, decision: FilterDecision, me: str) -> Plan:
         if self.hub is not None:
             emit(self.hub, EVENT_DECISION, float(trajectory.t_s[0]), decision=decision, generator=me)
-        return self.wrap_plan(plan_in, trajectory, interventions=plan_in.interventions + (decision,))
+        return self.wrap_plan(plan_in, trajectory, interventions=plan_in.interventions + (decision,), generator=me)
 
     # ------------------------------------------------------------------- plan
     def plan(self, request: PlanningRequest) -> Plan:

@@ -487,6 +487,18 @@ def prefix_by_length(trajectory: "Trajectory", length_m: float) -> "Trajectory":
     return trajectory.slice(0, i)
 
 
+_DECISION_TYPE: list[type] = []
+
+
+def _decision_type() -> type:
+    """FilterDecision, imported on first use (core/filter.py imports this module) and kept."""
+    if not _DECISION_TYPE:
+        from splam_filter.core.filter import FilterDecision
+
+        _DECISION_TYPE.append(FilterDecision)
+    return _DECISION_TYPE[0]
+
+
 @dataclass(frozen=True, eq=False)
 class Plan:
     """A successful plan: the trajectory plus the record of who made it and how.
@@ -518,9 +530,8 @@ class Plan:
             else:
                 raise InvalidInputError(f"Plan.interventions must be a tuple of FilterDecision, got {type(iv).__name__}")
         if iv:
-            from splam_filter.core.filter import FilterDecision  # lazy: core/filter.py imports this module
-
-            bad = [type(x).__name__ for x in iv if not isinstance(x, FilterDecision)]
+            kind = _decision_type()
+            bad = [type(x).__name__ for x in iv if not isinstance(x, kind)]
             if bad:
                 raise InvalidInputError(f"Plan.interventions must hold FilterDecision records, got {bad}")
         if self.commit is not None:

@@ -151,9 +151,8 @@ class GeneratorWrapper(abc.ABC):
         ``clock``: a one-element list the call's wall time is added to (the caller's own timing).
         """
         g = self._inner if inner is None else inner
-        me = repr(self)
         if g is None:
-            raise InnerGeneratorError(f"{type(self).__name__} has no inner generator to plan with", generator=me)
+            raise InnerGeneratorError(f"{type(self).__name__} has no inner generator to plan with", generator=repr(self))
         t0 = time.perf_counter()
         try:
             if self.hub is not None:
@@ -164,17 +163,17 @@ class GeneratorWrapper(abc.ABC):
         except PlanningError:
             raise
         except Exception as e:  # noqa: BLE001 - any other failure of the inner generator is wrapped, with its cause
-            raise InnerGeneratorError(f"inner generator {g!r} raised {type(e).__name__}: {e}", generator=me) from e
+            raise InnerGeneratorError(f"inner generator {g!r} raised {type(e).__name__}: {e}", generator=repr(self)) from e
         finally:
             if clock is not None:
                 clock[0] += time.perf_counter() - t0
         if not isinstance(out, Plan):
             raise InnerGeneratorError(f"inner generator {g!r} returned {type(out).__name__}, not a Plan; "
-                                      "generators must return a Plan or raise a PlanningError", generator=me)
+                                      "generators must return a Plan or raise a PlanningError", generator=repr(self))
         tr = out.trajectory
         if not isinstance(tr, Trajectory):
             raise InnerGeneratorError(f"inner generator {g!r} returned a Plan whose trajectory is a "
-                                      f"{type(tr).__name__}, not a Trajectory", generator=me)
+                                      f"{type(tr).__name__}, not a Trajectory", generator=repr(self))
         x0, y0, yaw0 = tr.poses[0].tolist()
         s = request.start
         gap = math.hypot(x0 - s.x, y0 - s.y)
@@ -183,15 +182,16 @@ class GeneratorWrapper(abc.ABC):
             raise InnerGeneratorError(
                 f"inner generator {g!r} returned a trajectory starting {gap:.3f} m / {math.degrees(dyaw):.2f} deg "
                 f"from the request's start (tolerance {self._start_tol_m} m / {math.degrees(self._start_tol_rad):.2f} "
-                "deg); it must start at request.start", generator=me)
+                "deg); it must start at request.start", generator=repr(self))
         return out
 
     def wrap_plan(self, inner_plan: Plan, trajectory: Trajectory, *, info: dict[str, Any] | None = None,
-                  interventions: tuple | None = None, publish: bool = True) -> Plan:
+                  interventions: tuple | None = None, publish: bool = True, generator: str | None = None) -> Plan:
         """The wrapper's plan over ``trajectory``: the inner plan's commitment carried (and checked),
         its interventions kept (or ``interventions``), ``info`` (default: a copy of the inner plan's),
-        published as ``plan.trajectory`` on the hub when ``publish``."""
-        me = repr(self)
+        published as ``plan.trajectory`` on the hub when ``publish``.  ``generator``: ``repr(self)``
+        if not given (pass it when already computed)."""
+        me = repr(self) if generator is None else generator
         commit = None
         if inner_plan.commit is not None:
             if trajectory is inner_plan.trajectory:
