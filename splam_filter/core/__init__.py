@@ -5,9 +5,11 @@ from splam_filter.core.events import Event, EventHub
 from splam_filter.core.filter import FilterConfig, FilterDecision, SlamSafetyFilter, Verdict, slam_safety_filter
 from splam_filter.core.qtable import PaperReward, QTable
 from splam_filter.core.scorers import N3DScorer, QTableScorer
+from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.core.protocols import SlamBackend, SlamOutput, Step, StepScorer, TrajectoryGenerator
 from splam_filter.core.types import (
     CameraModel,
+    Commitment,
     Direction,
     Goal,
     OccupancyGrid,
@@ -24,9 +26,9 @@ from splam_filter.core.types import (
 )
 
 __all__ = [
-    "FilterConfig", "FilterDecision", "SlamSafetyFilter", "Verdict", "slam_safety_filter", "PaperReward", "QTable",
+    "FilterConfig", "FilterDecision", "GeneratorWrapper", "SlamSafetyFilter", "Verdict", "slam_safety_filter", "PaperReward", "QTable",
     "N3DScorer", "QTableScorer",
-    "CameraModel", "Direction", "Event", "EventHub", "Goal", "OccupancyGrid", "PerceptionState", "Plan",
+    "CameraModel", "Commitment", "Direction", "Event", "EventHub", "Goal", "OccupancyGrid", "PerceptionState", "Plan",
     "PlanningRequest", "PlanStatus", "Pose2D", "SlamBackend", "SlamOutput", "Step", "StepScorer",
     "TrackingState", "Trajectory", "TrajectoryGenerator", "camera_mount", "se2_to_se3", "wrap_angle",
 ]
