@@ -118,14 +118,6 @@ class NavResult:
         return self.outcome is NavOutcome.REACHED
 
 
-def _prefix(traj: Trajectory, length_m: float) -> Trajectory:
-    """The first ``length_m`` of arc length (at least two samples), cut at a sample."""
-    s = traj.arc_length_m()
-    i = int(np.searchsorted(s, length_m, side="left"))
-    i = min(max(i, 1), len(traj) - 1)
-    if s[-1] <= 1e-9:  # an in-place rotation: time decides
-        return traj
-    return traj.slice(0, i)
 
 
 class Navigator:
@@ -234,18 +226,12 @@ class Navigator:
             except PlanningError as e:
                 return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
             st.cycles += 1
-            new = [d for d in plan.decisions if getattr(d, "vetoed", False)]
+            new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
-            st.decisions.extend(plan.decisions)
+            st.decisions.extend(plan.interventions)
             emit(self.hub, Kinds.PLAN, robot.clock_s, generator=plan.generator, trajectory=plan.trajectory)
-            # execute only the first recovery arc (stacked filters may splice several): the earliest splice
-            splice = min((d.splice_time_s for d in plan.decisions if getattr(d, "splice_time_s", None) is not None),
-                         default=None)
-            if splice is not None:
-                i = int(np.searchsorted(plan.trajectory.t_s, splice - 1e-9))
-                step = plan.trajectory.slice(0, max(1, min(i, len(plan.trajectory) - 1)))
-            else:
-                step = _prefix(plan.trajectory, cfg.execute_m)
+            # the committed prefix (a filter's recovery arc, carried through every wrapper) or the first execute_m
+            step = plan.prefix_to_execute(cfg.execute_m)
             # the prefix is in the believed frame: the robot executes it relative to where it truly is
             out = execute(robot, step, rng, perception, planned_from=belief, stop_on_failure=cfg.stop_on_slam_failure)
             xy.append(out.true_xy)
@@ -264,7 +250,7 @@ class Navigator:
 def _layers(generator: Any) -> list[Any]:
     """Every layer of ``generator``'s stack, outermost first (walks the explicit ``inner`` accessor of every
     wrapper and a navigation stack's ``global_planner`` / ``local_optimizer``)."""
-    # TODO(merge): walk the wrapper base's layers once GeneratorWrapper lands (wrapper work)
+    # every GeneratorWrapper layer (``inner``), plus the parts of a NavStack that plan but are not layers
     out, seen, todo = [], set(), [generator]
     while todo:
         g = todo.pop(0)
