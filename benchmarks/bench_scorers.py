@@ -91,7 +91,7 @@ def run(repeats: int) -> dict:
         verdict = None
         for _ in range(max(20, repeats // 5)):
             try:
-                d = f.plan(req).decisions[-1]
+                d = f.plan(req).interventions[-1]
             except Exception as e:  # noqa: BLE001 - a scorer that vetoes every candidate: NoSafeActionError
                 d = e.decision  # type: ignore[attr-defined]
             dec.append(d.elapsed_s)
