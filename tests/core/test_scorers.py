@@ -164,7 +164,7 @@ def test_naive_scorer_accepts_everything_and_the_filter_changes_nothing():
     f = SlamSafetyFilter(inner, sc, FilterConfig(threshold=1e9))
     r = PlanningRequest(Pose2D(0, 0, 0), Goal(-3.0, 0.0), perception=PER)  # a 180 deg turn: accepted anyway
     out = f.plan(r)
-    assert out.decisions[-1].verdict is Verdict.SAFE
+    assert out.interventions[-1].verdict is Verdict.SAFE
     assert np.array_equal(out.trajectory.poses, inner.plan(r).trajectory.poses)
 
 
@@ -228,7 +228,7 @@ def test_each_scorer_plugs_into_the_filter(name):
     sc, th = scorers[name]
     f = SlamSafetyFilter(FakeStraightLineGenerator(), sc, FilterConfig(threshold=th))
     safe = f.plan(PlanningRequest(Pose2D(0, 0, 0), Goal(2.0, 0.3), perception=PER))  # a gentle step to the wall
-    d = safe.decisions[-1]
+    d = safe.interventions[-1]
     assert d.step_score is not None and d.verdict in (Verdict.SAFE, Verdict.VETOED_RECOVERED)
     assert (d.step_score >= th) == (d.verdict is Verdict.SAFE)
     if name != "naive":
@@ -238,7 +238,7 @@ def test_each_scorer_plugs_into_the_filter(name):
         except NoSafeActionError as e:
             d2 = e.decision
         else:
-            d2 = out.decisions[-1]
+            d2 = out.interventions[-1]
             assert d2.chosen.score >= th and d2.chosen.safe
         assert d2.vetoed and d2.step_score < th
         assert len(d2.candidates) > 0 and np.all(np.isfinite(d2.candidates.score) | np.isneginf(d2.candidates.score))
