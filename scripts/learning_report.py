@@ -127,7 +127,7 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
                  alpha: float = 0.1, passes: int = 50, terminal: str = "terminal", seed: int = 0,
                  fractions: Sequence[float] = (0.6, 0.2, 0.2), min_safe_acceptance: float = 0.8,
                  n3d_max: float = N3D_MAX, inputs: Sequence[str] = (),
-                 sweep: Sequence[tuple[float, str]] = ()) -> dict[str, Any]:
+                 sweep: Sequence[tuple[float, str]] = (), keep: dict | None = None) -> dict[str, Any]:
     if not records:
         raise SystemExit("learning_report: no transitions in the input")
     usable = [r for r in records if not r.collision]
@@ -157,6 +157,8 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
         "scorers": {}, "not_evaluated": {
             "nbv": "needs the perception state (map points and camera pose), which the transitions file does not carry"},
     }
+    if keep is not None:  # the learned table and the calibration part, for --save-table
+        keep.update(table=off.table, calibration=calib, rule=rule)
     scorers: dict[str, Any] = {"q": QTableScorer(off.table), "n3d": N3DScorer(), "naive": NaiveScorer()}
     for g, term in sweep:  # the evidence for gamma and the terminal handling: each learned on the same train part
         t = offline_q_learning(train_p, alpha=alpha, gamma=g, terminal=TerminalMode(term), passes=passes,
@@ -295,15 +297,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n3d-max", type=float, default=N3D_MAX, help="upper edge of the N3D bins")
     ap.add_argument("--sweep", default="", help="also learn and evaluate these gamma:terminal settings, e.g. "
                                                 "'0.5:terminal,0.9:terminal,0.9:absorbing'")
+    ap.add_argument("--save-table", default=None, metavar="QTABLE.npz",
+                    help="save the offline-learned table (train part), its threshold chosen on the calibration part "
+                         "recorded in its metadata for the transitions' backend")
     args = ap.parse_args(argv)
     records = read_transitions(args.transitions)
     table = QTable.load(args.table) if args.table else None
+    kept: dict = {}
     rep = build_report(records, table=table, gamma=args.gamma, alpha=args.alpha, passes=args.passes,
                        terminal=args.terminal, seed=args.seed,
                        fractions=[float(x) for x in args.fractions.split(",")],
                        min_safe_acceptance=args.min_safe_acceptance, n3d_max=args.n3d_max, inputs=args.transitions,
-                       sweep=[(float(a), b) for a, b in (x.split(":") for x in args.sweep.split(",") if x)])
+                       sweep=[(float(a), b) for a, b in (x.split(":") for x in args.sweep.split(",") if x)],
+                       keep=kept)
     print_report(rep)
+    if args.save_table:
+        from splam_filter.learning.offline import calibrate_table
+
+        backends = sorted({r.backend for r in records}) or [""]
+        t = kept["table"].with_metadata(map=",".join(rep["inputs"]["maps"]), slam_backend=",".join(backends),
+                                        camera_profile=",".join(rep["inputs"]["camera_profiles"]),
+                                        policy="offline Q-learning replay of uniform random walks",
+                                        seed=args.seed, schedule=f"offline: {args.passes} passes over the train part "
+                                        f"({rep['split']['train']['episodes']} episodes)")
+        for b in backends:
+            t, _choice = calibrate_table(t, kept["calibration"], b, kept["rule"])
+        print(f"saved {t.save(args.save_table)} (thresholds {t.metadata.get('thresholds')})")
     out = Path(args.out_json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rep, indent=1))
