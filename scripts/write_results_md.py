@@ -276,6 +276,34 @@ def learning_section(lines: list[str]) -> None:
     lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
 
 
+def n3d_section(lines: list[str]) -> None:
+    d = load(REPO / "docs" / "results" / "n3d_report.json")
+    if not d:
+        return
+    e, a, r, o = d["predicted_n3d_executed"], d["predicted_n3d_all_valid_actions"], d["viewing_ray_rule_60deg"], d["overlap"]
+    lines += ["## The N3D prediction (issue 8, section 2)", "",
+              f"Produced by `scripts/n3d_report.py` from the same random walks ({d['steps']} steps, {d['episodes']} "
+              f"episodes, `{d['map']}`, camera profile `{d['profile']}`, {d['backend']} SLAM; "
+              f"{machine_line(d.get('machine'))}).", "",
+              f"* Predicted N3D of the executed actions: median {f(e['median'], 0)}, 10-90 % {f(e['p10'], 0)}-"
+              f"{f(e['p90'], 0)}, {f(e['share_above_600'], 1, pct=True)} above the paper's 600-point cap "
+              f"(all {a['n']} collision-free candidate actions: median {f(a['median'], 0)}, "
+              f"{f(a['share_above_600'], 1, pct=True)} above 600). The paper's bins (0-600 in 20) fit this profile "
+              "and are kept.",
+              f"* The viewing-ray rule (60 deg, `N3DConfig.max_view_angle_deg`) changed {r['actions_changed']} of "
+              f"{r['actions']} predictions: a 1 m step with at most 30 deg of turn moves the viewing ray of a point "
+              "more than 60 deg only within about a metre of the camera, where this room has no mapped points. "
+              "It stays available and off by default."]
+    if o:
+        lines += [f"* Predicted N3D against the overlap own SLAM achieved ({o['definition']}), {o['steps']} steps: "
+                  f"Pearson {f(o['pearson'], 2)}, Spearman {f(o['spearman'], 2)}; the achieved overlap is a median "
+                  f"{f(o['median_ratio_overlap_over_predicted'], 2)} of the prediction (median relative error "
+                  f"{f(o['median_relative_error'], 2)}): the prediction counts map points that stay in view, own "
+                  "SLAM re-tracks only some of them across a metre (it triangulates new points rather than fusing "
+                  "them with old ones). The ranking, not the count, is what the filter uses."]
+    lines.append("")
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
@@ -283,6 +311,7 @@ def main() -> int:
     slam_section(lines)
     failure_rule_section(lines)
     learning_section(lines)
+    n3d_section(lines)
     speed_section(lines)
     planning_section(lines)
     OUT.write_text("\n".join(lines) + "\n")
