@@ -104,8 +104,10 @@ class WalkResult:
                 "per_episode": [asdict(e) for e in self.episodes]}
 
 
-def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes: int = 10, seed: int = 0) -> WalkResult:
-    """Run ``episodes`` random walks filtered by ``scorer`` at ``threshold`` (module docstring)."""
+def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes: int = 10, seed: int = 0,
+                         start_episode: int = 0) -> WalkResult:
+    """Run ``episodes`` random walks filtered by ``scorer`` at ``threshold`` (module docstring), episode indices
+    ``start_episode ..`` (an episode's starts depend only on ``(seed, index)``, so runs can be split and resumed)."""
     from splam_filter.learning.train import _env_action_set
 
     if not isinstance(scorer, StepScorer):
@@ -118,7 +120,7 @@ def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes:
     u = getattr(env, "unwrapped", env)
     perception = getattr(u, "perception", None)
     out = []
-    for i in range(episodes):
+    for i in range(start_episode, start_episode + episodes):
         ss = np.random.SeedSequence([int(seed), int(i), 11])
         env_seed = int(ss.generate_state(1)[0] & 0x7FFFFFFF)
         rng = np.random.default_rng(ss.spawn(1)[0])

@@ -50,3 +50,12 @@ def test_a_scorer_that_knows_the_failure_rule_walks_longer_than_naive_from_the_s
     assert strict["no_safe_steps"] == sum(e["steps"] for e in strict["per_episode"])
     with pytest.raises(ScorerError):
         filtered_random_walk(env, FakeNaNScorer(), 0.0, episodes=1)
+
+
+def test_an_episode_range_equals_the_same_episodes_of_a_longer_run():
+    """start_episode: a run can be split per episode and resumed (scripts/steps_till_failure.py)."""
+    env = FakeStepEnv(fail_from_bin=12, max_steps=8)
+    whole = filtered_random_walk(env, NaiveScorer(), 0.0, episodes=3, seed=5).summary()["per_episode"]
+    parts = [filtered_random_walk(env, NaiveScorer(), 0.0, episodes=1, seed=5, start_episode=i).summary()["per_episode"][0]
+             for i in range(3)]
+    assert parts == whole

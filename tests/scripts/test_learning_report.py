@@ -50,3 +50,18 @@ def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(
     assert out_png.exists() and out_png.stat().st_size > 1000
     printed = capsys.readouterr().out
     assert "failure rate per |dtheta| bin" in printed and "AUC test" in printed
+
+
+def test_save_table_writes_the_learned_table_with_its_calibrated_threshold(tmp_path):
+    from splam_filter.core.qtable import QTable
+
+    recs = list(record_random_walks(FakeStepEnv(fail_from_bin=12, max_steps=6), 40, seed=2, map="fake", backend="none"))
+    p = write_transitions(recs, tmp_path / "t.jsonl")
+    mod = _load()
+    q = tmp_path / "q.npz"
+    assert mod.main([str(p), "--out-json", str(tmp_path / "r.json"), "--out-png", str(tmp_path / "r.png"),
+                     "--passes", "3", "--save-table", str(q)]) == 0
+    t = QTable.load(q)
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert t.threshold("none") == pytest.approx(rep["scorers"]["q"]["calibration"]["threshold"])
+    assert t.visits is not None and t.visits.sum() > 0 and t.metadata["map"] == "fake"
