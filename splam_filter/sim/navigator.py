@@ -34,6 +34,7 @@ Ground truth is used only by the judge and the final scoring.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -221,8 +222,9 @@ class Navigator:
                 world_grid = self.costmap.grid()
             req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.source.perception(),
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s)
-            try:
-                plan = self.generator.plan(req)
+            try:  # every layer's own plan.trajectory arrives as plan.inner: the cycle publishes one plan.trajectory
+                with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
+                    plan = self.generator.plan(req)
             except PlanningError as e:
                 return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
             st.cycles += 1

@@ -92,11 +92,11 @@ START = Pose2D(3.5, 1.2, math.radians(80))  # a free straight line up the middle
 GOAL = Goal(3.5, 8.5, 0.3)
 
 
-def _run(world, generator, lose_after_s=None, start=START, goal=GOAL, plain_points=False, **cfg):
+def _run(world, generator, lose_after_s=None, start=START, goal=GOAL, plain_points=False, hub=None, **cfg):
     spec = world.spec
     robot = DiffDriveRobot(world)
     slam = FakeGroundTruthSlam(robot, _wall_points(spec, plain=plain_points), lose_after_s)
-    nav = Navigator(robot, generator, slam, NavigatorConfig(**cfg), grid=map_to_grid(spec))
+    nav = Navigator(robot, generator, slam, NavigatorConfig(**cfg), grid=map_to_grid(spec), hub=hub)
     return nav.run(start, goal, np.random.default_rng(0))
 
 
@@ -127,6 +127,18 @@ def test_facing_a_wall_without_points_is_vetoed_and_a_recovery_executed(world):
     assert res.n_vetoes == 1
     chosen = res.decisions[0].chosen
     assert chosen.score >= 1.0 and abs(chosen.deviation_rad) <= math.radians(30) + 1e-9
+
+
+def test_one_plan_trajectory_per_cycle_on_a_shared_hub(world):
+    from splam_filter.core.events import EventHub, Kinds
+
+    hub = EventHub()
+    kinds = []
+    hub.subscribe(lambda ev: kinds.append(ev.kind), "plan.")
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0), hub=hub)
+    res = _run(world, filt, max_cycles=1, start=Pose2D(3.5, 7.5, math.radians(60)), goal=Goal(3.5, 9.3, 0.2), hub=hub)
+    assert res.cycles == 1 and res.n_vetoes == 1  # the filter replanned: its own plans are inner ones
+    assert kinds.count(Kinds.PLAN) == 1 and Kinds.PLAN_INNER in kinds
 
 
 def test_slam_loss_ends_the_run_as_slam_failure(world):
