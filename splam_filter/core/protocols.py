@@ -76,6 +76,9 @@ class SlamOutput:
     ``point_ids``: (N,) int ids of those map points, stable within a map, when
     the backend exposes them (own SLAM does; ORB-SLAM3's bindings do not: None).
     Used to measure the overlap a step actually achieved.
+    ``map_corrected``: the backend corrected its map at this frame (ORB-SLAM3: a loop closure, map merge or
+    global bundle adjustment, its ``map_changed``): the pose may jump within the same ``map_id``, and poses
+    before and after are not comparable by motion.
     """
 
     timestamp_s: float
@@ -85,6 +88,7 @@ class SlamOutput:
     n_keyframes: int = 0
     map_id: int = 0
     point_ids: np.ndarray | None = None
+    map_corrected: bool = False
 
 
 @runtime_checkable

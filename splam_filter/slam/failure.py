@@ -24,7 +24,10 @@ Then the pose error, judged one of two ways (``FailureConfig.rule``):
   ``s`` the SLAM-to-true scale fitted (Umeyama) over the tracked frames of the
   ``scale_window_frames`` BEFORE the step (so the step's own error is never
   fitted away, and slow scale drift does not accumulate into the label), and
-  rotation ``angle(R_gt^T R_slam)``.  More than ``max_step_translation_error_m``
+  rotation ``angle(R_gt^T R_slam)``.  A frame at which the backend reports a map
+  correction (``SlamOutput.map_corrected``: ORB-SLAM3's loop closure, merge or
+  global BA) re-anchors the step there and restarts the scale window: the pose
+  jump of a correction is SLAM improving, not motion.  More than ``max_step_translation_error_m``
   -> ``STEP_TRANSLATION_ERROR``; more than ``max_step_rotation_error_deg`` ->
   ``STEP_ROTATION_ERROR``.  Without a usable scale (the true centres of the
   window span less than ``min_scale_extent_m``) only the rotation is judged.
@@ -255,6 +258,7 @@ class FailureMonitor:
         self._explicit_steps = False  # begin_step was called: steps are the caller's, no automatic ones
         self.last_step_scale: float | None = None
         self._step_summary = StepSummary()
+        self.corrections = 0  # frames at which the backend reported a map correction (SlamOutput.map_corrected)
 
     @property
     def step_summary(self) -> "StepSummary":
@@ -362,7 +366,11 @@ class FailureMonitor:
         R_align = self._rotations.mean()
         ang_err = math.degrees(rotation_angle_rad(gt[:3, :3].T @ R_align @ T[:3, :3]))
         # ---- step rule: the relative pose error since the step's first tracked frame
-        if self._anchor is None:  # first tracked frame of the map, or begin_step while not tracking
+        if output.map_corrected:  # a loop closure / merge / global BA moved the poses: not motion, re-anchor here
+            self.corrections += 1
+            self._window.clear()
+            self._anchor = None
+        if self._anchor is None:  # first tracked frame of the map, begin_step while not tracking, or a correction
             self._set_anchor(T, gt)
         A_slam, A_gt, scale = self._anchor  # type: ignore[misc]
         rel_slam = np.linalg.solve(A_slam, T)

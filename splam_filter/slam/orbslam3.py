@@ -449,6 +449,7 @@ class OrbSlam3Backend:
     def track(self, image_rgb: np.ndarray, timestamp_s: float) -> SlamOutput:
         """Feed one frame; returns the tracking state, pose and tracked points (SLAM frame)."""
         self._check_open()
+        self.map_changed = False
         if self._dead_reason is not None:
             raise SlamCrashedError(f"{self._dead_reason} (the backend is dead until reset())")
         img = self._check_image(image_rgb)
@@ -494,7 +495,8 @@ class OrbSlam3Backend:
             text = f"orbslam3: tracking {prev} -> {ts.value} (map {self._states.map_id})"
             emit(self._hub, Kinds.TEXT, t, text=text, level="warn" if ts == TrackingState.LOST else "info")
             self._last_state = ts
-        return SlamOutput(timestamp_s=t, tracking=ts, slam_from_camera=pose, points_slam=points, n_keyframes=0, map_id=self._states.map_id)
+        return SlamOutput(timestamp_s=t, tracking=ts, slam_from_camera=pose, points_slam=points, n_keyframes=0,
+                          map_id=self._states.map_id, map_corrected=bool(self.map_changed))
 
     # ----------------------------------------------------------- test hooks
     def _test_command(self, *msg) -> None:

@@ -293,3 +293,25 @@ def test_the_step_summary_collects_both_rules_evidence_and_resets_per_step():
             assert not sm.failed_step_rule  # 0.2 m < 0.25 m
     sm = mon.step_summary  # the second step: the offset is constant (the scale, fitted over the slide, is ~1% off)
     assert sm.frames == 20 and sm.max_translation_error_m < 0.02 and not sm.failed_step_rule
+
+
+def test_a_reported_map_correction_re_anchors_the_step_instead_of_failing_it():
+    """A loop closure moves the pose within the same map: with map_corrected the step restarts there."""
+    gts = gt_poses(n=90, speed=0.02)
+
+    def run(flag):
+        mon = FailureMonitor()
+        for i, T in enumerate(gts):
+            if i == 40:
+                mon.begin_step()
+            Ts = T.copy()
+            if i >= 60:  # the correction: every pose from here on 0.5 m away
+                Ts[:3, 3] += 0.5 * T[:3, 0]
+            o = SlamOutput(i * 0.1, TrackingState.OK, to_slam(Ts), np.zeros((0, 3)), 2, 0, map_corrected=flag and i == 60)
+            mon.update(o, T)
+        return mon
+
+    jumped = run(False)
+    assert jumped.first_failure is not None and jumped.first_failure.reason is FailureReason.STEP_TRANSLATION_ERROR
+    corrected = run(True)
+    assert corrected.first_failure is None and corrected.corrections == 1

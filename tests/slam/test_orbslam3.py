@@ -124,7 +124,7 @@ def test_backend_starts_loads_the_shipped_vocabulary_and_checks_input(backend):
     out = backend.track(np.zeros((480, 640, 3), np.uint8), 0.0)
     assert out.tracking == TrackingState.NOT_INITIALIZED and out.slam_from_camera is None
     assert out.points_slam.shape == (0, 3)
-    assert backend.map_changed is False
+    assert backend.map_changed is False and out.map_corrected is False
     assert "Vocabulary loaded" in backend.log_path.read_text()  # ORB-SLAM3 accepted the file
     with pytest.raises(InvalidInputError, match="shape"):
         backend.track(np.zeros((100, 100, 3), np.uint8), 1.0)
