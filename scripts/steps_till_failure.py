@@ -98,12 +98,17 @@ def main() -> int:
                 f.flush()
                 rows.append(row)
                 print(f"{name} episode {i}: {e.steps} steps, {e.termination or e.truncation}", flush=True)
+                write_summary(out, args, table, rows)  # after every episode: an interrupted run keeps its summary
+    print(json.dumps(write_summary(out, args, table, rows)["scorers"], indent=1))
+    return 0
+
+
+def write_summary(out: Path, args, table: QTable, rows: list[dict]) -> dict:
     summary = {"machine": machine_info(), "table": args.table, "table_provenance": table.provenance,
                "seed": args.seed, "max_steps": args.max_steps, "map": "training", "profile": "fast",
-               "backend": args.backend, "scorers": summarise(rows)}
+               "backend": args.backend, "scorers": summarise(rows) if rows else {}}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps(summary["scorers"], indent=1))
-    return 0
+    return summary
 
 
 if __name__ == "__main__":

@@ -304,6 +304,41 @@ def n3d_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def steps_section(lines: list[str]) -> None:
+    p = REPO / "docs" / "results" / "steps_till_failure" / "episodes.jsonl"
+    if not p.exists():
+        return
+    rows = [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
+    if not rows:
+        return
+    meta = load(REPO / "docs" / "results" / "steps_till_failure" / "summary.json") or {}
+    by: dict[str, list] = {}
+    for r in rows:
+        by.setdefault(r["scorer"], []).append(r)
+    lines += ["## Steps till SLAM failure (issue 8, section 5; the paper's Fig. 5)", "",
+              "Produced by `scripts/steps_till_failure.py`: in `training` (own SLAM, 320x240), each scorer filters a "
+              "random walk (a random action among those it scores at or above its threshold) from the same seeded "
+              "starts (seed 2, apart from the collection's); an episode ends at a SLAM failure under the step rule, a "
+              f"collision or the {meta.get('max_steps', 30)}-step cap. The Q table is the offline one of "
+              "`docs/results/steps_till_failure/qtable.npz` (its threshold from the calibration part), N3D's "
+              f"threshold from the same report ({machine_line(meta.get('machine'))}). **Partial: the counts are per "
+              "scorer below** (the run resumes).", "",
+              "| scorer | threshold | episodes | steps per episode: mean (sd) [min, max] | SLAM failures | capped | "
+              "collisions | distance per failure (m) |", "|---|---|---|---|---|---|---|---|"]
+    for name in sorted(by):
+        rs = by[name]
+        st = [r["steps"] for r in rs]
+        n = len(st)
+        mean = sum(st) / n
+        sd = (sum((x - mean) ** 2 for x in st) / n) ** 0.5
+        fails = sum(r["termination"] == "slam_failure" for r in rs)
+        dist = sum(r["distance_m"] for r in rs)
+        lines.append(f"| {name} | {f(rs[0]['threshold'], 2)} | {n} | {mean:.1f} ({sd:.1f}) [{min(st)}, {max(st)}] | "
+                     f"{fails} | {sum(r['truncation'] == 'max_steps' for r in rs)} | "
+                     f"{sum(r['termination'] == 'collision' for r in rs)} | {f(dist / fails, 1) if fails else '–'} |")
+    lines.append("")
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
@@ -312,6 +347,7 @@ def main() -> int:
     failure_rule_section(lines)
     learning_section(lines)
     n3d_section(lines)
+    steps_section(lines)
     speed_section(lines)
     planning_section(lines)
     OUT.write_text("\n".join(lines) + "\n")
