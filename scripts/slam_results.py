@@ -24,7 +24,6 @@ import numpy as np  # noqa: E402
 from splam_filter.core.alignment import ate_rmse  # noqa: E402
 from splam_filter.core.types import TrackingState  # noqa: E402
 from splam_filter.demo import machine_info, run_drive_with_backend, summarise  # noqa: E402
-from splam_filter.slam.registry import make_backend  # noqa: E402
 from splam_filter.sim.drives import DRIVES  # noqa: E402
 from splam_filter.sim.maps import load_map  # noqa: E402
 from splam_filter.sim.world import CameraConfig, World  # noqa: E402

@@ -57,7 +57,7 @@ from splam_filter.core.types import PerceptionState, Pose2D  # noqa: E402
 from splam_filter.learning.actions import ActionSet  # noqa: E402
 from splam_filter.loop import InitRule, Perception, StepStatus, execute, initialise, slam_perception  # noqa: E402
 from splam_filter.slam.failure import FailureConfig  # noqa: E402
-from splam_filter.slam.registry import BackendFactory, backend_factory, backend_names, check_backend  # noqa: E402
+from splam_filter.slam.registry import BackendFactory, backend_factory, check_backend  # noqa: E402
 
 try:
     import gymnasium as gym

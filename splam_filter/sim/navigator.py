@@ -52,7 +52,6 @@ from splam_filter.core.types import (
     PlanningRequest,
     PlanStatus,
     Pose2D,
-    Trajectory,
 )
 from splam_filter.loop import InitRule, InitStatus, Perception, StepStatus, execute, initialise, slam_perception
 from splam_filter.sim.robot import DiffDriveRobot
