@@ -339,6 +339,24 @@ def steps_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def fuzz_section(lines: list[str]) -> None:
+    d = load(BENCH / "fuzz_stacks.json")
+    if not d:
+        return
+    orders = ", ".join(f"`{k}` {v}" for k, v in sorted(d["orders"].items(), key=lambda kv: -kv[1]))
+    outcomes = ", ".join(f"{k} {v}" for k, v in d["outcomes"].items())
+    lines += ["## Filter stacks in every order: fuzzing (issue 7)", "",
+              f"Produced by `scripts/fuzz_stacks.py --cases {d['cases']}` (seed {d['seed']}) on {d['date_utc']}; "
+              f"{d['machine'].get('platform')}; commit {d['git']['commit'][:7]}; {d['machine'].get('cpus')} CPUs; "
+              f"load {d['machine']['load_avg'][0]:.1f}. Random requests, Q tables, point clouds, starts and goals "
+              "through filters stacked in every order, checking continuity at splices, limits, no NaN, the veto "
+              "honoured (a vetoed plan's executed prefix is a scored-safe recovery arc) and the commitment carried "
+              "consistently; a typed NoSafeActionError is an allowed outcome.", "",
+              f"**{d['cases']} cases, {d['violations']} violations**, {d['wall_time_s']:.0f} s wall "
+              f"({d['cases_per_s']:.0f} cases/s on a loaded machine). Cases per order: {orders}. Outcomes: {outcomes}. "
+              "CI runs a 500-case slice (`tests/scripts/test_fuzz_stacks.py`).", ""]
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
@@ -348,6 +366,7 @@ def main() -> int:
     learning_section(lines)
     n3d_section(lines)
     steps_section(lines)
+    fuzz_section(lines)
     speed_section(lines)
     planning_section(lines)
     OUT.write_text("\n".join(lines) + "\n")
