@@ -155,6 +155,9 @@ def main() -> int:
                                        world_from_camera_now=p.world_from_camera)
                            if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
                 valid = np.flatnonzero(obs["valid"])
+                if valid.size == 0:  # a start whose every arc collides (the env truncates only after a step)
+                    end = "no_valid_action"
+                    break
                 a = int(rng.choice(valid))
                 ts = time.perf_counter()
                 obs2, reward, terminated, truncated, info = env.step(a)
