@@ -17,7 +17,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
+from splam_filter.demo import machine_info  # noqa: E402
 
 from splam_filter.bernstein import BernsteinConfig, BernsteinPlanner
 from splam_filter.core.types import Goal, OccupancyGrid, PlanningRequest, Pose2D
@@ -108,7 +108,7 @@ def main() -> None:
         "benchmark": "bernstein",
         "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
         "repeats": args.repeats,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg": os.getloadavg()},
+        "machine": machine_info(),
         "requests": rows,
         "summary": summary,
     }

@@ -16,7 +16,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from splam_filter.core.features import predict_n3d, world_from_cameras
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
+from splam_filter.demo import machine_info  # noqa: E402
 from splam_filter.core.qtable import QTable
 from splam_filter.core.recovery import RecoveryConfig, recovery_set
 from splam_filter.core.scorers import QTableScorer
@@ -131,8 +131,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="tiny budget (smoke test)")
     args = ap.parse_args()
     n = 20 if args.quick else args.repeats
-    res: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                             "load_avg": os.getloadavg() if hasattr(os, "getloadavg") else None}}
+    res: dict = {"machine": machine_info()}  # commit, date, platform, python, cpus, load
     res["decision_58"] = decision_bench(28.0, 2000, n)
     res["decision_62"] = decision_bench(30.0, 2000, n)
     res["components"] = component_bench(n)

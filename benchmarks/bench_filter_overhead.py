@@ -26,16 +26,15 @@ load average before/after, date).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
+from splam_filter.demo import machine_info  # noqa: E402
 
 from splam_filter.bernstein import BernsteinConfig, BernsteinPlanner  # noqa: E402
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict  # noqa: E402
@@ -58,15 +57,8 @@ TARGET_OVERHEAD = 0.05
 
 
 def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "cpu_count": os.cpu_count(),
-        "load_avg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-    }
+    return {**machine_info(), "numpy": np.__version__, "cpu_count": os.cpu_count(),
+            "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
 
 
 def stats_ms(xs) -> dict:

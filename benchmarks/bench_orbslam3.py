@@ -17,8 +17,6 @@ import argparse
 import json
 import math
 import os
-import platform
-import sys
 import time
 from pathlib import Path
 
@@ -26,6 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
+from splam_filter.demo import machine_info  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 KITTI = ROOT / ".." / "shared" / "data" / "kitti_seq1"
@@ -128,7 +127,7 @@ def main(argv=None) -> dict:
                 )
     out = {
         "benchmark": "orbslam3",
-        "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform()},
+        "machine": machine_info(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "load_average_1min_at_start": load0,
         "load_average_1min_at_end": round(os.getloadavg()[0], 2),

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -23,7 +22,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from splam_filter.core.types import Pose2D  # noqa: E402
-from splam_filter.sim.maps import load_map  # noqa: E402
+from splam_filter.sim.maps import load_map
+from splam_filter.demo import machine_info  # noqa: E402
 from splam_filter.sim.robot import DiffDriveRobot, RobotConfig, arc  # noqa: E402
 from splam_filter.sim.sensors import RangeSensor  # noqa: E402
 from splam_filter.sim.textures import make_texture  # noqa: E402
@@ -48,7 +48,7 @@ def _fps(fn, poses) -> float:
 
 def main() -> dict:
     spec = load_map("training")
-    results: dict = {"map": spec.name, "n_frames": N_FRAMES, "machine": platform.processor() or platform.machine(),
+    results: dict = {"map": spec.name, "n_frames": N_FRAMES, "machine": machine_info(),
                      "mujoco_gl": os.environ.get("MUJOCO_GL"), "world_config": asdict(WorldConfig()),
                      "load_average_1min_before": os.getloadavg()[0]}
     poses = _poses(spec, N_FRAMES)
