@@ -83,7 +83,8 @@ def run(args: Args) -> NavResult:
             logger.log_map(spec)
             logger.log_camera(world.camera_model())
         gen = build_generator(args, hub)
-        robot = DiffDriveRobot(world, hub=hub)
+        start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+        robot = DiffDriveRobot(world, start=start, hub=hub)  # the task's start: a map's centre may be inside a wall
         slam = make_backend(args.slam, world.camera_model(), hub=hub, seed=args.seed)
         kw = {}
         if args.stack == "bernstein":
@@ -101,7 +102,7 @@ def run(args: Args) -> NavResult:
         try:
             nav = Navigator(robot, gen, slam, NavigatorConfig(max_cycles=args.max_cycles), hub=hub,
                             backend_name=args.slam, **kw)
-            res = nav.run(Pose2D(task.start_x, task.start_y, task.start_yaw_rad),
+            res = nav.run(start,
                           Goal(task.goal_x, task.goal_y, task.goal_tolerance_m), np.random.default_rng(args.seed))
         finally:
             slam.close()
