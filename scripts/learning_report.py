@@ -47,7 +47,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from splam_filter.core.features import StepBatch  # noqa: E402
-from splam_filter.core.qtable import DTHETA_BINS, N3D_BINS, N3D_MAX, QTable, dtheta_bin, n3d_bin  # noqa: E402
+from splam_filter.core.qtable import DTHETA_BINS, N3D_BINS, N3D_MAX, PaperReward, QTable, dtheta_bin, n3d_bin  # noqa: E402
 from splam_filter.core.scorers import N3DScorer, NaiveScorer, QTableScorer  # noqa: E402
 from splam_filter.learning.calibration import ThresholdRule, choose_threshold, confusion, roc_auc, roc_curve  # noqa: E402
 from splam_filter.learning.offline import (  # noqa: E402
@@ -127,7 +127,8 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
                  alpha: float = 0.1, passes: int = 50, terminal: str = "terminal", seed: int = 0,
                  fractions: Sequence[float] = (0.6, 0.2, 0.2), min_safe_acceptance: float = 0.8,
                  n3d_max: float = N3D_MAX, inputs: Sequence[str] = (),
-                 sweep: Sequence[tuple[float, str]] = (), keep: dict | None = None) -> dict[str, Any]:
+                 sweep: Sequence[tuple[float, str]] = (), keep: dict | None = None, cv_folds: int = 5,
+                 n_boot: int = 1000, rewards: Sequence[tuple[float, float]] = ()) -> dict[str, Any]:
     if not records:
         raise SystemExit("learning_report: no transitions in the input")
     usable = [r for r in records if not r.collision]
@@ -159,18 +160,26 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
     }
     if keep is not None:  # the learned table and the calibration part, for --save-table
         keep.update(table=off.table, calibration=calib, rule=rule)
-    scorers: dict[str, Any] = {"q": QTableScorer(off.table), "n3d": N3DScorer(), "naive": NaiveScorer()}
+    from splam_filter.learning.smoothing import monotone_projection
+
+    mono = monotone_projection(off.table)
+    scorers: dict[str, Any] = {"q": QTableScorer(off.table), "q[monotone]": QTableScorer(mono),
+                               "n3d": N3DScorer(), "naive": NaiveScorer()}
+    if keep is not None:
+        keep.update(monotone=mono)
     for g, term in sweep:  # the evidence for gamma and the terminal handling: each learned on the same train part
         t = offline_q_learning(train_p, alpha=alpha, gamma=g, terminal=TerminalMode(term), passes=passes,
                                n3d_max=n3d_max).table
         scorers[f"q[gamma={g:g},{term}]"] = QTableScorer(t)
+        scorers[f"q[gamma={g:g},{term},monotone]"] = QTableScorer(monotone_projection(t))
     if table is not None:
         scorers["q_table"] = QTableScorer(table)
     try:
         from splam_filter.learning.baselines import fit_svm
 
         tr = [r for r in train_p if not r.collision]
-        groups = [hash(r.episode_key) for r in tr]
+        keys = sorted({r.episode_key for r in tr})  # stable ids: hash() of a str tuple changes per process
+        groups = [keys.index(r.episode_key) for r in tr]
         try:
             fit = fit_svm([r.direction for r in tr], [r.heading_change_rad for r in tr], [r.n3d for r in tr],
                           [r.failed for r in tr], seed=seed, groups=groups, n_splits=10, n3d_cap=n3d_max)
@@ -185,7 +194,47 @@ def build_report(records: Sequence[StepRecord], *, table: QTable | None = None, 
         raise SystemExit("learning_report: the calibration or test part is empty; give more episodes")
     for name, sc in scorers.items():
         report["scorers"][name] = evaluate(name, sc, calib, test, rule)
+    if cv_folds:
+        from splam_filter.learning.crossval import cross_validate
+
+        cv = cross_validate(records, scorer_factories(alpha=alpha, gamma=gamma, passes=passes, terminal=terminal,
+                                                      n3d_max=n3d_max, sweep=sweep, seed=seed, rewards=rewards),
+                            k=cv_folds, seed=seed, n_boot=n_boot)
+        report["cross_validation"] = cv.summary()
     return report
+
+
+def scorer_factories(*, alpha: float, gamma: float, passes: int, terminal: str, n3d_max: float,
+                     sweep: Sequence[tuple[float, str]] = (), seed: int = 0,
+                     rewards: Sequence[tuple[float, float]] = ()) -> dict[str, Any]:
+    """``name -> fit(train_records) -> scorer`` for the cross-validation (the same scorers as the split)."""
+    from splam_filter.learning.baselines import fit_svm
+    from splam_filter.learning.smoothing import monotone_projection
+
+    def q(g: float, term: str, mono: bool, reward: PaperReward | None = None):
+        def fit(train):
+            t = offline_q_learning(train, alpha=alpha, gamma=g, terminal=TerminalMode(term), passes=passes,
+                                   n3d_max=n3d_max, reward=reward).table
+            return QTableScorer(monotone_projection(t) if mono else t)
+        return fit
+
+    def svm(train):
+        tr = [r for r in train if not r.collision]
+        keys = sorted({r.episode_key for r in tr})
+        return fit_svm([r.direction for r in tr], [r.heading_change_rad for r in tr], [r.n3d for r in tr],
+                       [r.failed for r in tr], seed=seed, groups=[keys.index(r.episode_key) for r in tr],
+                       n_splits=5, n3d_cap=n3d_max).scorer
+
+    out: dict[str, Any] = {"q": q(gamma, terminal, False), "q[monotone]": q(gamma, terminal, True),
+                           "n3d": lambda train: N3DScorer(), "naive": lambda train: NaiveScorer(), "svm": svm}
+    for g, term in sweep:
+        out[f"q[gamma={g:g},{term}]"] = q(g, term, False)
+    out["prior"] = lambda train: QTableScorer(QTable.from_reward_prior(n3d_max=n3d_max))
+    for wt, wp in rewards:
+        r = PaperReward(wtheta_per_deg=wt, wphi=wp)
+        out[f"q[wtheta={wt:g},wphi={wp:g}]"] = q(gamma, terminal, False, r)
+        out[f"q[wtheta={wt:g},wphi={wp:g},monotone]"] = q(gamma, terminal, True, r)
+    return out
 
 
 def _commit() -> str | None:
@@ -229,6 +278,20 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"{name:24s} {th if isinstance(th, str) else f'{th:10.3f}':>10} {auc:>9s} {fp:>17s} {fn:>17s}")
     for name, why in rep["not_evaluated"].items():
         print(f"{name:8s} not evaluated: {why}")
+    cv = rep.get("cross_validation")
+    if cv:
+        print(f"\n{cv['k']}-fold cross-validation by episode: {cv['steps']} steps, {cv['failures']} failures, "
+              f"{cv['episodes']} episodes; 95% interval from {cv['n_boot']} episode bootstrap resamples")
+        print(f"{'scorer':24s} {'AUC (pooled)':>12s} {'95% CI':>15s} {'fold mean':>10s}")
+        for name, r in cv["scorers"].items():
+            ci = r["auc_ci95"] or [None, None]
+            print(f"{name:24s} {r['auc'] if r['auc'] is not None else float('nan'):12.3f} "
+                  f"  [{ci[0]:.3f}, {ci[1]:.3f}] {r['fold_auc_mean'] or float('nan'):10.3f}")
+        for pair, r in cv["pairs"].items():
+            if pair.endswith((" - n3d", " - svm")) or pair.startswith("n3d - "):
+                print(f"  {pair:30s} diff {r['auc_diff']:+.3f}  95% CI [{r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f}]")
+        for name, why in cv["errors"].items():
+            print(f"  {name}: not cross-validated: {why}")
 
 
 def draw_png(rep: dict[str, Any], path: Path) -> Path:
@@ -297,6 +360,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n3d-max", type=float, default=N3D_MAX, help="upper edge of the N3D bins")
     ap.add_argument("--sweep", default="", help="also learn and evaluate these gamma:terminal settings, e.g. "
                                                 "'0.5:terminal,0.9:terminal,0.9:absorbing'")
+    ap.add_argument("--rewards", default="", help="also cross-validate tables learned with these Eq. 2 weights "
+                                                  "'wtheta_per_deg:wphi,...', e.g. '0:-10,-0.1:-100,0:-100'")
+    ap.add_argument("--cv", type=int, default=5, help="episode-grouped cross-validation folds (0: off)")
+    ap.add_argument("--n-boot", type=int, default=1000, help="episode bootstrap resamples of the CV AUCs")
     ap.add_argument("--save-table", default=None, metavar="QTABLE.npz",
                     help="save the offline-learned table (train part), its threshold chosen on the calibration part "
                          "recorded in its metadata for the transitions' backend")
@@ -309,7 +376,8 @@ def main(argv: list[str] | None = None) -> int:
                        fractions=[float(x) for x in args.fractions.split(",")],
                        min_safe_acceptance=args.min_safe_acceptance, n3d_max=args.n3d_max, inputs=args.transitions,
                        sweep=[(float(a), b) for a, b in (x.split(":") for x in args.sweep.split(",") if x)],
-                       keep=kept)
+                       keep=kept, cv_folds=args.cv, n_boot=args.n_boot,
+                       rewards=[(float(a), float(b)) for a, b in (x.split(":") for x in args.rewards.split(",") if x)])
     print_report(rep)
     if args.save_table:
         from splam_filter.learning.offline import calibrate_table
