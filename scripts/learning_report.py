@@ -382,9 +382,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.save_table:
         from splam_filter.learning.offline import calibrate_table
 
+        from dataclasses import asdict
+
+        from splam_filter.core.features import N3DConfig
+        from splam_filter.core.qtable import camera_profile_dict
+        from splam_filter.sim.world import CameraConfig
+
         backends = sorted({r.backend for r in records}) or [""]
+        profiles = rep["inputs"]["camera_profiles"]
+        if len(profiles) != 1 or profiles[0] not in ("fast", "default"):
+            raise SystemExit(f"learning_report --save-table: the transitions must come from one camera profile "
+                             f"(fast or default) to record it in the table, got {profiles}")
+        cam = (CameraConfig.fast() if profiles[0] == "fast" else CameraConfig.default()).camera_model()
+        # the N3D configuration the collection predicted with (scripts/collect_transitions.py: N3DConfig())
         t = kept["table"].with_metadata(map=",".join(rep["inputs"]["maps"]), slam_backend=",".join(backends),
-                                        camera_profile=",".join(rep["inputs"]["camera_profiles"]),
+                                        camera_profile=camera_profile_dict(cam, profiles[0]),
+                                        n3d_config=asdict(N3DConfig()),
                                         policy="offline Q-learning replay of uniform random walks",
                                         seed=args.seed, schedule=f"offline: {args.passes} passes over the train part "
                                         f"({rep['split']['train']['episodes']} episodes)")

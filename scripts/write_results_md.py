@@ -273,6 +273,35 @@ def learning_section(lines: list[str]) -> None:
                      f"{c['fp_unsafe_accepted']}/{c['n_unsafe']} | {c['fn_safe_vetoed']}/{c['n_safe']} |")
     for name, why in d.get("not_evaluated", {}).items():
         lines.append(f"| {name} | – | – | – | not evaluated: {why} |")
+    cv = d.get("cross_validation")
+    if cv:
+        lines += ["", f"**Cross-validated by episode** ({cv['k']} folds, seed {cv['seed']}: every episode held out once, "
+                  f"each scorer fitted on the other folds; {cv['steps']} steps, {cv['failures']} failures, "
+                  f"{cv['episodes']} episodes; 95% intervals from {cv['n_boot']} bootstrap resamples of the "
+                  "episodes). `prior` is the reward prior (nothing learned); `q[wtheta=..,wphi=..]` are tables "
+                  "learned with other Eq. 2 weights; `[monotone]` is the visit-weighted monotone projection "
+                  "(`splam_filter/learning/smoothing.py`).", "",
+                  "| scorer | pooled ROC AUC | 95% interval | mean of fold AUCs |", "|---|---|---|---|"]
+        for name, r in cv["scorers"].items():
+            ci = r.get("auc_ci95") or [None, None]
+            lines.append(f"| {name} | {f(r['auc'], 3)} | [{f(ci[0], 3)}, {f(ci[1], 3)}] | {f(r['fold_auc_mean'], 3)} |")
+        lines += ["", "| difference of AUCs (paired, same resamples) | difference | 95% interval |", "|---|---|---|"]
+        for pair, r in cv["pairs"].items():
+            a, b = pair.split(" - ")
+            if "n3d" in (a, b):
+                lines.append(f"| {pair} | {r['auc_diff']:+.3f} | [{r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f}] |")
+        q, qn = cv["scorers"].get("q"), cv["pairs"].get("q - n3d")
+        if q and qn and q.get("auc_ci95"):
+            above = q["auc_ci95"][0] > 0.5
+            worse, better = qn["ci95"][1] < 0, qn["ci95"][0] > 0
+            lines += ["", "Read from the intervals above: the shipped table (`q`, the paper's reward) "
+                      + ("orders failing steps below safe ones (its AUC interval lies above 0.5)" if above else
+                         "does NOT clearly order failing steps below safe ones (its AUC interval reaches 0.5)")
+                      + "; against N3D alone it is "
+                      + ("worse (the paired interval of q - n3d lies below 0): on these labels the learned table "
+                         "has not earned its extra freedom" if worse else
+                         "better (the paired interval of q - n3d lies above 0)" if better else
+                         "not distinguishable (the paired interval of q - n3d contains 0)") + "."]
     lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
 
 
