@@ -28,7 +28,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from splam_filter.core.features import StepBatch, feature_table, predict_n3d, prepared_points, world_from_cameras  # noqa: E402
+from splam_filter.core.features import predict_n3d, prepared_points, world_from_cameras  # noqa: E402
+from splam_filter.core.steps import feature_table  # noqa: E402
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict  # noqa: E402
 from splam_filter.core.qtable import SHAPE, QTable  # noqa: E402
 from splam_filter.core.recovery import RecoveryConfig, recovery_set  # noqa: E402
@@ -63,7 +64,7 @@ def run(repeats: int) -> dict:
     trajs = [c.trajectory for c in cands]
     ft = feature_table(trajs, per.points_world, per.camera, world_from_camera_now=per.world_from_camera,
                        prepared=prepared_points(per))
-    batch = StepBatch(trajs, ft)
+    batch = ft
     out = {"n_candidates": len(trajs), "n_points": int(per.points_world.shape[0]), "scorers": {}}
     # a load reference: the same N3D prediction bench_filter.py times (58 x 2000), measured in this run
     W = world_from_cameras(ft.end_poses, per.camera)

@@ -47,13 +47,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 
 from splam_filter.core.errors import NoSafeActionError
-from splam_filter.core.features import feature_table
+from splam_filter.core.steps import feature_table
 from splam_filter.core.filter import FilterConfig, NoSafePolicy, SlamSafetyFilter, Verdict
-from splam_filter.core.protocols import Step
 from splam_filter.core.qtable import SHAPE, QTable
 from splam_filter.core.recovery import RecoveryConfig
 from splam_filter.core.scorers import QTableScorer
-from splam_filter.core.types import CameraModel, Direction, Goal, PerceptionState, PlanningRequest, Pose2D, camera_mount, wrap_angle
+from splam_filter.core.types import CameraModel, Goal, PerceptionState, PlanningRequest, Pose2D, camera_mount, wrap_angle
 from splam_filter.core.wrapper import GeneratorWrapper, same_motion
 from splam_filter.planners.ruckig_param import RuckigConfig, RuckigTimeParametrizer
 from splam_filter.testing.contract import check_commitment, committing_decision
@@ -268,8 +267,7 @@ def check_plan(plan, req: PlanningRequest, filters, v_lim: float, w_lim: float, 
         per = req.perception
         ft = feature_table([d.recovery], per.points_world, per.camera, flt.config.n3d, flt.config.heading_mode,
                            world_from_camera_now=per.world_from_camera)
-        step = Step(d.recovery, Direction(int(ft.direction[0])), float(ft.heading_change_rad[0]), int(ft.n3d[0]))
-        again = float(flt.scorer.score([step], per)[0])
+        again = float(flt.scorer.score(ft, per)[0])
         if abs(again - c.score) > 1e-9:
             f.append(f"re-scoring the committed arc gives {again:.6g}, the filter recorded {c.score:.6g}")
     return f

@@ -46,7 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from splam_filter.core.features import StepBatch  # noqa: E402
+from splam_filter.core.steps import StepBatch  # noqa: E402
 from splam_filter.core.qtable import DTHETA_BINS, N3D_BINS, N3D_MAX, QTable, dtheta_bin, n3d_bin  # noqa: E402
 from splam_filter.core.scorers import N3DScorer, NaiveScorer, QTableScorer  # noqa: E402
 from splam_filter.learning.calibration import ThresholdRule, choose_threshold, confusion, roc_auc, roc_curve  # noqa: E402

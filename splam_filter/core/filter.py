@@ -31,10 +31,12 @@ to ``Plan.interventions`` and emits it on the hub as ``filter.decision``.
   trajectory is committed -- the outermost vetoing filter's, which runs first.
 
 Scoring: a step is safe iff ``score >= threshold`` (and, if set, its heading
-change is at most ``max_step_heading_change_rad``).  Scorers see the steps as
-a :class:`~splam_filter.core.features.StepBatch` (a sequence of
-:class:`~splam_filter.core.protocols.Step` with the feature arrays behind it);
-a scorer that raises, returns NaN or the wrong number of scores is a
+change is at most ``max_step_heading_change_rad``).  Scorers get the steps as
+one :class:`~splam_filter.core.steps.StepBatch` (the feature arrays, the
+filter's ``FilterConfig.n3d`` as ``n3d_config`` -- so a Q table trained with
+another N3D configuration is refused, see
+:class:`~splam_filter.core.scorers.QTableScorer` -- and each step's trajectory
+on first access); a scorer that raises, returns NaN or the wrong number of scores is a
 :class:`~splam_filter.core.errors.ScorerError` -- never a silent pass.
 
 Alignment with the global path (our definition; the paper gives none):
@@ -71,19 +73,9 @@ from splam_filter.core.errors import (
     ScorerError,
 )
 from splam_filter.core.events import EventHub, Kinds, emit
-from splam_filter.core.features import (
-    FeatureTable,
-    HeadingMode,
-    LazyStepTrajectories,
-    N3DConfig,
-    PreparedPoints,
-    StepBatch,
-    StepFeatures,
-    cut_step,
-    feature_table,
-    prepared_points,
-)
-from splam_filter.core.protocols import Step, StepScorer, TrajectoryGenerator
+from splam_filter.core.features import N3DConfig, PreparedPoints, prepared_points
+from splam_filter.core.steps import HeadingMode, StepBatch, StepFeatures, cut_step, feature_table
+from splam_filter.core.protocols import StepScorer, TrajectoryGenerator
 from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.core.recovery import RecoveryCandidate, RecoveryConfig, RejectedCandidate, Validity, recovery_set
 from splam_filter.core.types import (
@@ -131,7 +123,7 @@ class FilterConfig:
     system; with :class:`~splam_filter.core.scorers.N3DScorer` use a point count).
     ``step_length_m``: 1.0, the paper's step.  ``recovery``: the paper's arcs.
     ``heading_mode``: which heading change is scored (see
-    :mod:`splam_filter.core.features`; default the maximum deviation within the step).
+    :mod:`splam_filter.core.steps`; default the maximum deviation within the step).
     ``max_step_heading_change_rad``: None by default (the scorer decides:
     :class:`~splam_filter.core.scorers.QTableScorer` scores turns beyond the
     table's 30 deg as -inf, i.e. the worst score, and so keeps the rule "a
@@ -220,7 +212,7 @@ class CandidateTable(collections.abc.Sequence):
     __slots__ = ("features", "deviation_rad", "score", "safe", "chosen_index", "alignment_cost", "near_unsafe",
                  "trajectories", "_rows")
 
-    def __init__(self, features: FeatureTable, deviation_rad: np.ndarray, score: np.ndarray, safe: np.ndarray,
+    def __init__(self, features: StepBatch, deviation_rad: np.ndarray, score: np.ndarray, safe: np.ndarray,
                  chosen_index: int | None, alignment_cost: np.ndarray, near_unsafe: np.ndarray,
                  trajectories: Sequence[Trajectory] = ()) -> None:
         for a in (deviation_rad, score, safe, alignment_cost, near_unsafe):
@@ -386,7 +378,7 @@ class SlamSafetyFilter(GeneratorWrapper):
         raise CommitmentError("SlamSafetyFilter returns an inner trajectory only unchanged", generator=repr(self))
 
     # ------------------------------------------------------------------ calls
-    def _score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def _score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         try:
             raw = self.scorer.score(steps, perception)
         except Exception as e:  # noqa: BLE001 - a failing scorer is a typed error, never a silent pass
@@ -404,11 +396,11 @@ class SlamSafetyFilter(GeneratorWrapper):
                               generator=repr(self))
         return arr
 
-    def _features(self, steps: Sequence[Trajectory], perception: PerceptionState, prepared: PreparedPoints) -> FeatureTable:
+    def _features(self, steps: Sequence[Trajectory], perception: PerceptionState, prepared: PreparedPoints) -> StepBatch:
         return feature_table(steps, perception.points_world, perception.camera, self.config.n3d, self.config.heading_mode,
                              world_from_camera_now=perception.world_from_camera, prepared=prepared)
 
-    def _safe(self, scores: np.ndarray, feats: FeatureTable) -> np.ndarray:
+    def _safe(self, scores: np.ndarray, feats: StepBatch) -> np.ndarray:
         ok = scores >= self.config.threshold
         if self.config.max_step_heading_change_rad is not None:
             ok &= feats.heading_change_rad <= self.config.max_step_heading_change_rad + 1e-9
@@ -448,9 +440,9 @@ class SlamSafetyFilter(GeneratorWrapper):
 
         prepared = prepared_points(perception)
         cut = cut_step(traj, cfg.step_length_m)  # the next step and its features in one scan
-        ft = cut.features(perception.points_world, perception.camera, cfg.n3d, cfg.heading_mode,
-                          world_from_camera_now=perception.world_from_camera, prepared=prepared)
-        score = float(self._score(StepBatch(LazyStepTrajectories(cut), ft), perception)[0])
+        ft = cut.batch(perception.points_world, perception.camera, cfg.n3d, cfg.heading_mode,
+                       world_from_camera_now=perception.world_from_camera, prepared=prepared)
+        score = float(self._score(ft, perception)[0])
         feat = ft.record(0)
         lim_rad = cfg.max_step_heading_change_rad
         safe = score >= cfg.threshold and (lim_rad is None or feat.heading_change_rad <= lim_rad + 1e-9)  # as _safe
@@ -469,7 +461,7 @@ class SlamSafetyFilter(GeneratorWrapper):
         trajs = [c.trajectory for c in cands]
         cft = self._features(trajs, perception, prepared)
         if m:
-            cscores = self._score(StepBatch(trajs, cft), perception)
+            cscores = self._score(cft, perception)
         else:
             cscores = np.zeros(0)
         csafe = self._safe(cscores, cft)

@@ -3,7 +3,8 @@
 * :class:`TrajectoryGenerator`: one method, ``plan``.  Planners, time
   parametrisers and the :class:`~splam_filter.core.filter.SlamSafetyFilter`
   all implement it, so they stack.
-* :class:`StepScorer`: judges candidate steps (Q table, SVM, N3D, NBV).
+* :class:`StepScorer`: judges candidate steps (Q table, SVM, N3D, NBV), given as one
+  :class:`~splam_filter.core.steps.StepBatch`.
 * :class:`SlamBackend`: a monocular SLAM system fed frame by frame.
 * :class:`PerceptionSource`: where perception comes from in a closed loop (fed
   :class:`SensorFrame` objects, which carry no ground truth); the SLAM session
@@ -13,7 +14,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from splam_filter.core.types import (
     TrackingState,
     Trajectory,
 )
+
+if TYPE_CHECKING:  # the scorer input lives with the step measurement (it imports Step from here)
+    from splam_filter.core.steps import StepBatch
 
 
 @runtime_checkable
@@ -42,12 +46,13 @@ class TrajectoryGenerator(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class Step:
-    """One candidate motion the robot may execute next (about 1 m).
+    """One candidate motion the robot may execute next (about 1 m), as a per-step scorer sees it.
 
-    ``trajectory``: the world-frame motion.  Features are the paper's
-    state-action parametrisation: ``direction`` (eta), ``heading_change_rad``
-    (|delta theta| between start and end pose) and ``n3d`` (map points of the
-    current frame predicted visible from the end pose).
+    ``trajectory``: the world-frame motion (None for steps read from a log, which carry none).
+    Features are the paper's state-action parametrisation: ``direction`` (eta),
+    ``heading_change_rad`` (|delta theta|, per the filter's heading mode) and
+    ``n3d`` (map points of the current frame predicted visible from the end pose).
+    Iterating a :class:`~splam_filter.core.steps.StepBatch` yields these.
     """
 
     trajectory: Trajectory
@@ -58,12 +63,26 @@ class Step:
 
 @runtime_checkable
 class StepScorer(Protocol):
-    """Scores candidate steps; higher is safer.  Returns (len(steps),) floats.
+    """Scores candidate steps; higher is safer.  Returns (len(steps),) floats, never NaN.
 
-    The filter compares scores to its threshold.  A scorer must not return NaN.
+    ``steps`` is always a :class:`~splam_filter.core.steps.StepBatch`: feature arrays
+    (``direction``, ``heading_change_rad``, ``n3d``, ``length_m``, ``end_poses``, ...), the
+    ``n3d_config`` they were predicted with, ``trajectory(i)`` built on first access, and
+    iteration over :class:`Step` objects.  So a scorer is either vectorised::
+
+        def score(self, steps, perception):
+            return steps.n3d - 10.0 * np.degrees(steps.heading_change_rad)
+
+    or written per step::
+
+        def score(self, steps, perception):
+            return np.array([my_rule(s.trajectory, s.n3d) for s in steps])
+
+    ``perception``: the current :class:`~splam_filter.core.types.PerceptionState` (None when the
+    caller has none, e.g. scoring logged steps).  The filter compares scores to its threshold.
     """
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray: ...
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray: ...
 
 
 @dataclass(frozen=True, eq=False)

@@ -67,6 +67,30 @@ _N3D_BIN_WIDTH = N3D_MAX / N3D_BINS
 _DTHETA_BIN_WIDTH_RAD = DTHETA_MAX_RAD / DTHETA_BINS
 
 
+# The discretisation, in ONE place: every caller (QTableScorer, the learner, offline Q-learning, calibration)
+# bins through these three functions, the public checked ones below or QTable.cells for checked arrays.
+def _direction_cells(d: np.ndarray) -> np.ndarray:
+    """(M,) direction index of +-1 entries: 0 forward, 1 backward."""
+    return (d == -1).astype(np.intp)
+
+
+def _n3d_cells(a, width: float):
+    """N3D bin of finite values >= 0: ``floor(a / width)``, the last bin for ``a >= 20 * width``."""
+    return np.minimum(np.floor(a / width), N3D_BINS - 1).astype(np.intp)
+
+
+def _dtheta_cells(a):
+    """|dtheta| bin of finite values: ``floor(|a| / 1.5 deg + 1e-9)``, the last bin beyond 30 deg.
+
+    The tiny epsilon puts exact bin edges computed in degrees (e.g. 1.5 deg) in the upper bin.
+    """
+    return np.minimum(np.floor(np.abs(a) / _DTHETA_BIN_WIDTH_RAD + 1e-9), DTHETA_BINS - 1).astype(np.intp)
+
+
+def _n3d_width(n3d_max: float) -> float:
+    return _N3D_BIN_WIDTH if n3d_max == N3D_MAX else float(n3d_max) / N3D_BINS
+
+
 def direction_index(direction) -> np.ndarray | int:
     """0 for forward (+1), 1 for backward (-1); vectorised over arrays."""
     if isinstance(direction, (int, np.integer, Direction)):
@@ -77,7 +101,7 @@ def direction_index(direction) -> np.ndarray | int:
     d = np.asarray(direction).astype(int)
     if not np.all((d == 1) | (d == -1)):
         raise QTableError("direction entries must be +1 (forward) or -1 (backward)")
-    return (d == -1).astype(np.intp)
+    return _direction_cells(d)
 
 
 def n3d_bin(n3d, n3d_max: float = N3D_MAX) -> np.ndarray | int:
@@ -85,18 +109,16 @@ def n3d_bin(n3d, n3d_max: float = N3D_MAX) -> np.ndarray | int:
     a = np.asarray(n3d, dtype=float)
     if not np.all(np.isfinite(a)) or np.any(a < 0):
         raise QTableError(f"N3D must be finite and >= 0, got {n3d!r}")
-    width = _N3D_BIN_WIDTH if n3d_max == N3D_MAX else float(n3d_max) / N3D_BINS
-    b = np.clip(np.floor(a / width), 0, N3D_BINS - 1).astype(np.intp)
+    b = _n3d_cells(a, _n3d_width(n3d_max))
     return int(b) if b.ndim == 0 else b
 
 
 def dtheta_bin(dtheta_rad) -> np.ndarray | int:
     """Action bin of |heading change| (1.5 deg per bin; > 30 deg clips to bin 19; sign ignored)."""
-    a = np.abs(np.asarray(dtheta_rad, dtype=float))
+    a = np.asarray(dtheta_rad, dtype=float)
     if not np.all(np.isfinite(a)):
         raise QTableError(f"heading change must be finite, got {dtheta_rad!r}")
-    # a tiny epsilon so that exact bin edges computed in degrees (e.g. 1.5 deg) land in the upper bin
-    b = np.clip(np.floor(a / _DTHETA_BIN_WIDTH_RAD + 1e-9), 0, DTHETA_BINS - 1).astype(np.intp)
+    b = _dtheta_cells(a)
     return int(b) if b.ndim == 0 else b
 
 
@@ -324,6 +346,13 @@ class QTable:
     def indices(self, n3d, direction, dtheta_rad):
         """(n3d_bin, direction_index, dtheta_bin) with this table's N3D range, vectorised over arrays."""
         return n3d_bin(n3d, self.n3d_max), direction_index(direction), dtheta_bin(dtheta_rad)
+
+    def cells(self, n3d: np.ndarray, direction: np.ndarray, dtheta_rad: np.ndarray):
+        """(n3d_bin, direction_index, dtheta_bin) index arrays of arrays ALREADY CHECKED -- N3D finite and
+        >= 0, directions +-1, heading changes finite -- as a :class:`~splam_filter.core.steps.StepBatch`
+        guarantees (what :class:`~splam_filter.core.scorers.QTableScorer` calls; no checks, the arithmetic
+        of :meth:`indices`)."""
+        return _n3d_cells(n3d, _n3d_width(self.n3d_max)), _direction_cells(direction), _dtheta_cells(dtheta_rad)
 
     def value(self, n3d: float, direction, dtheta_rad: float) -> float:
         i, j, k = self.indices(n3d, direction, dtheta_rad)

@@ -1,18 +1,17 @@
 """Step scorers: the Q table (the paper's method) and its baselines (N3D, SVM, next-best-view, naive).
 
 All implement :class:`~splam_filter.core.protocols.StepScorer`: they get the
-candidate :class:`~splam_filter.core.protocols.Step` objects (the filter
-passes a :class:`~splam_filter.core.features.StepBatch`, whose feature arrays
-``n3d``, ``heading_change_rad``, ``direction`` and ``end_poses`` are already
-computed) and the perception state, and return one float per step, higher is
-safer.  So any of them can be given to
+candidate steps as one :class:`~splam_filter.core.steps.StepBatch` (feature
+arrays ``n3d``, ``heading_change_rad``, ``direction``, ``end_poses``, the
+``n3d_config`` they were predicted with) and the perception state, and return
+one float per step, higher is safer.  So any of them can be given to
 :class:`~splam_filter.core.filter.SlamSafetyFilter`, each with its own
 threshold (:mod:`splam_filter.learning.calibration` chooses it).
 
 * :class:`QTableScorer`: ``Q(bin(N3D), eta, bin(|dtheta|))``, with a rule for
   cells training never visited (:class:`~splam_filter.core.qtable.UnvisitedRule`)
   and a check that the table was trained with the same N3D configuration and
-  camera as it is used with.
+  camera as it is used with (the batch's ``n3d_config``, the perception's camera).
 * :class:`N3DScorer`: N3D alone (the paper's baseline).
 * :class:`SvmScorer`: an RBF support-vector machine on (eta, |dtheta|, N3D),
   evaluated here in numpy from its support vectors (fitted with scikit-learn
@@ -31,33 +30,13 @@ import warnings
 from dataclasses import asdict, dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Sequence
-
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError, QTableError
-from splam_filter.core.features import N3DConfig, StepBatch, _visibility, prepared_points, world_from_cameras
-from splam_filter.core.protocols import Step
-from splam_filter.core.qtable import (
-    DTHETA_BINS,
-    DTHETA_MAX_RAD,
-    N3D_BINS,
-    QTable,
-    UnvisitedRule,
-    fallback_values,
-)
+from splam_filter.core.features import N3DConfig, _visibility, prepared_points, world_from_cameras
+from splam_filter.core.qtable import DTHETA_MAX_RAD, QTable, UnvisitedRule, fallback_values
+from splam_filter.core.steps import StepBatch
 from splam_filter.core.types import CameraModel, PerceptionState
-
-
-def step_arrays(steps: Sequence[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(n3d, direction, heading_change_rad) arrays of a sequence of steps (no copies for a StepBatch)."""
-    if isinstance(steps, StepBatch):
-        f = steps.features
-        return f.n3d, f.direction, f.heading_change_rad
-    m = len(steps)
-    return (np.fromiter((s.n3d for s in steps), dtype=float, count=m),
-            np.fromiter((int(s.direction) for s in steps), dtype=np.int64, count=m),
-            np.fromiter((s.heading_change_rad for s in steps), dtype=float, count=m))
 
 
 class OnMismatch(Enum):
@@ -110,13 +89,19 @@ class QTableScorer:
     counts (the reward prior, hand-made arrays) are used as they are.  The
     values are resolved once, at construction (:attr:`effective`).
 
-    ``n3d``: the N3D configuration of the filter this scorer serves (pass
-    ``FilterConfig.n3d``); compared with the table's recorded one at
-    construction.  The camera of each perception state is compared with the
-    table's recorded camera profile when scoring.  ``on_mismatch``: RAISE
-    (default; a :class:`~splam_filter.core.errors.QTableError`, which the
-    filter reports as a ScorerError), WARN or IGNORE.  A table that records
-    neither (unknown) is not checked.
+    The table's recorded N3D configuration (``metadata["n3d_config"]``) is compared with the
+    ``n3d_config`` of every batch it scores -- the filter's ``FilterConfig.n3d``, which every filter
+    batch carries -- once per configuration; the table's camera profile with the camera of each
+    perception state, once per camera.  ``n3d``: also compare with this configuration at construction
+    (fail before the first plan).  ``on_mismatch``: RAISE (default), WARN or IGNORE.  A table that
+    records neither (unknown), or a batch that does not say (logged steps), is not checked.
+
+    Why RAISE by default: a table's values are expected returns over the N3D distribution of its
+    training, and its threshold was calibrated on that scale; another visibility test (range, margin,
+    viewing-ray rule) or another camera shifts N3D systematically, so every veto would be decided on the
+    wrong scale with nothing to show for it.  The error (a
+    :class:`~splam_filter.core.errors.QTableError`, which the filter reports as a ScorerError) names both
+    values and the fixes; WARN is there for deliberate experiments.
     """
 
     def __init__(self, table: QTable, *, beyond_range_score: float | None = -math.inf,
@@ -139,22 +124,31 @@ class QTableScorer:
         eff = fallback_values(table, unvisited, min_visits=min_visits, unvisited_score=unvisited_score)
         eff.setflags(write=False)
         self.effective = eff  # (20, 2, 20) values actually scored
-        self._bin_width = table.n3d_max / N3D_BINS
         meta = table.metadata
         self._camera_meta = meta.get("camera_profile")
+        self._n3d_meta = meta.get("n3d_config")
         self._camera_ok: CameraModel | None = None
+        self._n3d_ok: set[N3DConfig] = set()  # configurations checked (or warned about) already
         if n3d is not None:
-            why = _n3d_mismatch(meta.get("n3d_config"), n3d)
-            if why:
-                self._mismatch(f"the Q table was trained with another N3D configuration ({why})")
+            self._check_n3d(n3d)
 
     def _mismatch(self, what: str) -> None:
         msg = (f"{what}; its values and threshold do not transfer. Use the table with the configuration it was "
-               f"trained with, retrain/recalibrate for this one, or pass on_mismatch=OnMismatch.WARN to score anyway")
+               f"trained with (FilterConfig(n3d=...) / the camera of its profile), retrain/recalibrate for this one, "
+               f"or pass on_mismatch=OnMismatch.WARN to score anyway")
         if self.on_mismatch is OnMismatch.RAISE:
             raise QTableError(msg)
         if self.on_mismatch is OnMismatch.WARN:
-            warnings.warn(msg, UserWarning, stacklevel=3)
+            warnings.warn(msg, UserWarning, stacklevel=4)
+
+    def _check_n3d(self, cfg: N3DConfig) -> None:
+        if self._n3d_meta is None or cfg in self._n3d_ok:
+            return
+        why = _n3d_mismatch(self._n3d_meta, cfg)
+        if why:
+            self._mismatch(f"the Q table was trained with another N3D configuration than its steps were "
+                           f"predicted with ({why})")
+        self._n3d_ok.add(cfg)  # checked (or warned about) once per configuration
 
     def _check_camera(self, perception: PerceptionState | None) -> None:
         if self._camera_meta is None or perception is None or perception.camera is self._camera_ok:
@@ -165,29 +159,15 @@ class QTableScorer:
                            f"with another camera ({why})")
         self._camera_ok = perception.camera  # checked (or warned about) once per camera object
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         if len(steps) == 0:
             return np.zeros(0)
+        if steps.n3d_config is not None:
+            self._check_n3d(steps.n3d_config)
         if self._camera_meta is not None:
             self._check_camera(perception)
-        eff, w = self.effective, self._bin_width
-        if isinstance(steps, StepBatch):  # features computed by the filter: finite, n3d >= 0, d in {+1, -1}
-            f = steps.features
-            if len(f) == 1:  # the filter's safe path: the same lookup on Python scalars
-                th1 = float(f.heading_change_rad[0])
-                if self.beyond_range_score is not None and abs(th1) > DTHETA_MAX_RAD + 1e-9:
-                    return np.array((float(self.beyond_range_score),))
-                i1 = min(int(float(f.n3d[0]) // w), N3D_BINS - 1)
-                k1 = min(int(th1 * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9), DTHETA_BINS - 1)
-                return np.array((float(eff[i1, 1 if f.direction[0] == -1 else 0, k1]),))
-            th = f.heading_change_rad
-            i = np.minimum((f.n3d // w).astype(np.intp), N3D_BINS - 1)
-            k = np.minimum((th * (DTHETA_BINS / DTHETA_MAX_RAD) + 1e-9).astype(np.intp), DTHETA_BINS - 1)
-            q = eff[i, (f.direction == -1).view(np.int8), k]
-        else:
-            n3d, d, th = step_arrays(steps)
-            i, j, k = self.table.indices(n3d, d, th)
-            q = np.array(eff[i, j, k], dtype=float)
+        th = steps.heading_change_rad
+        q = self.effective[self.table.cells(steps.n3d, steps.direction, th)]  # a new array
         if self.beyond_range_score is not None:
             q[np.abs(th) > DTHETA_MAX_RAD + 1e-9] = self.beyond_range_score
         return q
@@ -202,8 +182,8 @@ class N3DScorer:
     Use a threshold in points (e.g. ``FilterConfig(threshold=100)``).
     """
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
-        return step_arrays(steps)[0].astype(float)
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
+        return steps.n3d.astype(float)
 
     def __repr__(self) -> str:
         return "N3DScorer()"
@@ -213,7 +193,7 @@ class NaiveScorer:
     """Accepts every step: scores ``+inf`` (safe at any threshold).  The "no filter" baseline;
     a filter with it changes nothing."""
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         return np.full(len(steps), np.inf)
 
     def __repr__(self) -> str:
@@ -316,11 +296,11 @@ class SvmScorer:
             raise ConfigError(f"SvmScorer needs an SvmModel, got {type(model).__name__}")
         self.model = model
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         if len(steps) == 0:
             return np.zeros(0)
-        n3d, d, th = step_arrays(steps)
-        return -self.model.decision(svm_features(d, th, n3d, self.model.n3d_cap))
+        return -self.model.decision(svm_features(steps.direction, steps.heading_change_rad, steps.n3d,
+                                                 self.model.n3d_cap))
 
     @classmethod
     def load(cls, path) -> "SvmScorer":
@@ -380,9 +360,7 @@ class NbvScorer:
       lookups only (:meth:`point_quality` gives the exact formula).
 
     It trades baseline against recognisability (a pure rotation scores 0: no triangulation) and needs the
-    perception state; without one every step scores 0.  Candidate end poses come from the filter's
-    :class:`~splam_filter.core.features.StepBatch` (``features.end_poses``) or, for plain Steps, the
-    trajectories' last poses.
+    perception state; without one every step scores 0.  Candidate end poses: the batch's ``end_poses``.
     """
 
     #: lookup resolution: sin(alpha / 2) in [0, sin 45 deg] and the distance ratio in [0, 4] (clipped beyond)
@@ -428,16 +406,16 @@ class NbvScorer:
         return (-np.expm1(-a / c.triangulation_scale_rad) * np.exp(-0.5 * (a / c.viewing_angle_sigma_rad) ** 2)
                 * np.exp(-0.5 * (np.log(r) / c.log_scale_sigma) ** 2))
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         m = len(steps)
         if m == 0:
             return np.zeros(0)
         if perception is None or perception.points_world.shape[0] == 0:
             return np.zeros(m)
-        if isinstance(steps, StepBatch):
-            ends = steps.features.end_poses
-        else:
-            ends = np.array([s.trajectory.poses[-1] for s in steps], dtype=float)
+        ends = steps.end_poses
+        if np.isnan(ends).any():
+            raise InvalidInputError("NbvScorer needs each step's end pose (StepBatch.end_poses); this batch has none "
+                                    "(steps read from a log?)")
         cam = perception.camera
         wfc = world_from_cameras(ends, cam)  # (M, 4, 4)
         pp = prepared_points(perception)  # points centred on the current camera, float32, cached per state
@@ -487,4 +465,4 @@ class NbvScorer:
 
 
 __all__ = ["N3DScorer", "NaiveScorer", "NbvConfig", "NbvScorer", "OnMismatch", "QTableScorer", "SvmModel", "SvmScorer",
-           "step_arrays", "svm_features"]
+           "svm_features"]

@@ -22,7 +22,6 @@ only (plus the environment's own dependencies).
 
 from __future__ import annotations
 
-import collections.abc
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -30,44 +29,26 @@ from typing import Any
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, ScorerError
-from splam_filter.core.features import FeatureTable, StepBatch
+from splam_filter.core.features import N3DConfig
+from splam_filter.core.steps import StepBatch
 from splam_filter.core.protocols import StepScorer
 from splam_filter.core.types import Pose2D
 from splam_filter.learning.actions import ActionSet
 
 
-class _LazyArcs(collections.abc.Sequence):
-    """The actions' trajectories from ``pose``, built only if a scorer reads them."""
-
-    def __init__(self, action_set: ActionSet, pose: Pose2D) -> None:
-        self.action_set, self.pose = action_set, pose
-        self._cache: dict[int, Any] = {}
-
-    def __len__(self) -> int:
-        return self.action_set.n_actions
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return [self[j] for j in range(*i.indices(len(self)))]
-        i = int(i)
-        if i not in self._cache:
-            self._cache[i] = self.action_set.trajectory(self.pose, i)
-        return self._cache[i]
-
-
-def action_batch(action_set: ActionSet, pose: Pose2D, n3d) -> StepBatch:
-    """Every action of ``action_set`` from ``pose`` as the filter's :class:`StepBatch` (features: direction,
-    |dtheta|, the given per-action N3D, end poses; trajectories built on access)."""
+def action_batch(action_set: ActionSet, pose: Pose2D, n3d, *, n3d_config: N3DConfig | None = None) -> StepBatch:
+    """Every action of ``action_set`` from ``pose`` as the :class:`StepBatch` a scorer receives (features:
+    direction, |dtheta|, the given per-action N3D -- predicted with ``n3d_config`` --, end poses; trajectories
+    built on access)."""
     n = action_set.n_actions
     th = np.abs(np.asarray(action_set.dthetas_rad, dtype=float))
     n3d = np.asarray(n3d, dtype=float).reshape(-1)
     if n3d.shape != (n,):
         raise ConfigError(f"n3d must have one value per action ({n}), got {n3d.shape}")
-    length = np.full(n, action_set.step_length_m)
-    dur = np.full(n, float(action_set.times_s[-1]))
-    ft = FeatureTable(np.asarray(action_set.signs, dtype=np.int8), th, th, th, np.round(n3d).astype(np.int64), length,
-                      dur, action_set.end_poses(pose))
-    return StepBatch(_LazyArcs(action_set, pose), ft)
+    return StepBatch(action_set.signs, th, np.round(n3d).astype(np.int64), end_poses=action_set.end_poses(pose),
+                     length_m=np.full(n, action_set.step_length_m), duration_s=np.full(n, float(action_set.times_s[-1])),
+                     end_heading_change_rad=th, max_heading_deviation_rad=th,
+                     trajectories=lambda i: action_set.trajectory(pose, i), n3d_config=n3d_config)
 
 
 @dataclass(frozen=True)
@@ -119,6 +100,8 @@ def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes:
     aset = _env_action_set(env)
     u = getattr(env, "unwrapped", env)
     perception = getattr(u, "perception", None)
+    n3d_config = getattr(getattr(u, "config", None), "n3d", None)  # what the env predicts N3D with (StepEnvConfig.n3d)
+    n3d_config = n3d_config if isinstance(n3d_config, N3DConfig) else None
     out = []
     for i in range(start_episode, start_episode + episodes):
         ss = np.random.SeedSequence([int(seed), int(i), 11])
@@ -137,7 +120,7 @@ def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes:
                 break
             per = perception() if callable(perception) else None
             try:
-                scores = np.asarray(scorer.score(action_batch(aset, pose, obs["n3d"]), per), dtype=float)
+                scores = np.asarray(scorer.score(action_batch(aset, pose, obs["n3d"], n3d_config=n3d_config), per), dtype=float)
             except Exception as e:  # noqa: BLE001 - a failing scorer is a typed error
                 raise ScorerError(f"scorer {scorer!r} raised {type(e).__name__}: {e}") from e
             if scores.shape != (aset.n_actions,) or np.isnan(scores).any():

@@ -325,16 +325,15 @@ def _replay(q: QTable, ts: Sequence[Transition], aset: ActionSet, alpha: float, 
 
 
 def step_batch(records: Sequence[StepRecord]):
-    """The logged steps as the filter's :class:`~splam_filter.core.features.StepBatch` (direction, |dtheta|,
-    N3D; no trajectories or end poses are logged), for scoring them with any scorer that needs only those."""
-    from splam_filter.core.features import FeatureTable, StepBatch
+    """The logged steps as the :class:`~splam_filter.core.steps.StepBatch` a scorer receives (direction,
+    |dtheta|, N3D; no trajectories, end poses or lengths are logged: NaN), for scoring them with any scorer
+    that needs only those.  ``n3d_config`` is None: the log does not say which visibility test it used."""
+    from splam_filter.core.steps import StepBatch
 
-    n = len(records)
     th = np.array([r.heading_change_rad for r in records], dtype=float)
-    ft = FeatureTable(np.array([r.direction for r in records], dtype=np.int8), th, th, th,
-                      np.array([int(round(r.n3d)) for r in records], dtype=np.int64), np.zeros(n), np.zeros(n),
-                      np.zeros((n, 3)))
-    return StepBatch([None] * n, ft)  # type: ignore[list-item]
+    return StepBatch(np.array([r.direction for r in records], dtype=np.int8), th,
+                     np.array([int(round(r.n3d)) for r in records], dtype=np.int64),
+                     end_heading_change_rad=th, max_heading_deviation_rad=th)
 
 
 def calibrate_table(table: QTable, records: Sequence[StepRecord], backend: str, rule=None, **scorer_kwargs):

@@ -6,17 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
-from splam_filter.core.features import (
-    HeadingMode,
-    N3DConfig,
-    _unchecked_trajectory,
-    heading_changes,
-    next_step,
-    predict_n3d,
-    step_features,
-    visible_mask,
-    world_from_cameras,
-)
+from splam_filter.core.features import N3DConfig, predict_n3d, visible_mask, world_from_cameras
+from splam_filter.core.steps import HeadingMode, heading_changes, next_step, step_features
 from splam_filter.core.types import CameraModel, Direction, Pose2D, Trajectory, camera_mount, wrap_angle
 
 CAM = CameraModel.from_fovy(640, 480, 60.0, camera_mount(0.0, 0.0, 0.3))  # hfov = 2*atan(320/415.7) ~ 75 deg
@@ -28,9 +19,15 @@ def straight(n=41, length=4.0, yaw=0.0, direction=1):
     return Trajectory(np.linspace(0, 10, n), P, np.full(n, direction))
 
 
-def test_unchecked_trajectory_equals_validated_one():
+def _trusted(t, poses, direction):
+    """Trajectory._trusted of fresh C-contiguous copies (it takes its arrays as they are)."""
+    return Trajectory._trusted(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(poses, dtype=float),
+                               np.ascontiguousarray(direction, dtype=np.int8))
+
+
+def test_trusted_trajectory_equals_validated_one():
     tr = straight()
-    u = _unchecked_trajectory(tr.t_s, tr.poses, tr.direction)
+    u = _trusted(tr.t_s, tr.poses, tr.direction)
     for a, b in ((u.t_s, tr.t_s), (u.poses, tr.poses), (u.direction, tr.direction)):
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b) and not a.flags.writeable
     assert u.length_m == tr.length_m and isinstance(u, Trajectory)
@@ -189,14 +186,14 @@ def _reference_next_step(traj, L):
     if frac is None:
         if j_end == n - 1:
             return traj
-        return _unchecked_trajectory(traj.t_s[: j_end + 1], traj.poses[: j_end + 1],
+        return _trusted(traj.t_s[: j_end + 1], traj.poses[: j_end + 1],
                                      np.concatenate([d[:j_end], [d[j_end - 1]]]))
     p0, p1 = traj.poses[j_end], traj.poses[j_end + 1]
     cut = [p0[0] + frac * (p1[0] - p0[0]), p0[1] + frac * (p1[1] - p0[1]),
            float(wrap_angle(p0[2] + frac * float(wrap_angle(p1[2] - p0[2]))))]
     t_cut = traj.t_s[j_end] + frac * (traj.t_s[j_end + 1] - traj.t_s[j_end])
     # not validated: with a cut a rounding error past a sample this reference repeats the sample's time
-    return _unchecked_trajectory(np.append(traj.t_s[: j_end + 1], t_cut), np.vstack([traj.poses[: j_end + 1], cut]),
+    return _trusted(np.append(traj.t_s[: j_end + 1], t_cut), np.vstack([traj.poses[: j_end + 1], cut]),
                                  np.append(d[: j_end + 1], d[j_end]))
 
 
@@ -217,7 +214,7 @@ def _random_trajectory(rng, n, spacing_m):
 
 
 def test_scalar_cut_equals_the_array_reference():
-    from splam_filter.core.features import cut_step
+    from splam_filter.core.steps import cut_step
 
     rng = np.random.default_rng(11)
     for _ in range(300):
@@ -233,7 +230,7 @@ def test_scalar_cut_equals_the_array_reference():
         Trajectory(got.t_s, got.poses, got.direction)  # valid by the validating constructor (time strictly increasing)
         # the features of the scan equal those of the cut trajectory, computed by the array path
         c = cut_step(tr, L)
-        f = c.features(None, None)
+        f = c.batch(None, None)
         (g,) = step_features([ref, ref], None, None)[:1]
         assert f.record(0).direction is g.direction
         for name in ("heading_change_rad", "end_heading_change_rad", "max_heading_deviation_rad", "length_m",
@@ -244,7 +241,8 @@ def test_scalar_cut_equals_the_array_reference():
 
 
 def test_single_step_table_equals_the_batch_table():
-    from splam_filter.core.features import PreparedPoints, feature_table
+    from splam_filter.core.features import PreparedPoints
+    from splam_filter.core.steps import feature_table
 
     rng = np.random.default_rng(5)
     pts = rng.uniform([-8, -8, 0], [8, 8, 2.5], size=(700, 3))
@@ -315,18 +313,34 @@ def test_prepared_points_are_cached_per_perception_state():
     assert ref() is None  # the cache does not keep perception states alive
 
 
-def test_lazy_step_trajectories_build_on_first_read():
-    from splam_filter.core.features import LazyStepTrajectories, cut_step
+def test_a_cut_batch_builds_its_trajectory_on_first_read():
+    from splam_filter.core.steps import StepBatch, cut_step
 
     tr = straight(n=41, length=4.0)
     c = cut_step(tr, 1.0)
     assert c._trajectory is None
-    lazy = LazyStepTrajectories(c)
-    assert len(lazy) == 1 and c._trajectory is None
-    assert lazy[0] is lazy[-1] is c.trajectory() and list(lazy) == [c.trajectory()]
+    b = c.batch(None, None)
+    assert isinstance(b, StepBatch) and len(b) == 1 and c._trajectory is None
+    assert b.n3d_config is None  # no perception: N3D 0, predicted with nothing
+    assert b.trajectory(0) is b.trajectory(-1) is c.trajectory() and b.trajectories == (c.trajectory(),)
+    assert b[0].trajectory is c.trajectory() and [s.n3d for s in b] == [0]
     assert c.trajectory().length_m == pytest.approx(1.0)
     with pytest.raises(IndexError):
-        lazy[1]
+        b[1]
+    with pytest.raises(IndexError):
+        b.trajectory(1)
+
+
+def test_camera_constants_are_cached_by_camera_value_not_identity():
+    from splam_filter.core.features import _camera_rows, _camera_rows_cached
+
+    twin = CameraModel.from_fovy(640, 480, 60.0, camera_mount(0.0, 0.0, 0.3))
+    assert twin == CAM and twin is not CAM
+    _camera_rows_cached.cache_clear()
+    assert _camera_rows(CAM, 0.0) == _camera_rows(twin, 0.0)
+    assert _camera_rows_cached.cache_info().hits == 1  # equal cameras share one entry; nothing keyed by id()
+    other = CameraModel.from_fovy(320, 240, 60.0, camera_mount(0.0, 0.0, 0.3))
+    assert _camera_rows(other, 0.0) != _camera_rows(CAM, 0.0)
 
 
 def test_a_cut_a_rounding_error_past_a_sample_keeps_time_strictly_increasing():

@@ -15,7 +15,7 @@ from splam_filter.core.errors import (
     ScorerError,
 )
 from splam_filter.core.events import EventHub
-from splam_filter.core.features import next_step, step_features
+from splam_filter.core.steps import next_step, step_features
 from splam_filter.core.filter import (
     EVENT_DECISION,
     EVENT_REPLAN_FAILED,
@@ -27,7 +27,6 @@ from splam_filter.core.filter import (
     Verdict,
     slam_safety_filter,
 )
-from splam_filter.core.protocols import Step
 from splam_filter.core.qtable import QTable
 from splam_filter.core.recovery import RecoveryConfig
 from splam_filter.core.scorers import N3DScorer, QTableScorer
@@ -499,7 +498,7 @@ def test_decision_times_split_filter_and_inner():
 def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
     """200 seeded random cases: random Q tables, point clouds, starts, goals and thresholds."""
     rng = np.random.default_rng(12345)
-    from splam_filter.core.features import feature_table
+    from splam_filter.core.steps import feature_table
     from splam_filter.core.qtable import SHAPE
 
     n_veto = n_safe = n_none = 0
@@ -537,8 +536,7 @@ def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
         rec = d.recovery
         # re-score the executed recovery arc from scratch: it is safe
         ft = feature_table([rec], per.points_world, per.camera)
-        assert scorer.score([Step(rec, Direction(int(ft.direction[0])), float(ft.heading_change_rad[0]),
-                                  int(ft.n3d[0]))], per)[0] >= thr
+        assert scorer.score(ft, per)[0] >= thr
         assert d.chosen.score == pytest.approx(table.value(ft.n3d[0], int(ft.direction[0]), ft.heading_change_rad[0]))
         np.testing.assert_array_equal(tr.poses[: len(rec)], rec.poses)
         assert abs(rec.length_m - 1.0) < 1e-3
@@ -608,7 +606,7 @@ def test_scorer_iterating_the_steps_sees_the_next_step_trajectory():
 
 def test_safe_step_features_equal_the_batch_features_on_random_requests():
     """The safe path's scalar features and N3D equal those of the batch path (the candidates' path)."""
-    from splam_filter.core.features import feature_table
+    from splam_filter.core.steps import feature_table
 
     rng = np.random.default_rng(99)
     f = SlamSafetyFilter(FakeStraightLineGenerator(), FakeConstantScorer(1.0), CFG0)

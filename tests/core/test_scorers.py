@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from splam_filter.core.errors import ConfigError, NoSafeActionError, QTableError, ScorerError
-from splam_filter.core.features import FeatureTable, N3DConfig, StepBatch
+from splam_filter.core.features import N3DConfig
+from splam_filter.core.steps import StepBatch
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter, Verdict
 from splam_filter.core.protocols import Step, StepScorer
 from splam_filter.core.qtable import SHAPE, QTable, UnvisitedRule, camera_profile_dict
@@ -30,18 +31,22 @@ def step(n3d, d, th):
     return Step(TR, Direction(d), th, n3d)
 
 
+def batch(*steps):
+    return StepBatch.of_steps(steps)
+
+
 def test_qtable_scorer_returns_the_table_values():
     t = QTable(np.random.default_rng(0).normal(size=SHAPE))
     sc = QTableScorer(t)
     assert isinstance(sc, StepScorer)
-    steps = [step(100, 1, 0.1), step(700, -1, math.radians(29)), step(0, 1, 0.0)]
+    steps = batch(step(100, 1, 0.1), step(700, -1, math.radians(29)), step(0, 1, 0.0))
     np.testing.assert_array_equal(sc.score(steps, None), [t.value(100, 1, 0.1), t.array[19, 1, 19], t.array[0, 0, 0]])
-    assert sc.score([], None).shape == (0,)
+    assert sc.score(batch(), None).shape == (0,)
 
 
 def test_beyond_30_deg_is_the_worst_score_or_clipped():
     t = QTable.from_reward_prior()
-    s = [step(600, 1, math.radians(30.0)), step(600, 1, math.radians(31.0))]
+    s = batch(step(600, 1, math.radians(30.0)), step(600, 1, math.radians(31.0)))
     q = QTableScorer(t).score(s, None)
     assert q[0] == t.array[19, 0, 19] and q[1] == -math.inf
     q = QTableScorer(t, beyond_range_score=None).score(s, None)
@@ -55,56 +60,68 @@ def test_beyond_30_deg_is_the_worst_score_or_clipped():
 def test_n3d_scorer():
     sc = N3DScorer()
     assert isinstance(sc, StepScorer)
-    np.testing.assert_array_equal(sc.score([step(5, 1, 0.0), step(300, -1, 0.4)], None), [5.0, 300.0])
+    np.testing.assert_array_equal(sc.score(batch(step(5, 1, 0.0), step(300, -1, 0.4)), None), [5.0, 300.0])
 
 
-def test_fast_path_over_a_step_batch_equals_the_generic_path():
-    from splam_filter.core.features import FeatureTable, StepBatch
+def _edge_cases(rng, m):
+    """Heading changes and N3D values at and around every bin edge, and random ones."""
+    edges = np.radians(np.arange(0, 31.5, 1.5))
+    th = np.concatenate([rng.uniform(0, math.radians(35), m), edges, edges + 1e-12, edges - 1e-12,
+                         np.nextafter(edges, 1.0), [math.radians(30) + 1e-10, math.radians(30) + 1e-8]])
+    th = np.abs(th)
+    n3d = rng.integers(0, 900, th.size)
+    k = min(th.size, 63)
+    n3d[:k] = np.concatenate([np.arange(0, 630, 30), np.arange(29, 630, 30), np.arange(1, 631, 30)])[:k]
+    return th, n3d, rng.choice(np.array([1, -1], dtype=np.int8), th.size)
 
+
+@pytest.mark.parametrize("n3d_max", [600.0, 300.0, 7.0, 1000.0 / 3.0])
+def test_the_scorer_bins_with_the_tables_one_discretisation(n3d_max):
+    """QTableScorer looks up exactly the cell QTable.indices (the learner's binning) gives, at every edge,
+    for batches of many steps and for the filter's single step."""
     rng = np.random.default_rng(7)
-    m = 500
-    th = np.concatenate([rng.uniform(0, math.radians(35), m - 40), np.radians(np.arange(0, 30, 1.5)),
-                         np.radians(np.arange(0, 30, 1.5)) + 1e-12])
-    n3d = rng.integers(0, 900, m)
-    n3d[:20] = np.arange(0, 600, 30)  # exact bin edges
-    d = rng.choice(np.array([1, -1], dtype=np.int8), m)
-    z = np.zeros(m)
-    ft = FeatureTable(d, th, th, th, n3d, z, z, np.zeros((m, 3)))
-    batch = StepBatch([TR] * m, ft)
-    sc = QTableScorer(QTable(rng.normal(size=SHAPE)))
-    fast = sc.score(batch, None)
-    slow = sc.score(list(batch), None)  # plain Steps: the generic path
-    np.testing.assert_array_equal(fast, slow)
-    assert np.isneginf(fast).sum() == np.sum(th > math.radians(30) + 1e-9)
-    np.testing.assert_array_equal(N3DScorer().score(batch, None), n3d.astype(float))
+    th, n3d, d = _edge_cases(rng, 400)
+    t = QTable(rng.normal(size=SHAPE), n3d_max=n3d_max)
+    sc = QTableScorer(t, beyond_range_score=None)
+    ref = t.array[t.indices(n3d, d, th)]
+    got = sc.score(StepBatch(d, th, n3d), None)
+    np.testing.assert_array_equal(got, ref)
+    for i in range(0, th.size, 7):  # one step at a time (the filter's safe path)
+        one = sc.score(StepBatch(d[i:i + 1], th[i:i + 1], n3d[i:i + 1]), None)
+        assert one.shape == (1,) and one.dtype == float and one[0] == ref[i], (th[i], n3d[i], d[i])
+    beyond = QTableScorer(t).score(StepBatch(d, th, n3d), None)
+    assert np.array_equal(np.isneginf(beyond), th > math.radians(30) + 1e-9)
+    np.testing.assert_array_equal(N3DScorer().score(StepBatch(d, th, n3d), None), n3d.astype(float))
 
 
-def test_single_step_fast_path_equals_the_generic_path():
-    from splam_filter.core.features import FeatureTable, StepBatch
+def test_a_step_batch_is_validated_and_is_a_sequence_of_steps():
+    b = StepBatch([1, -1], [0.1, 0.2], [3, 4], trajectories=[TR, None])
+    assert len(b) == 2 and b.direction.dtype == np.int8 and b.n3d.dtype == np.int64
+    assert not b.n3d.flags.writeable and np.isnan(b.end_poses).all() and np.isnan(b.length_m).all()
+    assert [(s.direction, s.n3d, s.trajectory) for s in b] == [(Direction.FORWARD, 3, TR), (Direction.BACKWARD, 4, None)]
+    assert b[-1] is b[1] and b.trajectory(0) is TR and b.n3d_config is None
+    built = []
+    lazy = StepBatch([1], [0.0], [0], trajectories=lambda i: built.append(i) or TR)
+    assert built == [] and lazy.trajectory(0) is TR and lazy.trajectory(0) is TR and built == [0]
+    from splam_filter.core.errors import InvalidInputError
 
-    rng = np.random.default_rng(8)
-    th_all = np.concatenate([rng.uniform(0, math.radians(35), 200), np.radians(np.arange(0, 31, 1.5)),
-                             [math.radians(30) + 1e-10, math.radians(30) + 1e-8]])
-    for beyond in (-math.inf, None, -99.0):
-        sc = QTableScorer(QTable(rng.normal(size=SHAPE)), beyond_range_score=beyond)
-        for th in th_all:
-            n3d, d = int(rng.choice([0, 29, 30, 599, 600, 5000])), int(rng.choice([1, -1]))
-            ft = FeatureTable(np.array([d], np.int8), np.array([th]), np.array([th]), np.array([th]),
-                              np.array([n3d]), np.zeros(1), np.zeros(1), np.zeros((1, 3)))
-            fast = sc.score(StepBatch([TR], ft), None)
-            slow = sc.score([step(n3d, d, float(th))], None)
-            assert fast.shape == (1,) and fast.dtype == float and np.array_equal(fast, slow), (th, n3d, d, beyond)
+    for bad in (dict(direction=[0]), dict(n3d=[-1]), dict(n3d=[1.5]), dict(heading_change_rad=[np.nan])):
+        kw = {"direction": [1], "heading_change_rad": [0.0], "n3d": [1], **bad}
+        with pytest.raises(InvalidInputError):
+            StepBatch(kw["direction"], kw["heading_change_rad"], kw["n3d"])
+    with pytest.raises(InvalidInputError):
+        StepBatch([1, 1], [0.0], [1, 1])
+    with pytest.raises(InvalidInputError):
+        StepBatch([1], [0.0], [1], trajectories=[TR, TR])
 
 
 # ------------------------------------------------------------------ unvisited cells, configuration checks
 PER = fake_wall_perception()
 
 
-def _batch(n3d, d, th):
+def _batch(n3d, d, th, n3d_config=None):
     n = len(n3d)
-    th = np.asarray(th, float)
-    return StepBatch([TR] * n, FeatureTable(np.asarray(d, np.int8), th, th, th, np.asarray(n3d, np.int64),
-                                            np.zeros(n), np.zeros(n), np.zeros((n, 3))))
+    return StepBatch(d, th, n3d, end_poses=np.zeros((n, 3)), trajectories=[TR] * n, n3d_config=n3d_config)
 
 
 def test_an_unvisited_cell_is_not_safe_by_default():
@@ -114,7 +131,7 @@ def test_an_unvisited_cell_is_not_safe_by_default():
     t = QTable(v, visits=vis)
     b = _batch([305, 400, 305, 100], [1, 1, -1, 1], [0.0, 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(QTableScorer(t).score(b, None), [-8.0, -8.0, -np.inf, -np.inf])
-    np.testing.assert_array_equal(QTableScorer(t).score(list(b), None), [-8.0, -8.0, -np.inf, -np.inf])
+    np.testing.assert_array_equal(QTableScorer(t).score(StepBatch.of_steps(list(b)), None), [-8.0, -8.0, -np.inf, -np.inf])
     np.testing.assert_array_equal(QTableScorer(t, unvisited=UnvisitedRule.RAW).score(b, None), [-8.0, 0.0, 0.0, 0.0])
     one = QTableScorer(t).score(_batch([100], [1], [0.0]), None)  # the filter's single-step path
     assert one.tolist() == [-np.inf]
@@ -154,6 +171,30 @@ def test_the_scorer_refuses_or_warns_on_another_n3d_configuration_or_camera():
         warnings.simplefilter("error")
         warn.score(b, other)  # once per camera
     QTableScorer(QTable.from_reward_prior()).score(b, other)  # a table that records nothing is not checked
+
+
+def test_the_filter_tells_the_scorer_its_n3d_configuration():
+    """Without ``n3d=`` the scorer still checks: every batch carries the N3D configuration it was predicted with."""
+    t = _recorded()
+    sc = QTableScorer(t)
+    assert sc.score(_batch([300], [1], [0.0], N3DConfig()), PER).shape == (1,)
+    with pytest.raises(QTableError, match="max_range_m=10.0 \\(table\\) vs 5.0.*FilterConfig\\(n3d=") as ei:
+        sc.score(_batch([300], [1], [0.0], N3DConfig(max_range_m=5.0)), PER)
+    assert "retrain" in str(ei.value)
+    req = PlanningRequest(Pose2D(0, 0, 0), Goal(2.0, 0.0), perception=PER)
+    ok = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(t), FilterConfig(threshold=-1e6)).plan(req)
+    assert ok.interventions[-1].verdict is Verdict.SAFE
+    f = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(t), FilterConfig(n3d=N3DConfig(max_view_angle_deg=60.0)))
+    with pytest.raises(ScorerError, match="max_view_angle_deg=None \\(table\\) vs 60.0"):
+        f.plan(req)
+    warn = SlamSafetyFilter(FakeStraightLineGenerator(), QTableScorer(t, on_mismatch=OnMismatch.WARN),
+                            FilterConfig(threshold=-1e6, n3d=N3DConfig(margin_px=4.0)))
+    with pytest.warns(UserWarning, match="margin_px=0.0 \\(table\\) vs 4.0"):
+        warn.plan(req)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn.plan(req)  # once per configuration
+    sc.score(_batch([300], [1], [0.0], None), PER)  # a batch that does not say (logged steps): not checked
 
 
 # ------------------------------------------------------------------ naive, SVM (numpy), NBV
@@ -200,8 +241,7 @@ def test_nbv_score_trades_baseline_against_recognisability():
     # poses: stay (no baseline), 1 m forward towards the wall, 1 m sideways, turned 60 deg away
     ends = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, math.radians(60)]])
     n = len(ends)
-    b = StepBatch([TR] * n, FeatureTable(np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n),
-                                         np.zeros(n, np.int64), np.zeros(n), np.zeros(n), ends))
+    b = StepBatch(np.ones(n), np.zeros(n), np.zeros(n, np.int64), end_poses=ends, trajectories=[TR] * n)
     s = sc.score(b, PER)
     assert s[0] < 0.01 * s[2]  # no triangulation angle: no localisation quality (float32: alpha to ~0.02 deg)
     assert s[2] > s[1] > 0  # sideways gives more triangulation angle than moving along the rays

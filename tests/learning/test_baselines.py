@@ -37,11 +37,9 @@ def test_fit_svm_cross_validates_and_the_numpy_scorer_equals_sklearn():
     np.testing.assert_allclose(m.decision(Xt), svc.decision_function((Xt - m.mean) / m.scale), atol=1e-8)
     # scored so that higher is safer: AUC on fresh data well above chance
     d2, th2, n2, f2 = _data(400, seed=9)
-    from splam_filter.core.protocols import Step
-    from splam_filter.core.types import Direction, Trajectory
+    from splam_filter.core.steps import StepBatch
 
-    tr = Trajectory([0.0, 1.0], [[0, 0, 0], [1, 0, 0]], [1, 1])
-    steps = [Step(tr, Direction(int(a)), float(b), int(c)) for a, b, c in zip(d2, th2, n2)]
+    steps = StepBatch(d2, th2, n2.astype(np.int64))
     assert roc_auc(fit.scorer.score(steps, None), f2) > 0.7
     assert isinstance(fit.scorer, SvmScorer)
 
