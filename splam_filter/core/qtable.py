@@ -67,8 +67,12 @@ _N3D_BIN_WIDTH = N3D_MAX / N3D_BINS
 _DTHETA_BIN_WIDTH_RAD = DTHETA_MAX_RAD / DTHETA_BINS
 
 
-# The discretisation, in ONE place: every caller (QTableScorer, the learner, offline Q-learning, calibration)
-# bins through these three functions, the public checked ones below or QTable.cells for checked arrays.
+# The discretisation, in ONE place.  Every caller bins through these: the checked public functions below
+# (the learner, offline Q-learning, calibration), QTable.indices / QTable.cells (arrays) and QTable.cell (one
+# step, the filter's safe path).  Each bin is one expression, written once for arrays and once for a Python
+# float -- the same IEEE operations in the same order, so bit-identical (tests check every edge); the scalar
+# form exists because numpy on one element made QTableScorer's single-step call 7x slower (8 -> 56 us) and
+# the filter's whole safe path 1.3x slower.
 def _direction_cells(d: np.ndarray) -> np.ndarray:
     """(M,) direction index of +-1 entries: 0 forward, 1 backward."""
     return (d == -1).astype(np.intp)
@@ -79,12 +83,22 @@ def _n3d_cells(a, width: float):
     return np.minimum(np.floor(a / width), N3D_BINS - 1).astype(np.intp)
 
 
+def _n3d_cell(a: float, width: float) -> int:
+    """:func:`_n3d_cells` of one Python float."""
+    return min(math.floor(a / width), N3D_BINS - 1)
+
+
 def _dtheta_cells(a):
     """|dtheta| bin of finite values: ``floor(|a| / 1.5 deg + 1e-9)``, the last bin beyond 30 deg.
 
     The tiny epsilon puts exact bin edges computed in degrees (e.g. 1.5 deg) in the upper bin.
     """
     return np.minimum(np.floor(np.abs(a) / _DTHETA_BIN_WIDTH_RAD + 1e-9), DTHETA_BINS - 1).astype(np.intp)
+
+
+def _dtheta_cell(a: float) -> int:
+    """:func:`_dtheta_cells` of one Python float."""
+    return min(math.floor(abs(a) / _DTHETA_BIN_WIDTH_RAD + 1e-9), DTHETA_BINS - 1)
 
 
 def _n3d_width(n3d_max: float) -> float:
@@ -353,6 +367,10 @@ class QTable:
         guarantees (what :class:`~splam_filter.core.scorers.QTableScorer` calls; no checks, the arithmetic
         of :meth:`indices`)."""
         return _n3d_cells(n3d, _n3d_width(self.n3d_max)), _direction_cells(direction), _dtheta_cells(dtheta_rad)
+
+    def cell(self, n3d: float, direction: int, dtheta_rad: float) -> tuple[int, int, int]:
+        """:meth:`cells` of one step given as Python numbers (already checked likewise)."""
+        return _n3d_cell(n3d, _n3d_width(self.n3d_max)), 1 if direction == -1 else 0, _dtheta_cell(dtheta_rad)
 
     def value(self, n3d: float, direction, dtheta_rad: float) -> float:
         i, j, k = self.indices(n3d, direction, dtheta_rad)

@@ -166,6 +166,12 @@ class QTableScorer:
             self._check_n3d(steps.n3d_config)
         if self._camera_meta is not None:
             self._check_camera(perception)
+        if len(steps) == 1:  # the filter's safe path: the same cell from Python numbers (QTable.cell)
+            th1 = float(steps.heading_change_rad[0])
+            if self.beyond_range_score is not None and abs(th1) > DTHETA_MAX_RAD + 1e-9:
+                return np.array((float(self.beyond_range_score),))
+            cell = self.table.cell(float(steps.n3d[0]), int(steps.direction[0]), th1)
+            return np.array((float(self.effective[cell]),))
         th = steps.heading_change_rad
         q = self.effective[self.table.cells(steps.n3d, steps.direction, th)]  # a new array
         if self.beyond_range_score is not None:

@@ -267,3 +267,24 @@ def test_q_learning_converges_on_a_tiny_chain():
     for _ in range(200):
         t = q_update(t, 3, (0, 0), -1.0, 3, 0.5, 0.5, False)
     assert t.array[3, 0, 0] == pytest.approx(-1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("n3d_max", [600.0, 300.0, 7.0, 1000.0 / 3.0])
+def test_the_one_step_cell_equals_the_array_cells_and_the_checked_indices_at_every_edge(n3d_max):
+    """QTable.cell (one step, Python numbers), QTable.cells (checked arrays) and QTable.indices / n3d_bin /
+    dtheta_bin (the learner's, validating) are one discretisation: the same cell everywhere, edges included."""
+    rng = np.random.default_rng(3)
+    t = QTable.constant(0.0, n3d_max=n3d_max)
+    w = n3d_max / 20
+    n3d = np.concatenate([np.arange(22) * w, np.nextafter(np.arange(22) * w, 0), np.round(np.arange(22) * w) + 1,
+                          rng.uniform(0, 2 * n3d_max, 300)]).clip(0)
+    edges = np.radians(np.arange(0, 33, 1.5))
+    th = np.concatenate([edges, np.nextafter(edges, 0), np.nextafter(edges, 1), edges * (1 - 1e-10),
+                         rng.uniform(0, 0.7, n3d.size - 4 * edges.size)])
+    th = np.resize(th, n3d.size)
+    d = rng.choice([1, -1], n3d.size)
+    i, j, k = t.cells(n3d, d, th)
+    ri, rj, rk = t.indices(n3d, d, th)
+    assert np.array_equal(i, ri) and np.array_equal(j, rj) and np.array_equal(k, rk)
+    for a in range(n3d.size):
+        assert t.cell(float(n3d[a]), int(d[a]), float(th[a])) == (int(i[a]), int(j[a]), int(k[a])), (n3d[a], th[a])

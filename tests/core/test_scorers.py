@@ -86,7 +86,7 @@ def test_the_scorer_bins_with_the_tables_one_discretisation(n3d_max):
     ref = t.array[t.indices(n3d, d, th)]
     got = sc.score(StepBatch(d, th, n3d), None)
     np.testing.assert_array_equal(got, ref)
-    for i in range(0, th.size, 7):  # one step at a time (the filter's safe path)
+    for i in range(th.size):  # one step at a time (the filter's safe path: QTable.cell)
         one = sc.score(StepBatch(d[i:i + 1], th[i:i + 1], n3d[i:i + 1]), None)
         assert one.shape == (1,) and one.dtype == float and one[0] == ref[i], (th[i], n3d[i], d[i])
     beyond = QTableScorer(t).score(StepBatch(d, th, n3d), None)
