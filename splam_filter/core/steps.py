@@ -140,13 +140,16 @@ class StepCut:
         # one buffer, one view per field: max_dev, end_dev, length, duration, end pose
         buf = np.array((self.max_heading_deviation_rad, self.end_heading_change_rad, self.length_m,
                         self.t_end_s - float(self.source.t_s[0]), ex, ey, eyaw))
+        buf.setflags(write=False)  # its views below are read-only too
         max_a, end_a, len_a, dur_a, ends = buf[0:1], buf[1:2], buf[2:3], buf[3:4], buf[4:7].reshape(1, 3)
         n3d = n3d_of_end_poses(ends, points_world, camera, config, world_from_camera_now=world_from_camera_now,
                                prepared=prepared)
+        direction = np.array((self.direction,), dtype=np.int8)
+        n3d.setflags(write=False)
+        direction.setflags(write=False)
         scored = max_a if heading_mode is HeadingMode.MAX_DEVIATION else end_a
-        return StepBatch._trusted(np.array((self.direction,), dtype=np.int8), scored, end_a, max_a, n3d, len_a, dur_a,
-                                  ends, lambda i: self.trajectory(), _used_config(points_world, camera, config),
-                                  heading_mode)
+        return StepBatch._trusted(direction, scored, end_a, max_a, n3d, len_a, dur_a, ends, lambda i: self.trajectory(),
+                                  _used_config(points_world, camera, config), heading_mode)
 
 def cut_step(traj: Trajectory, step_length_m: float = 1.0) -> StepCut:
     """Find the step :func:`next_step` returns, and its features, in one scalar scan (see :class:`StepCut`).
@@ -271,6 +274,12 @@ def _used_config(points_world, camera, config: N3DConfig | None) -> N3DConfig | 
     return config or N3DConfig()
 
 
+def _frozen(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
 _ARRAYS = ("direction", "heading_change_rad", "end_heading_change_rad", "max_heading_deviation_rad", "n3d", "length_m",
            "duration_s", "end_poses")
 
@@ -343,15 +352,13 @@ class StepBatch(collections.abc.Sequence):
             raise InvalidInputError(f"StepBatch.heading_mode must be a HeadingMode or None, got {heading_mode!r}")
         if trajectories is not None and not callable(trajectories) and len(trajectories) != m:
             raise InvalidInputError(f"StepBatch: one trajectory per step needed ({m}), got {len(trajectories)}")
-        self._init(d.astype(np.int8), th, col("end_heading_change_rad", end_heading_change_rad, True),
-                   col("max_heading_deviation_rad", max_heading_deviation_rad, True), nf.astype(np.int64),
-                   col("length_m", length_m, True), col("duration_s", duration_s, True), ends, trajectories,
-                   n3d_config, heading_mode)
+        arrays = _frozen(d.astype(np.int8), th, col("end_heading_change_rad", end_heading_change_rad, True),
+                         col("max_heading_deviation_rad", max_heading_deviation_rad, True), nf.astype(np.int64),
+                         col("length_m", length_m, True), col("duration_s", duration_s, True), ends)
+        self._init(*arrays, trajectories, n3d_config, heading_mode)
 
     def _init(self, direction, heading, end_dev, max_dev, n3d, length, duration, ends, trajectories, n3d_config,
               heading_mode) -> None:
-        for a in (direction, heading, end_dev, max_dev, n3d, length, duration, ends):
-            a.setflags(write=False)
         self.direction, self.heading_change_rad, self.end_heading_change_rad = direction, heading, end_dev
         self.max_heading_deviation_rad, self.n3d, self.length_m, self.duration_s = max_dev, n3d, length, duration
         self.end_poses, self.n3d_config, self.heading_mode = ends, n3d_config, heading_mode
@@ -364,10 +371,11 @@ class StepBatch(collections.abc.Sequence):
                  max_heading_deviation_rad: np.ndarray, n3d: np.ndarray, length_m: np.ndarray, duration_s: np.ndarray,
                  end_poses: np.ndarray, trajectories: TrajectorySource, n3d_config: N3DConfig | None,
                  heading_mode: HeadingMode | None) -> "StepBatch":
-        """INTERNAL trusted constructor: no validation, no copies (the arrays are made read-only).
+        """INTERNAL trusted constructor: no validation, no copies, no flags touched.
 
         For this package's step measurement (:func:`feature_table`, :meth:`StepCut.batch`), whose arrays are
-        valid by construction: direction int8 +-1, n3d int64 >= 0, the rest float64, shapes (M,) / (M, 3).
+        valid by construction -- direction int8 +-1, n3d int64 >= 0, the rest float64, shapes (M,) / (M, 3) --
+        and already read-only (the caller freezes them).
         """
         b = cls.__new__(cls)
         b._init(direction, heading_change_rad, end_heading_change_rad, max_heading_deviation_rad, n3d, length_m,
@@ -465,7 +473,7 @@ def feature_table(steps: Sequence[Trajectory], points_world: np.ndarray | None, 
     used = _used_config(points_world, camera, config)
     if m == 0:
         z = np.zeros(0)
-        return StepBatch._trusted(np.zeros(0, np.int8), z, z, z, np.zeros(0, np.int64), z, z, np.zeros((0, 3)),
+        return StepBatch._trusted(*_frozen(np.zeros(0, np.int8), z, z, z, np.zeros(0, np.int64), z, z, np.zeros((0, 3))),
                                   steps, used, heading_mode)
     P = np.concatenate([s.poses for s in steps])
     lens = np.fromiter((len(s) for s in steps), dtype=np.intp, count=m)
@@ -485,7 +493,7 @@ def feature_table(steps: Sequence[Trajectory], points_world: np.ndarray | None, 
     direction = np.fromiter((s.direction[0] for s in steps), dtype=np.int8, count=m)
     duration = np.fromiter((s.t_s[-1] - s.t_s[0] for s in steps), dtype=float, count=m)
     scored = max_dev if heading_mode is HeadingMode.MAX_DEVIATION else end_dev
-    return StepBatch._trusted(direction, scored, end_dev, max_dev, n3d, length, duration, ends, steps, used,
+    return StepBatch._trusted(*_frozen(direction, scored, end_dev, max_dev, n3d, length, duration, ends), steps, used,
                               heading_mode)
 
 

@@ -34,6 +34,8 @@ def wrap_angle(a):
 
 def _finite(name: str, *values: float) -> None:
     for v in values:
+        if type(v) is float and math.isfinite(v):  # the common case, checked first (hot paths build poses)
+            continue
         if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(float(v)):
             raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
 
