@@ -14,6 +14,7 @@ import numpy as np
 
 from splam_filter.core.errors import PlannerTimeoutError, StartInvalidError
 from splam_filter.core.protocols import Step
+from splam_filter.core.steps import StepBatch
 from splam_filter.core.types import (
     CameraModel,
     Goal,
@@ -237,7 +238,7 @@ class FakeConstantScorer:
         self.calls = 0
         self.steps_seen = 0
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         self.calls += 1
         self.steps_seen += len(steps)
         return np.full(len(steps), self.value)
@@ -247,13 +248,14 @@ class FakeConstantScorer:
 
 
 class FakeFunctionScorer:
-    """Scores each step with ``fn(step) -> float``; records every batch in ``batches``."""
+    """Scores each step with ``fn(step) -> float`` (a per-step scorer: iterates the batch's Steps); records every
+    batch in ``batches`` (as lists of Steps)."""
 
     def __init__(self, fn: Callable[[Step], float]) -> None:
         self.fn = fn
         self.batches: list[list[Step]] = []
 
-    def score(self, steps: Sequence[Step], perception: PerceptionState | None) -> np.ndarray:
+    def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         self.batches.append(list(steps))
         return np.array([float(self.fn(s)) for s in steps], dtype=float)
 

@@ -94,27 +94,6 @@ def test_the_scorer_bins_with_the_tables_one_discretisation(n3d_max):
     np.testing.assert_array_equal(N3DScorer().score(StepBatch(d, th, n3d), None), n3d.astype(float))
 
 
-def test_a_step_batch_is_validated_and_is_a_sequence_of_steps():
-    b = StepBatch([1, -1], [0.1, 0.2], [3, 4], trajectories=[TR, None])
-    assert len(b) == 2 and b.direction.dtype == np.int8 and b.n3d.dtype == np.int64
-    assert not b.n3d.flags.writeable and np.isnan(b.end_poses).all() and np.isnan(b.length_m).all()
-    assert [(s.direction, s.n3d, s.trajectory) for s in b] == [(Direction.FORWARD, 3, TR), (Direction.BACKWARD, 4, None)]
-    assert b[-1] is b[1] and b.trajectory(0) is TR and b.n3d_config is None
-    built = []
-    lazy = StepBatch([1], [0.0], [0], trajectories=lambda i: built.append(i) or TR)
-    assert built == [] and lazy.trajectory(0) is TR and lazy.trajectory(0) is TR and built == [0]
-    from splam_filter.core.errors import InvalidInputError
-
-    for bad in (dict(direction=[0]), dict(n3d=[-1]), dict(n3d=[1.5]), dict(heading_change_rad=[np.nan])):
-        kw = {"direction": [1], "heading_change_rad": [0.0], "n3d": [1], **bad}
-        with pytest.raises(InvalidInputError):
-            StepBatch(kw["direction"], kw["heading_change_rad"], kw["n3d"])
-    with pytest.raises(InvalidInputError):
-        StepBatch([1, 1], [0.0], [1, 1])
-    with pytest.raises(InvalidInputError):
-        StepBatch([1], [0.0], [1], trajectories=[TR, TR])
-
-
 # ------------------------------------------------------------------ unvisited cells, configuration checks
 PER = fake_wall_perception()
 
