@@ -399,7 +399,6 @@ def recovery_set(
     rejected: list[RejectedCandidate] = []
     dev_list = devs.tolist()
     curv_list = curv_ok.tolist()
-    new, setattr_ = object.__new__, object.__setattr__
     for d in cfg.directions:
         dirs = np.full(k, int(d), dtype=np.int8)
         dirs.setflags(write=False)
@@ -412,17 +411,9 @@ def recovery_set(
             elif not free_list[i]:
                 rejected.append(RejectedCandidate(d, dev, "collision"))
             else:
-                # trusted construction (the arrays are valid by design; ~50 us saved per Trajectory, 62 per veto;
-                # tests compare with the validating constructor) and the fields of the frozen RecoveryCandidate
-                tr = new(Trajectory)
-                setattr_(tr, "t_s", t)
-                setattr_(tr, "poses", P[i])
-                setattr_(tr, "direction", dirs)
-                c = new(RecoveryCandidate)
-                setattr_(c, "trajectory", tr)
-                setattr_(c, "direction", d)
-                setattr_(c, "deviation_rad", dev)
-                cands.append(c)
+                # the documented trusted constructor: the arrays are valid and read-only by design (~50 us saved
+                # per Trajectory, 62 per veto; tests compare with the validating constructor)
+                cands.append(RecoveryCandidate(Trajectory._trusted(t, P[i], dirs), d, dev))
     return RecoverySet(tuple(cands), tuple(rejected))
 
 

@@ -84,6 +84,13 @@ class StepFeatures:
     end_pose: Pose2D
 
 
+def _frozen(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays, made read-only."""
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
 _SCAN_CHUNK = 32  # rows converted to Python floats at a time while scanning for the cut
 
 
@@ -127,9 +134,10 @@ class StepCut:
             if j == P.shape[0] - 1:
                 return tr
             dirs = np.concatenate((d[:j], d[j - 1 : j]))  # the last entry repeats the previous one
-            return Trajectory._trusted(t[: j + 1], P[: j + 1], dirs)
-        return Trajectory._trusted(np.concatenate((t[: j + 1], (self.t_end_s,))),
-                                   np.concatenate((P[: j + 1], (self.end,))), np.concatenate((d[: j + 1], d[j : j + 1])))
+            return Trajectory._trusted(t[: j + 1], P[: j + 1], *_frozen(dirs))  # slices of read-only arrays
+        return Trajectory._trusted(*_frozen(np.concatenate((t[: j + 1], (self.t_end_s,))),
+                                            np.concatenate((P[: j + 1], (self.end,))),
+                                            np.concatenate((d[: j + 1], d[j : j + 1]))))
 
     def batch(self, points_world: np.ndarray | None, camera: CameraModel | None, config: N3DConfig | None = None,
               heading_mode: HeadingMode = HeadingMode.MAX_DEVIATION, *, world_from_camera_now: np.ndarray | None = None,
@@ -272,12 +280,6 @@ def _used_config(points_world, camera, config: N3DConfig | None) -> N3DConfig | 
     if points_world is None or camera is None:
         return None
     return config or N3DConfig()
-
-
-def _frozen(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    for a in arrays:
-        a.setflags(write=False)
-    return arrays
 
 
 _ARRAYS = ("direction", "heading_change_rad", "end_heading_change_rad", "max_heading_deviation_rad", "n3d", "length_m",

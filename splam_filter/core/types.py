@@ -151,13 +151,12 @@ class Trajectory:
 
         For hot paths in this package (step cutting, recovery arcs) whose arrays are valid BY
         CONSTRUCTION: ``t_s`` (N,) float64 strictly increasing, ``poses`` (N, 3) float64 finite,
-        ``direction`` (N,) int8 of +-1, all C-contiguous, N >= 2.  Saves ~50 us per trajectory.  The
-        arrays are made read-only here (callers must not keep writable aliases).  Tests compare its
-        results with the validating constructor; everything else uses ``Trajectory(...)``.
+        ``direction`` (N,) int8 of +-1, all C-contiguous, N >= 2, and ALREADY READ-ONLY (views of a
+        read-only array are; the caller freezes fresh ones, once per shared buffer).  Saves ~50 us per
+        trajectory.  Tests compare its results with the validating constructor; everything else uses
+        ``Trajectory(...)``.
         """
         tr = object.__new__(cls)
-        for a in (t_s, poses, direction):
-            a.setflags(write=False)
         object.__setattr__(tr, "t_s", t_s)
         object.__setattr__(tr, "poses", poses)
         object.__setattr__(tr, "direction", direction)

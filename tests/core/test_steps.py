@@ -24,9 +24,11 @@ def straight(n=41, length=4.0, yaw=0.0, direction=1):
 
 
 def _trusted(t, poses, direction):
-    """Trajectory._trusted of fresh C-contiguous copies (it takes its arrays as they are)."""
-    return Trajectory._trusted(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(poses, dtype=float),
-                               np.ascontiguousarray(direction, dtype=np.int8))
+    """Trajectory._trusted of fresh C-contiguous read-only copies (it takes its arrays as they are)."""
+    arrays = (np.array(t, dtype=float), np.array(poses, dtype=float), np.array(direction, dtype=np.int8))
+    for a in arrays:
+        a.setflags(write=False)
+    return Trajectory._trusted(*arrays)
 
 
 def test_trusted_trajectory_equals_validated_one():
