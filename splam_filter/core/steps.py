@@ -67,7 +67,8 @@ class HeadingMode(Enum):
 
 @dataclass(frozen=True)
 class StepFeatures:
-    """Everything measured about one step (for scoring and for the record).
+    """Everything measured about one step, as a frozen record (``FilterDecision.step``, each candidate's
+    ``features``; :meth:`StepBatch.record`).  Scorers get the :class:`StepBatch` instead.
 
     ``heading_change_rad``: the value scored (per the heading mode);
     ``end_heading_change_rad``: |wrap(yaw_end - yaw_start)|;
