@@ -34,6 +34,8 @@ def wrap_angle(a):
 
 def _finite(name: str, *values: float) -> None:
     for v in values:
+        if type(v) is float and math.isfinite(v):  # the common case, checked first (hot paths build poses)
+            continue
         if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(float(v)):
             raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
 
@@ -142,6 +144,23 @@ class Trajectory:
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "poses", p)
         object.__setattr__(self, "direction", d)
+
+    @classmethod
+    def _trusted(cls, t_s: np.ndarray, poses: np.ndarray, direction: np.ndarray) -> "Trajectory":
+        """INTERNAL trusted constructor: no validation, no conversion, no copy.
+
+        For hot paths in this package (step cutting, recovery arcs) whose arrays are valid BY
+        CONSTRUCTION: ``t_s`` (N,) float64 strictly increasing, ``poses`` (N, 3) float64 finite,
+        ``direction`` (N,) int8 of +-1, all C-contiguous, N >= 2, and ALREADY READ-ONLY (views of a
+        read-only array are; the caller freezes fresh ones, once per shared buffer).  Saves ~50 us per
+        trajectory.  Tests compare its results with the validating constructor; everything else uses
+        ``Trajectory(...)``.
+        """
+        tr = object.__new__(cls)
+        object.__setattr__(tr, "t_s", t_s)
+        object.__setattr__(tr, "poses", poses)
+        object.__setattr__(tr, "direction", direction)
+        return tr
 
     # -- basic properties
     def __len__(self) -> int:
