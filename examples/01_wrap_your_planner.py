@@ -5,11 +5,12 @@ turns it into a ``SlamSafetyFilter<FunctionGenerator(...)>`` that scores the nex
 ~1 m of every plan and, when it would hurt monocular SLAM, splices in a 1 m
 recovery arc and replans from its end.
 
-The scorer here reads ``QTable.from_reward_prior()``: a PRIOR, not a learned Q
-table -- each entry is the paper's immediate reward (Eq. 2) of a step that does
-not fail SLAM.  It is only a stand-in until a trained table ships; it knows
-nothing about which motions actually break tracking.  Turns beyond the table's
-30 deg score -inf (vetoed).
+The scorer reads the shipped, learned Q table (``splam_filter.core.shipped.default_table()``: offline
+Q-learning on labelled random walks in the ``training`` map with own SLAM at 320x240) and the filter uses
+its calibrated threshold for own SLAM.  What it is worth is measured in docs/RESULTS.md (on held-out walks it
+ranks failing steps below safe ones, and N3D alone ranks them better).  Turns beyond the table's 30 deg score
+-inf (vetoed).  The table refuses a camera other than the one it was learned with, so the synthetic camera
+here is that profile (320x240, 45 deg vertical field of view).
 
 The perception state is synthetic: 2000 map points on a wall 3 m ahead of the
 robot, as a SLAM system tracking a textured wall would report them.
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from splam_filter.core.filter import FilterConfig, slam_safety_filter
-from splam_filter.core.qtable import QTable
+from splam_filter.core.shipped import default_table, default_threshold
 from splam_filter.core.scorers import QTableScorer
 from splam_filter.core.types import (
     CameraModel,
@@ -72,7 +73,7 @@ def turn_then_drive(request: PlanningRequest) -> Trajectory:
 # ---------------------------------------------------------------- a synthetic SLAM state
 def wall_of_points(robot: Pose2D, n_points: int, seed: int) -> PerceptionState:
     rng = np.random.default_rng(seed)
-    camera = CameraModel.from_fovy(640, 480, 60.0, camera_mount(0.0, 0.0, 0.3))
+    camera = CameraModel.from_fovy(320, 240, 45.0, camera_mount(0.0, 0.0, 0.3))  # the table's camera profile
     lateral = rng.uniform(-3.0, 3.0, n_points)
     height = rng.uniform(0.0, 2.0, n_points)
     c, s = math.cos(robot.yaw), math.sin(robot.yaw)
@@ -81,13 +82,14 @@ def wall_of_points(robot: Pose2D, n_points: int, seed: int) -> PerceptionState:
 
 
 def main(args: Args) -> dict:
-    planner = slam_safety_filter(QTableScorer(QTable.from_reward_prior()), FilterConfig(threshold=-10.0))(turn_then_drive)
+    table = default_table()
+    planner = slam_safety_filter(QTableScorer(table), FilterConfig(threshold=default_threshold("own", table)))(turn_then_drive)
     start = Pose2D(0.0, 0.0, 0.0)
     request = PlanningRequest(start, Goal(args.goal_x, args.goal_y), perception=wall_of_points(start, args.n_points, args.seed))
     plan = planner(request)
     d = plan.interventions[-1]
     print(f"generator : {plan.generator}")
-    print(f"scorer    : {planner.scorer!r}  (a reward PRIOR, not a learned table)")
+    print(f"scorer    : {planner.scorer!r}  (the shipped, LEARNED table; threshold calibrated for own SLAM)")
     print(f"verdict   : {d.verdict.value}  ({d.reason or 'step is safe'})")
     print(f"next step : {d.step.direction.name.lower()}, turns {math.degrees(d.step.heading_change_rad):.1f} deg, "
           f"N3D {d.step.n3d}, score {d.step_score:.2f} vs threshold {d.threshold}")

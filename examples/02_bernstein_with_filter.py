@@ -18,9 +18,9 @@ The perception state is SYNTHETIC: random points on the map's rich (dense) and
 sparse (few) walls and boxes -- none on plain ones -- kept where the camera at
 the start pose sees them, as a monocular SLAM system would report its tracked
 map points (the real ones come from SLAM; occlusion by boxes is ignored here).
-The scorer reads ``QTable.from_reward_prior()``: a PRIOR, not a learned Q table
-(each entry is the paper's immediate reward of a step that does not fail SLAM;
-with threshold -10 it accepts a step iff roughly N3D >= 6 x heading change in deg).
+The scorer reads the shipped, learned Q table (``splam_filter.core.shipped.default_table()``) with its
+threshold calibrated for own SLAM; it was learned with the fast 320x240 camera profile and refuses another
+camera, so the synthetic camera here is that profile.  Its measured worth: docs/RESULTS.md.
 
     python examples/02_bernstein_with_filter.py [--rrd /tmp/02.rrd] [--seed 0]
 
@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 from splam_filter.bernstein import BernsteinConfig, BernsteinPlanner  # noqa: E402
 from splam_filter.core.events import EventHub, Kinds, emit  # noqa: E402
 from splam_filter.core.filter import FilterConfig, FilterDecision, SlamSafetyFilter  # noqa: E402
-from splam_filter.core.qtable import QTable  # noqa: E402
+from splam_filter.core.shipped import default_table, default_threshold  # noqa: E402
 from splam_filter.core.scorers import QTableScorer  # noqa: E402
 from splam_filter.core.types import (  # noqa: E402
     CameraModel,
@@ -67,7 +67,7 @@ class Args:
     turn_goal_x: float = 5.5  # further left: the plan turns towards the plain north wall
     turn_goal_y: float = 9.5
     max_points: int = 2000
-    threshold: float = -10.0  # the paper's value (tuned for PTAM with its learned table)
+    threshold: float = float("nan")  # NaN: the shipped table's calibrated threshold for own SLAM
     seed: int = 0
     rrd: str = ""  # write a rerun log here ("" = none)
 
@@ -110,17 +110,19 @@ def run(args: Args) -> dict:
 
         logger = RerunLogger(args.rrd, app_id="splam_filter_example_02").attach(hub)
         logger.log_map(spec)
-    # the simulator's default camera: Kinect v1 colour, 45 deg vertical FOV, 0.3 m high, 0.1 m ahead of the axle
-    camera = CameraModel.from_fovy(640, 480, 45.0, camera_mount(0.1, 0.0, 0.3))
+    # the simulator's fast profile (the shipped table's): 320x240, 45 deg vertical FOV, 0.3 m high, 0.1 m ahead
+    camera = CameraModel.from_fovy(320, 240, 45.0, camera_mount(0.1, 0.0, 0.3))
     start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
     perception = synthetic_perception(spec, start, camera, np.random.default_rng(args.seed), args.max_points)
     emit(hub, Kinds.SLAM_FRAME, 0.0, backend="synthetic", frame_index=0, tracking=perception.tracking,
          world_from_camera=perception.world_from_camera, points_world=perception.points_world)
 
+    table = default_table()
+    threshold = default_threshold("own", table) if math.isnan(args.threshold) else args.threshold
     planner = SlamSafetyFilter(RuckigTimeParametrizer(BernsteinPlanner(BernsteinConfig(), hub=hub)),
-                               QTableScorer(QTable.from_reward_prior()), FilterConfig(threshold=args.threshold), hub)
+                               QTableScorer(table), FilterConfig(threshold=threshold), hub)
     print(f"stack      : {planner!r}")
-    print(f"scorer     : {planner.scorer!r}  (a reward PRIOR, not a learned table)")
+    print(f"scorer     : {planner.scorer!r}  (the shipped, LEARNED table; threshold calibrated for own SLAM)")
     print(f"perception : {len(perception.points_world)} SYNTHETIC map points on the textured walls in view "
           f"(the real ones come from SLAM)")
     print(f"start      : map '{spec.name}', task '{task.name}' start ({start.x:.2f}, {start.y:.2f}, "

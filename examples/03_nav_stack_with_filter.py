@@ -11,8 +11,8 @@ its first 2 m, and the filter scores the first 1 m before anything moves.
 The perception state is SYNTHETIC: random points on the map's rich and sparse
 walls and boxes (none on plain ones) in view of the camera at the start pose,
 standing in for the map points a monocular SLAM system tracks (the real ones
-come from SLAM; occlusion by boxes is ignored).  The scorer reads
-``QTable.from_reward_prior()``: a PRIOR, not a learned Q table.
+come from SLAM; occlusion by boxes is ignored).  The scorer reads the shipped, learned Q table
+(``splam_filter.core.shipped.default_table()``) with its threshold calibrated for own SLAM.
 
 Informed RRT* runs with ``isolation="process"`` (each request in a fresh child
 process, so a seed gives the same path whatever ran before); its iteration
@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 
 from splam_filter.core.events import EventHub, Kinds, emit  # noqa: E402
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter  # noqa: E402
-from splam_filter.core.qtable import QTable  # noqa: E402
+from splam_filter.core.shipped import default_table, default_threshold  # noqa: E402
 from splam_filter.core.scorers import QTableScorer  # noqa: E402
 from splam_filter.core.types import Goal, PlanningRequest, Pose2D  # noqa: E402
 from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap  # noqa: E402
@@ -104,13 +104,14 @@ def run(args: Args) -> dict:
     iterations = 200 if args.quick else args.iterations
     rrt = InformedRRTPlanner(InformedRRTConfig(max_iterations=iterations, turning_radius_m=0.4, isolation="process"), hub=hub)
     teb = TebOptimizer(TebConfig(n_poses=20, min_obstacle_dist_m=0.3))
+    table = default_table()
     stack = SlamSafetyFilter(NavStack(rrt, teb, NavStackConfig(horizon_m=2.0), hub=hub),
-                             QTableScorer(QTable.from_reward_prior()), FilterConfig(), hub)
+                             QTableScorer(table), FilterConfig(threshold=default_threshold("own", table)), hub)
     perception = synthetic_perception(spec, start, camera, np.random.default_rng(args.seed))
     emit(hub, Kinds.SLAM_FRAME, 0.0, backend="synthetic", frame_index=0, tracking=perception.tracking,
          world_from_camera=perception.world_from_camera, points_world=perception.points_world)
     print(f"stack      : {stack!r}  (Informed RRT*: {iterations} iterations, one child process per request)")
-    print(f"scorer     : {stack.scorer!r}  (a reward PRIOR, not a learned table)")
+    print(f"scorer     : {stack.scorer!r}  (the shipped, LEARNED table; threshold calibrated for own SLAM)")
     print(f"perception : {len(perception.points_world)} SYNTHETIC map points in view (the real ones come from SLAM)")
 
     request = PlanningRequest(start, Goal(args.goal_x, args.goal_y), world=grid, perception=perception, seed=args.seed)

@@ -6,8 +6,9 @@ points and camera pose mapped into the odometry frame by the SLAM-to-odometry Si
 range sensor into an online costmap (navigation stack only), plans, lets the filter veto or pass the next
 ~1 m, executes it while SLAM tracks every rendered frame, and judges SLAM failure against ground truth.
 
-The scorer reads ``QTable.from_reward_prior()``: a PRIOR, not a learned Q table (the paper's immediate reward
-of a step that does not fail SLAM); it stands in until a trained table ships.
+The scorer reads the shipped, LEARNED Q table (``splam_filter.core.shipped.default_table()``, learned with own
+SLAM at 320x240, the default ``--profile fast``; it refuses another camera) with its threshold calibrated for own SLAM (with ORB-SLAM3 the own
+threshold is transferred, with a warning: not measured yet).  Its measured worth: docs/RESULTS.md.
 
     python examples/05_closed_loop_navigation.py [--slam own|orbslam3] [--stack navstack|bernstein]
                                                 [--profile fast|default] [--max-cycles 40] [--rrd run.rrd]
@@ -30,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from splam_filter.core.events import EventHub  # noqa: E402
 from splam_filter.core.filter import FilterConfig, SlamSafetyFilter  # noqa: E402
-from splam_filter.core.qtable import QTable  # noqa: E402
+from splam_filter.core.shipped import default_table, default_threshold  # noqa: E402
 from splam_filter.core.scorers import QTableScorer  # noqa: E402
 from splam_filter.core.types import Goal, Pose2D  # noqa: E402
 from splam_filter.slam.registry import make_backend  # noqa: E402
@@ -49,7 +50,7 @@ class Args:
     profile: str = "fast"  # fast 320x240 | default 640x480
     max_cycles: int = 40
     rrt_iterations: int = 600
-    threshold: float = -10.0
+    threshold: float = float("nan")  # NaN: the shipped table's calibrated threshold
     seed: int = 0
     rrd: str = ""
 
@@ -66,7 +67,10 @@ def build_generator(args: Args, hub: EventHub | None):
         from splam_filter.teb import TebConfig, TebOptimizer
 
         inner = NavStack(InformedRRTPlanner(InformedRRTConfig(max_iterations=args.rrt_iterations)), TebOptimizer(TebConfig()))
-    return SlamSafetyFilter(inner, QTableScorer(QTable.from_reward_prior()), FilterConfig(threshold=args.threshold), hub=hub)
+    table = default_table()
+    threshold = (default_threshold(args.slam, table, transfer_from="own") if args.threshold != args.threshold
+                 else args.threshold)
+    return SlamSafetyFilter(inner, QTableScorer(table), FilterConfig(threshold=threshold), hub=hub)
 
 
 def run(args: Args) -> NavResult:

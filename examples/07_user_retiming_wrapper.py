@@ -13,8 +13,8 @@ turns at a constant yaw rate): the samples stay, only the times change, so the c
 same sample index.  ``wrap_plan`` then checks that the carried prefix is the committed motion (same end
 pose, same path) and refuses anything else with a ``CommitmentError``.
 
-The scorer is ``QTable.from_reward_prior()`` -- a PRIOR, not a learned table -- and the map points
-are SYNTHETIC (a wall ahead of the robot), as in example 01.
+The scorer is the shipped, learned Q table with its threshold for own SLAM, and the map points are
+SYNTHETIC (a wall ahead of the robot, seen by the table's 320x240 camera profile), as in example 01.
 
     python examples/07_user_retiming_wrapper.py [--speed-mps 0.15 --goal-x -2 --goal-y 2]
 """
@@ -29,9 +29,9 @@ import numpy as np
 
 from splam_filter.core.errors import CommitmentError
 from splam_filter.core.filter import FilterConfig, FunctionGenerator, SlamSafetyFilter
-from splam_filter.core.qtable import QTable
+from splam_filter.core.shipped import default_table, default_threshold
 from splam_filter.core.scorers import QTableScorer
-from splam_filter.core.types import Commitment, Goal, Plan, PlanningRequest, Pose2D, Trajectory, wrap_angle
+from splam_filter.core.types import CameraModel, Commitment, Goal, Plan, PlanningRequest, Pose2D, Trajectory, camera_mount, wrap_angle
 from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.testing.fakes import fake_wall_perception
 
@@ -98,11 +98,14 @@ class ForgetfulSpeed(ConstantSpeed):
 
 def main(args: Args) -> dict:
     start = Pose2D(0.0, 0.0, 0.0)
-    perception = fake_wall_perception(start, n_points=args.n_points)  # SYNTHETIC map points on a wall ahead
-    filt = SlamSafetyFilter(FunctionGenerator(turn_then_drive), QTableScorer(QTable.from_reward_prior()), FilterConfig())
+    camera = CameraModel.from_fovy(320, 240, 45.0, camera_mount(0.0, 0.0, 0.3))  # the table's camera profile
+    perception = fake_wall_perception(start, n_points=args.n_points, camera=camera)  # SYNTHETIC map points
+    table = default_table()
+    filt = SlamSafetyFilter(FunctionGenerator(turn_then_drive), QTableScorer(table),
+                            FilterConfig(threshold=default_threshold("own", table)))
     stack = ConstantSpeed(filt, args.speed_mps, args.yaw_rate_radps)
     request = PlanningRequest(start, Goal(args.goal_x, args.goal_y), perception=perception)
-    print(f"stack     : {stack!r}  (scorer: a reward PRIOR, not a learned table; SYNTHETIC map points)")
+    print(f"stack     : {stack!r}  (scorer: the shipped, LEARNED table; SYNTHETIC map points)")
     inner = filt.plan(request)
     plan = stack.plan(request)
     d = plan.interventions[-1]

@@ -23,9 +23,9 @@ def test_example_01_vetoes_the_in_place_turn_and_passes_a_straight_step(capsys):
     ex = load()
     out = ex.main(ex.Args(n_points=200))
     text = capsys.readouterr().out
-    assert out["verdict"] == "vetoed_recovered" and "PRIOR" in text and "recovery" in text
+    assert out["verdict"] == "vetoed_recovered" and "LEARNED" in text and "recovery" in text
     plan = out["plan"]
     assert Goal(-2.0, 2.0).reached_by(plan.trajectory.end)
     np.testing.assert_allclose(plan.trajectory.poses[0], [0.0, 0.0, 0.0])
-    out = ex.main(ex.Args(goal_x=3.0, goal_y=0.2, n_points=200))
+    out = ex.main(ex.Args(goal_x=3.0, goal_y=0.2, n_points=2000))  # 200 points leave ~34 in view at 320x240: vetoed
     assert out["verdict"] == "safe"

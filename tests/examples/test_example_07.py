@@ -26,7 +26,7 @@ def test_example_07_carries_the_commitment(capsys):
     out = ex.main(ex.Args(n_points=200))
     text = capsys.readouterr().out
     assert "ConstantSpeed<SlamSafetyFilter<FunctionGenerator(turn_then_drive)>, 0.15 m/s>" in text
-    assert "PRIOR" in text and "SYNTHETIC" in text and "carried" in text
+    assert "LEARNED" in text and "SYNTHETIC" in text and "carried" in text
     plan, inner = out["plan"], out["inner"]
     d = plan.interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED and plan.commit is not None
@@ -39,7 +39,7 @@ def test_example_07_carries_the_commitment(capsys):
 
 def test_example_07_without_a_veto_has_no_commitment():
     ex = load()
-    out = ex.main(ex.Args(goal_x=3.0, goal_y=0.1, n_points=200))
+    out = ex.main(ex.Args(goal_x=3.0, goal_y=0.1, n_points=2000))  # 200 points leave too few in view at 320x240
     assert out["plan"].commit is None and out["plan"].interventions[-1].verdict is Verdict.SAFE
 
 

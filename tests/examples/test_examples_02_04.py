@@ -26,7 +26,7 @@ def test_example_02_one_safe_step_and_one_vetoed_step_with_recovery(capsys, tmp_
     assert ex.main(["--rrd", str(rrd)]) == 0
     text = capsys.readouterr().out
     assert "SlamSafetyFilter<Ruckig<Bernstein(degree=7)>>" in text
-    assert "PRIOR" in text and "SYNTHETIC" in text
+    assert "LEARNED" in text and "SYNTHETIC" in text
     assert "verdict   : safe" in text and "verdict   : vetoed_recovered" in text and "commit    : the recovery arc" in text
     assert rrd.is_file() and rrd.stat().st_size > 1000
 
@@ -69,7 +69,7 @@ def test_example_03_nav_stack_on_an_online_costmap(capsys):
     out = ex.run(ex.Args(quick=True))
     text = capsys.readouterr().out
     assert "SlamSafetyFilter<NavStack<InformedRRT*, TEB>>" in text and "200 iterations" in text
-    assert "verdict    : " in text and "PRIOR" in text and "SYNTHETIC" in text
+    assert "verdict    : " in text and "LEARNED" in text and "SYNTHETIC" in text
     d, plan, grid = out["decision"], out["plan"], out["grid"]
     assert d.verdict in (Verdict.SAFE, Verdict.VETOED_RECOVERED)
     assert grid.unknown is not None and grid.unknown.mean() > 0.5  # built from a few scans: most of the map unseen
