@@ -60,13 +60,25 @@ def sample_pairs(grid: OccupancyGrid, n: int, rng: np.random.Generator, clearanc
     return pairs
 
 
+def _machine() -> dict:
+    try:
+        from splam_filter.demo import machine_info
+
+        return machine_info()  # commit, date, platform, load
+    except ImportError:  # the sim extra is absent
+        return {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pairs", type=int, default=6)
     ap.add_argument("--iterations", type=int, default=1500)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "rrt.json"))
     args = ap.parse_args()
-    base = InformedRRTConfig(max_iterations=args.iterations, turning_radius_m=0.5, robot_radius_m=0.2, isolation="process")
+    from splam_filter.core.robot import ROBOT_RADIUS_M
+
+    base = InformedRRTConfig(max_iterations=args.iterations, turning_radius_m=0.5, robot_radius_m=ROBOT_RADIUS_M,
+                             isolation="process")
     planners = {
         "informed_rrtstar": InformedRRTPlanner(base),
         "rrtstar": InformedRRTPlanner(InformedRRTConfig(**{**asdict(base), "planner": "rrtstar"})),
@@ -109,7 +121,7 @@ def main() -> None:
     if both:
         print(f"cost ratio informed/plain over {len(both)} pairs solved by both: {summary['cost_ratio_informed_over_plain']:.3f}")
     out = {"summary": summary, "rows": rows, "config": asdict(base), "iterations": args.iterations,
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
+           "machine": _machine()}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
