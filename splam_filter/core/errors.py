@@ -192,3 +192,27 @@ class SimulationError(SplamError):
 
 class CollisionError(SimulationError):
     """A commanded pose puts the robot in collision."""
+
+
+# -------------------------------------------------------------- experiments
+class UnknownNameError(ConfigError):
+    """A name (map, task, planner, scorer, variant, experiment) that is not one of the valid ones; lists them."""
+
+    def __init__(self, what: str, name: object, valid) -> None:
+        valid = tuple(valid)
+        super().__init__(f"unknown {what} {name!r}; valid: {', '.join(map(str, valid))}")
+        self.what = what
+        self.name = name
+        self.valid = valid
+
+
+class NotBuiltYetError(SplamError, NotImplementedError):
+    """A documented option whose implementation does not exist yet; the message says what to use instead."""
+
+
+class ScorerUnavailableError(ConfigError):
+    """A scorer cannot be built from what was given (a fitted model or a calibrated threshold is missing)."""
+
+
+class ResultsMismatchError(SplamError):
+    """A results folder holds an experiment with another configuration; it is refused rather than mixed."""

@@ -1,0 +1,307 @@
+"""One navigation run: :func:`run_one` builds the world, robot, SLAM backend and generator stack of a
+:class:`~splam_filter.experiments.spec.RunSpec`, runs the :class:`~splam_filter.sim.navigator.Navigator`
+and returns a JSON-able :class:`RunRecord`.
+
+The stacks (outermost first):
+
+* ``bernstein``: ``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein>>>`` on the known grid of
+  the map (:mod:`splam_filter.planners.global_bernstein`);
+* ``navstack``: ``SlamSafetyFilter<NavStack<InformedRRT*, TEB>>`` on the online costmap built from the
+  range sensor (as ``examples/05_closed_loop_navigation.py``);
+* scorer ``naive``: no filter at all (the bare planner).
+
+Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with
+``QTable.from_reward_prior()`` (a prior, not a learned table: every record says ``table: reward prior``)
+unless ``RunSpec.table`` names a Q table, threshold -10 (the paper's; a table's own calibrated threshold for
+the SLAM backend when it records one); ``n3d`` with :data:`N3D_THRESHOLD` points; ``svm`` needs a fitted
+SvmModel file (``RunSpec.table``), threshold 0 (the decision boundary); ``nbv`` has no calibrated threshold
+yet, so it needs an explicit one.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from splam_filter.core.errors import NotBuiltYetError, ScorerUnavailableError
+from splam_filter.experiments.spec import RunSpec
+
+#: N3D threshold (points): the FP-first calibration of scripts/learning_report.py on 727 labelled random-walk
+#: steps (training, own SLAM, 320x240; report of 2026-12-17 06:28), the threshold the steps-till-failure
+#: experiment ran with (docs/results/steps_till_failure/summary.json).  The later report on 1,057 steps
+#: (docs/results/learning_report.json) chose 176; pass ``threshold`` to use it.
+N3D_THRESHOLD = 71.5
+#: the paper's Q threshold (PTAM, its learned table); used with the reward prior
+Q_THRESHOLD = -10.0
+#: the SVM decision boundary (score = -decision value: >= 0 means "predicted not to fail")
+SVM_THRESHOLD = 0.0
+#: what every record says of a run scored by the reward prior
+PRIOR_TABLE = "reward prior"
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """The JSON line of one finished run (see :mod:`splam_filter.experiments` for the outcome definitions).
+
+    ``success``: the variant's success definition.  ``failure_reason`` / ``failure_time_s``: the first SLAM
+    failure verdict (step rule) and its sim time, whatever the outcome (an ``odom`` run may reach its goal
+    through one).  ``ate_rmse_m``: Sim(3)-aligned ATE of the SLAM camera centres over the tracked frames of
+    the first map (None: fewer than 3).  ``table``: ``reward prior`` or the table file's provenance.
+    """
+
+    key: str
+    map: str
+    task: str
+    planner: str
+    scorer: str
+    slam: str
+    variant: str
+    seed: int
+    camera: str
+    threshold: float | None
+    table: str | None
+    outcome: str
+    success: bool
+    message: str
+    failure_reason: str | None
+    failure_time_s: float | None
+    path_length_m: float | None
+    sim_time_s: float | None
+    cycles: int | None
+    recoveries: int | None
+    vetoes: int | None
+    ate_rmse_m: float | None
+    ate_frames: int | None
+    final_error_m: float | None
+    wall_time_s: float
+    rrd: str | None
+    generator: str | None
+    git_commit: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def default_threshold(spec: RunSpec, table=None) -> float | None:
+    """The threshold a run uses: ``spec.threshold``, else the scorer's calibrated default (module docstring);
+    None for ``naive`` (no filter).  :class:`ScorerUnavailableError` for ``nbv`` without one."""
+    if spec.scorer == "naive":
+        return None
+    if spec.threshold is not None:
+        return float(spec.threshold)
+    if spec.scorer == "n3d":
+        return N3D_THRESHOLD
+    if spec.scorer == "svm":
+        return SVM_THRESHOLD
+    if spec.scorer == "nbv":
+        raise ScorerUnavailableError("the nbv scorer has no calibrated threshold yet (the transitions file carries no "
+                                     "perception state to calibrate it on); give one explicitly (eval --threshold "
+                                     "nbv=VALUE, or RunSpec.threshold)")
+    if table is not None:  # q with a table file: its own calibrated threshold for this backend, if recorded
+        th = (table.metadata.get("thresholds") or {}).get(spec.slam)
+        if th is not None:
+            return float(th)
+    return Q_THRESHOLD
+
+
+def unavailable_reason(spec: RunSpec) -> str | None:
+    """Why ``spec`` cannot run with what is built and given (None: it can); checked before any run."""
+    if spec.variant == "reloc-odom":
+        return ("variant reloc-odom (after a SLAM failure, turn to face a previously seen part of the map so SLAM "
+                "relocalises, at most 2 attempts) is not built yet; use plain or odom")
+    if spec.scorer == "svm" and spec.table is None:
+        return ("the svm scorer needs a fitted SVM model (no fitted model ships yet): fit one with "
+                "splam_filter.learning.baselines.fit_svm, save it with SvmModel.save and pass it (eval --svm-model FILE)")
+    if spec.scorer == "nbv" and spec.threshold is None:
+        return "the nbv scorer has no calibrated threshold yet; give one (eval --threshold nbv=VALUE)"
+    return None
+
+
+def build_scorer(spec: RunSpec, camera=None):
+    """(scorer, threshold, table description) of ``spec``; ``(None, None, None)`` for ``naive``."""
+    from splam_filter.core.scorers import N3DScorer, NbvScorer, QTableScorer, SvmScorer
+
+    if spec.scorer == "naive":
+        return None, None, None
+    if spec.scorer == "q":
+        from splam_filter.core.qtable import QTable
+
+        if spec.table is None:
+            return QTableScorer(QTable.from_reward_prior()), default_threshold(spec), PRIOR_TABLE
+        table = QTable.load(spec.table)
+        return QTableScorer(table), default_threshold(spec, table), table.provenance
+    if spec.scorer == "n3d":
+        return N3DScorer(), default_threshold(spec), None
+    if spec.scorer == "svm":
+        if spec.table is None:
+            raise ScorerUnavailableError(unavailable_reason(spec))
+        return SvmScorer.load(spec.table), default_threshold(spec), f"svm model {os.path.basename(spec.table)}"
+    return NbvScorer(), default_threshold(spec), None
+
+
+def build_generator(spec: RunSpec, hub=None):
+    """The generator stack of ``spec`` (module docstring) and its threshold / table description."""
+    from splam_filter.core.filter import FilterConfig, SlamSafetyFilter
+
+    if spec.planner == "bernstein":
+        from splam_filter.planners.global_bernstein import GlobalBernstein
+        from splam_filter.planners.ruckig_param import RuckigTimeParametrizer
+
+        inner = RuckigTimeParametrizer(GlobalBernstein())
+    else:
+        from splam_filter.planners.informed_rrt import InformedRRTConfig, InformedRRTPlanner
+        from splam_filter.planners.nav_stack import NavStack
+        from splam_filter.teb import TebConfig, TebOptimizer
+
+        inner = NavStack(InformedRRTPlanner(InformedRRTConfig(max_iterations=600)), TebOptimizer(TebConfig()))
+    scorer, threshold, table = build_scorer(spec)
+    if scorer is None:
+        return inner, None, None
+    return SlamSafetyFilter(inner, scorer, FilterConfig(threshold=threshold), hub=hub), threshold, table
+
+
+class _TrajectoryJudge:
+    """A :class:`~splam_filter.loop.Judge` that passes every frame to the run's SLAM judge and keeps the
+    estimated and true camera centres of the tracked frames of SLAM's first map (for the ATE)."""
+
+    def __init__(self, inner, session) -> None:
+        self.inner = inner
+        self.session = session
+        self.map_id = None
+        self.est: list[np.ndarray] = []
+        self.gt: list[np.ndarray] = []
+
+    def judge(self, frame):
+        from splam_filter.slam.session import TRACKED
+
+        verdict = self.inner.judge(frame)
+        out = self.session.last
+        if out is not None and out.tracking in TRACKED:
+            if self.map_id is None:
+                self.map_id = out.map_id
+            if out.map_id == self.map_id:
+                self.est.append(np.asarray(out.slam_from_camera, dtype=float)[:3, 3].copy())
+                self.gt.append(np.asarray(frame.world_from_camera, dtype=float)[:3, 3].copy())
+        return verdict
+
+    def begin_step(self) -> None:
+        self.inner.begin_step()
+
+    def ate(self) -> tuple[float | None, int]:
+        from splam_filter.core.alignment import ate_rmse
+
+        if len(self.est) < 3:
+            return None, len(self.est)
+        return float(ate_rmse(np.array(self.est), np.array(self.gt), align="sim3").rmse_m), len(self.est)
+
+
+def _navigator_config(spec: RunSpec):
+    from splam_filter.sim.navigator import NavigatorConfig
+
+    if spec.variant == "reloc-odom":
+        raise NotBuiltYetError(unavailable_reason(spec))
+    if spec.variant == "odom":  # wheel odometry alone stands in for SLAM + odometry fusion (no EKF yet)
+        return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="odometry",
+                               stop_on_slam_failure=False)
+    return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
+                           stop_on_slam_failure=True)
+
+
+def run_one(spec: RunSpec) -> RunRecord:
+    """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from collections import Counter
+
+    from splam_filter.core.events import EventHub
+    from splam_filter.core.filter import Verdict
+    from splam_filter.core.types import Goal, Pose2D
+    from splam_filter.demo import _git_commit
+    from splam_filter.loop import Perception, slam_perception
+    from splam_filter.sim.maps import get_task, load_map
+    from splam_filter.sim.navigator import Navigator
+    from splam_filter.sim.robot import DiffDriveRobot
+    from splam_filter.sim.world import CameraConfig, World
+    from splam_filter.slam.registry import make_backend
+
+    t_wall = time.perf_counter()
+    if (why := unavailable_reason(spec)) is not None:
+        raise (NotBuiltYetError if spec.variant == "reloc-odom" else ScorerUnavailableError)(why)
+    nav_cfg = _navigator_config(spec)
+    map_spec = load_map(spec.map)
+    task = get_task(map_spec, spec.task)
+    camera = CameraConfig.fast() if spec.camera == "fast" else CameraConfig.default()
+    hub = EventHub() if spec.rrd else None
+    logger = None
+    with World.from_spec(map_spec, camera=camera) as world:
+        if hub is not None:
+            from splam_filter.rerun_log import RerunLogger
+
+            os.makedirs(os.path.dirname(os.path.abspath(spec.rrd)), exist_ok=True)
+            logger = RerunLogger(spec.rrd, recording_id=spec.key(), image_every=3).attach(hub)
+            logger.log_map(map_spec)
+            logger.log_camera(world.camera_model())
+        gen, threshold, table = build_generator(spec, hub)
+        start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+        robot = DiffDriveRobot(world, start=start, hub=hub)
+        backend = make_backend(spec.slam, world.camera_model(), seed=spec.seed, hub=hub)
+        try:
+            base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
+            judge = _TrajectoryJudge(base.judge, base.source)
+            kw: dict[str, Any] = {}
+            if spec.planner == "bernstein":
+                from splam_filter.sim.grid import map_to_grid
+
+                kw["grid"] = map_to_grid(map_spec)
+            else:
+                from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+                from splam_filter.sim.sensors import RangeSensor
+
+                kw["range_sensor"] = RangeSensor(world)
+                kw["costmap"] = OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=map_spec.size_x_m + 1.0,
+                                                            height_m=map_spec.size_y_m + 1.0))
+            nav = Navigator(robot, gen, Perception(base.source, judge), nav_cfg, hub=hub, backend_name=spec.slam, **kw)
+            res = nav.run(start,
+                          Goal(task.goal_x, task.goal_y, task.goal_tolerance_m), np.random.default_rng(spec.seed))
+        finally:
+            backend.close()
+            if logger is not None:
+                logger.close()
+    verdicts = Counter(d.verdict for d in res.decisions)
+    ate, n_ate = judge.ate()
+    outcome = res.outcome.value
+    # success by ground truth: the navigator ends REACHED only when the believed pose is in the goal disc
+    success = outcome == "reached" and res.final_error_to_goal_m <= task.goal_tolerance_m + 1e-9
+    fail = res.failure
+    return RunRecord(
+        key=spec.key(), map=spec.map, task=spec.task, planner=spec.planner, scorer=spec.scorer, slam=spec.slam,
+        variant=spec.variant, seed=spec.seed, camera=spec.camera, threshold=threshold, table=table,
+        outcome=outcome, success=bool(success),
+        message=res.message if outcome != "reached" or success else
+        f"{res.message}; but {res.final_error_to_goal_m:.2f} m from the goal by ground truth",
+        failure_reason=None if fail is None else fail.reason.value,
+        failure_time_s=None if fail is None else float(fail.timestamp_s),
+        path_length_m=float(res.distance_m), sim_time_s=float(res.sim_time_s), cycles=int(res.cycles),
+        recoveries=int(verdicts.get(Verdict.VETOED_RECOVERED, 0) + verdicts.get(Verdict.VETOED_NO_SAFE, 0)),
+        vetoes=int(res.n_vetoes), ate_rmse_m=ate, ate_frames=n_ate,
+        final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
+        rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit())
+
+
+def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:
+    """The record of a run that raised (or whose worker process died): outcome ``error``, the message kept."""
+    from splam_filter.demo import _git_commit
+
+    return RunRecord(key=spec.key(), map=spec.map, task=spec.task, planner=spec.planner, scorer=spec.scorer,
+                     slam=spec.slam, variant=spec.variant, seed=spec.seed, camera=spec.camera,
+                     threshold=spec.threshold, table=spec.table, outcome="error", success=False, message=message,
+                     failure_reason=None, failure_time_s=None, path_length_m=None, sim_time_s=None, cycles=None,
+                     recoveries=None, vetoes=None, ate_rmse_m=None, ate_frames=None, final_error_m=None,
+                     wall_time_s=float(wall_time_s), rrd=spec.rrd, generator=None, git_commit=_git_commit())
+
+
+__all__ = ["N3D_THRESHOLD", "PRIOR_TABLE", "Q_THRESHOLD", "RunRecord", "SVM_THRESHOLD", "build_generator",
+           "build_scorer", "default_threshold", "error_record", "run_one", "unavailable_reason"]

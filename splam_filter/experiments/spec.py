@@ -1,0 +1,106 @@
+"""What one navigation run is: :class:`RunSpec`, validated on construction, and the names it may use.
+
+A run is fully described by its spec (and the code's commit): the same spec gives the same record, except
+for wall time.  :meth:`RunSpec.key` identifies a finished run in a results folder (every field except
+``rrd``, which says where the log goes, not what is measured).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from splam_filter.core.errors import ConfigError, UnknownNameError
+
+#: trajectory generators: ``bernstein`` = Ruckig<GlobalBernstein> on the known grid (Table 1);
+#: ``navstack`` = NavStack<InformedRRT*, TEB> on the online costmap from the range sensor (Table 2)
+PLANNERS = ("bernstein", "navstack")
+#: step scorers: ``naive`` = no filter (the bare planner); the others wrap it in a SlamSafetyFilter
+SCORERS = ("naive", "n3d", "svm", "nbv", "q")
+#: localisation variants (see :mod:`splam_filter.experiments`)
+VARIANTS = ("plain", "odom", "reloc-odom")
+CAMERA_PROFILES = ("fast", "default")
+#: a run's outcomes: the navigator's, plus ``error`` (the run raised or its worker process died)
+OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run.  ``map``: a built-in name or a map file path; ``task``: one of the map's tasks.
+
+    ``table``: the scorer's learned artifact (a Q table ``.npz`` for ``q``, an SvmModel ``.npz`` for ``svm``);
+    None: ``q`` scores with the reward prior (no learned table ships yet).  ``threshold``: None = the
+    scorer's calibrated default (:func:`splam_filter.experiments.run.default_threshold`).  ``slam``: a
+    registered SLAM backend (:mod:`splam_filter.slam.registry`).  ``camera``: ``fast`` (320x240) or
+    ``default`` (640x480).  ``max_time_s``: the run's simulated time limit.  ``rrd``: where to write the
+    run's rerun log (None: none).
+    """
+
+    map: str
+    task: str = "default"
+    planner: str = "bernstein"
+    scorer: str = "q"
+    table: str | None = None
+    threshold: float | None = None
+    slam: str = "own"
+    variant: str = "plain"
+    seed: int = 0
+    camera: str = "fast"
+    max_time_s: float = 300.0
+    rrd: str | None = None
+
+    def __post_init__(self) -> None:
+        from splam_filter.sim.maps import get_task, load_map
+        from splam_filter.slam.registry import check_backend
+
+        for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
+                            ("camera", CAMERA_PROFILES)):
+            if getattr(self, name) not in valid:
+                raise UnknownNameError(name if name != "camera" else "camera profile", getattr(self, name), valid)
+        check_backend(self.slam)  # UnknownBackendError lists the registered backends
+        if not isinstance(self.map, str) or not self.map:
+            raise ConfigError(f"RunSpec.map must be a built-in map name or a map file path, got {self.map!r}")
+        get_task(load_map(self.map), self.task)  # MapFileError: the map's own messages / the map's tasks
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"RunSpec.seed must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.max_time_s, bool) or not isinstance(self.max_time_s, (int, float)) or \
+                not (math.isfinite(self.max_time_s) and self.max_time_s > 0):
+            raise ConfigError(f"RunSpec.max_time_s must be a number > 0, got {self.max_time_s!r}")
+        if self.threshold is not None and (isinstance(self.threshold, bool) or
+                                           not isinstance(self.threshold, (int, float)) or not math.isfinite(self.threshold)):
+            raise ConfigError(f"RunSpec.threshold must be None (the scorer's default) or a finite number, got {self.threshold!r}")
+        if self.table is not None:
+            if self.scorer not in ("q", "svm"):
+                raise ConfigError(f"RunSpec.table is the learned artifact of the q or svm scorer; scorer {self.scorer!r} "
+                                  "takes none")
+            if not Path(self.table).is_file():
+                raise ConfigError(f"RunSpec.table: no such file {self.table!r}")
+
+    # ------------------------------------------------------------ identity
+    def key(self) -> str:
+        """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
+        if d["threshold"] is not None:
+            d["threshold"] = float(d["threshold"])
+        d["max_time_s"] = float(d["max_time_s"])
+        return json.dumps(d, sort_keys=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RunSpec":
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+    def label(self) -> str:
+        """A short human label: ``map1:default bernstein/q own plain seed 3``."""
+        return (f"{os.path.basename(self.map)}:{self.task} {self.planner}/{self.scorer} {self.slam} {self.variant} "
+                f"seed {self.seed}")
+
+
+__all__ = ["CAMERA_PROFILES", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]

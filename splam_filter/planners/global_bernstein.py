@@ -1,0 +1,249 @@
+"""Bernstein curves through the waypoints of a global path on the known grid: the paper's goal-based planner.
+
+One Bernstein curve stalls on long, winding goals (a U-bend, an S-bend): the paper's goal-based runs feed
+it waypoints from a global path.  :class:`GlobalBernstein` is a
+:class:`~splam_filter.core.protocols.TrajectoryGenerator` that does exactly that on every request:
+
+1. :class:`GridPathPlanner` finds the shortest 8-connected path on ``request.world`` (Dijkstra from the
+   goal over the free cells, every cell whose clearance is at least the robot radius; cells closer than
+   ``robot_radius_m + clearance_m`` to an obstacle cost more, so the path keeps off the walls where it
+   can).  The cost-to-goal field is kept for the last (grid, goal) pair, so replanning every cycle on the
+   same known grid costs one descent;
+2. the path is shortened by line of sight (a segment is kept straight while every point of it has
+   ``clearance_m + robot_radius_m`` of room) and its corners, at least ``min_waypoint_spacing_m`` apart,
+   become the waypoints (all of them: a curve from a dropped corner to the goal would cut through walls);
+3. :meth:`BernsteinPlanner.plan_through <splam_filter.bernstein.BernsteinPlanner.plan_through>` plans a
+   G1 chain of Bezier curves from the start pose through the waypoints to the goal.
+
+No waypoint (a straight run to the goal) is the plain Bernstein plan.  Wrap it as usual:
+``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>>``.
+
+Errors: :class:`~splam_filter.core.errors.StartInvalidError` / :class:`GoalInvalidError` (no free cell
+near the start or goal), :class:`NoPathError` (start and goal not connected), and every error of the
+Bernstein planner.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from splam_filter.core.errors import ConfigError, GoalInvalidError, InvalidInputError, NoPathError, StartInvalidError
+from splam_filter.core.robot import ROBOT_RADIUS_M
+from splam_filter.core.types import OccupancyGrid, Plan, PlanningRequest
+from splam_filter.planners._common import DistanceField
+
+__all__ = ["GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
+
+_NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
+
+
+@dataclass(frozen=True)
+class GridPathConfig:
+    """Settings of :class:`GridPathPlanner` (not from the paper, which names no global planner for its Bernstein runs).
+
+    * ``robot_radius_m``: a cell is free when its clearance is at least this (the robot's radius).
+    * ``clearance_m``: extra room the path prefers (cells closer than radius + this cost up to
+      ``1 + clearance_weight`` times their length) and line-of-sight shortcuts keep (0.25 m).
+    * ``min_waypoint_spacing_m``: corners closer than this to the previous waypoint are dropped (1.0 m:
+      the Bernstein chain needs room to turn within its 0.5 m radius).
+    * ``max_waypoints``: more corners than this raise :class:`NoPathError` (12: a bigger NLP per cycle
+      would take too long to be useful).
+    """
+
+    robot_radius_m: float = ROBOT_RADIUS_M
+    clearance_m: float = 0.25
+    clearance_weight: float = 4.0
+    min_waypoint_spacing_m: float = 1.0
+    max_waypoints: int = 12
+
+    def __post_init__(self) -> None:
+        for name in ("robot_radius_m", "clearance_m", "clearance_weight", "min_waypoint_spacing_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"GridPathConfig.{name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.max_waypoints, int) and self.max_waypoints >= 0):
+            raise ConfigError(f"GridPathConfig.max_waypoints must be an int >= 0, got {self.max_waypoints!r}")
+
+
+class GridPathPlanner:
+    """Shortest clearance-weighted path on an :class:`OccupancyGrid` (Dijkstra from the goal; module docstring).
+
+    Not a trajectory generator: :meth:`path` returns positions, :meth:`waypoints` the corners handed to a
+    curve planner.  Keeps the last (grid, goal) cost field (the grid object itself, compared by identity
+    while it is held here); not thread-safe.
+    """
+
+    def __init__(self, config: GridPathConfig | None = None) -> None:
+        config = config or GridPathConfig()
+        if not isinstance(config, GridPathConfig):
+            raise TypeError(f"GridPathPlanner needs a GridPathConfig, got {type(config).__name__}")
+        self.config = config
+        self._cache: tuple | None = None  # (grid, goal cell, field, cost-to-goal)
+
+    def __repr__(self) -> str:
+        return "GridPath"
+
+    def _field(self, grid: OccupancyGrid) -> DistanceField:
+        if self._cache is not None and self._cache[0] is grid:
+            return self._cache[2]
+        return DistanceField.from_grid(grid)
+
+    def _cost_to_goal(self, grid: OccupancyGrid, goal_rc: tuple[int, int]) -> tuple[DistanceField, np.ndarray]:
+        if self._cache is not None and self._cache[0] is grid and self._cache[1] == goal_rc:
+            return self._cache[2], self._cache[3]
+        field = self._field(grid)
+        cfg = self.config
+        clear = np.asarray(field.values_m)[1:-1, 1:-1]  # the field is padded by one ring of outside cells
+        free = clear >= cfg.robot_radius_m
+        want = cfg.robot_radius_m + cfg.clearance_m
+        penalty = 1.0 + cfg.clearance_weight * np.clip((want - clear) / max(cfg.clearance_m, 1e-9), 0.0, 1.0)
+        h, w = free.shape
+        cost = np.full((h, w), np.inf)
+        r0, c0 = goal_rc
+        cost[r0, c0] = 0.0
+        heap = [(0.0, r0, c0)]
+        pen = penalty.tolist()
+        fr = free.tolist()
+        cl = cost.tolist()
+        while heap:
+            d, r, c = heapq.heappop(heap)
+            if d > cl[r][c]:
+                continue
+            for dr, dc in _NEIGHBOURS:
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and fr[rr][cc]:
+                    step = (1.4142135623730951 if dr and dc else 1.0) * 0.5 * (pen[r][c] + pen[rr][cc])
+                    nd = d + step
+                    if nd < cl[rr][cc]:
+                        cl[rr][cc] = nd
+                        heapq.heappush(heap, (nd, rr, cc))
+        cost = np.array(cl)
+        self._cache = (grid, goal_rc, field, cost)
+        return field, cost
+
+    def _free_cell(self, grid: OccupancyGrid, field: DistanceField, xy, what: str) -> tuple[int, int]:
+        """The cell of ``xy`` if free, else the free cell nearest to it within one robot radius."""
+        clear = np.asarray(field.values_m)[1:-1, 1:-1]
+        r, c = (int(v) for v in grid.world_to_cell(np.asarray(xy, dtype=float)))
+        h, w = clear.shape
+        err = StartInvalidError if what == "start" else GoalInvalidError
+        if not (0 <= r < h and 0 <= c < w):
+            raise err(f"{what} ({xy[0]:.2f}, {xy[1]:.2f}) is outside the grid", generator=repr(self))
+        rad = self.config.robot_radius_m
+        if clear[r, c] >= rad:
+            return r, c
+        k = max(1, int(math.ceil(rad / grid.resolution_m)))
+        r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
+        sub = clear[r0:r1, c0:c1] >= rad
+        if not sub.any():
+            raise err(f"{what} ({xy[0]:.2f}, {xy[1]:.2f}) has no free cell within {rad:.2f} m", generator=repr(self))
+        rr, cc = np.nonzero(sub)
+        j = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
+        return int(rr[j] + r0), int(cc[j] + c0)
+
+    def path(self, grid: OccupancyGrid, start_xy, goal_xy) -> np.ndarray:
+        """(k, 2) world positions from ``start_xy`` to ``goal_xy`` (both included), cell centres in between."""
+        if not isinstance(grid, OccupancyGrid):
+            raise InvalidInputError(f"GridPathPlanner needs an OccupancyGrid (the known map), got {type(grid).__name__}")
+        field = self._field(grid)
+        goal_rc = self._free_cell(grid, field, goal_xy, "goal")
+        field, cost = self._cost_to_goal(grid, goal_rc)
+        r, c = self._free_cell(grid, field, start_xy, "start")
+        if not np.isfinite(cost[r, c]):
+            raise NoPathError(f"no path on the grid from ({start_xy[0]:.2f}, {start_xy[1]:.2f}) to "
+                              f"({goal_xy[0]:.2f}, {goal_xy[1]:.2f}): they lie in different free regions",
+                              generator=repr(self))
+        h, w = cost.shape
+        cells = [(r, c)]
+        while (r, c) != goal_rc:
+            best, nxt = cost[r, c], None
+            for dr, dc in _NEIGHBOURS:
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and cost[rr, cc] < best:
+                    best, nxt = cost[rr, cc], (rr, cc)
+            if nxt is None:  # pragma: no cover - a Dijkstra field always descends to its source
+                raise NoPathError("the grid path descent stalled", generator=repr(self))
+            r, c = nxt
+            cells.append(nxt)
+        rc = np.array(cells, dtype=float)
+        x0, y0 = grid.origin_xy
+        res = grid.resolution_m
+        xy = np.column_stack([x0 + (rc[:, 1] + 0.5) * res, y0 + (rc[:, 0] + 0.5) * res])
+        xy[0] = start_xy
+        xy[-1] = goal_xy
+        return xy
+
+    def waypoints(self, grid: OccupancyGrid, start_xy, goal_xy) -> np.ndarray:
+        """(k, 2) corners of the line-of-sight shortened path, start and goal excluded (module docstring)."""
+        cfg = self.config
+        xy = self.path(grid, start_xy, goal_xy)
+        field = self._field(grid)
+        need = cfg.robot_radius_m + cfg.clearance_m
+
+        def clear_line(a: np.ndarray, b: np.ndarray) -> bool:
+            n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * grid.resolution_m))) + 1)
+            pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
+            d = field.query(pts)
+            # the ends may sit closer to a wall than the margin (the robot is where it is): judge the inside
+            return bool(np.all(d[1:-1] >= min(need, float(min(d[0], d[-1])) if n > 2 else need)))
+
+        corners = []
+        i, last = 0, len(xy) - 1
+        while i < last:
+            j = last
+            while j > i + 1 and not clear_line(xy[i], xy[j]):
+                j = (i + j) // 2 if j - i > 8 else j - 1
+            corners.append(j)
+            i = j
+        pts = [xy[k] for k in corners[:-1]]  # the last corner is the goal
+        out, prev = [], np.asarray(start_xy, dtype=float)
+        for p in pts:
+            if np.linalg.norm(p - prev) >= cfg.min_waypoint_spacing_m and np.linalg.norm(p - xy[-1]) >= cfg.min_waypoint_spacing_m:
+                out.append(p)
+                prev = p
+        if len(out) > cfg.max_waypoints:
+            raise NoPathError(f"the grid path has {len(out)} corners, more than max_waypoints={cfg.max_waypoints}",
+                              generator=repr(self))
+        return np.array(out).reshape(-1, 2)
+
+
+class GlobalBernstein:
+    """``GlobalBernstein<GridPath, Bernstein>``: Bernstein curves through a global grid path's waypoints.
+
+    A :class:`~splam_filter.core.protocols.TrajectoryGenerator` (module docstring).  ``global_planner`` /
+    ``local_optimizer`` expose the two parts explicitly (the navigator checks their robot radius).
+    The request's ``world`` must be the known grid (an :class:`OccupancyGrid`).
+    """
+
+    def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None) -> None:
+        from splam_filter.bernstein import BernsteinPlanner
+
+        bernstein = bernstein if bernstein is not None else BernsteinPlanner()
+        if not isinstance(bernstein, BernsteinPlanner):
+            raise TypeError(f"GlobalBernstein needs a BernsteinPlanner, got {type(bernstein).__name__}")
+        global_planner = global_planner if global_planner is not None else GridPathPlanner(
+            GridPathConfig(robot_radius_m=bernstein.config.robot_radius_m))
+        if not isinstance(global_planner, GridPathPlanner):
+            raise TypeError(f"GlobalBernstein needs a GridPathPlanner, got {type(global_planner).__name__}")
+        self.global_planner = global_planner
+        self.local_optimizer = bernstein
+
+    def __repr__(self) -> str:
+        return f"GlobalBernstein<{self.global_planner!r}, {self.local_optimizer!r}>"
+
+    def plan(self, request: PlanningRequest) -> Plan:
+        if not isinstance(request, PlanningRequest):
+            raise InvalidInputError(f"plan needs a PlanningRequest, got {type(request).__name__}")
+        if not isinstance(request.world, OccupancyGrid):
+            raise InvalidInputError(f"{self!r} plans on the known grid: the request's world must be an OccupancyGrid, "
+                                    f"got {type(request.world).__name__}")
+        s, g = request.start, request.goal
+        wps = self.global_planner.waypoints(request.world, (s.x, s.y), (g.x, g.y))
+        plan = self.local_optimizer.plan_through(s, wps, g, request.world, time_budget_s=request.time_budget_s)
+        info = dict(plan.info)
+        info["waypoints"] = wps.tolist()
+        return Plan(plan.trajectory, repr(self), plan.interventions, plan.commit, info)
