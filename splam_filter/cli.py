@@ -7,6 +7,12 @@
                        [--seed 0] [--resume QTABLE.npz] [--workers 2] [--round-episodes 2]
                        [--exploit filtered_random|argmax] [--gamma 0.5] [--terminal terminal|absorbing]
                        [--no-progress] [--no-rrd]
+    splam-filter eval [table1|table2|steps] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|navstack]
+                      [--scorer naive,n3d,svm,nbv,q] [--table QTABLE.npz] [--svm-model SVM.npz]
+                      [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
+                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--out DIR] [--workers N]
+                      [--ray ADDRESS] [--no-rrd] [--no-progress]
+    splam-filter report DIR
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -149,6 +155,85 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _thresholds(text: str | None, scorers: tuple[str, ...] | None) -> dict[str, float] | None:
+    """``--threshold``: ``SCORER=VALUE[,SCORER=VALUE]``, or one bare VALUE when exactly one filtering scorer runs."""
+    from splam_filter.core.errors import ConfigError, UnknownNameError
+    from splam_filter.experiments.spec import SCORERS
+
+    if text is None:
+        return None
+    out: dict[str, float] = {}
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        name, _, value = part.rpartition("=")
+        if not name:
+            filtering = [s for s in (scorers or ()) if s != "naive"]
+            if len(filtering) != 1:
+                raise ConfigError(f"--threshold {part}: say which scorer it is for (e.g. --threshold q={part}); "
+                                  f"this evaluation runs the scorers {', '.join(scorers or ('(named experiment)',))}")
+            name = filtering[0]
+        if name not in SCORERS:
+            raise UnknownNameError("scorer", name, SCORERS)
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ConfigError(f"--threshold {part}: {value!r} is not a number") from None
+    return out
+
+
+def _cmd_eval(args) -> int:
+    import os
+    import time
+
+    from splam_filter.core.errors import ConfigError, NotBuiltYetError
+    from splam_filter.experiments.named import compose, named_experiment, plan_experiment
+    from splam_filter.experiments.report import write_report
+    from splam_filter.experiments.runner import run_experiment
+
+    if args.ray:
+        raise NotBuiltYetError(f"--ray {args.ray}: running on a Ray cluster is not built yet; run on this machine "
+                               "with --workers N (one worker process per run)")
+    name = "quick" if args.quick else args.experiment
+    if args.quick and args.experiment not in (None, "quick"):
+        raise ConfigError(f"--quick is its own experiment; drop {args.experiment!r} or --quick")
+    base = named_experiment(name) if name else None
+    scorers = tuple(x.strip() for x in args.scorer.split(",") if x.strip()) if args.scorer else None
+    tables = {}
+    if args.table:
+        tables["q"] = args.table
+    if args.svm_model:
+        tables["svm"] = args.svm_model
+    base_scorers = scorers or (tuple(dict.fromkeys(s for g in base.groups for s in g.scorers)) if base else ("naive", "q"))
+    cfg, explicit = compose(base, maps=args.map, tasks=args.task, planners=args.planner, scorers=args.scorer,
+                            slams=args.slam, variants=args.variant, runs=args.runs, seed=args.seed,
+                            camera=args.camera, max_time_s=args.max_time, tables=tables or None,
+                            thresholds=_thresholds(args.threshold, base_scorers), rrd=False if args.no_rrd else None)
+    out = args.out or os.path.join("runs", "eval", cfg.name)
+    plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
+    uses_prior = any(s.scorer == "q" and s.table is None for s in plan.specs)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    print(f"eval {cfg.name}: {len(plan.specs)} runs ({cfg.runs} per row, seeds {cfg.seed}..{cfg.seed + cfg.runs - 1}), "
+          f"{cfg.camera} camera, {cfg.max_time_s:g} s limit, {workers} worker process(es); results in {out}"
+          + ("; table: reward prior (a prior, not a learned Q table)" if uses_prior else ""), flush=True)
+    for what, why in plan.not_run:
+        print(f"  not run: {what}: {why}", flush=True)
+    t0 = time.perf_counter()
+    new = run_experiment(plan, out, workers=workers, progress=not args.no_progress)
+    path, text = write_report(out)
+    print(text)
+    print(f"eval {cfg.name}: {len(new)} new runs in {time.perf_counter() - t0:.0f} s; report written to {path}"
+          + ("; table: reward prior" if uses_prior else ""))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from splam_filter.experiments.report import write_report
+
+    path, text = write_report(args.dir)
+    print(text)
+    print(f"report written to {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from splam_filter.slam.registry import backend_names
 
@@ -189,6 +274,35 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true", help="one line per episode instead of a progress bar")
     t.add_argument("--no-rrd", action="store_true", help="do not write train.rrd (rerun log of steps and episodes)")
     t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("eval", help="navigation experiments (the paper's tables): one JSON line per run in --out")
+    e.add_argument("experiment", nargs="?", default=None, choices=["table1", "table2", "steps"],
+                   help="a named experiment (flags override its fields)")
+    e.add_argument("--quick", action="store_true",
+                   help="map1, naive and q, own SLAM, fast camera, 15 s: the end-to-end check")
+    e.add_argument("--map", default=None, help="built-in map names or .toml map files, comma-separated")
+    e.add_argument("--task", default=None, help="task names of the maps, comma-separated (default: default)")
+    e.add_argument("--planner", default=None, help="bernstein (known grid) or navstack (online costmap), comma-separated")
+    e.add_argument("--scorer", default=None, help="naive, n3d, svm, nbv, q (comma-separated); naive = no filter")
+    e.add_argument("--table", default=None, help="Q table .npz for the q scorer (default: the reward prior)")
+    e.add_argument("--svm-model", default=None, help="fitted SvmModel .npz for the svm scorer")
+    e.add_argument("--threshold", default=None, help="SCORER=VALUE[,...] (default: each scorer's calibrated one)")
+    e.add_argument("--slam", default=None, help=f"SLAM backends, comma-separated: {', '.join(names)}")
+    e.add_argument("--variant", default=None, help="plain, odom, reloc-odom (comma-separated)")
+    e.add_argument("--runs", type=int, default=None, help="runs per row (seeds --seed, --seed + 1, ...)")
+    e.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
+    e.add_argument("--camera", default=None, choices=["fast", "default"], help="camera profile (default fast)")
+    e.add_argument("--max-time", type=float, default=None, help="simulated time limit per run, seconds")
+    e.add_argument("--out", default=None, help="results folder (default runs/eval/<experiment>); resumes")
+    e.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: in-process)")
+    e.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster (not built yet)")
+    e.add_argument("--no-rrd", action="store_true", help="write no rerun log per run")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run only)")
+    e.set_defaults(func=_cmd_eval)
+
+    r = sub.add_parser("report", help="markdown table of an eval results folder (written to DIR/report.md)")
+    r.add_argument("dir")
+    r.set_defaults(func=_cmd_report)
 
     m = sub.add_parser("maps", help="list, show and validate map files")
     msub = m.add_subparsers(dest="maps_command", required=True)

@@ -1,0 +1,96 @@
+"""``splam-filter report DIR``: a markdown table of a results folder's runs.
+
+One row per map:task x planner x SLAM x variant x scorer: successes over finished runs ("3/10"; when fewer
+runs finished than the experiment planned, "3/10 of 15 planned" -- a partial table is never extrapolated),
+the outcomes, mean path length and simulated time of the successful runs, recoveries per run, and the mean
+ATE of the successful runs.  The table the runs were scored with (``reward prior`` until a learned one
+ships) is stated above the table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any
+
+from splam_filter.core.errors import ConfigError
+from splam_filter.experiments.named import row_key
+from splam_filter.experiments.store import CONFIG_FILE, RUNS_FILE, read_runs
+
+REPORT_FILE = "report.md"
+
+
+def _mean(xs: list[float]) -> float | None:
+    v = [float(x) for x in xs if x is not None and math.isfinite(float(x))]
+    return sum(v) / len(v) if v else None
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def render_report(out_dir: str | os.PathLike) -> str:
+    """The markdown report of ``out_dir`` (module docstring)."""
+    d = Path(out_dir)
+    if not (d / RUNS_FILE).exists() and not (d / CONFIG_FILE).exists():
+        raise ConfigError(f"{d} holds no evaluation results ({RUNS_FILE} / {CONFIG_FILE} missing); "
+                          "run splam-filter eval --out DIR first")
+    cfg = json.loads((d / CONFIG_FILE).read_text()) if (d / CONFIG_FILE).exists() else {}
+    runs = read_runs(d)
+    planned = cfg.get("planned", {})
+    rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        rows[row_key(r)].append(r)
+    for k in planned:
+        rows.setdefault(k, [])
+    tables = sorted({str(r.get("table")) for r in runs if r.get("scorer") == "q"})
+    lines = [f"# Evaluation `{cfg.get('experiment', {}).get('name', d.name)}` ({len(runs)} runs in {d})", ""]
+    if tables:
+        lines.append("Q scorer table: " + ", ".join("reward prior" if t == "reward prior" else t for t in tables)
+                     + (" (a prior, not a learned table)" if "reward prior" in tables else ""))
+    m = cfg.get("machine") or {}
+    if m:
+        lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
+    lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
+              "time s (succ.) | recoveries/run | ATE m (succ.) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k in sorted(rows):
+        rs = rows[k]
+        parts = k.split(" ")
+        mt, planner, slam, variant, scorer = parts[0], parts[1], parts[2], parts[3], parts[4]
+        n, ok = len(rs), [r for r in rs if r.get("success")]
+        count = f"{len(ok)}/{n}"
+        if planned.get(k, n) > n:
+            count += f" of {planned[k]} planned"
+        outs = Counter(r.get("outcome") for r in rs)
+        outcomes = ", ".join(f"{o} {c}" for o, c in sorted(outs.items())) or "-"
+        rec = _mean([r.get("recoveries") for r in rs if r.get("outcome") != "error"])
+        lines.append(f"| {mt} | {planner} | {slam} | {variant} | {scorer} | {count} | {outcomes} | "
+                     f"{_fmt(_mean([r.get('path_length_m') for r in ok]), '.1f')} | "
+                     f"{_fmt(_mean([r.get('sim_time_s') for r in ok]), '.0f')} | {_fmt(rec, '.1f')} | "
+                     f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} |")
+    not_run = cfg.get("not_run") or []
+    if not_run:
+        lines += ["", "Not run (not available yet):"]
+        lines += [f"* {what}: {why}" for what, why in not_run]
+    errors = [r for r in runs if r.get("outcome") == "error"]
+    if errors:
+        lines += ["", "Errors:"]
+        lines += [f"* {row_key(r)} seed {r.get('seed')}: {r.get('message')}" for r in errors]
+    lines += ["", "Success: the goal reached within its tolerance by ground truth, no collision, within the time "
+              "limit; for plain runs also no SLAM failure under the step rule (the run stops at the first one).  "
+              "odom runs localise by wheel odometry and keep going through SLAM failures.", ""]
+    return "\n".join(lines)
+
+
+def write_report(out_dir: str | os.PathLike) -> tuple[Path, str]:
+    text = render_report(out_dir)
+    p = Path(out_dir) / REPORT_FILE
+    p.write_text(text)
+    return p, text
+
+
+__all__ = ["REPORT_FILE", "render_report", "write_report"]
