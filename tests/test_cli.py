@@ -92,3 +92,95 @@ def test_train_one_short_episode_writes_table_and_log(tmp_path):
     assert "learning/step/reward" in paths and "learning/episode/steps" in paths and "world/map" in paths
     if ep["updates"]:  # a collision-free step was learned from: exactly one entry moved off the initial 0
         assert int((table.array != 0).sum()) == 1
+
+
+# ------------------------------------------------------------------ eval / report
+@pytest.mark.parametrize("args,names", [
+    (["--map", "map1", "--planner", "teb"], ["bernstein", "navstack"]),
+    (["--map", "map1", "--scorer", "naive,ppo"], ["naive", "n3d", "svm", "nbv", "q"]),
+    (["--map", "map1", "--slam", "ptam"], ["own", "orbslam3"]),
+    (["--map", "map1", "--variant", "ekf"], ["plain", "odom", "reloc-odom"]),
+    (["--map", "no_such_map"], ["map1", "map7", "training"]),
+    (["--map", "map1", "--task", "nowhere"], ["default", "reverse"]),
+])
+def test_eval_unknown_names_list_the_valid_ones(tmp_path, capsys, args, names):
+    assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert all(n in err for n in names), err
+    assert not (tmp_path / "o").exists()  # stopped before any run
+
+
+def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
+    bad = tmp_path / "mine.toml"
+    bad.write_text('[map]\nname = "mine"\nsize = [6.0, 5.0]\n\n[tasks.default]\nstart = [1.0, 1.0, 0.0]\ngoal = [9.0, 1.0]\n')
+    r = _run("eval", "--map", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert str(bad) in r.stderr and "tasks.default.goal" in r.stderr and "outside the world" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_eval_not_built_options_say_so(tmp_path, capsys):
+    for args, text in ((["--quick", "--ray", "localhost:6379"], "not built yet"), (["steps"], "steps_till_failure.py"),
+                       (["--quick", "--variant", "reloc-odom"], "reloc-odom"), (["--quick", "--scorer", "svm"], "--svm-model"),
+                       (["--quick", "--scorer", "nbv"], "--threshold nbv=")):
+        assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
+        assert text in capsys.readouterr().err
+
+
+def test_named_experiments_leave_out_what_is_not_built_and_say_so():
+    from splam_filter.experiments.named import named_experiment, plan_experiment
+
+    p1 = plan_experiment(named_experiment("table1"), "/tmp/x")
+    assert len(p1.specs) == 3 * 10 * (3 + 2)  # naive, n3d, q with own SLAM; naive, q with ORB-SLAM3
+    assert {w for w, _ in p1.not_run} == {"svm", "nbv"}
+    p2 = plan_experiment(named_experiment("table2"), "/tmp/x")
+    assert len(p2.specs) == 3 * 15 * 2 * 2 and {s.planner for s in p2.specs} == {"navstack"}
+    assert {s.slam for s in p2.specs} == {"orbslam3"} and [w for w, _ in p2.not_run] == ["variant reloc-odom"]
+
+
+def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):
+    from splam_filter.experiments.named import ExperimentConfig, Group, plan_experiment
+    from splam_filter.experiments.runner import run_experiment
+    from splam_filter.testing.fake_runs import fake_run_record
+
+    cfg = ExperimentConfig("t", (Group(("map1",), scorers=("naive", "q")),), runs=3, rrd=False)
+    plan = plan_experiment(cfg, tmp_path)
+    run_experiment(plan, tmp_path, workers=0, run_fn=fake_run_record, progress=False)
+    assert main(["report", str(tmp_path)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert text in capsys.readouterr().out
+    rows = [x for x in text.splitlines() if x.startswith("| map1:default")]
+    assert len(rows) == 2 and all("| 2/3 |" in x for x in rows)  # seeds 0 and 2 of the fake reach the goal
+    assert "reward prior" in text
+
+
+def test_report_of_an_empty_folder_is_an_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "no evaluation results" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_eval_quick_end_to_end(tmp_path):
+    """The CI check: real MuJoCo, own SLAM, Ruckig<GlobalBernstein> with and without the Q filter."""
+    out = tmp_path / "quick"
+    r = _run("eval", "--quick", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    recs = {json.loads(x)["scorer"]: json.loads(x) for x in lines}
+    assert len(lines) == 2 and set(recs) == {"naive", "q"}
+    for sc, rec in recs.items():
+        assert rec["outcome"] in ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed",
+                                  "time_limit"), rec["message"]
+        assert rec["map"] == "map1" and rec["planner"] == "bernstein" and rec["slam"] == "own"
+        assert rec["sim_time_s"] > 0 and rec["path_length_m"] > 0 and rec["cycles"] >= 1
+        assert rec["rrd"] and (out / "rrd" / rec["rrd"].split("/")[-1]).stat().st_size > 0
+    assert recs["q"]["generator"].startswith("SlamSafetyFilter<Ruckig<GlobalBernstein")
+    assert recs["naive"]["generator"].startswith("Ruckig<GlobalBernstein") and recs["naive"]["vetoes"] == 0
+    assert recs["q"]["table"] == "reward prior" and "table: reward prior" in r.stdout
+    report = (out / "report.md").read_text()
+    assert report in r.stdout
+    assert sum(1 for x in report.splitlines() if x.startswith("| map1:default | bernstein | own | plain")) == 2
+    # resuming runs nothing
+    again = _run("eval", "--quick", "--out", str(out), "--no-progress")
+    assert again.returncode == 0 and "0 new runs" in again.stdout
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 2

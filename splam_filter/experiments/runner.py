@@ -91,6 +91,9 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
             keep(_call(run_fn, s))
         return out
 
+    # inherited by the workers before they import numpy / OpenCV: one thread each, EGL rendering
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     ctx = multiprocessing.get_context("spawn")
     queue = deque(todo)
     isolate: deque[RunSpec] = deque()  # runs in flight when a worker died: re-run one at a time

@@ -72,15 +72,22 @@ def ruckig_over(inner_factory):
     return make
 
 
+def global_bernstein():
+    m = _module("splam_filter.planners.global_bernstein")
+    return m.GlobalBernstein(bernstein())
+
+
 PLANNERS = {
     "informed_rrt": rrt,
     "bernstein": bernstein,
     "nav_stack": nav_stack,
     "ruckig_bernstein": ruckig_over(bernstein),
     "ruckig_rrt": ruckig_over(rrt),
+    "ruckig_global_bernstein": ruckig_over(global_bernstein),
 }
 # kinematic limits checked where the stack guarantees them (ruckig's defaults; recovery arcs run at 0.3 m/s)
-LIMITS = {"ruckig_bernstein": ContractLimits(0.3, None), "ruckig_rrt": ContractLimits(0.3, None)}  # yaw rate: uncapped by default
+LIMITS = {"ruckig_bernstein": ContractLimits(0.3, None), "ruckig_rrt": ContractLimits(0.3, None),
+          "ruckig_global_bernstein": ContractLimits(0.3, None)}  # yaw rate: uncapped by default
 
 
 def q_filter(inner):
