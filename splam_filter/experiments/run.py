@@ -204,8 +204,8 @@ def _navigator_config(spec: RunSpec):
 
     if spec.variant == "reloc-odom":
         raise NotBuiltYetError(unavailable_reason(spec))
-    if spec.variant == "odom":  # wheel odometry alone stands in for SLAM + odometry fusion (no EKF yet)
-        return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="odometry",
+    if spec.variant == "odom":  # SLAM bridged by wheel odometry through tracking loss (slam.fusion.OdometryBridge)
+        return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                                stop_on_slam_failure=False)
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                            stop_on_slam_failure=True)
@@ -263,7 +263,12 @@ def run_one(spec: RunSpec) -> RunRecord:
                 kw["range_sensor"] = RangeSensor(world)
                 kw["costmap"] = OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=map_spec.size_x_m + 1.0,
                                                             height_m=map_spec.size_y_m + 1.0))
-            nav = Navigator(robot, gen, Perception(base.source, judge), nav_cfg, hub=hub, backend_name=spec.slam, **kw)
+            source = base.source
+            if spec.variant == "odom":
+                from splam_filter.slam.fusion import OdometryBridge
+
+                source = OdometryBridge(base.source)
+            nav = Navigator(robot, gen, Perception(source, judge), nav_cfg, hub=hub, backend_name=spec.slam, **kw)
             res = nav.run(start,
                           Goal(task.goal_x, task.goal_y, task.goal_tolerance_m), np.random.default_rng(spec.seed))
         finally:
