@@ -154,6 +154,23 @@ def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):
     assert "reward prior" in text
 
 
+def test_a_user_written_map_file_goes_through_eval(tmp_path, capsys):
+    from splam_filter.experiments.named import compose, plan_experiment
+    from splam_filter.experiments.runner import run_experiment
+    from splam_filter.testing.fake_runs import fake_run_record
+
+    mine = tmp_path / "my_lab.toml"
+    mine.write_text('[map]\nname = "my_lab"\nsize = [6.0, 5.0]\n\n[[walls]]\nsegment = [3.0, 0.0, 3.0, 3.0]\n\n'
+                    '[tasks.default]\nstart = [1.0, 1.0, 0.0]\ngoal = [5.0, 1.0]\n')
+    for planner in ("bernstein", "navstack"):
+        cfg, explicit = compose(None, maps=str(mine), planners=planner, scorers="naive,n3d,q")
+        plan = plan_experiment(cfg, tmp_path / planner)
+        assert [s.map for s in plan.specs] == [str(mine)] * 3
+        run_experiment(plan, tmp_path / planner, workers=0, run_fn=fake_run_record, progress=False)
+    assert main(["report", str(tmp_path / "navstack")]) == 0
+    assert "| my_lab.toml:default | navstack | own | plain | n3d | 1/1 |" in capsys.readouterr().out
+
+
 def test_report_of_an_empty_folder_is_an_error(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "no evaluation results" in capsys.readouterr().err
@@ -174,6 +191,10 @@ def test_eval_quick_end_to_end(tmp_path):
         assert rec["map"] == "map1" and rec["planner"] == "bernstein" and rec["slam"] == "own"
         assert rec["sim_time_s"] > 0 and rec["path_length_m"] > 0 and rec["cycles"] >= 1
         assert rec["rrd"] and (out / "rrd" / rec["rrd"].split("/")[-1]).stat().st_size > 0
+    from rerun.chunk import RrdReader
+
+    paths = {str(c.entity_path) for c in RrdReader(recs["q"]["rrd"]).stream()}
+    assert any("slam/own" in p for p in paths) and any("plan" in p for p in paths)
     assert recs["q"]["generator"].startswith("SlamSafetyFilter<Ruckig<GlobalBernstein")
     assert recs["naive"]["generator"].startswith("Ruckig<GlobalBernstein") and recs["naive"]["vetoes"] == 0
     assert recs["q"]["table"] == "reward prior" and "table: reward prior" in r.stdout

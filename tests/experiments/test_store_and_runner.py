@@ -125,3 +125,29 @@ def test_ctrl_c_leaves_a_valid_resumable_file(tmp_path, run_log):
     assert [r["seed"] for r in read_runs(tmp_path)] == [0]  # the interrupted run is not recorded
     new = run_specs(specs(3), ResultsStore(tmp_path, {"e": 1}), workers=0, run_fn=fake_run_record)
     assert [r["seed"] for r in new] == [1, 2]
+
+
+@pytest.mark.slow
+def test_sigint_to_a_pooled_eval_stops_it_and_leaves_a_resumable_file(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import sys; from splam_filter.experiments.spec import RunSpec; "
+            "from splam_filter.experiments.store import ResultsStore; from splam_filter.experiments.runner import run_specs; "
+            "from splam_filter.testing.fake_runs import fake_run_slow; "
+            "specs = [RunSpec(map='map1', seed=i, max_time_s=10.0) for i in range(8)]; "
+            f"run_specs(specs, ResultsStore({str(tmp_path)!r}, {{'e': 1}}), workers=2, run_fn=fake_run_slow)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_runs(tmp_path)) < 2:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and "KeyboardInterrupt" in err
+    first = read_runs(tmp_path)
+    assert 2 <= len(first) < 8 and all(r["outcome"] != "error" for r in first)  # nothing recorded as a failure
+    new = run_specs([RunSpec(map="map1", seed=i, max_time_s=10.0) for i in range(8)], ResultsStore(tmp_path, {"e": 1}),
+                    workers=0, run_fn=fake_run_record)
+    assert len(new) == 8 - len(first) and sorted(r["seed"] for r in read_runs(tmp_path)) == list(range(8))
