@@ -142,7 +142,11 @@ def experiment_config(plan) -> dict[str, Any]:
 
     from splam_filter.demo import machine_info
 
-    return {"experiment": plan.config.to_dict(), "planned": plan.planned_counts(), "n_runs": len(plan.specs),
+    import hashlib
+
+    digests = {scorer: hashlib.sha256(open(path, "rb").read()).hexdigest()[:16] for scorer, path in plan.config.tables}
+    return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
+            "n_runs": len(plan.specs),
             "not_run": [list(x) for x in plan.not_run], "machine": machine_info(),
             "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
