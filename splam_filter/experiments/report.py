@@ -2,8 +2,9 @@
 
 One row per map:task x planner x SLAM x variant x scorer: successes over finished runs ("3/10"; when fewer
 runs finished than the experiment planned, "3/10 of 15 planned" -- a partial table is never extrapolated),
-the outcomes, mean path length and simulated time of the successful runs, recoveries per run, and the mean
-ATE of the successful runs.  The table the runs were scored with (``reward prior`` until a learned one
+the outcomes, mean path length and simulated time of the successful runs, recoveries per run, the mean
+ATE of the successful runs and of all runs, and the mean final distance to the goal (drift and progress are
+shown beside the count, not counted as failures).  The table the runs were scored with (``reward prior`` until a learned one
 ships) is stated above the table.
 """
 
@@ -55,8 +56,8 @@ def render_report(out_dir: str | os.PathLike) -> str:
     if m:
         lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
     lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
-              "time s (succ.) | recoveries/run | ATE m (succ.) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "time s (succ.) | recoveries/run | ATE m (succ.) | ATE m (all) | final error m (all) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(rows):
         rs = rows[k]
         parts = k.split(" ")
@@ -71,7 +72,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines.append(f"| {mt} | {planner} | {slam} | {variant} | {scorer} | {count} | {outcomes} | "
                      f"{_fmt(_mean([r.get('path_length_m') for r in ok]), '.1f')} | "
                      f"{_fmt(_mean([r.get('sim_time_s') for r in ok]), '.0f')} | {_fmt(rec, '.1f')} | "
-                     f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} |")
+                     f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} | "
+                     f"{_fmt(_mean([r.get('ate_rmse_m') for r in rs]), '.3f')} | "
+                     f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} |")
     not_run = cfg.get("not_run") or []
     if not_run:
         lines += ["", "Not run (not available yet):"]
