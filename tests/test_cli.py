@@ -205,3 +205,17 @@ def test_eval_quick_end_to_end(tmp_path):
     again = _run("eval", "--quick", "--out", str(out), "--no-progress")
     assert again.returncode == 0 and "0 new runs" in again.stdout
     assert len((out / "runs.jsonl").read_text().splitlines()) == 2
+
+
+def test_threshold_flag_names_its_scorer():
+    from splam_filter.cli import _thresholds
+    from splam_filter.core.errors import ConfigError, UnknownNameError
+
+    assert _thresholds("q=-7,n3d=100", ("naive", "q", "n3d")) == {"q": -7.0, "n3d": 100.0}
+    assert _thresholds("-7", ("naive", "q")) == {"q": -7.0}  # one filtering scorer: a bare value is its
+    with pytest.raises(ConfigError, match="say which scorer"):
+        _thresholds("-7", ("naive", "q", "n3d"))
+    with pytest.raises(UnknownNameError, match="naive, n3d, svm, nbv, q"):
+        _thresholds("ppo=1", ("q",))
+    with pytest.raises(ConfigError, match="not a number"):
+        _thresholds("q=low", ("q",))
