@@ -38,6 +38,12 @@ def _worker_init() -> None:  # pragma: no cover - runs in the worker
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
+    try:  # one OpenCV thread per worker: the workers already fill the cores, and results do not depend on threads
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - OpenCV is a hard dependency
+        pass
 
 
 def _call(run_fn: RunFn, spec: RunSpec) -> dict[str, Any]:
