@@ -121,7 +121,7 @@ def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
 
 def test_eval_not_built_options_say_so(tmp_path, capsys):
     for args, text in ((["--quick", "--ray", "localhost:6379"], "not built yet"), (["steps"], "steps_till_failure.py"),
-                       (["--quick", "--variant", "reloc-odom"], "reloc-odom"), (["--quick", "--scorer", "svm"], "--svm-model"),
+                       (["--quick", "--scorer", "svm"], "--svm-model"),
                        (["--quick", "--scorer", "nbv"], "--threshold nbv=")):
         assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
         assert text in capsys.readouterr().err
@@ -134,8 +134,9 @@ def test_named_experiments_leave_out_what_is_not_built_and_say_so():
     assert len(p1.specs) == 3 * 10 * (3 + 2)  # naive, n3d, q with own SLAM; naive, q with ORB-SLAM3
     assert {w for w, _ in p1.not_run} == {"svm", "nbv"}
     p2 = plan_experiment(named_experiment("table2"), "/tmp/x")
-    assert len(p2.specs) == 3 * 15 * 2 * 2 and {s.planner for s in p2.specs} == {"navstack"}
-    assert {s.slam for s in p2.specs} == {"orbslam3"} and [w for w, _ in p2.not_run] == ["variant reloc-odom"]
+    assert len(p2.specs) == 3 * 15 * 2 * 3 and {s.planner for s in p2.specs} == {"navstack"}
+    assert {s.slam for s in p2.specs} == {"orbslam3"} and p2.not_run == ()
+    assert {s.variant for s in p2.specs} == {"plain", "odom", "reloc-odom"}
 
 
 def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):

@@ -28,7 +28,10 @@ Success (``RunRecord.success``) per variant:
   (``stop_on_slam_failure=False``); the filter scores with SLAM's map points whenever SLAM has them.
   Success = the goal reached within tolerance by ground truth, no collision, within the time limit (a SLAM
   failure on the way is recorded in ``failure_reason``, not counted against it).
-* ``reloc-odom``: not built yet (:class:`~splam_filter.core.errors.NotBuiltYetError`).
+* ``reloc-odom``: as ``odom``, and after SLAM loses tracking the robot drives back to face the most recent
+  well-tracked pose so SLAM can relocalise, at most 2 attempts per run, as in the paper
+  (:class:`~splam_filter.planners.relocalise.RelocalisationShim` outermost; ``RunRecord.relocalisations``).
+  Success as for ``odom``.
 
 Every run scored by ``q`` without ``--table`` uses ``QTable.from_reward_prior()`` -- a prior, not a learned
 table (none ships yet) -- and says ``table: reward prior`` in its record, its progress line and the report.

@@ -14,8 +14,8 @@ duplicated runs collapse, since a run is its :class:`RunSpec` key).
 * ``quick`` (``--quick``): map1, naive and q, own SLAM, fast camera, 15 s of simulated time, 1 run each:
   the end-to-end check CI runs (a few minutes on 2 cores).
 
-Runs a named experiment lists that cannot run yet (svm without a fitted model, nbv without a threshold,
-reloc-odom) are left out with a note (:attr:`ExperimentPlan.not_run`, written to ``config.json`` and the
+Runs a named experiment lists that cannot run yet (svm without a fitted model, nbv without a threshold)
+are left out with a note (:attr:`ExperimentPlan.not_run`, written to ``config.json`` and the
 report); asking for them explicitly with a flag is an error instead.
 """
 
@@ -176,7 +176,7 @@ def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=No
 def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explicit: set[str] = frozenset()) -> ExperimentPlan:
     """Every RunSpec of ``cfg`` (validated: a bad map file or task stops here, before any run).  A run that
     cannot run yet is left out with its reason, unless the field that asked for it was given explicitly
-    (then :class:`ScorerUnavailableError` / :class:`NotBuiltYetError`)."""
+    (then :class:`ScorerUnavailableError`)."""
     tables, thresholds = dict(cfg.tables), dict(cfg.thresholds)
     specs: list[RunSpec] = []
     not_run: dict[str, str] = {}
@@ -188,10 +188,9 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
                                slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s))
                 why = unavailable_reason(base)
                 if why is not None:
-                    asked = ("variants" in explicit and v == "reloc-odom") or ("scorers" in explicit and sc in ("svm", "nbv"))
-                    if asked:
-                        raise (NotBuiltYetError if v == "reloc-odom" else ScorerUnavailableError)(why)
-                    not_run.setdefault(f"{sc}" if v != "reloc-odom" else "variant reloc-odom", why)
+                    if "scorers" in explicit:
+                        raise ScorerUnavailableError(why)
+                    not_run.setdefault(sc, why)
                     continue
                 rrd = None
                 if cfg.rrd:

@@ -85,7 +85,7 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines += [f"* {row_key(r)} seed {r.get('seed')}: {r.get('message')}" for r in errors]
     lines += ["", "Success: the goal reached within its tolerance by ground truth, no collision, within the time "
               "limit; for plain runs also no SLAM failure under the step rule (the run stops at the first one).  "
-              "odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures.", ""]
+              "odom and reloc-odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).", ""]
     return "\n".join(lines)
 
 

@@ -8,7 +8,8 @@ The stacks (outermost first):
   the map (:mod:`splam_filter.planners.global_bernstein`);
 * ``navstack``: ``SlamSafetyFilter<NavStack<InformedRRT*, TEB>>`` on the online costmap built from the
   range sensor (as ``examples/05_closed_loop_navigation.py``);
-* scorer ``naive``: no filter at all (the bare planner).
+* scorer ``naive``: no filter at all (the bare planner);
+* variant ``reloc-odom``: ``Relocalise<...>`` outermost (:mod:`splam_filter.planners.relocalise`).
 
 Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with
 ``QTable.from_reward_prior()`` (a prior, not a learned table: every record says ``table: reward prior``)
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from splam_filter.core.errors import NotBuiltYetError, ScorerUnavailableError
+from splam_filter.core.errors import ScorerUnavailableError
 from splam_filter.experiments.spec import RunSpec
 
 #: N3D threshold (points): the FP-first calibration of scripts/learning_report.py on 727 labelled random-walk
@@ -81,6 +82,7 @@ class RunRecord:
     rrd: str | None
     generator: str | None
     git_commit: str | None
+    relocalisations: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -110,9 +112,6 @@ def default_threshold(spec: RunSpec, table=None) -> float | None:
 
 def unavailable_reason(spec: RunSpec) -> str | None:
     """Why ``spec`` cannot run with what is built and given (None: it can); checked before any run."""
-    if spec.variant == "reloc-odom":
-        return ("variant reloc-odom (after a SLAM failure, turn to face a previously seen part of the map so SLAM "
-                "relocalises, at most 2 attempts) is not built yet; use plain or odom")
     if spec.scorer == "svm" and spec.table is None:
         return ("the svm scorer needs a fitted SVM model (no fitted model ships yet): fit one with "
                 "splam_filter.learning.baselines.fit_svm, save it with SvmModel.save and pass it (eval --svm-model FILE)")
@@ -202,9 +201,7 @@ class _TrajectoryJudge:
 def _navigator_config(spec: RunSpec):
     from splam_filter.sim.navigator import NavigatorConfig
 
-    if spec.variant == "reloc-odom":
-        raise NotBuiltYetError(unavailable_reason(spec))
-    if spec.variant == "odom":  # SLAM bridged by wheel odometry through tracking loss (slam.fusion.OdometryBridge)
+    if spec.variant in ("odom", "reloc-odom"):  # SLAM bridged by wheel odometry (slam.fusion.OdometryBridge)
         return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                                stop_on_slam_failure=False)
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
@@ -229,7 +226,7 @@ def run_one(spec: RunSpec) -> RunRecord:
 
     t_wall = time.perf_counter()
     if (why := unavailable_reason(spec)) is not None:
-        raise (NotBuiltYetError if spec.variant == "reloc-odom" else ScorerUnavailableError)(why)
+        raise ScorerUnavailableError(why)
     nav_cfg = _navigator_config(spec)
     map_spec = load_map(spec.map)
     task = get_task(map_spec, spec.task)
@@ -264,10 +261,14 @@ def run_one(spec: RunSpec) -> RunRecord:
                 kw["costmap"] = OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=map_spec.size_x_m + 1.0,
                                                             height_m=map_spec.size_y_m + 1.0))
             source = base.source
-            if spec.variant == "odom":
+            if spec.variant in ("odom", "reloc-odom"):
                 from splam_filter.slam.fusion import OdometryBridge
 
                 source = OdometryBridge(base.source)
+            if spec.variant == "reloc-odom":
+                from splam_filter.planners.relocalise import RelocalisationShim
+
+                gen = RelocalisationShim(gen, hub=hub)
             nav = Navigator(robot, gen, Perception(source, judge), nav_cfg, hub=hub, backend_name=spec.slam, **kw)
             res = nav.run(start,
                           Goal(task.goal_x, task.goal_y, task.goal_tolerance_m), np.random.default_rng(spec.seed))
@@ -293,7 +294,8 @@ def run_one(spec: RunSpec) -> RunRecord:
         recoveries=int(verdicts.get(Verdict.VETOED_RECOVERED, 0) + verdicts.get(Verdict.VETOED_NO_SAFE, 0)),
         vetoes=int(res.n_vetoes), ate_rmse_m=ate, ate_frames=n_ate,
         final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
-        rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit())
+        rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
+        relocalisations=gen.attempts if spec.variant == "reloc-odom" else None)
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

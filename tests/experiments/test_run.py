@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from splam_filter.core.errors import NotBuiltYetError, ScorerUnavailableError
+from splam_filter.core.errors import ScorerUnavailableError
 from splam_filter.core.scorers import N3DScorer, NbvScorer, QTableScorer, SvmModel, SvmScorer
 from splam_filter.experiments.run import (
     N3D_THRESHOLD,
@@ -53,9 +53,6 @@ def test_svm_needs_a_model_and_nbv_a_threshold(tmp_path):
     assert isinstance(scorer, NbvScorer) and th == 5.0 and unavailable_reason(RunSpec(map="map1", scorer="nbv", threshold=5.0)) is None
 
 
-def test_reloc_odom_is_not_built_yet():
-    with pytest.raises(NotBuiltYetError, match="reloc-odom"):
-        run_one(RunSpec(map="map1", variant="reloc-odom"))
 
 
 def test_navstack_stack():
