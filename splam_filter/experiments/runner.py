@@ -170,7 +170,8 @@ def progress_line(rec: dict[str, Any], n_done: int, n_total: int) -> str:
                      f"{rec.get('sim_time_s') or 0:.0f} s sim, {rec.get('vetoes')} vetoes, {rec.get('recoveries')} "
                      f"recoveries, ATE {'-' if rec.get('ate_rmse_m') is None else format(rec['ate_rmse_m'], '.3f')} m"
                      + (f", first SLAM failure {rec['failure_reason']} at {rec['failure_time_s']:.1f} s"
-                        if rec.get("failure_reason") else ""))
+                        if rec.get("failure_reason") else "")
+                     + (f", {rec['relocalisations']} relocalisation drives" if rec.get("relocalisations") is not None else ""))
     if rec.get("table"):
         parts.append(f"table: {rec['table']}")
     parts.append(f"{rec.get('wall_time_s', 0):.0f} s wall")
