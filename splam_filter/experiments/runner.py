@@ -93,6 +93,12 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
             on_record(rec, len(out), total)
 
     if workers <= 0:
+        try:  # as in a worker (_worker_init): one OpenCV thread, so records match whatever the worker count
+            import cv2
+
+            cv2.setNumThreads(1)
+        except ImportError:  # pragma: no cover - OpenCV is a hard dependency
+            pass
         for s in todo:
             keep(_call(run_fn, s))
         return out
