@@ -209,11 +209,14 @@ def _cmd_eval(args) -> int:
                             thresholds=_thresholds(args.threshold, base_scorers), rrd=False if args.no_rrd else None)
     out = args.out or os.path.join("runs", "eval", cfg.name)
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
-    uses_prior = any(s.scorer == "q" and s.table is None for s in plan.specs)
+    uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
+    uses_shipped = any(s.scorer == "q" and s.table is None for s in plan.specs)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     print(f"eval {cfg.name}: {len(plan.specs)} runs ({cfg.runs} per row, seeds {cfg.seed}..{cfg.seed + cfg.runs - 1}), "
           f"{cfg.camera} camera, {cfg.max_time_s:g} s limit, {workers} worker process(es); results in {out}"
-          + ("; table: reward prior (a prior, not a learned Q table)" if uses_prior else ""), flush=True)
+          + ("; table: reward prior (a prior, not a learned Q table)" if uses_prior else "")
+          + ("; table: shipped own_fast (learned; see docs/RESULTS.md for what it is worth)" if uses_shipped else ""),
+          flush=True)
     for what, why in plan.not_run:
         print(f"  not run: {what}: {why}", flush=True)
     t0 = time.perf_counter()
@@ -284,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--task", default=None, help="task names of the maps, comma-separated (default: default)")
     e.add_argument("--planner", default=None, help="bernstein (known grid) or navstack (online costmap), comma-separated")
     e.add_argument("--scorer", default=None, help="naive, n3d, svm, nbv, q (comma-separated); naive = no filter")
-    e.add_argument("--table", default=None, help="Q table .npz for the q scorer (default: the reward prior)")
+    e.add_argument("--table", default=None, help="Q table .npz for the q scorer, or 'prior' for the reward prior (default: the shipped, learned table)")
     e.add_argument("--svm-model", default=None, help="fitted SvmModel .npz for the svm scorer")
     e.add_argument("--threshold", default=None, help="SCORER=VALUE[,...] (default: each scorer's calibrated one)")
     e.add_argument("--slam", default=None, help=f"SLAM backends, comma-separated: {', '.join(names)}")

@@ -152,7 +152,7 @@ def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):
     assert text in capsys.readouterr().out
     rows = [x for x in text.splitlines() if x.startswith("| map1:default")]
     assert len(rows) == 2 and all("| 2/3 |" in x for x in rows)  # seeds 0 and 2 of the fake reach the goal
-    assert "reward prior" in text
+    assert "reward prior" in text  # the fake records say so
 
 
 def test_a_user_written_map_file_goes_through_eval(tmp_path, capsys):
@@ -198,7 +198,7 @@ def test_eval_quick_end_to_end(tmp_path):
     assert any("slam/own" in p for p in paths) and any("plan" in p for p in paths)
     assert recs["q"]["generator"].startswith("SlamSafetyFilter<Ruckig<GlobalBernstein")
     assert recs["naive"]["generator"].startswith("Ruckig<GlobalBernstein") and recs["naive"]["vetoes"] == 0
-    assert recs["q"]["table"] == "reward prior" and "table: reward prior" in r.stdout
+    assert recs["q"]["table"].startswith("shipped own_fast") and "table: shipped own_fast" in r.stdout
     report = (out / "report.md").read_text()
     assert report in r.stdout
     assert sum(1 for x in report.splitlines() if x.startswith("| map1:default | bernstein | own | plain")) == 2

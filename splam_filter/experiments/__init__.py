@@ -33,8 +33,9 @@ Success (``RunRecord.success``) per variant:
   (:class:`~splam_filter.planners.relocalise.RelocalisationShim` outermost; ``RunRecord.relocalisations``).
   Success as for ``odom``.
 
-Every run scored by ``q`` without ``--table`` uses ``QTable.from_reward_prior()`` -- a prior, not a learned
-table (none ships yet) -- and says ``table: reward prior`` in its record, its progress line and the report.
+Every run scored by ``q`` without ``--table`` uses the shipped, learned table
+(:mod:`splam_filter.core.shipped`) and says so in its record and the report (``--table prior``: the reward
+prior, and the record says ``table: reward prior``).
 """
 
 from splam_filter.experiments.named import ExperimentConfig, ExperimentPlan, Group, compose, named_experiment, plan_experiment

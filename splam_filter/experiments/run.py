@@ -11,10 +11,13 @@ The stacks (outermost first):
 * scorer ``naive``: no filter at all (the bare planner);
 * variant ``reloc-odom``: ``Relocalise<...>`` outermost (:mod:`splam_filter.planners.relocalise`).
 
-Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with
-``QTable.from_reward_prior()`` (a prior, not a learned table: every record says ``table: reward prior``)
-unless ``RunSpec.table`` names a Q table, threshold -10 (the paper's; a table's own calibrated threshold for
-the SLAM backend when it records one); ``n3d`` with :data:`N3D_THRESHOLD` points; ``svm`` needs a fitted
+Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with the shipped, learned
+table (:mod:`splam_filter.core.shipped`; records say ``table: shipped own_fast ...``) unless ``RunSpec.table``
+names a Q table file (or ``prior``: the reward prior, threshold -10, the paper's), with the table's calibrated
+threshold for the run's SLAM backend; a backend the table has none for (ORB-SLAM3 today) gets the own-SLAM
+threshold and the record says ``threshold transferred from own (not measured)``.  The shipped table was
+learned with the fast camera profile and refuses another camera, so ``q`` without a table needs
+``camera="fast"`` (checked before any run).  ``n3d`` with :data:`N3D_THRESHOLD` points; ``svm`` needs a fitted
 SvmModel file (``RunSpec.table``), threshold 0 (the decision boundary); ``nbv`` has no calibrated threshold
 yet, so it needs an explicit one.
 """
@@ -31,17 +34,19 @@ import numpy as np
 from splam_filter.core.errors import ScorerUnavailableError
 from splam_filter.experiments.spec import RunSpec
 
-#: N3D threshold (points): the FP-first calibration of scripts/learning_report.py on 727 labelled random-walk
-#: steps (training, own SLAM, 320x240; report of 2026-12-17 06:28), the threshold the steps-till-failure
-#: experiment ran with (docs/results/steps_till_failure/summary.json).  The later report on 1,057 steps
-#: (docs/results/learning_report.json) chose 176; pass ``threshold`` to use it.
-N3D_THRESHOLD = 71.5
+#: N3D threshold (points): the FP-first calibration of scripts/learning_report.py on the calibration part of
+#: 1,057 labelled random-walk steps (training, own SLAM, 320x240; docs/results/learning_report.json, the same
+#: split the shipped table's threshold comes from).  (The steps-till-failure run used 71.5, from an earlier
+#: report on 727 steps.)
+N3D_THRESHOLD = 176.0
 #: the paper's Q threshold (PTAM, its learned table); used with the reward prior
 Q_THRESHOLD = -10.0
 #: the SVM decision boundary (score = -decision value: >= 0 means "predicted not to fail")
 SVM_THRESHOLD = 0.0
-#: what every record says of a run scored by the reward prior
+#: what every record says of a run scored by the reward prior (``RunSpec.table == "prior"``)
 PRIOR_TABLE = "reward prior"
+#: the ``RunSpec.table`` value that asks for the reward prior
+PRIOR = "prior"
 
 
 @dataclass(frozen=True)
@@ -103,11 +108,24 @@ def default_threshold(spec: RunSpec, table=None) -> float | None:
         raise ScorerUnavailableError("the nbv scorer has no calibrated threshold yet (the transitions file carries no "
                                      "perception state to calibrate it on); give one explicitly (eval --threshold "
                                      "nbv=VALUE, or RunSpec.threshold)")
-    if table is not None:  # q with a table file: its own calibrated threshold for this backend, if recorded
-        th = (table.metadata.get("thresholds") or {}).get(spec.slam)
-        if th is not None:
-            return float(th)
-    return Q_THRESHOLD
+    return _q_threshold(spec, table)[0]
+
+
+def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
+    """(threshold, note) of a q run: the table's calibrated one for the backend, else own SLAM's (transferred,
+    said in the note), else the paper's -10 (the reward prior, or a table that records none)."""
+    if table is None and spec.table != PRIOR:
+        from splam_filter.core.shipped import default_table
+
+        table = default_table()
+    if table is not None:
+        ths = table.metadata.get("thresholds") or {}
+        if ths.get(spec.slam) is not None:
+            return float(ths[spec.slam]), ""
+        if ths.get("own") is not None:
+            return float(ths["own"]), "threshold transferred from own (not measured)"
+    return Q_THRESHOLD, ""
+
 
 
 def unavailable_reason(spec: RunSpec) -> str | None:
@@ -115,6 +133,9 @@ def unavailable_reason(spec: RunSpec) -> str | None:
     if spec.scorer == "svm" and spec.table is None:
         return ("the svm scorer needs a fitted SVM model (no fitted model ships yet): fit one with "
                 "splam_filter.learning.baselines.fit_svm, save it with SvmModel.save and pass it (eval --svm-model FILE)")
+    if spec.scorer == "q" and spec.table is None and spec.camera != "fast":
+        return ("the shipped Q table was learned with the fast camera profile (320x240) and refuses another camera: "
+                "run with camera fast (eval --camera fast), or give a table learned for this one (eval --table FILE)")
     if spec.scorer == "nbv" and spec.threshold is None:
         return "the nbv scorer has no calibrated threshold yet; give one (eval --threshold nbv=VALUE)"
     return None
@@ -129,10 +150,19 @@ def build_scorer(spec: RunSpec, camera=None):
     if spec.scorer == "q":
         from splam_filter.core.qtable import QTable
 
-        if spec.table is None:
+        if spec.table == PRIOR:
             return QTableScorer(QTable.from_reward_prior()), default_threshold(spec), PRIOR_TABLE
-        table = QTable.load(spec.table)
-        return QTableScorer(table), default_threshold(spec, table), table.provenance
+        if spec.table is None:
+            from splam_filter.core.shipped import DEFAULT_NAME, default_table
+
+            table, desc = default_table(), f"shipped {DEFAULT_NAME} (learned)"
+        else:
+            table = QTable.load(spec.table)
+            desc = table.provenance
+        th, note = _q_threshold(spec, table)
+        if spec.threshold is not None:
+            th, note = float(spec.threshold), ""
+        return QTableScorer(table), th, desc + (f"; {note}" if note else "")
     if spec.scorer == "n3d":
         return N3DScorer(), default_threshold(spec), None
     if spec.scorer == "svm":

@@ -156,7 +156,12 @@ def experiment_config(plan) -> dict[str, Any]:
 
     import hashlib
 
-    digests = {scorer: hashlib.sha256(open(path, "rb").read()).hexdigest()[:16] for scorer, path in plan.config.tables}
+    digests = {scorer: hashlib.sha256(open(path, "rb").read()).hexdigest()[:16] for scorer, path in plan.config.tables
+               if path != "prior"}
+    if any(s.scorer == "q" and s.table is None for s in plan.specs):  # a results folder is tied to the shipped table
+        from splam_filter.core.shipped import shipped_table_path
+
+        digests["q (shipped)"] = hashlib.sha256(shipped_table_path().read_bytes()).hexdigest()[:16]
     return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
             "n_runs": len(plan.specs),
             "not_run": [list(x) for x in plan.not_run], "machine": machine_info(),

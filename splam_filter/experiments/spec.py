@@ -33,7 +33,8 @@ class RunSpec:
     """One run.  ``map``: a built-in name or a map file path; ``task``: one of the map's tasks.
 
     ``table``: the scorer's learned artifact (a Q table ``.npz`` for ``q``, an SvmModel ``.npz`` for ``svm``);
-    None: ``q`` scores with the reward prior (no learned table ships yet).  ``threshold``: None = the
+    None: ``q`` scores with the shipped, learned table (:mod:`splam_filter.core.shipped`); ``"prior"``: with
+    the reward prior.  ``threshold``: None = the
     scorer's calibrated default (:func:`splam_filter.experiments.run.default_threshold`).  ``slam``: a
     registered SLAM backend (:mod:`splam_filter.slam.registry`).  ``camera``: ``fast`` (320x240) or
     ``default`` (640x480).  ``max_time_s``: the run's simulated time limit.  ``rrd``: where to write the
@@ -77,7 +78,7 @@ class RunSpec:
             if self.scorer not in ("q", "svm"):
                 raise ConfigError(f"RunSpec.table is the learned artifact of the q or svm scorer; scorer {self.scorer!r} "
                                   "takes none")
-            if not Path(self.table).is_file():
+            if not (self.scorer == "q" and self.table == "prior") and not Path(self.table).is_file():
                 raise ConfigError(f"RunSpec.table: no such file {self.table!r}")
 
     # ------------------------------------------------------------ identity

@@ -21,9 +21,17 @@ from splam_filter.experiments.spec import RunSpec
 TABLE = Path(__file__).resolve().parents[2] / "docs" / "results" / "steps_till_failure" / "qtable.npz"
 
 
-def test_q_scores_with_the_reward_prior_at_the_papers_threshold_unless_given_a_table():
+def test_q_scores_with_the_shipped_table_at_its_threshold_the_prior_on_request_or_a_given_table():
+    from splam_filter.core.shipped import default_threshold
+
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q"))
+    assert isinstance(scorer, QTableScorer) and table.startswith("shipped own_fast")
+    assert th == pytest.approx(default_threshold("own")) and scorer.table.visits is not None
+    scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", slam="orbslam3"))
+    assert th == pytest.approx(default_threshold("own")) and "transferred from own (not measured)" in table
+    scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", table="prior"))
     assert isinstance(scorer, QTableScorer) and th == Q_THRESHOLD and table == PRIOR_TABLE == "reward prior"
+    assert "fast camera profile" in unavailable_reason(RunSpec(map="map1", scorer="q", camera="default"))
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", table=str(TABLE)))
     assert table.startswith("learned") and th == pytest.approx(scorer.table.threshold("own"))  # the table's own
     assert build_scorer(RunSpec(map="map1", scorer="q", threshold=-7.0))[1] == -7.0
@@ -31,11 +39,11 @@ def test_q_scores_with_the_reward_prior_at_the_papers_threshold_unless_given_a_t
 
 def test_n3d_default_threshold_and_naive_is_no_filter():
     scorer, th, _ = build_scorer(RunSpec(map="map1", scorer="n3d"))
-    assert isinstance(scorer, N3DScorer) and th == N3D_THRESHOLD == 71.5
+    assert isinstance(scorer, N3DScorer) and th == N3D_THRESHOLD == 176.0
     gen, th, table = build_generator(RunSpec(map="map1", scorer="naive"))
     assert repr(gen) == "Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>" and th is None and table is None
     gen, _, _ = build_generator(RunSpec(map="map1", scorer="n3d"))
-    assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == 71.5
+    assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == 176.0
 
 
 def test_svm_needs_a_model_and_nbv_a_threshold(tmp_path):
