@@ -14,7 +14,7 @@ statistic is kept (other processes share the machine).
 The scripted drives (``--drives``, default ``reference_loop`` and
 ``plain_wall_turn`` on ``training``, at 640x480 and 320x240, ``--seeds 0 1 2``)
 run the closed loop live: render, drive, own SLAM, failure judgement
-(``slam.evaluate.evaluate_frames``, as ``splam-filter demo``); reported per run:
+(``slam.evaluate.evaluate_frames``, as ``splam-filter drive``); reported per run:
 tracked fraction after initialisation, maps, Sim(3) ATE % of the first map's
 path, first failure verdict, steady / keyframe / mean SLAM time per frame and
 the real-time factor of the whole loop.  Writes benchmarks/results/own_slam.json.

@@ -1,13 +1,14 @@
 """The ``splam-filter`` command line.
 
-    splam-filter demo [--out DIR] [--map NAME|FILE] [--drive reference_loop|plain_wall_turn]
-                      [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
+    splam-filter demo [--out runs/demo] [--map NAME|FILE] [--task T] [--max-time S] [--seed S] [--workers N]
+    splam-filter drive [--out DIR] [--map NAME|FILE] [--drive reference_loop|plain_wall_turn]
+                       [--backends own,orbslam3] [--profile default|fast] [--runs N] [--no-rrd]
     splam-filter train --out DIR [--episodes N] [--random-episodes 10] [--episodes-per-epsilon 10]
                        [--max-steps 50] [--map training] [--profile fast|default] [--backend own|orbslam3]
                        [--seed 0] [--resume QTABLE.npz] [--workers 2] [--round-episodes 2]
                        [--exploit filtered_random|argmax] [--gamma 0.5] [--terminal terminal|absorbing]
                        [--no-progress] [--no-rrd]
-    splam-filter eval [table1|table2|steps] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|navstack]
+    splam-filter eval [table1|table2|steps|demo] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|navstack]
                       [--scorer naive,n3d,svm,nbv,q] [--table QTABLE.npz] [--svm-model SVM.npz]
                       [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
                       [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--out DIR] [--workers N]
@@ -60,6 +61,27 @@ def _cmd_maps_validate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
+    """The navigation demo: ``eval demo`` (map1, naive and the shipped-table filter side by side, own SLAM)."""
+    import argparse as _ap
+    import json as _json
+    import os
+
+    ns = _ap.Namespace(experiment="demo", quick=False, map=args.map, task=args.task, planner=None, scorer=None,
+                       table=None, svm_model=None, threshold=None, slam=None, variant=None, runs=None,
+                       seed=args.seed, camera=None, max_time=args.max_time, out=args.out, workers=args.workers,
+                       ray=None, no_rrd=False, no_progress=args.no_progress)
+    rc = _cmd_eval(ns)
+    recs = [_json.loads(x) for x in open(os.path.join(args.out, "runs.jsonl")) if x.strip()]
+    print("\ndemo: what each run did (ground truth; the filter's vetoes and recoveries)")
+    for r in recs:
+        fail = f", first SLAM failure {r['failure_reason']} at {r['failure_time_s']:.1f} s" if r.get("failure_reason") else ""
+        print(f"  {r['scorer']:6s} {r['outcome']:22s} {r.get('path_length_m') or 0:5.1f} m driven in "
+              f"{r.get('sim_time_s') or 0:5.1f} s, {r.get('vetoes', 0)} vetoes, {r.get('recoveries', 0)} recoveries"
+              f"{fail}; rerun log {r.get('rrd')}")
+    return rc
+
+
+def _cmd_drive(args) -> int:
     from splam_filter.demo import DemoConfig, run_demo
 
     cfg = DemoConfig(
@@ -245,7 +267,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
+    g = sub.add_parser("demo", help="navigation demo: naive and filtered (shipped Q table) side by side on map1 with "
+                                    "own SLAM; one JSON line and one .rrd per run, and a report")
+    g.add_argument("--out", default="runs/demo", help="output folder (runs.jsonl, report.md, rrd/); resumes")
+    g.add_argument("--map", default=None, help="a built-in map or a .toml map file (default map1)")
+    g.add_argument("--task", default=None, help="the map's task (default: default)")
+    g.add_argument("--max-time", type=float, default=None, help="simulated seconds per run (default 120)")
+    g.add_argument("--seed", type=int, default=None)
+    g.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    g.add_argument("--no-progress", action="store_true")
+    g.set_defaults(func=_cmd_demo)
+
+    d = sub.add_parser("drive", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
     d.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")
     d.add_argument("--drive", default="reference_loop", help="scripted drive: reference_loop, plain_wall_turn")
     d.add_argument("--backends", default="own,orbslam3", help=f"comma-separated: {', '.join(names)}")
@@ -254,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="runs/demo", help="output folder")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--runs", type=int, default=1, help="repetitions per backend")
-    d.set_defaults(func=_cmd_demo)
+    d.set_defaults(func=_cmd_drive)
 
     t = sub.add_parser("train", help="learn the Q table (paper's Algorithm 1) in a map with a SLAM backend")
     t.add_argument("--out", default="runs/train", help="output folder (qtable.npz, train_log.json)")
@@ -279,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="navigation experiments (the paper's tables): one JSON line per run in --out")
-    e.add_argument("experiment", nargs="?", default=None, choices=["table1", "table2", "steps"],
+    e.add_argument("experiment", nargs="?", default=None, choices=["table1", "table2", "steps", "demo"],
                    help="a named experiment (flags override its fields)")
     e.add_argument("--quick", action="store_true",
                    help="map1, naive and q, own SLAM, fast camera, 15 s: the end-to-end check")

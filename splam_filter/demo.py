@@ -1,6 +1,6 @@
 """The demo: a scripted drive through a map, tracked by each SLAM backend.
 
-``splam-filter demo`` renders the robot's camera in MuJoCo along the
+``splam-filter drive`` renders the robot's camera in MuJoCo along the
 ``reference_loop`` drive (or another scripted drive), feeds the frames to
 each backend, scores it with the one failure judgement and a Sim(3)-aligned
 ATE, prints a table, and writes ``results.json`` (with the resolved config)

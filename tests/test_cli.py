@@ -42,17 +42,17 @@ def test_unknown_map_name_lists_the_known_ones():
     assert r.returncode == 2 and "Traceback" not in r.stderr and "training" in r.stderr
 
 
-def test_demo_rejects_unknown_backend():
-    r = _run("demo", "--backends", "ptam", "--no-rrd")
+def test_drive_rejects_unknown_backend():
+    r = _run("drive", "--backends", "ptam", "--no-rrd")
     assert r.returncode == 2 and "ptam" in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.slow
-def test_demo_short_drive_writes_results_and_rrd(tmp_path):
+def test_drive_short_scripted_drive_writes_results_and_rrd(tmp_path):
     from rerun.chunk import RrdReader
 
     out = tmp_path / "demo"
-    r = _run("demo", "--drive", "plain_wall_turn", "--backends", "own", "--profile", "fast", "--out", str(out))
+    r = _run("drive", "--drive", "plain_wall_turn", "--backends", "own", "--profile", "fast", "--out", str(out))
     assert r.returncode == 0, r.stderr
     res = json.loads((out / "results.json").read_text())
     run = res["runs"]["own"][0]
@@ -137,6 +137,9 @@ def test_named_experiments_leave_out_what_is_not_built_and_say_so():
     assert len(p2.specs) == 3 * 15 * 2 * 3 and {s.planner for s in p2.specs} == {"navstack"}
     assert {s.slam for s in p2.specs} == {"orbslam3"} and p2.not_run == ()
     assert {s.variant for s in p2.specs} == {"plain", "odom", "reloc-odom"}
+    demo = plan_experiment(named_experiment("demo"), "/tmp/x")  # the README's first command
+    assert sorted(s.scorer for s in demo.specs) == ["naive", "q"] and {s.map for s in demo.specs} == {"map1"}
+    assert {s.slam for s in demo.specs} == {"own"} and {s.table for s in demo.specs} == {None}  # the shipped table
 
 
 def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):

@@ -30,7 +30,7 @@ from splam_filter.core.errors import ConfigError, NotBuiltYetError, ScorerUnavai
 from splam_filter.experiments.run import unavailable_reason
 from splam_filter.experiments.spec import CAMERA_PROFILES, PLANNERS, SCORERS, VARIANTS, RunSpec
 
-EXPERIMENTS = ("table1", "table2", "steps", "quick")
+EXPERIMENTS = ("table1", "table2", "steps", "quick", "demo")
 
 
 @dataclass(frozen=True)
@@ -117,6 +117,8 @@ def named_experiment(name: str) -> ExperimentConfig:
                   variants=("plain", "odom", "reloc-odom"), scorers=("naive", "q")),), runs=15)
     if name == "quick":
         return ExperimentConfig("quick", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=15.0)
+    if name == "demo":  # `splam-filter demo`, the README's first command: naive and filtered side by side
+        return ExperimentConfig("demo", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=120.0)
     if name == "steps":
         raise NotBuiltYetError("eval steps is not built yet: run the steps-till-failure experiment with "
                                "scripts/steps_till_failure.py (its results are in docs/results/steps_till_failure/)")
