@@ -80,6 +80,9 @@ class Kinds:
       outermost layer's plan (what the caller gets)
     * ``plan.inner``: the same payload, for a plan made by an inner layer of a stack (a
       wrapper's inner generator, NavStack's global planner) while the outer layer plans
+    * ``plan.goal_adjusted``: generator (str), original (Goal), adjusted (Goal), distance_m (float),
+      reason (str) -- a navigation stack moved a goal in collision to the nearest free position within
+      its tolerance (:class:`splam_filter.planners.nav_stack.NavStack`)
     * ``filter.decision``: decision (FilterDecision), generator (str)
     * ``filter.replan_failed``: error (PlanningError), recovery (Trajectory, the chosen arc),
       generator (str) -- the filter's replan from the recovery's end failed (the error is raised)
@@ -99,6 +102,7 @@ class Kinds:
     SLAM_FRAME = "slam.frame"
     PLAN = "plan.trajectory"
     PLAN_INNER = "plan.inner"
+    PLAN_GOAL_ADJUSTED = "plan.goal_adjusted"
     FILTER_DECISION = "filter.decision"
     FILTER_REPLAN_FAILED = "filter.replan_failed"
     SLAM_OWN_FRAME = "slam.own.frame"

@@ -8,7 +8,8 @@ judge it against ground truth with a separate :class:`Judge`, stop on failure, a
 return a typed :class:`StepOutcome`.
 
 * :mod:`splam_filter.loop.step`: :func:`execute`, :func:`initialise`, :func:`relative_motion`,
-  :class:`StepStatus` / :class:`StepOutcome`, :class:`InitRule` / :class:`InitStatus` / :class:`InitOutcome`.
+  :class:`StepStatus` / :class:`StepOutcome`, :class:`InitRule` / :class:`InitStatus` / :class:`InitOutcome`,
+  :class:`TextureSearch` (look around and face texture before initialising) / :func:`look_around`.
 * :mod:`splam_filter.loop.perception`: :class:`Perception` (a source and its judge),
   :func:`slam_perception` (a SLAM backend as both), the :class:`Judge` protocol.
 
@@ -21,12 +22,18 @@ from splam_filter.loop.step import (
     InitOutcome,
     InitRule,
     InitStatus,
+    LookAround,
     StepOutcome,
     StepStatus,
+    TextureSearch,
     execute,
     initialise,
+    look_around,
+    manoeuvre_free,
     relative_motion,
+    texture_score,
 )
 
-__all__ = ["InitOutcome", "InitRule", "InitStatus", "Judge", "Perception", "StepOutcome", "StepStatus", "execute",
-           "initialise", "relative_motion", "slam_perception"]
+__all__ = ["InitOutcome", "InitRule", "InitStatus", "Judge", "LookAround", "Perception", "StepOutcome", "StepStatus",
+           "TextureSearch", "execute", "initialise", "look_around", "manoeuvre_free", "relative_motion",
+           "slam_perception", "texture_score"]

@@ -10,7 +10,10 @@ localisation error shows up as real position error).
 :func:`initialise` runs the monocular initialisation manoeuvre (a short translation forward
 and back, :func:`~splam_filter.sim.robot.init_manoeuvre`) until the source is initialised,
 retried, with one perception for all attempts (the navigator) or a fresh one per attempt
-from a factory (the training environment: a fresh backend each time).
+from a factory (the training environment: a fresh backend each time).  With a
+:class:`TextureSearch` it first looks around (in-place turns, camera images only, never fed to
+the source) and runs each manoeuvre facing the most textured heading whose forward drive is free
+in the known grid -- what a user does when a robot starts facing a plain wall.
 
 Randomness (the odometry noise of the drive) comes from the ``rng`` passed in.
 """
@@ -18,16 +21,16 @@ Randomness (the odometry noise of the drive) comes from the ``rng`` passed in.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Callable
 
 import numpy as np
 
 from splam_filter.core.errors import ConfigError, InvalidInputError
-from splam_filter.core.types import Pose2D, TrackingState, Trajectory, wrap_angle
+from splam_filter.core.types import OccupancyGrid, Pose2D, TrackingState, Trajectory, wrap_angle
 from splam_filter.loop.perception import Perception
-from splam_filter.sim.robot import DiffDriveRobot, DriveResult, DriveStatus, init_manoeuvre
+from splam_filter.sim.robot import DiffDriveRobot, DriveResult, DriveStatus, init_manoeuvre, turn_in_place
 from splam_filter.slam.failure import FailureVerdict
 
 _TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
@@ -152,28 +155,175 @@ class InitStatus(Enum):
 @dataclass(frozen=True, eq=False)
 class InitOutcome:
     """``attempts``: manoeuvres run; ``perception``: the one of the last attempt (the initialised one when
-    ``status`` is INITIALIZED); ``steps``: every manoeuvre's :class:`StepOutcome`, in order."""
+    ``status`` is INITIALIZED); ``steps``: every manoeuvre's :class:`StepOutcome`, in order;
+    ``look_around``: what the :class:`TextureSearch` saw and which heading each attempt used (None without one)."""
 
     status: InitStatus
     attempts: int
     perception: Perception | None
     steps: tuple[StepOutcome, ...]
     message: str
+    look_around: LookAround | None = None
 
     @property
     def initialized(self) -> bool:
         return self.status is InitStatus.INITIALIZED
 
 
+@dataclass(frozen=True)
+class TextureSearch:
+    """Look around before initialising: turn in place, count image keypoints per heading, face the best.
+
+    A monocular SLAM cannot initialise facing a plain wall (no features, no parallax).  A user would turn the
+    robot toward texture first; this does it with the robot's own sensors: ``headings`` in-place turns of
+    ``2 pi / headings`` each (a full turn, at ``rate_radps``), one camera image at the end of each turn, FAST
+    corners (OpenCV, ``fast_threshold``) counted in a ``cells`` x ``cells`` grid over the image with at most
+    ``cap_per_cell`` per cell (features spread over the image count, a single busy corner does not).  Attempt
+    ``k`` of :func:`initialise` then turns to the ``k``-th best heading (ties: the one closest to the start
+    heading) whose initialisation drive is free in the known occupancy grid (when one is given; with
+    ``clearance_m`` of margin beyond the robot radius) and runs the manoeuvre there.  The look-around frames
+    are not fed to the perception source (SLAM starts with the manoeuvre) nor judged.
+    Uses camera images and wheel odometry only (no ground truth, no knowledge of the map's textures).
+
+    Defaults: 8 headings (45 deg apart), 0.5 rad/s (the robot's slow turn), FAST threshold 20, 4x4 cells
+    capped at 40 -- our choices; the paper starts each run by hand and says nothing about it.
+    """
+
+    headings: int = 8
+    rate_radps: float = 0.5
+    fast_threshold: int = 20
+    cells: int = 4
+    cap_per_cell: int = 40
+    clearance_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if isinstance(self.headings, bool) or not isinstance(self.headings, int) or not 2 <= self.headings <= 36:
+            raise ConfigError(f"TextureSearch.headings must be an integer within 2..36, got {self.headings!r}")
+        if not (isinstance(self.rate_radps, (int, float)) and math.isfinite(self.rate_radps) and self.rate_radps > 0):
+            raise ConfigError(f"TextureSearch.rate_radps must be a number > 0, got {self.rate_radps!r}")
+        for name in ("fast_threshold", "cells", "cap_per_cell"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"TextureSearch.{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.clearance_m, (int, float)) and math.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ConfigError(f"TextureSearch.clearance_m must be a number >= 0, got {self.clearance_m!r}")
+
+
+def texture_score(image: np.ndarray, search: TextureSearch | None = None) -> int:
+    """How much trackable texture an RGB (H, W, 3) uint8 image shows: FAST corners summed over a
+    ``cells`` x ``cells`` grid, each cell capped at ``cap_per_cell`` (:class:`TextureSearch`)."""
+    import cv2
+
+    s = search or TextureSearch()
+    img = np.asarray(image)
+    gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+    kps = cv2.FastFeatureDetector_create(threshold=s.fast_threshold).detect(gray)
+    if not kps:
+        return 0
+    h, w = gray.shape[:2]
+    xy = np.array([k.pt for k in kps], dtype=float)
+    cx = np.minimum((xy[:, 0] * s.cells / w).astype(int), s.cells - 1)
+    cy = np.minimum((xy[:, 1] * s.cells / h).astype(int), s.cells - 1)
+    counts = np.bincount(cy * s.cells + cx, minlength=s.cells * s.cells)
+    return int(np.minimum(counts, s.cap_per_cell).sum())
+
+
+@dataclass(frozen=True, eq=False)
+class LookAround:
+    """What a :class:`TextureSearch` saw: ``offsets_rad`` (headings relative to the start heading, the first is
+    0), ``scores`` (texture per heading), ``free`` (the manoeuvre there is free in the grid; all True without
+    one), ``order`` (heading indices in the order the attempts use them), ``frames`` (frames driven)."""
+
+    offsets_rad: tuple[float, ...]
+    scores: tuple[int, ...]
+    free: tuple[bool, ...]
+    order: tuple[int, ...]
+    frames: int = 0
+    chosen: list[int] = field(default_factory=list)  # the heading index each attempt used, in order
+
+    def summary(self) -> dict:
+        return {"offsets_deg": [round(math.degrees(o), 1) for o in self.offsets_rad], "scores": list(self.scores),
+                "free": list(self.free), "order": list(self.order), "chosen": list(self.chosen), "frames": self.frames}
+
+
+def manoeuvre_free(grid: OccupancyGrid, pose: Pose2D, distance_m: float, radius_m: float) -> bool:
+    """True when a disc of ``radius_m`` driven straight ``distance_m`` ahead of ``pose`` touches no obstacle cell of
+    ``grid`` (occupied and not unknown; outside the grid counts as blocked)."""
+    occ = np.asarray(grid.occupied, dtype=bool)
+    if grid.unknown is not None:
+        occ = occ & ~np.asarray(grid.unknown, dtype=bool)
+    a = np.array([pose.x, pose.y])
+    b = a + distance_m * np.array([math.cos(pose.yaw), math.sin(pose.yaw)])
+    if not (grid.in_bounds(a[None])[0] and grid.in_bounds(b[None])[0]):
+        return False
+    res = grid.resolution_m
+    reach = radius_m + 0.5 * res
+    lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
+    h, w = occ.shape
+    c0, c1 = max(0, int((lo[0] - grid.origin_xy[0]) // res)), min(w - 1, int((hi[0] - grid.origin_xy[0]) // res))
+    r0, r1 = max(0, int((lo[1] - grid.origin_xy[1]) // res)), min(h - 1, int((hi[1] - grid.origin_xy[1]) // res))
+    rr, cc = np.nonzero(occ[r0:r1 + 1, c0:c1 + 1])
+    if rr.size == 0:
+        return True
+    p = np.column_stack([grid.origin_xy[0] + (cc + c0 + 0.5) * res, grid.origin_xy[1] + (rr + r0 + 0.5) * res])
+    d = b - a
+    t = np.clip(((p - a) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+    return bool(dist.min() > reach)
+
+
+def _turn(robot: DiffDriveRobot, dtheta_rad: float, rate_radps: float, rng: np.random.Generator):
+    """Turn in place by ``dtheta_rad`` from the true pose; returns (last frame or None, frames, DriveResult)."""
+    last, n = None, 0
+    if abs(dtheta_rad) < 1e-6:
+        return None, 0, None
+    drive = robot.drive(turn_in_place(robot.pose, dtheta_rad, rate_radps=rate_radps), rng)
+    for fr in drive:
+        last, n = fr, n + 1
+    return last, n, drive.result
+
+
+def look_around(robot: DiffDriveRobot, rng: np.random.Generator, search: TextureSearch, *, distance_m: float,
+                grid: OccupancyGrid | None = None) -> LookAround:
+    """Turn a full circle in ``search.headings`` steps, score each heading's image, end at the start heading.
+
+    Returns the headings ranked for the initialisation attempts (:class:`TextureSearch`).  The robot ends where
+    it started (in odometry: the same relative turns back)."""
+    n = search.headings
+    step = 2.0 * math.pi / n
+    frames = 0
+    # heading 0 is the start heading: its image is taken before turning (a short zero-length look: one render)
+    scores = [texture_score(robot.world.render(robot.pose), search)]
+    for _ in range(1, n):
+        fr, k, _res = _turn(robot, step, search.rate_radps, rng)
+        frames += k
+        scores.append(texture_score(fr.image, search) if fr is not None else 0)
+    _fr, k, _res = _turn(robot, step, search.rate_radps, rng)  # the last step closes the circle
+    frames += k
+    offsets = tuple(float(wrap_angle(i * step)) for i in range(n))
+    start = robot.pose
+    radius = robot.config.radius_m + search.clearance_m
+    free = tuple(True if grid is None else
+                 manoeuvre_free(grid, Pose2D(start.x, start.y, float(wrap_angle(start.yaw + o))), distance_m, radius)
+                 for o in offsets)
+    order = tuple(sorted(range(n), key=lambda i: (not free[i], -scores[i], abs(offsets[i]))))
+    return LookAround(offsets, tuple(scores), free, order, frames)
+
+
 def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perception | Callable[[], Perception], *,
                attempts: int = 3, distance_m: float = 0.4, rule: InitRule = InitRule.TRACKED_ONCE,
-               start: Pose2D | None = None, stop_on_failure: bool = True) -> InitOutcome:
+               start: Pose2D | None = None, stop_on_failure: bool = True,
+               texture_search: TextureSearch | None = None, grid: OccupancyGrid | None = None) -> InitOutcome:
     """Run up to ``attempts`` initialisation manoeuvres of ``distance_m`` until ``rule`` holds.
 
     ``perception``: one :class:`Perception` for every attempt, or a factory called before each attempt for a
     fresh one (nothing here closes what a factory opened: the factory owns that).  ``start``: reset the robot
     there before every attempt (None: each manoeuvre starts where the robot is).  A collision ends the
     initialisation at once (status COLLISION).  ``stop_on_failure``: as in :func:`execute`.
+    ``texture_search``: look around first and run attempt ``k`` facing the ``k``-th best free heading
+    (:class:`TextureSearch`; cycling when there are more attempts than free headings); ``grid``: the known
+    occupancy grid (or a costmap's) for the headings' collision check (None: no check; the drive itself still
+    stops at a collision).  Without a texture search each manoeuvre starts at the robot's heading.
     """
     if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
         raise ConfigError(f"initialise: attempts must be an integer >= 1, got {attempts!r}")
@@ -183,11 +333,26 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
     if factory is not None and not callable(factory):
         raise InvalidInputError(f"initialise needs a Perception or a factory of them, got {type(perception).__name__}")
     current = perception if factory is None else None
+    if texture_search is not None and not isinstance(texture_search, TextureSearch):
+        raise ConfigError(f"initialise: texture_search must be a TextureSearch or None, got {texture_search!r}")
     steps: list[StepOutcome] = []
     tracked = False
+    seen: LookAround | None = None
+    if texture_search is not None:
+        if start is not None:
+            robot.reset(start)
+        seen = look_around(robot, rng, texture_search, distance_m=distance_m, grid=grid)
+        usable = [i for i in seen.order if seen.free[i]] or list(seen.order)
+    heading_now = 0.0  # the robot's heading relative to where the look-around started (odometry-free: commanded)
     for k in range(attempts):
         if start is not None:
             robot.reset(start)
+            heading_now = 0.0
+        if seen is not None:
+            i = usable[k % len(usable)]
+            seen.chosen.append(i)
+            _turn(robot, float(wrap_angle(seen.offsets_rad[i] - heading_now)), texture_search.rate_radps, rng)  # type: ignore[union-attr]
+            heading_now = seen.offsets_rad[i]
         if factory is not None:
             current = factory()
             if not isinstance(current, Perception):
@@ -196,7 +361,7 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
         out = execute(robot, init_manoeuvre(robot.pose, distance_m), rng, current, stop_on_failure=stop_on_failure)  # type: ignore[arg-type]
         steps.append(out)
         if out.status is StepStatus.COLLISION:
-            return InitOutcome(InitStatus.COLLISION, k + 1, current, tuple(steps), out.message)
+            return InitOutcome(InitStatus.COLLISION, k + 1, current, tuple(steps), out.message, seen)
         tracked = tracked or out.tracked
         if rule is InitRule.TRACKED_ONCE:
             ok = tracked
@@ -204,10 +369,10 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
             ok = (out.status is StepStatus.COMPLETED and out.failure is None
                   and current.source.perception() is not None)  # type: ignore[union-attr]
         if ok:
-            return InitOutcome(InitStatus.INITIALIZED, k + 1, current, tuple(steps), "initialised")
+            return InitOutcome(InitStatus.INITIALIZED, k + 1, current, tuple(steps), "initialised", seen)
     return InitOutcome(InitStatus.NOT_INITIALIZED, attempts, current, tuple(steps),
-                       f"SLAM did not initialise in {attempts} manoeuvres")
+                       f"SLAM did not initialise in {attempts} manoeuvres", seen)
 
 
-__all__ = ["InitOutcome", "InitRule", "InitStatus", "StepOutcome", "StepStatus", "execute", "initialise",
-           "relative_motion"]
+__all__ = ["InitOutcome", "InitRule", "InitStatus", "LookAround", "StepOutcome", "StepStatus", "TextureSearch",
+           "execute", "initialise", "look_around", "manoeuvre_free", "relative_motion", "texture_score"]

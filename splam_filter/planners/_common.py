@@ -4,6 +4,8 @@ Nothing here plans; these are the small geometric pieces every planner needs:
 
 * :func:`check_pose_valid` - reject a start or goal that is not finite, outside
   the map or in collision, with :class:`StartInvalidError` / :class:`GoalInvalidError`.
+* :func:`nearest_free_goal` - the free position nearest to a goal within its tolerance (Nav2's planner
+  ``tolerance``), for a goal whose own cell is occupied.
 * :class:`DistanceField` - metres from a point to the nearest occupied cell
   (signed: negative inside obstacles), bilinear and vectorised, built with
   ``cv2.distanceTransform``.  Its ``xs_m``/``ys_m``/``values_m`` arrays feed a
@@ -37,6 +39,7 @@ from splam_filter.core.types import OccupancyGrid, Trajectory, wrap_angle
 __all__ = [
     "obstacle_mask",
     "check_pose_valid",
+    "nearest_free_goal",
     "DistanceField",
     "yaw_from_tangent",
     "motion_directions",
@@ -117,6 +120,54 @@ def check_pose_valid(
                 f"{d[k]:.3f} m away, robot radius {radius_m:.3f} m; move the {what} into free space",
                 generator=generator,
             )
+
+
+def nearest_free_goal(grid: OccupancyGrid, xy, radius_m: float, search_radius_m: float) -> tuple[float, float] | None:
+    """The cell centre nearest to ``xy`` within ``search_radius_m`` where a disc of ``radius_m`` is free
+    (:func:`check_pose_valid` accepts it), or None when there is none.  ``xy`` itself when it is free.
+
+    Ties (equal distance) go to the candidate farther from obstacles.  What Nav2 users expect of a goal that
+    lands on an obstacle cell of a live costmap (``tolerance`` of NavFn / Smac): plan to the nearest free
+    point within the goal tolerance instead of failing.
+    """
+    p = np.asarray(xy, dtype=float).reshape(-1)[:2]
+    try:
+        check_pose_valid(grid, p, radius_m, "goal")
+        return float(p[0]), float(p[1])
+    except GoalInvalidError:
+        pass
+    if not (math.isfinite(search_radius_m) and search_radius_m > 0) or not np.all(np.isfinite(p)):
+        return None
+    res = grid.resolution_m
+    occ = obstacle_mask(grid)
+    h, w = occ.shape
+    x0, y0 = grid.origin_xy
+    reach = radius_m + 0.5 * res
+    span = search_radius_m + reach + res
+    c0, c1 = max(0, int(math.floor((p[0] - span - x0) / res))), min(w - 1, int(math.floor((p[0] + span - x0) / res)))
+    r0, r1 = max(0, int(math.floor((p[1] - span - y0) / res))), min(h - 1, int(math.floor((p[1] + span - y0) / res)))
+    if c0 > c1 or r0 > r1:
+        return None
+    rows, cols = np.mgrid[r0 : r1 + 1, c0 : c1 + 1]
+    cand = np.column_stack([x0 + (cols.ravel() + 0.5) * res, y0 + (rows.ravel() + 0.5) * res])
+    d_goal = np.hypot(cand[:, 0] - p[0], cand[:, 1] - p[1])
+    keep = d_goal <= search_radius_m
+    cand, d_goal = cand[keep], d_goal[keep]
+    orr, occ_c = np.nonzero(occ[r0 : r1 + 1, c0 : c1 + 1])
+    if orr.size:
+        obs = np.column_stack([x0 + (occ_c + c0 + 0.5) * res, y0 + (orr + r0 + 0.5) * res])
+        clear = np.sqrt(((cand[:, None, :] - obs[None, :, :]) ** 2).sum(-1)).min(axis=1)
+    else:
+        clear = np.full(len(cand), np.inf)
+    for k in np.lexsort((-clear, d_goal)):  # nearest first, then the clearest
+        if clear[k] <= reach + 1e-9:
+            continue
+        try:  # the same rule as the planners' own check (edges of the grid, the point's own cell)
+            check_pose_valid(grid, cand[k], radius_m, "goal")
+        except GoalInvalidError:
+            continue
+        return float(cand[k, 0]), float(cand[k, 1])
+    return None
 
 
 # ------------------------------------------------------------ distance field

@@ -1,9 +1,13 @@
 """An online occupancy costmap built from planar range scans.
 
 :class:`OnlineCostmap` never knows the map in advance: it starts all
-unknown and integrates scans (sensor pose, beam angles, ranges) with
-log-odds updates - a beam's end point marks its cell occupied, the cells it
-passes through are marked free (optional).  :meth:`OnlineCostmap.grid`
+unknown and integrates scans (sensor pose, beam angles, ranges) - a beam's
+end point marks its cell occupied, the cells it passes through (up to half a
+cell short of the hit) are cleared.  ``CostmapConfig.clearing``: ``"raytrace"``
+(default, as Nav2's obstacle layer: one beam through a cell clears it, one hit
+marks it, so an obstacle cell marked at a drifting believed pose is gone at
+the next scan that sees through it) or ``"log_odds"`` (hits and misses add
+log-odds, a cell marked by k hits needs about 2k misses to clear).  :meth:`OnlineCostmap.grid`
 returns an :class:`~splam_filter.core.types.OccupancyGrid` whose
 ``unknown`` mask holds the never-observed cells (planners treat them as
 free, as the paper's navigation stack does).
@@ -35,6 +39,7 @@ class CostmapConfig:
     * ``max_range_m``: beams at or beyond this range (or inf/NaN) are
       misses: free space up to it, no hit (5 m).
     * ``mark_free``: clear the cells along each beam (True).
+    * ``clearing``: ``"raytrace"`` (Nav2's obstacle layer; default) or ``"log_odds"`` (module docstring).
     * ``inflation_radius_m``: dilate occupied cells in :meth:`OnlineCostmap.grid`
       (0: planners inflate by the robot radius themselves).
     * ``log_odds_hit`` 0.85, ``log_odds_miss`` -0.4, clamped to
@@ -48,6 +53,7 @@ class CostmapConfig:
     height_m: float = 20.0
     max_range_m: float = 5.0
     mark_free: bool = True
+    clearing: str = "raytrace"
     inflation_radius_m: float = 0.0
     log_odds_hit: float = 0.85
     log_odds_miss: float = -0.4
@@ -60,6 +66,8 @@ class CostmapConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"CostmapConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.clearing not in ("raytrace", "log_odds"):
+            raise ConfigError(f"CostmapConfig.clearing must be 'raytrace' or 'log_odds', got {self.clearing!r}")
         if not (math.isfinite(self.inflation_radius_m) and self.inflation_radius_m >= 0):
             raise ConfigError("CostmapConfig.inflation_radius_m must be >= 0")
         if not (self.log_odds_miss < 0 and self.log_odds_min < self.occupied_threshold < self.log_odds_max):
@@ -135,7 +143,10 @@ class OnlineCostmap:
             inside = (rows >= 0) & (rows < self._h) & (cols >= 0) & (cols < self._w)
             lin = np.unique(rows[inside] * self._w + cols[inside])
             flat = self._logodds.reshape(-1)
-            flat[lin] = np.maximum(flat[lin] + c.log_odds_miss, c.log_odds_min)
+            if c.clearing == "raytrace":
+                flat[lin] = min(c.log_odds_min, c.occupied_threshold)  # seen through: free, however often it was hit
+            else:
+                flat[lin] = np.maximum(flat[lin] + c.log_odds_miss, c.log_odds_min)
             self._seen.reshape(-1)[lin] = True
         if hit.any():
             hx = pose[0] + r[hit] * ca[hit]
@@ -145,7 +156,8 @@ class OnlineCostmap:
             inside = (rows >= 0) & (rows < self._h) & (cols >= 0) & (cols < self._w)
             lin = np.unique(rows[inside] * self._w + cols[inside])
             flat = self._logodds.reshape(-1)
-            flat[lin] = np.minimum(flat[lin] + c.log_odds_hit, c.log_odds_max)
+            base = np.maximum(flat[lin], c.occupied_threshold) if c.clearing == "raytrace" else flat[lin]
+            flat[lin] = np.minimum(base + c.log_odds_hit, c.log_odds_max)  # raytrace: one hit marks it
             self._seen.reshape(-1)[lin] = True
         self.n_scans += 1
 

@@ -15,6 +15,14 @@ its global planner (so a SLAM safety filter can wrap it, and it can wrap one:
    navigator replans every cycle either way, so only the first part is
    ever executed.
 
+Goal tolerance (what Nav2 users expect of a planner's ``tolerance``): the online costmap, integrated at a
+drifting believed pose, can mark a cell next to the goal occupied.  With ``goal_policy="nearest_free"``
+(the default) a goal whose robot disc is not free in ``request.world`` is moved to the nearest free cell
+centre within ``Goal.tolerance_m - min_remaining_tolerance_m``; the inner planner gets that goal with the
+remaining tolerance (so reaching it still reaches the original goal), the plan's ``info["goal_adjustment"]``
+records what was done and a ``plan.goal_adjusted`` event is emitted.  No free cell within the tolerance:
+:class:`~splam_filter.core.errors.GoalInvalidError` saying so.  ``"strict"``: the request goes on unchanged.
+
 Errors of either stage propagate as typed ``PlanningError``s (any other
 exception of the global planner becomes ``InnerGeneratorError``, with its
 cause); a failed TEB solve is never replaced by the raw global path silently.
@@ -29,15 +37,18 @@ commitment is the same prefix.  One cycle publishes one ``plan.trajectory``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError
-from splam_filter.core.events import EventHub
+from splam_filter.core.errors import ConfigError, GoalInvalidError
+from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import TrajectoryGenerator
-from splam_filter.core.types import Commitment, Plan, PlanningRequest, Trajectory
+from splam_filter.core.robot import ROBOT_RADIUS_M
+from splam_filter.core.types import Commitment, Goal, Plan, PlanningRequest, Trajectory
+from splam_filter.planners._common import check_pose_valid, nearest_free_goal
 from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.teb.optimizer import TebOptimizer
 
@@ -57,6 +68,11 @@ class NavStackConfig:
     * ``warm_start``: warm-start TEB from the previous cycle's solution (True).
     * ``min_horizon_poses``: a global path shorter than this many samples over
       the horizon is still refined (TEB resamples it; 2).
+    * ``goal_policy``: ``"nearest_free"`` (default; module docstring) or ``"strict"``.
+    * ``robot_radius_m``: the disc that must be free at the (adjusted) goal
+      (:data:`~splam_filter.core.robot.ROBOT_RADIUS_M`; use the global planner's radius).
+    * ``min_remaining_tolerance_m``: tolerance the adjusted goal keeps (0.05 m, the
+      Informed RRT* goal threshold): the search radius is ``Goal.tolerance_m`` minus this.
     """
 
     horizon_m: float = 2.5
@@ -64,8 +80,17 @@ class NavStackConfig:
     start_at_rest: bool = True
     warm_start: bool = True
     min_horizon_poses: int = 2
+    goal_policy: str = "nearest_free"
+    robot_radius_m: float = ROBOT_RADIUS_M
+    min_remaining_tolerance_m: float = 0.05
 
     def __post_init__(self) -> None:
+        if self.goal_policy not in ("nearest_free", "strict"):
+            raise ConfigError(f"NavStackConfig.goal_policy must be 'nearest_free' or 'strict', got {self.goal_policy!r}")
+        for name in ("robot_radius_m", "min_remaining_tolerance_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"NavStackConfig.{name} must be a number > 0, got {v!r}")
         if not (math.isfinite(self.horizon_m) and self.horizon_m > 0):
             raise ConfigError(f"NavStackConfig.horizon_m must be > 0, got {self.horizon_m!r}")
         if not (isinstance(self.min_horizon_poses, int) and self.min_horizon_poses >= 2):
@@ -104,8 +129,35 @@ class NavStack(GeneratorWrapper):
     def _repr_args(self) -> str:
         return repr(self.local_optimizer)
 
+    def _resolve_goal(self, request: PlanningRequest) -> tuple[PlanningRequest, dict | None]:
+        """The request with its goal moved to the nearest free cell when it is in collision (module docstring),
+        and the record of what was done (None: unchanged)."""
+        cfg = self.config
+        grid, goal = request.world, request.goal
+        if cfg.goal_policy == "strict" or grid is None:
+            return request, None
+        try:
+            check_pose_valid(grid, (goal.x, goal.y), cfg.robot_radius_m, "goal")
+            return request, None
+        except GoalInvalidError as e:
+            why = str(e)
+        search = goal.tolerance_m - cfg.min_remaining_tolerance_m
+        xy = nearest_free_goal(grid, (goal.x, goal.y), cfg.robot_radius_m, search) if search > 0 else None
+        if xy is None:
+            raise GoalInvalidError(f"{why}; and no free position within the goal tolerance ({goal.tolerance_m:.2f} m "
+                                   f"- {cfg.min_remaining_tolerance_m:.2f} m): clear the costmap or move the goal",
+                                   generator=repr(self))
+        d = math.hypot(xy[0] - goal.x, xy[1] - goal.y)
+        adjusted = Goal(xy[0], xy[1], goal.tolerance_m - d, goal.yaw)
+        record = {"original": (goal.x, goal.y, goal.tolerance_m), "adjusted": (adjusted.x, adjusted.y,
+                  adjusted.tolerance_m), "distance_m": d, "policy": cfg.goal_policy, "reason": why}
+        emit(self.hub, Kinds.PLAN_GOAL_ADJUSTED, 0.0, generator=repr(self), original=goal, adjusted=adjusted,
+             distance_m=d, reason=why)
+        return dataclasses.replace(request, goal=adjusted), record
+
     def plan(self, request: PlanningRequest) -> Plan:
         cfg = self.config
+        request, goal_adjustment = self._resolve_goal(request)
         gplan = self.call_inner(request)
         gtraj = gplan.trajectory
         last = len(gtraj) - 1
@@ -152,6 +204,7 @@ class NavStack(GeneratorWrapper):
                 "cost": teb.cost,
             },
             "config": asdict(cfg),
+            "goal_adjustment": goal_adjustment,
         }
         return self.wrap_plan(gplan, traj, info=info)
 

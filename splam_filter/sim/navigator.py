@@ -53,7 +53,16 @@ from splam_filter.core.types import (
     PlanStatus,
     Pose2D,
 )
-from splam_filter.loop import InitRule, InitStatus, Perception, StepStatus, execute, initialise, slam_perception
+from splam_filter.loop import (
+    InitRule,
+    InitStatus,
+    Perception,
+    StepStatus,
+    TextureSearch,
+    execute,
+    initialise,
+    slam_perception,
+)
 from splam_filter.sim.robot import DiffDriveRobot
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
 
@@ -72,6 +81,11 @@ class NavigatorConfig:
     """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
     ``step_length_m`` (1.0 m, the paper's step; 1.0 m without a filter); see :class:`Navigator`.
     ``max_time_s`` / ``max_cycles``: limits.  ``init_attempts``: initialisation manoeuvres tried.
+    ``init_texture_search``: before the first manoeuvre, look around and run each attempt facing the most
+    textured free heading (:class:`~splam_filter.loop.TextureSearch`: camera images and odometry only; the
+    collision check uses the known grid, or the costmap after one scan at the start).  On by default: two
+    built-in tasks (map2 ``back``, map3 ``middle_to_east``) start facing a plain wall and never initialise
+    without it.  None: manoeuvre at the start heading (the behaviour before it existed).
     ``localization``: "odometry" or "slam" (module docstring).  ``stop_on_slam_failure``:
     end the run at the first failure verdict (True: the paper counts a run with a SLAM failure as failed).
     ``plan_time_budget_s``: passed to each request."""
@@ -81,6 +95,7 @@ class NavigatorConfig:
     max_cycles: int = 200
     init_attempts: int = 3
     init_distance_m: float = 0.4
+    init_texture_search: TextureSearch | None = field(default_factory=TextureSearch)
     localization: str = "odometry"
     stop_on_slam_failure: bool = True
     plan_time_budget_s: float = 2.0
@@ -91,6 +106,9 @@ class NavigatorConfig:
             raise ConfigError(f"NavigatorConfig.execute_m must be None (derived) or a number > 0, got {self.execute_m!r}")
         if not (self.max_time_s > 0 and self.max_cycles >= 1 and self.init_attempts >= 1):
             raise ConfigError("NavigatorConfig: max_time_s must be > 0, max_cycles and init_attempts >= 1")
+        if self.init_texture_search is not None and not isinstance(self.init_texture_search, TextureSearch):
+            raise ConfigError(f"NavigatorConfig.init_texture_search must be a TextureSearch or None, "
+                              f"got {self.init_texture_search!r}")
         if self.localization not in ("odometry", "slam"):
             raise ConfigError(f"NavigatorConfig.localization must be 'odometry' or 'slam', got {self.localization!r}")
 
@@ -112,6 +130,7 @@ class NavResult:
     failure: FailureVerdict | None
     executed_xy: np.ndarray
     plan_status: PlanStatus | None = None
+    initialisation: Any = None  # the loop.InitOutcome (attempts, look-around headings and texture, steps)
 
     @property
     def success(self) -> bool:
@@ -188,6 +207,7 @@ class Navigator:
         perception = self._perception()
         st = _State(perception.source)
         xy = [np.array([[start.x, start.y]])]
+        init = None
 
         def finish(outcome: NavOutcome, msg: str, status: PlanStatus | None = None) -> NavResult:
             pose = robot.pose
@@ -197,11 +217,24 @@ class Navigator:
                  level="info" if outcome is NavOutcome.REACHED else "warn")
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
-                             st.failure, pts, status)
+                             st.failure, pts, status, init)
 
-        # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's)
+        # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
+        # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
+        init_grid = self.grid
+        if cfg.init_texture_search is not None and self.costmap is not None:
+            scan = self.range_sensor.scan(robot.pose, rng)
+            self.costmap.integrate(robot.odometry, scan.angles_rad, scan.ranges_m)
+            init_grid = self.costmap.grid()
         init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,
-                          rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure)
+                          rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure,
+                          texture_search=cfg.init_texture_search, grid=init_grid)
+        if init.look_around is not None:
+            la = init.look_around
+            emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
+                 text=f"initialisation: looked around ({len(la.scores)} headings, texture {list(la.scores)}), "
+                      f"manoeuvres at {[round(math.degrees(la.offsets_rad[i])) for i in la.chosen]} deg "
+                      f"from the start heading")
         xy.extend(o.true_xy for o in init.steps)
         if init.status is InitStatus.COLLISION:
             return finish(NavOutcome.COLLISION, init.message)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -55,8 +56,8 @@ def test_max_range_beams_clear_but_do_not_mark():
     assert g.unknown[row, col]
 
 
-def test_a_cleared_obstacle_becomes_free_after_repeated_misses():
-    cm = OnlineCostmap(CFG)
+def test_log_odds_clearing_frees_a_cleared_obstacle_after_repeated_misses():
+    cm = OnlineCostmap(dataclasses.replace(CFG, clearing="log_odds"))
     a, r = wall_scan(2.0, n=5, fov=0.2)
     cm.integrate((0.0, 0.0, 0.0), a, r)
     for _ in range(2):  # 0.85 - 2 * 0.4 > 0: still occupied
@@ -64,6 +65,29 @@ def test_a_cleared_obstacle_becomes_free_after_repeated_misses():
     assert cm.grid().is_occupied(np.array([[2.02, 0.0]]))[0]
     cm.integrate((0.0, 0.0, 0.0), a, np.full_like(r, 3.5))
     assert not cm.grid().is_occupied(np.array([[2.02, 0.0]]))[0]
+
+
+def test_raytrace_clearing_frees_a_stale_obstacle_at_the_next_scan_that_sees_through_it():
+    """Nav2's obstacle layer: a cell marked many times (a wall seen at a drifting believed pose) is cleared by one
+    later beam that passes through it, and a cell hit in the same scan stays marked."""
+    cm = OnlineCostmap(CFG)  # clearing="raytrace" by default
+    a, r = wall_scan(2.0, n=5, fov=0.2)
+    for _ in range(6):  # saturated: log-odds clearing would need ~9 passes
+        cm.integrate((0.0, 0.0, 0.0), a, r)
+    stale = np.array([[2.02, 0.0]])
+    assert cm.grid().is_occupied(stale)[0]
+    cm.integrate((0.0, 0.0, 0.0), a, np.full_like(r, 3.5))  # the wall is not there: beams pass through its cells
+    g = cm.grid()
+    assert not g.is_occupied(stale)[0]
+    row, col = g.world_to_cell(stale[0])
+    assert not g.unknown[row, col]  # observed free, not forgotten
+    assert g.is_occupied(np.array([[3.52, 0.0]]))[0]  # the new hit is marked at once
+    # one hit marks a cell that was seen free many times before
+    cm2 = OnlineCostmap(CFG)
+    for _ in range(5):
+        cm2.integrate((0.0, 0.0, 0.0), a, np.full_like(r, 3.5))
+    cm2.integrate((0.0, 0.0, 0.0), a, r)
+    assert cm2.grid().is_occupied(stale)[0]
 
 
 def test_inflation_dilates_hits():
@@ -78,6 +102,8 @@ def test_inflation_dilates_hits():
 def test_bad_inputs_are_rejected():
     with pytest.raises(ConfigError):
         CostmapConfig(resolution_m=0.0)
+    with pytest.raises(ConfigError):
+        CostmapConfig(clearing="sometimes")
     cm = OnlineCostmap(CFG)
     with pytest.raises(InvalidInputError):
         cm.integrate((0.0, 0.0, 0.0), np.zeros(3), np.zeros(2))

@@ -157,3 +157,47 @@ def test_one_cycle_publishes_one_plan_trajectory(teb):
     ns = NavStack(planner, teb, NavStackConfig(horizon_m=2.0), hub=hub)
     ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0), world=box_grid(), seed=2))
     assert kinds == [Kinds.PLAN_INNER, Kinds.PLAN]  # the global path is an inner plan; the stack's plan once
+
+
+def grid_with_a_cell_next_to_the_goal() -> OccupancyGrid:
+    """box_grid plus one occupied cell 0.16 m from the goal (7.0, 2.0): a stale costmap mark, say."""
+    occ = np.array(box_grid().occupied)
+    occ[19, 71] = True  # x in [7.1, 7.2), y in [1.9, 2.0): centre 0.158 m from the goal, inside the robot disc
+    return OccupancyGrid(occ, 0.1)
+
+
+def test_a_goal_in_collision_is_moved_to_the_nearest_free_cell_within_its_tolerance(teb):
+    """Nav2's planner tolerance: plan to the nearest free point within the goal tolerance, record it, emit it."""
+    from splam_filter.core.errors import GoalInvalidError
+    from splam_filter.core.events import EventHub, Kinds
+    from splam_filter.planners._common import check_pose_valid
+
+    grid = grid_with_a_cell_next_to_the_goal()
+    goal = Goal(7.0, 2.0, 0.3)
+    with pytest.raises(GoalInvalidError):  # what the global planner alone says
+        rrt().plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), goal, world=grid, seed=2))
+    hub = EventHub()
+    events = []
+    hub.subscribe(events.append, prefix=Kinds.PLAN_GOAL_ADJUSTED)
+    ns = NavStack(rrt(), teb, NavStackConfig(horizon_m=2.0), hub=hub)
+    plan = ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), goal, world=grid, seed=2))
+    adj = plan.info["goal_adjustment"]
+    assert adj is not None and "in collision" in adj["reason"]
+    ax, ay, atol = adj["adjusted"]
+    assert 0 < adj["distance_m"] <= goal.tolerance_m - 0.05 + 1e-9
+    assert math.isclose(math.hypot(ax - 7.0, ay - 2.0), adj["distance_m"]) and math.isclose(atol, 0.3 - adj["distance_m"])
+    check_pose_valid(grid, (ax, ay), 0.18, "goal")  # free
+    assert goal.reached_by(plan.trajectory.end)  # reaching the adjusted goal reaches the original one
+    assert len(events) == 1 and events[0].payload["original"] == goal
+    assert events[0].payload["adjusted"].tolerance_m == pytest.approx(atol)
+    # a free goal is left alone (and recorded as unchanged)
+    assert ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), goal, world=box_grid(), seed=2)).info["goal_adjustment"] is None
+    # strict: the planner's own error
+    with pytest.raises(GoalInvalidError):
+        NavStack(rrt(), teb, NavStackConfig(goal_policy="strict")).plan(
+            PlanningRequest(Pose2D(1.0, 2.0, 0.0), goal, world=grid, seed=2))
+    # no free position within the tolerance: a typed error that says so
+    with pytest.raises(GoalInvalidError, match="no free position within the goal tolerance"):
+        ns.plan(PlanningRequest(Pose2D(1.0, 2.0, 0.0), Goal(7.0, 2.0, 0.1), world=grid, seed=2))
+    with pytest.raises(ConfigError):
+        NavStackConfig(goal_policy="maybe")
