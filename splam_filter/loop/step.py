@@ -183,9 +183,13 @@ class TextureSearch:
     heading) whose initialisation drive is free in the known occupancy grid (when one is given; with
     ``clearance_m`` of margin beyond the robot radius) and runs the manoeuvre there.  The look-around frames
     are not fed to the perception source (SLAM starts with the manoeuvre) nor judged.
+
+    ``when``: ``"after_failure"`` (default): the first manoeuvre runs at the start heading as without a search,
+    and the robot looks around only if it did not initialise (a start that works is left exactly as it was);
+    ``"first"``: look around before the first manoeuvre.
     Uses camera images and wheel odometry only (no ground truth, no knowledge of the map's textures).
 
-    Defaults: 8 headings (45 deg apart), 0.5 rad/s (the robot's slow turn), FAST threshold 20, 4x4 cells
+    Defaults: after a failure, 8 headings (45 deg apart), 0.5 rad/s (the robot's slow turn), FAST threshold 20, 4x4 cells
     capped at 40 -- our choices; the paper starts each run by hand and says nothing about it.
     """
 
@@ -195,8 +199,11 @@ class TextureSearch:
     cells: int = 4
     cap_per_cell: int = 40
     clearance_m: float = 0.05
+    when: str = "after_failure"
 
     def __post_init__(self) -> None:
+        if self.when not in ("after_failure", "first"):
+            raise ConfigError(f"TextureSearch.when must be 'after_failure' or 'first', got {self.when!r}")
         if isinstance(self.headings, bool) or not isinstance(self.headings, int) or not 2 <= self.headings <= 36:
             raise ConfigError(f"TextureSearch.headings must be an integer within 2..36, got {self.headings!r}")
         if not (isinstance(self.rate_radps, (int, float)) and math.isfinite(self.rate_radps) and self.rate_radps > 0):
@@ -313,16 +320,19 @@ def look_around(robot: DiffDriveRobot, rng: np.random.Generator, search: Texture
 def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perception | Callable[[], Perception], *,
                attempts: int = 3, distance_m: float = 0.4, rule: InitRule = InitRule.TRACKED_ONCE,
                start: Pose2D | None = None, stop_on_failure: bool = True,
-               texture_search: TextureSearch | None = None, grid: OccupancyGrid | None = None) -> InitOutcome:
+               texture_search: TextureSearch | None = None,
+               grid: OccupancyGrid | Callable[[], OccupancyGrid | None] | None = None) -> InitOutcome:
     """Run up to ``attempts`` initialisation manoeuvres of ``distance_m`` until ``rule`` holds.
 
     ``perception``: one :class:`Perception` for every attempt, or a factory called before each attempt for a
     fresh one (nothing here closes what a factory opened: the factory owns that).  ``start``: reset the robot
     there before every attempt (None: each manoeuvre starts where the robot is).  A collision ends the
     initialisation at once (status COLLISION).  ``stop_on_failure``: as in :func:`execute`.
-    ``texture_search``: look around first and run attempt ``k`` facing the ``k``-th best free heading
+    ``texture_search``: look around (before the first attempt, or after a first attempt at the start heading
+    failed: ``TextureSearch.when``) and run the following attempts facing the best free headings in turn
     (:class:`TextureSearch`; cycling when there are more attempts than free headings); ``grid``: the known
-    occupancy grid (or a costmap's) for the headings' collision check (None: no check; the drive itself still
+    occupancy grid (or a costmap's) for the headings' collision check, or a function returning it, called only
+    when the robot looks around (e.g. one range scan into a costmap); None: no check (the drive itself still
     stops at a collision).  Without a texture search each manoeuvre starts at the robot's heading.
     """
     if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
@@ -338,18 +348,22 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
     steps: list[StepOutcome] = []
     tracked = False
     seen: LookAround | None = None
-    if texture_search is not None:
-        if start is not None:
-            robot.reset(start)
-        seen = look_around(robot, rng, texture_search, distance_m=distance_m, grid=grid)
-        usable = [i for i in seen.order if seen.free[i]] or list(seen.order)
-    heading_now = 0.0  # the robot's heading relative to where the look-around started (odometry-free: commanded)
+    usable: list[int] = []
+    used = 0
+    heading_now = 0.0  # the commanded heading relative to where the look-around started
     for k in range(attempts):
         if start is not None:
             robot.reset(start)
             heading_now = 0.0
+        if texture_search is not None and seen is None and (texture_search.when == "first" or k > 0):
+            known = grid() if callable(grid) else grid
+            seen = look_around(robot, rng, texture_search, distance_m=distance_m, grid=known)
+            usable = [i for i in seen.order if seen.free[i]] or list(seen.order)
+            if k > 0 and len(usable) > 1 and usable[0] == 0:  # the start heading was tried already: the others first
+                usable = usable[1:] + usable[:1]
         if seen is not None:
-            i = usable[k % len(usable)]
+            i = usable[used % len(usable)]
+            used += 1
             seen.chosen.append(i)
             _turn(robot, float(wrap_angle(seen.offsets_rad[i] - heading_now)), texture_search.rate_radps, rng)  # type: ignore[union-attr]
             heading_now = seen.offsets_rad[i]

@@ -81,11 +81,12 @@ class NavigatorConfig:
     """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
     ``step_length_m`` (1.0 m, the paper's step; 1.0 m without a filter); see :class:`Navigator`.
     ``max_time_s`` / ``max_cycles``: limits.  ``init_attempts``: initialisation manoeuvres tried.
-    ``init_texture_search``: before the first manoeuvre, look around and run each attempt facing the most
-    textured free heading (:class:`~splam_filter.loop.TextureSearch`: camera images and odometry only; the
-    collision check uses the known grid, or the costmap after one scan at the start).  On by default: two
-    built-in tasks (map2 ``back``, map3 ``middle_to_east``) start facing a plain wall and never initialise
-    without it.  None: manoeuvre at the start heading (the behaviour before it existed).
+    ``init_texture_search``: when the first manoeuvre (at the start heading) does not initialise, look
+    around and run the remaining attempts facing the most textured free headings
+    (:class:`~splam_filter.loop.TextureSearch`: camera images and odometry only; the collision check uses the
+    known grid, or the costmap after one range scan).  On by default: two built-in tasks (map2 ``back``,
+    map3 ``middle_to_east``) start facing a plain wall and never initialise without it; starts that
+    initialise at once are unchanged.  None: every manoeuvre at the start heading.
     ``localization``: "odometry" or "slam" (module docstring).  ``stop_on_slam_failure``:
     end the run at the first failure verdict (True: the paper counts a run with a SLAM failure as failed).
     ``plan_time_budget_s``: passed to each request."""
@@ -221,11 +222,12 @@ class Navigator:
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
-        init_grid = self.grid
-        if cfg.init_texture_search is not None and self.costmap is not None:
+        def scanned_grid() -> OccupancyGrid:  # one scan into the costmap, only if the robot has to look around
             scan = self.range_sensor.scan(robot.pose, rng)
             self.costmap.integrate(robot.odometry, scan.angles_rad, scan.ranges_m)
-            init_grid = self.costmap.grid()
+            return self.costmap.grid()
+
+        init_grid = scanned_grid if self.costmap is not None else self.grid
         init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,
                           rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure,
                           texture_search=cfg.init_texture_search, grid=init_grid)
