@@ -70,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     camera = CameraConfig.fast() if ns.profile == "fast" else CameraConfig.default()
     modes = {"texture_search": TextureSearch()} if ns.no_baseline else {"baseline": None,
                                                                         "texture_search": TextureSearch()}
+    machine = machine_info()  # the commit the run started from
     rows = []
     t_all = time.perf_counter()
     for name in maps:
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                       "TRACKED_ONCE, 3 manoeuvres of 0.4 m)",
               "backend": ns.backend, "camera": {"profile": ns.profile, "width_px": camera.width_px,
                                                 "height_px": camera.height_px, "rate_hz": camera.rate_hz},
-              "texture_search": TextureSearch().__dict__, "seeds": seeds, "machine": machine_info(),
+              "texture_search": TextureSearch().__dict__, "seeds": seeds, "machine": machine,
               "wall_time_s": round(time.perf_counter() - t_all, 1), "summary": summary, "rows": rows}
     out = Path(ns.out)
     out.parent.mkdir(parents=True, exist_ok=True)

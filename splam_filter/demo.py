@@ -142,8 +142,8 @@ def run_demo(cfg: DemoConfig, *, printer=print) -> dict[str, Any]:
                     from splam_filter.rerun_log import RerunLogger
 
                     if logger is None:
-                        # camera images at 10 Hz (every 3rd frame) keep the log near 50 MB for the 83 s loop
-                        logger = RerunLogger(rrd_path, recording_id=f"demo-{spec.name}-{drive.name}", image_every=3)
+                        # RerunConfig's defaults: camera images at most 2 Hz, poses and map points at most 10 Hz
+                        logger = RerunLogger(rrd_path, recording_id=f"demo-{spec.name}-{drive.name}")
                         logger.log_map(spec)
                         logger.log_camera(world.camera_model())
                     hub = EventHub()

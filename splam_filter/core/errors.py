@@ -30,6 +30,20 @@ class DependencyNotInstalled(SplamError, ImportError):
         self.extra = extra
 
 
+class ViewerNotFoundError(DependencyNotInstalled):
+    """The rerun viewer executable is not installed (or not on PATH); the message says how to install it."""
+
+    def __init__(self, searched: str) -> None:
+        SplamError.__init__(
+            self,
+            f"the rerun viewer executable 'rerun' was not found (looked in: {searched}). It ships with the SDK: "
+            "pip install 'rerun-sdk>=0.41,<0.42' (then run: rerun path/to/run.rrd), or install the viewer alone "
+            "with: cargo install rerun-cli --locked --version '^0.41'",
+        )
+        self.package = "rerun-sdk"
+        self.extra = ""
+
+
 # --------------------------------------------------------------------- data
 class InvalidInputError(SplamError, ValueError):
     """An input value is malformed (NaN, wrong shape, wrong type)."""

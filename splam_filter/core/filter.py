@@ -294,6 +294,9 @@ class FilterDecision:
     ``superseded``: after a veto, the interventions recorded in the inner plan
     that was discarded (they describe a trajectory that is not executed, so
     they are kept here rather than in ``Plan.interventions``).
+    ``checked``: the inner plan's trajectory the scored step was cut from (its first
+    ``step.length_m`` of arc length is the step; a reference, nothing is copied), for
+    loggers and plots; None when UNSCORED.
     """
 
     verdict: Verdict
@@ -310,6 +313,7 @@ class FilterDecision:
     elapsed_s: float = 0.0
     inner_elapsed_s: float = 0.0
     superseded: tuple["FilterDecision", ...] = ()
+    checked: Trajectory | None = None
 
     @property
     def score(self) -> float | None:
@@ -455,7 +459,8 @@ class SlamSafetyFilter(GeneratorWrapper):
         lim_rad = cfg.max_step_heading_change_rad
         safe = score >= cfg.threshold and (lim_rad is None or feat.heading_change_rad <= lim_rad + 1e-9)  # as _safe
         if safe:
-            d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=own(), inner_elapsed_s=clock[0])
+            d = FilterDecision(Verdict.SAFE, me, cfg.threshold, feat, score, elapsed_s=own(), inner_elapsed_s=clock[0],
+                               checked=traj)
             return self._record(inner_plan, traj, d, me)
 
         # ---- vetoed: score the recovery arcs in one batch
@@ -485,7 +490,7 @@ class SlamSafetyFilter(GeneratorWrapper):
             d = FilterDecision(Verdict.VETOED_NO_SAFE, me, cfg.threshold, feat, score, records, rs.rejected,
                                reason=reason + ("; no recovery candidate is safe" if m else
                                                 f"; all {len(rs.rejected)} recovery candidates were rejected (collision/limits)"),
-                               elapsed_s=own(), inner_elapsed_s=clock[0])
+                               elapsed_s=own(), inner_elapsed_s=clock[0], checked=traj)
             emit(self.hub, EVENT_DECISION, float(traj.t_s[0]), decision=d, generator=me)
             raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
 
@@ -501,7 +506,7 @@ class SlamSafetyFilter(GeneratorWrapper):
         shift = float(rec.trajectory.t_s[-1] - replan.trajectory.t_s[0])
         d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
                            rule, reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
-                           own(), clock[0], inner_plan.interventions)
+                           own(), clock[0], inner_plan.interventions, checked=traj)
         # the robot executes the recovery arc (what this filter scored), then plans again; the replanned
         # part's own commitment (an inner filter's arc after the recovery) is superseded by this one
         commit = Commitment(len(rec.trajectory) - 1, float(spliced.arc_length_m()[len(rec.trajectory) - 1]), me,

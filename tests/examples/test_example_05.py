@@ -23,3 +23,11 @@ def test_closed_loop_example_runs_and_logs(tmp_path, capsys):
     assert "SlamSafetyFilter<NavStack<InformedRRT*, TEB>>" in out and "outcome" in out
     paths = {str(c.entity_path) for c in RrdReader(rrd).stream()}
     assert any("slam/own" in p for p in paths) and any("plan" in p for p in paths)
+    # a real closed-loop run, read back: the entities a person needs and the stored default blueprint
+    from splam_filter.rerun_log import Paths, inspect_rrd
+
+    c = inspect_rrd(rrd)
+    for p in (Paths.MAP, Paths.CAMERA, Paths.ROBOT_GT, Paths.TRAJ_GT + "/0000", Paths.PLAN, Paths.STEP, Paths.Q,
+              Paths.N3D, Paths.slam_metric("own", "state"), Paths.slam("own", "points")):
+        assert p in c.entities, (p, sorted(c.entities))
+    assert c.n_blueprints == 1 and c.time_panel_timeline == Paths.TIMELINE_SIM and len(c.views) >= 6
