@@ -65,7 +65,8 @@ def build_generator(args: Args, hub: EventHub | None):
         from splam_filter.planners.nav_stack import NavStack
         from splam_filter.teb import TebConfig, TebOptimizer
 
-        inner = NavStack(InformedRRTPlanner(InformedRRTConfig(max_iterations=args.rrt_iterations)), TebOptimizer(TebConfig()))
+        inner = NavStack(InformedRRTPlanner(InformedRRTConfig(max_iterations=args.rrt_iterations)), TebOptimizer(TebConfig()),
+                         hub=hub)  # the stack reports a goal it moved out of collision (plan.goal_adjusted)
     return SlamSafetyFilter(inner, QTableScorer(QTable.from_reward_prior()), FilterConfig(threshold=args.threshold), hub=hub)
 
 

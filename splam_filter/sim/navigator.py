@@ -116,7 +116,10 @@ class NavigatorConfig:
 
 @dataclass(frozen=True, eq=False)
 class NavResult:
-    """The outcome of one run.  ``decisions``: every filter decision of every cycle, in order."""
+    """The outcome of one run.  ``decisions``: every filter decision of every cycle, in order.
+    ``initialisation``: the :class:`~splam_filter.loop.InitOutcome` (attempts, the look-around's headings and
+    texture scores).  ``goal_adjustments``: every cycle whose plan moved a goal in collision to the nearest
+    free cell (``NavStack``'s ``info["goal_adjustment"]`` with ``cycle`` and ``sim_time_s``)."""
 
     outcome: NavOutcome
     message: str
@@ -132,6 +135,7 @@ class NavResult:
     executed_xy: np.ndarray
     plan_status: PlanStatus | None = None
     initialisation: Any = None  # the loop.InitOutcome (attempts, look-around headings and texture, steps)
+    goal_adjustments: tuple[dict, ...] = ()  # per cycle whose plan moved the goal (NavStack's goal tolerance)
 
     @property
     def success(self) -> bool:
@@ -218,7 +222,7 @@ class Navigator:
                  level="info" if outcome is NavOutcome.REACHED else "warn")
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
-                             st.failure, pts, status, init)
+                             st.failure, pts, status, init, tuple(st.goal_adjustments))
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -265,6 +269,12 @@ class Navigator:
             new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
             st.decisions.extend(plan.interventions)
+            adj = plan.info.get("goal_adjustment") if isinstance(plan.info, dict) else None
+            if adj:  # a navigation stack planned to the nearest free cell: say so and keep it in the result
+                st.goal_adjustments.append({"cycle": st.cycles, "sim_time_s": robot.clock_s, **adj})
+                emit(self.hub, Kinds.TEXT, robot.clock_s, level="warn",
+                     text=f"cycle {st.cycles}: goal in collision in the costmap, planned to the nearest free cell "
+                          f"{adj['distance_m']:.2f} m away ({adj['adjusted'][0]:.2f}, {adj['adjusted'][1]:.2f})")
             emit(self.hub, Kinds.PLAN, robot.clock_s, generator=plan.generator, trajectory=plan.trajectory)
             # the committed prefix (a filter's recovery arc, carried through every wrapper) or the first execute_m
             step = plan.prefix_to_execute(cfg.execute_m)
@@ -343,6 +353,7 @@ class _State:
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []
+        self.goal_adjustments: list[dict] = []
 
     def belief(self, odom: Pose2D, mode: str) -> Pose2D:
         if mode == "odometry":

@@ -260,3 +260,39 @@ def test_a_users_perception_source_feeds_the_navigator_without_a_judge(world):
     assert Navigator(robot, filt, src).slam.source is src and Navigator(robot, filt, src).slam.judge is None
     with pytest.raises(TypeError, match="PerceptionSource"):
         Navigator(robot, filt, object())
+
+
+def test_a_goal_the_costmap_puts_in_collision_is_planned_to_the_nearest_free_cell_and_recorded(world):
+    """The goal 0.17 m from the north wall: its robot disc touches the scanned wall cells.  The Nav2-like stack
+    plans to the nearest free cell within the goal tolerance (PLANNING_FAILED 'goal is in collision' before),
+    and the run records it."""
+    from splam_filter.core.errors import GoalInvalidError
+    from splam_filter.core.events import EventHub, Kinds
+    from splam_filter.core.types import PlanningRequest
+    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+    from splam_filter.planners.informed_rrt import InformedRRTConfig, InformedRRTPlanner
+    from splam_filter.planners.nav_stack import NavStack, NavStackConfig
+    from splam_filter.sim.sensors import RangeSensor
+    from splam_filter.teb import TebConfig, TebOptimizer
+
+    hub = EventHub()
+    texts, adjusted = [], []
+    hub.subscribe(lambda e: texts.append(e.payload["text"]), prefix=Kinds.TEXT)
+    hub.subscribe(adjusted.append, prefix=Kinds.PLAN_GOAL_ADJUSTED)
+    rrt = InformedRRTPlanner(InformedRRTConfig(max_iterations=300, isolation="in_process", turning_radius_m=0.4))
+    stack = NavStack(rrt, TebOptimizer(TebConfig(n_poses=15, min_obstacle_dist_m=0.2)), NavStackConfig(horizon_m=1.5),
+                     hub=hub)
+    robot = DiffDriveRobot(world)
+    costmap = OnlineCostmap(CostmapConfig(origin_xy=(-1.0, -1.0), width_m=9.0, height_m=12.0))
+    nav = Navigator(robot, stack, FakeGroundTruthSlam(robot, _wall_points(world.spec)), NavigatorConfig(max_cycles=4),
+                    range_sensor=RangeSensor(world), costmap=costmap, hub=hub)
+    goal = Goal(3.5, 9.78, 0.3)
+    res = nav.run(Pose2D(3.5, 8.6, math.radians(90)), goal, np.random.default_rng(0))
+    assert res.outcome is NavOutcome.REACHED, res.message
+    assert res.goal_adjustments and adjusted
+    first = res.goal_adjustments[0]
+    assert first["cycle"] == 1 and 0 < first["distance_m"] <= 0.25 and first["adjusted"][1] < goal.y
+    assert any("nearest free cell" in t for t in texts)
+    with pytest.raises(GoalInvalidError, match="in collision"):  # what the stack did before: refuse the goal
+        NavStack(rrt, TebOptimizer(TebConfig(n_poses=15)), NavStackConfig(goal_policy="strict")).plan(
+            PlanningRequest(Pose2D(3.5, 8.6, math.radians(90)), goal, world=costmap.grid()))
