@@ -185,8 +185,10 @@ class TextureSearch:
     are not fed to the perception source (SLAM starts with the manoeuvre) nor judged.
 
     ``when``: ``"after_failure"`` (default): the first manoeuvre runs at the start heading as without a search,
-    and the robot looks around only if it did not initialise (a start that works is left exactly as it was);
-    ``"first"``: look around before the first manoeuvre.
+    and the robot looks around only if it did not initialise (a start that works is left exactly as it was)
+    -- or at once when a known grid (an :class:`~splam_filter.core.types.OccupancyGrid`, not a function)
+    shows that the drive at the start heading would collide; ``"first"``: look around before the first
+    manoeuvre.
     Uses camera images and wheel odometry only (no ground truth, no knowledge of the map's textures).
 
     Defaults: after a failure, 8 headings (45 deg apart), 0.5 rad/s (the robot's slow turn), FAST threshold 20, 4x4 cells
@@ -355,7 +357,9 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
         if start is not None:
             robot.reset(start)
             heading_now = 0.0
-        if texture_search is not None and seen is None and (texture_search.when == "first" or k > 0):
+        blocked = (k == 0 and texture_search is not None and isinstance(grid, OccupancyGrid)
+                   and not manoeuvre_free(grid, robot.pose, distance_m, robot.config.radius_m + texture_search.clearance_m))
+        if texture_search is not None and seen is None and (texture_search.when == "first" or k > 0 or blocked):
             known = grid() if callable(grid) else grid
             seen = look_around(robot, rng, texture_search, distance_m=distance_m, grid=known)
             usable = [i for i in seen.order if seen.free[i]] or list(seen.order)

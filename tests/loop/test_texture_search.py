@@ -117,6 +117,26 @@ def test_look_around_frames_are_not_fed_and_attempts_use_the_ranked_headings(map
     assert out.look_around is None and abs(wrap_angle(robot.pose.yaw - start.yaw)) < 1e-6
 
 
+def test_a_start_heading_blocked_in_the_known_grid_looks_around_at_once():
+    """training:walk_ne starts 0.6 m from a box it faces: the manoeuvre there would collide (it did, before)."""
+    from splam_filter.sim.grid import map_to_grid
+
+    spec = load_map("training")
+    task = get_task(spec, "walk_ne")
+    start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+    with World.from_spec(spec, camera=CameraConfig(width_px=160, height_px=120)) as world:
+        robot = DiffDriveRobot(world, RobotConfig().noiseless(), start=start)
+        out = initialise(robot, np.random.default_rng(0), Perception(FakeNeverSource(world.camera_model())), attempts=1)
+        assert out.status is InitStatus.COLLISION and "box_1" in out.message  # the fault
+        robot.reset(start)
+        grid = map_to_grid(spec)
+        out = initialise(robot, np.random.default_rng(0), Perception(FakeNeverSource(world.camera_model())), attempts=1,
+                         texture_search=TextureSearch(), grid=grid)
+        assert out.status is InitStatus.NOT_INITIALIZED  # no collision: it looked around and drove a free heading
+        la = out.look_around
+        assert la is not None and not la.free[0] and la.chosen == [la.order[0]] and la.free[la.chosen[0]]
+
+
 # --------------------------------------------------------- real SLAM on the built-in goal tasks (the tables')
 GOAL_TASKS = [("map1", "default"), ("map1", "reverse"), ("map2", "default"), ("map2", "back"), ("map3", "default"),
               ("map3", "middle_to_east")]
