@@ -53,7 +53,16 @@ from splam_filter.core.types import (
     PlanStatus,
     Pose2D,
 )
-from splam_filter.loop import InitRule, InitStatus, Perception, StepStatus, execute, initialise, slam_perception
+from splam_filter.loop import (
+    InitRule,
+    InitStatus,
+    Perception,
+    StepStatus,
+    TextureSearch,
+    execute,
+    initialise,
+    slam_perception,
+)
 from splam_filter.sim.robot import DiffDriveRobot
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
 
@@ -72,6 +81,12 @@ class NavigatorConfig:
     """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
     ``step_length_m`` (1.0 m, the paper's step; 1.0 m without a filter); see :class:`Navigator`.
     ``max_time_s`` / ``max_cycles``: limits.  ``init_attempts``: initialisation manoeuvres tried.
+    ``init_texture_search``: when the first manoeuvre (at the start heading) does not initialise, look
+    around and run the remaining attempts facing the most textured free headings
+    (:class:`~splam_filter.loop.TextureSearch`: camera images and odometry only; the collision check uses the
+    known grid, or the costmap after one range scan).  On by default: two built-in tasks (map2 ``back``,
+    map3 ``middle_to_east``) start facing a plain wall and never initialise without it; starts that
+    initialise at once are unchanged.  None: every manoeuvre at the start heading.
     ``localization``: "odometry" or "slam" (module docstring).  ``stop_on_slam_failure``:
     end the run at the first failure verdict (True: the paper counts a run with a SLAM failure as failed).
     ``plan_time_budget_s``: passed to each request."""
@@ -81,6 +96,7 @@ class NavigatorConfig:
     max_cycles: int = 200
     init_attempts: int = 3
     init_distance_m: float = 0.4
+    init_texture_search: TextureSearch | None = field(default_factory=TextureSearch)
     localization: str = "odometry"
     stop_on_slam_failure: bool = True
     plan_time_budget_s: float = 2.0
@@ -91,13 +107,19 @@ class NavigatorConfig:
             raise ConfigError(f"NavigatorConfig.execute_m must be None (derived) or a number > 0, got {self.execute_m!r}")
         if not (self.max_time_s > 0 and self.max_cycles >= 1 and self.init_attempts >= 1):
             raise ConfigError("NavigatorConfig: max_time_s must be > 0, max_cycles and init_attempts >= 1")
+        if self.init_texture_search is not None and not isinstance(self.init_texture_search, TextureSearch):
+            raise ConfigError(f"NavigatorConfig.init_texture_search must be a TextureSearch or None, "
+                              f"got {self.init_texture_search!r}")
         if self.localization not in ("odometry", "slam"):
             raise ConfigError(f"NavigatorConfig.localization must be 'odometry' or 'slam', got {self.localization!r}")
 
 
 @dataclass(frozen=True, eq=False)
 class NavResult:
-    """The outcome of one run.  ``decisions``: every filter decision of every cycle, in order."""
+    """The outcome of one run.  ``decisions``: every filter decision of every cycle, in order.
+    ``initialisation``: the :class:`~splam_filter.loop.InitOutcome` (attempts, the look-around's headings and
+    texture scores).  ``goal_adjustments``: every cycle whose plan moved a goal in collision to the nearest
+    free cell (``NavStack``'s ``info["goal_adjustment"]`` with ``cycle`` and ``sim_time_s``)."""
 
     outcome: NavOutcome
     message: str
@@ -112,6 +134,8 @@ class NavResult:
     failure: FailureVerdict | None
     executed_xy: np.ndarray
     plan_status: PlanStatus | None = None
+    initialisation: Any = None  # the loop.InitOutcome (attempts, look-around headings and texture, steps)
+    goal_adjustments: tuple[dict, ...] = ()  # per cycle whose plan moved the goal (NavStack's goal tolerance)
 
     @property
     def success(self) -> bool:
@@ -188,6 +212,7 @@ class Navigator:
         perception = self._perception()
         st = _State(perception.source)
         xy = [np.array([[start.x, start.y]])]
+        init = None
 
         def finish(outcome: NavOutcome, msg: str, status: PlanStatus | None = None) -> NavResult:
             pose = robot.pose
@@ -197,11 +222,25 @@ class Navigator:
                  level="info" if outcome is NavOutcome.REACHED else "warn")
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
-                             st.failure, pts, status)
+                             st.failure, pts, status, init, tuple(st.goal_adjustments))
 
-        # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's)
+        # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
+        # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
+        def scanned_grid() -> OccupancyGrid:  # one scan into the costmap, only if the robot has to look around
+            scan = self.range_sensor.scan(robot.pose, rng)
+            self.costmap.integrate(robot.odometry, scan.angles_rad, scan.ranges_m)
+            return self.costmap.grid()
+
+        init_grid = scanned_grid if self.costmap is not None else self.grid
         init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,
-                          rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure)
+                          rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure,
+                          texture_search=cfg.init_texture_search, grid=init_grid)
+        if init.look_around is not None:
+            la = init.look_around
+            emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
+                 text=f"initialisation: looked around ({len(la.scores)} headings, texture {list(la.scores)}), "
+                      f"manoeuvres at {[round(math.degrees(la.offsets_rad[i])) for i in la.chosen]} deg "
+                      f"from the start heading")
         xy.extend(o.true_xy for o in init.steps)
         if init.status is InitStatus.COLLISION:
             return finish(NavOutcome.COLLISION, init.message)
@@ -230,6 +269,12 @@ class Navigator:
             new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
             st.decisions.extend(plan.interventions)
+            adj = plan.info.get("goal_adjustment") if isinstance(plan.info, dict) else None
+            if adj:  # a navigation stack planned to the nearest free cell: say so and keep it in the result
+                st.goal_adjustments.append({"cycle": st.cycles, "sim_time_s": robot.clock_s, **adj})
+                emit(self.hub, Kinds.TEXT, robot.clock_s, level="warn",
+                     text=f"cycle {st.cycles}: goal in collision in the costmap, planned to the nearest free cell "
+                          f"{adj['distance_m']:.2f} m away ({adj['adjusted'][0]:.2f}, {adj['adjusted'][1]:.2f})")
             emit(self.hub, Kinds.PLAN, robot.clock_s, generator=plan.generator, trajectory=plan.trajectory)
             # the committed prefix (a filter's recovery arc, carried through every wrapper) or the first execute_m
             step = plan.prefix_to_execute(cfg.execute_m)
@@ -308,6 +353,7 @@ class _State:
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []
+        self.goal_adjustments: list[dict] = []
 
     def belief(self, odom: Pose2D, mode: str) -> Pose2D:
         if mode == "odometry":
