@@ -14,6 +14,7 @@
                       [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--out DIR] [--workers N]
                       [--ray ADDRESS] [--no-rrd] [--no-progress]
     splam-filter report DIR
+    splam-filter view FILE.rrd
     splam-filter maps list
     splam-filter maps show NAME|FILE [--png OUT.png]
     splam-filter maps validate FILE
@@ -79,6 +80,13 @@ def _cmd_demo(args) -> int:
               f"{r.get('sim_time_s') or 0:5.1f} s, {r.get('vetoes', 0)} vetoes, {r.get('recoveries', 0)} recoveries"
               f"{fail}; rerun log {r.get('rrd')}")
     return rc
+
+
+def _cmd_view(args) -> int:
+    from splam_filter.rerun_log import view
+
+    view(args.path, wait=True)
+    return 0
 
 
 def _cmd_drive(args) -> int:
@@ -277,6 +285,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     g.add_argument("--no-progress", action="store_true")
     g.set_defaults(func=_cmd_demo)
+
+    v = sub.add_parser("view", help="open a .rrd rerun log in the rerun viewer (needs the rerun executable)")
+    v.add_argument("path", help="the .rrd file")
+    v.set_defaults(func=_cmd_view)
 
     d = sub.add_parser("drive", help="scripted drive through a map with the SLAM backends; writes results and a .rrd")
     d.add_argument("--map", default="training", help="built-in map name or path to a .toml map file")

@@ -223,3 +223,8 @@ def test_threshold_flag_names_its_scorer():
         _thresholds("ppo=1", ("q",))
     with pytest.raises(ConfigError, match="not a number"):
         _thresholds("q=low", ("q",))
+
+
+def test_view_names_a_missing_file(tmp_path):
+    r = _run("view", str(tmp_path / "nope.rrd"))
+    assert r.returncode == 2 and "nope.rrd" in r.stderr and "Traceback" not in r.stderr

@@ -268,7 +268,7 @@ def run_one(spec: RunSpec) -> RunRecord:
             from splam_filter.rerun_log import RerunLogger
 
             os.makedirs(os.path.dirname(os.path.abspath(spec.rrd)), exist_ok=True)
-            logger = RerunLogger(spec.rrd, recording_id=spec.key(), image_every=10).attach(hub)  # images at 3 Hz
+            logger = RerunLogger(spec.rrd, recording_id=spec.key()).attach(hub)  # RerunConfig: images at 2 Hz
             logger.log_map(map_spec)
             logger.log_camera(world.camera_model())
         gen, threshold, table = build_generator(spec, hub)
