@@ -36,7 +36,7 @@ from splam_filter.core.scorers import QTableScorer  # noqa: E402
 from splam_filter.core.types import Goal, Pose2D  # noqa: E402
 from splam_filter.slam.registry import make_backend  # noqa: E402
 from splam_filter.sim.maps import get_task, load_map  # noqa: E402
-from splam_filter.sim.navigator import Navigator, NavigatorConfig, NavResult  # noqa: E402
+from splam_filter.sim.navigator import Navigator, NavigatorConfig, NavResult, map_knowledge  # noqa: E402
 from splam_filter.sim.robot import DiffDriveRobot  # noqa: E402
 from splam_filter.sim.world import CameraConfig, World  # noqa: E402
 
@@ -91,18 +91,7 @@ def run(args: Args) -> NavResult:
         start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
         robot = DiffDriveRobot(world, start=start, hub=hub)  # the task's start: a map's centre may be inside a wall
         slam = make_backend(args.slam, world.camera_model(), hub=hub, seed=args.seed)
-        kw = {}
-        if args.stack == "bernstein":
-            from splam_filter.sim.grid import map_to_grid
-
-            kw["grid"] = map_to_grid(spec)
-        else:
-            from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
-            from splam_filter.sim.sensors import RangeSensor
-
-            kw["range_sensor"] = RangeSensor(world)
-            kw["costmap"] = OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=spec.size_x_m + 1.0,
-                                                        height_m=spec.size_y_m + 1.0))
+        kw = map_knowledge(spec, world, known_map=args.stack == "bernstein")  # known grid, or costmap + range sensor
         print(f"{gen!r} with {args.slam} SLAM on {spec.name}:{task.name}, camera {camera.width_px}x{camera.height_px}")
         try:
             nav = Navigator(robot, gen, slam, NavigatorConfig(max_cycles=args.max_cycles), hub=hub,

@@ -249,7 +249,7 @@ def run_one(spec: RunSpec) -> RunRecord:
     from splam_filter.demo import _git_commit
     from splam_filter.loop import Perception, slam_perception
     from splam_filter.sim.maps import get_task, load_map
-    from splam_filter.sim.navigator import Navigator
+    from splam_filter.sim.navigator import Navigator, map_knowledge
     from splam_filter.sim.robot import DiffDriveRobot
     from splam_filter.sim.world import CameraConfig, World
     from splam_filter.slam.registry import make_backend
@@ -278,18 +278,7 @@ def run_one(spec: RunSpec) -> RunRecord:
         try:
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
             judge = _TrajectoryJudge(base.judge, base.source)
-            kw: dict[str, Any] = {}
-            if spec.planner == "bernstein":
-                from splam_filter.sim.grid import map_to_grid
-
-                kw["grid"] = map_to_grid(map_spec)
-            else:
-                from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
-                from splam_filter.sim.sensors import RangeSensor
-
-                kw["range_sensor"] = RangeSensor(world)
-                kw["costmap"] = OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=map_spec.size_x_m + 1.0,
-                                                            height_m=map_spec.size_y_m + 1.0))
+            kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner == "bernstein")
             source = base.source
             if spec.variant in ("odom", "reloc-odom"):
                 from splam_filter.slam.fusion import OdometryBridge

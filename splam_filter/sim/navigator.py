@@ -293,6 +293,22 @@ class Navigator:
                               f"SLAM failure: {st.failure.reason.name}")
 
 
+def map_knowledge(spec: Any, world: Any, *, known_map: bool) -> dict[str, Any]:
+    """:class:`Navigator` keyword arguments for what the planner knows of the map ``spec`` in ``world``:
+    ``known_map`` -- the ground-truth occupancy grid (``grid``); otherwise nothing in advance: a planar range
+    sensor and an empty online costmap covering the map with a 0.5 m margin (``range_sensor``, ``costmap``)."""
+    if known_map:
+        from splam_filter.sim.grid import map_to_grid
+
+        return {"grid": map_to_grid(spec)}
+    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+    from splam_filter.sim.sensors import RangeSensor
+
+    return {"range_sensor": RangeSensor(world),
+            "costmap": OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=spec.size_x_m + 1.0,
+                                                   height_m=spec.size_y_m + 1.0))}
+
+
 def _layers(generator: Any) -> list[Any]:
     """Every layer of ``generator``'s stack, outermost first (walks the explicit ``inner`` accessor of every
     wrapper and a navigation stack's ``global_planner`` / ``local_optimizer``)."""

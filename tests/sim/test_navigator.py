@@ -296,3 +296,19 @@ def test_a_goal_the_costmap_puts_in_collision_is_planned_to_the_nearest_free_cel
     with pytest.raises(GoalInvalidError, match="in collision"):  # what the stack did before: refuse the goal
         NavStack(rrt, TebOptimizer(TebConfig(n_poses=15)), NavStackConfig(goal_policy="strict")).plan(
             PlanningRequest(Pose2D(3.5, 8.6, math.radians(90)), goal, world=costmap.grid()))
+
+
+def test_map_knowledge_is_the_known_grid_or_a_sensor_and_an_empty_costmap_over_the_map():
+    from splam_filter.planners.costmap import OnlineCostmap
+    from splam_filter.sim.maps import load_map
+    from splam_filter.sim.navigator import map_knowledge
+    from splam_filter.sim.sensors import RangeSensor
+    from splam_filter.sim.world import CameraConfig, World
+
+    spec = load_map("map1")
+    known = map_knowledge(spec, None, known_map=True)
+    assert set(known) == {"grid"} and known["grid"].occupied.any()
+    with World.from_spec(spec, camera=CameraConfig.fast()) as world:
+        unknown = map_knowledge(spec, world, known_map=False)
+        assert isinstance(unknown["range_sensor"], RangeSensor) and isinstance(unknown["costmap"], OnlineCostmap)
+        assert unknown["costmap"].config.width_m == spec.size_x_m + 1.0
