@@ -389,15 +389,19 @@ def main(argv: list[str] | None = None) -> int:
         from splam_filter.sim.world import CameraConfig
 
         backends = sorted({r.backend for r in records}) or [""]
-        profiles = rep["inputs"]["camera_profiles"]
-        if len(profiles) != 1 or profiles[0] not in ("fast", "default"):
+        profiles = [x for x in rep["inputs"]["camera_profiles"] if x]
+        if len(profiles) > 1 or (profiles and profiles[0] not in ("fast", "default")):
             raise SystemExit(f"learning_report --save-table: the transitions must come from one camera profile "
                              f"(fast or default) to record it in the table, got {profiles}")
-        cam = (CameraConfig.fast() if profiles[0] == "fast" else CameraConfig.default()).camera_model()
-        # the N3D configuration the collection predicted with (scripts/collect_transitions.py: N3DConfig())
+        if profiles:  # a real collection (scripts/collect_transitions.py): its camera and N3DConfig() defaults
+            cam = (CameraConfig.fast() if profiles[0] == "fast" else CameraConfig.default()).camera_model()
+            described = {"camera_profile": camera_profile_dict(cam, profiles[0]), "n3d_config": asdict(N3DConfig())}
+        else:  # transitions that name no camera (e.g. a fake env): recorded as unknown, so never checked
+            described = {"camera_profile": None, "n3d_config": None}
+            print("learning_report --save-table: the transitions name no camera profile; the table records "
+                  "camera_profile and n3d_config as unknown (not checked when scoring)")
         t = kept["table"].with_metadata(map=",".join(rep["inputs"]["maps"]), slam_backend=",".join(backends),
-                                        camera_profile=camera_profile_dict(cam, profiles[0]),
-                                        n3d_config=asdict(N3DConfig()),
+                                        **described,
                                         policy="offline Q-learning replay of uniform random walks",
                                         seed=args.seed, schedule=f"offline: {args.passes} passes over the train part "
                                         f"({rep['split']['train']['episodes']} episodes)")

@@ -27,7 +27,7 @@ def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(
     mod = _load()
     out_json, out_png = tmp_path / "r.json", tmp_path / "r.png"
     assert mod.main([str(p), "--out-json", str(out_json), "--out-png", str(out_png), "--passes", "5",
-                     "--sweep", "0.9:absorbing"]) == 0
+                     "--sweep", "0.9:absorbing", "--cv", "3", "--n-boot", "100"]) == 0
     rep = json.loads(out_json.read_text())
     fr = rep["failure_rates"]
     assert fr["steps"] == len(recs) and fr["failures"] == sum(r.failed for r in recs)
@@ -38,7 +38,12 @@ def test_report_counts_failure_rates_and_evaluates_scorers_on_held_out_episodes(
     assert hm.shape == (20, 20) and hm.sum() == fr["by_direction"][0]["steps"]
     s = rep["split"]
     assert s["train"]["episodes"] + s["calibration"]["episodes"] + s["test"]["episodes"] == 60
-    assert set(rep["scorers"]) == {"q", "n3d", "naive", "svm", "q[gamma=0.9,absorbing]"} and "nbv" in rep["not_evaluated"]
+    assert set(rep["scorers"]) == {"q", "q[monotone]", "n3d", "naive", "svm", "q[gamma=0.9,absorbing]",
+                                   "q[gamma=0.9,absorbing,monotone]"} and "nbv" in rep["not_evaluated"]
+    cv = rep["cross_validation"]  # every episode held out once; the label is |dtheta| only
+    assert cv["k"] == 3 and cv["episodes"] == 60 and cv["steps"] == fr["steps"] - fr.get("collisions_excluded", 0)
+    assert cv["scorers"]["q"]["auc"] > 0.8 and cv["scorers"]["n3d"]["auc"] < 0.75  # out of fold: 0.89 here
+    assert cv["pairs"]["q - n3d"]["ci95"][0] > 0
     # the label depends on |dtheta| only: the Q table and the SVM separate it, N3D cannot
     assert rep["scorers"]["q"]["test"]["auc"] > 0.9 and rep["scorers"]["svm"]["test"]["auc"] > 0.9
     assert rep["scorers"]["n3d"]["test"]["auc"] < 0.75
@@ -60,8 +65,9 @@ def test_save_table_writes_the_learned_table_with_its_calibrated_threshold(tmp_p
     mod = _load()
     q = tmp_path / "q.npz"
     assert mod.main([str(p), "--out-json", str(tmp_path / "r.json"), "--out-png", str(tmp_path / "r.png"),
-                     "--passes", "3", "--save-table", str(q)]) == 0
+                     "--passes", "3", "--cv", "0", "--save-table", str(q)]) == 0
     t = QTable.load(q)
     rep = json.loads((tmp_path / "r.json").read_text())
     assert t.threshold("none") == pytest.approx(rep["scorers"]["q"]["calibration"]["threshold"])
     assert t.visits is not None and t.visits.sum() > 0 and t.metadata["map"] == "fake"
+    assert t.metadata["camera_profile"] is None  # the fake names no camera: unknown, not invented
