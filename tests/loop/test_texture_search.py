@@ -138,8 +138,9 @@ def test_a_start_heading_blocked_in_the_known_grid_looks_around_at_once():
 
 
 # --------------------------------------------------------- real SLAM on the built-in goal tasks (the tables')
-GOAL_TASKS = [("map1", "default"), ("map1", "reverse"), ("map2", "default"), ("map2", "back"), ("map3", "default"),
-              ("map3", "middle_to_east")]
+# the two plain-wall starts and one that initialises at once (unchanged); every built-in task, both seeds, is
+# checked by scripts/init_check.py (docs/results/init_check.json) -- the other four here cost ~48 s of the suite
+GOAL_TASKS = [("map1", "default"), ("map2", "back"), ("map3", "middle_to_east")]
 FACING_A_PLAIN_WALL = {("map2", "back"), ("map3", "middle_to_east")}
 
 
@@ -159,7 +160,7 @@ def _init(world, task, search):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("map_name,task_name", GOAL_TASKS)
-def test_every_goal_task_initialises_own_slam_with_the_navigators_default(map_name, task_name):
+def test_goal_tasks_initialise_own_slam_with_the_navigators_default(map_name, task_name):
     """The navigator's initialisation (NavigatorConfig's default TextureSearch) initialises our own SLAM in MuJoCo
     from every goal task's start; the two that face a plain wall do not without the look-around."""
     from splam_filter.sim.navigator import NavigatorConfig
