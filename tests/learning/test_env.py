@@ -12,6 +12,7 @@ from splam_filter.core.errors import ConfigError  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
 from splam_filter.core.events import EventHub  # noqa: E402
 from splam_filter.learning.env import LEARNING_EPISODE, LEARNING_STEP, StepEnv, StepEnvConfig  # noqa: E402
+from splam_filter.learning.actions import ActionSet  # noqa: E402
 from splam_filter.slam.failure import FailureReason, FailureVerdict  # noqa: E402
 
 
@@ -103,9 +104,14 @@ def test_gymnasium_check_env_passes_on_the_registered_env():
 
     from splam_filter.learning import ENV_ID
 
-    env = gymnasium.make(ENV_ID, config=StepEnvConfig(max_steps_per_episode=2))
+    # the real env (MuJoCo, own SLAM, the failure rule) with short 0.3 m arcs every 15 deg: gymnasium's several
+    # resets and steps stay cheap (127 s with the default 1 m arcs on an idle 2-core machine); two steps per
+    # episode because the checker refuses an env that truncates after one
+    cheap = StepEnvConfig(max_steps_per_episode=2,
+                          actions=ActionSet(step_length_m=0.3, heading_step_rad=math.radians(15.0)))
+    env = gymnasium.make(ENV_ID, config=cheap)
     try:
-        assert isinstance(env.unwrapped, StepEnv) and env.unwrapped.config.max_steps_per_episode == 2
+        assert isinstance(env.unwrapped, StepEnv) and env.unwrapped.config == cheap
         check_env(env, skip_render_check=True)
     finally:
         env.close()
