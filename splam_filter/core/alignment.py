@@ -347,3 +347,35 @@ def ate_rmse(est, gt, align: str = "sim3") -> AteResult:
     a = T.apply(e)
     err = np.linalg.norm(a - g, axis=1)
     return AteResult(float(np.sqrt(np.mean(err**2))), a, T, err)
+
+
+def local_scales(est, gt, segment_m: float = 0.5) -> np.ndarray:
+    """True-to-estimated scale of consecutive segments of a monocular trajectory.
+
+    The (N, 3) ground-truth centres are cut into consecutive pieces at least ``segment_m`` of straight-line
+    true displacement long; per piece, the ratio of the true displacement to the estimated one.  A steady
+    monocular SLAM keeps the ratio roughly constant (its unknown scale); its spread is the scale drift.
+    Pieces whose estimated displacement is zero are left out.  Empty when the trajectory is shorter.
+    """
+    e = _points("local_scales est", est, 1)
+    g = _points("local_scales gt", gt, 1)
+    if e.shape != g.shape:
+        raise InvalidInputError(f"local_scales needs est and gt of the same shape, got {e.shape} and {g.shape}")
+    if not (math.isfinite(segment_m) and segment_m > 0):
+        raise InvalidInputError(f"local_scales: segment_m must be a finite number > 0, got {segment_m!r}")
+    out, i = [], 0
+    for j in range(1, len(g)):
+        dg = float(np.linalg.norm(g[j] - g[i]))
+        if dg >= segment_m:
+            de = float(np.linalg.norm(e[j] - e[i]))
+            if de > 0:
+                out.append(dg / de)
+            i = j
+    return np.asarray(out, dtype=float)
+
+
+def scale_drift(est, gt, segment_m: float = 0.5) -> float | None:
+    """The spread of :func:`local_scales`: largest over smallest segment scale (1 = no drift); None with
+    fewer than two segments."""
+    s = local_scales(est, gt, segment_m)
+    return float(s.max() / s.min()) if s.size >= 2 else None

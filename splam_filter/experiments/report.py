@@ -56,8 +56,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
     if m:
         lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
     lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
-              "time s (succ.) | recoveries/run | ATE m (succ.) | ATE m (all) | final error m (all) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "time s (succ.) | recoveries/run | ATE m (succ.) | ATE m (all) | final error m (all) | first SLAM failure | "
+              "scale drift (all) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(rows):
         rs = rows[k]
         parts = k.split(" ")
@@ -74,7 +75,8 @@ def render_report(out_dir: str | os.PathLike) -> str:
                      f"{_fmt(_mean([r.get('sim_time_s') for r in ok]), '.0f')} | {_fmt(rec, '.1f')} | "
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} | "
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in rs]), '.3f')} | "
-                     f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} |")
+                     f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} | "
+                     f"{_reasons(rs)} | {_fmt(_mean([r.get('scale_drift') for r in rs]), '.2f')} |")
     not_run = cfg.get("not_run") or []
     if not_run:
         lines += ["", "Not run (not available yet):"]
@@ -85,8 +87,17 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines += [f"* {row_key(r)} seed {r.get('seed')}: {r.get('message')}" for r in errors]
     lines += ["", "Success: the goal reached within its tolerance by ground truth, no collision, within the time "
               "limit; for plain runs also no SLAM failure under the step rule (the run stops at the first one).  "
-              "odom and reloc-odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).", ""]
+              "odom and reloc-odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).  "
+              "First SLAM failure: the reasons of the runs' first failure verdicts (step rule).  Scale drift: the largest "
+              "over the smallest true-to-SLAM scale of consecutive 0.5 m pieces of the first map (1 = none): a failure "
+              "with a large drift is the SLAM's scale collapsing, not lost tracking.", ""]
     return "\n".join(lines)
+
+
+def _reasons(rs: list[dict[str, Any]]) -> str:
+    """The first SLAM failure verdicts of a row's runs, counted by reason (``lost 3, step_translation_error 1``)."""
+    c = Counter(r.get("failure_reason") for r in rs if r.get("failure_reason"))
+    return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "-"
 
 
 def write_report(out_dir: str | os.PathLike) -> tuple[Path, str]:

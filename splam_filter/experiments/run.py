@@ -56,7 +56,9 @@ class RunRecord:
     ``success``: the variant's success definition.  ``failure_reason`` / ``failure_time_s``: the first SLAM
     failure verdict (step rule) and its sim time, whatever the outcome (an ``odom`` run may reach its goal
     through one).  ``ate_rmse_m``: Sim(3)-aligned ATE of the SLAM camera centres over the tracked frames of
-    the first map (None: fewer than 3).  ``table``: ``reward prior`` or the table file's provenance.
+    the first map (None: fewer than 3).  ``scale_drift``: over the same frames, the largest over the smallest
+    true-to-SLAM scale of consecutive 0.5 m pieces (:func:`~splam_filter.core.alignment.scale_drift`; 1 = none,
+    None: under 1 m tracked) -- tells a failure from collapsing scale apart from lost tracking.  ``table``: ``reward prior`` or the table file's provenance.
     """
 
     key: str
@@ -88,6 +90,7 @@ class RunRecord:
     generator: str | None
     git_commit: str | None
     relocalisations: int | None = None
+    scale_drift: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -227,15 +230,26 @@ class _TrajectoryJudge:
             return None, len(self.est)
         return float(ate_rmse(np.array(self.est), np.array(self.gt), align="sim3").rmse_m), len(self.est)
 
+    def scale_drift(self) -> float | None:
+        from splam_filter.core.alignment import scale_drift
+
+        return scale_drift(np.array(self.est), np.array(self.gt), 0.5) if len(self.est) >= 2 else None
+
+
+#: the planners' soft wall-clock budget per request in an evaluation (s).  The navigator's 2 s default let the
+#: Bernstein planner give up under load (training:walk_sw, load 17: a solve succeeded, its refinement hit
+#: max_iter, the budget was spent, PLANNING_FAILED), so outcomes depended on the machine.  Simulated time does
+#: not advance while the robot plans, so a generous budget only costs wall time; each IPOPT solve stays bounded
+#: by its iteration limit and the number of initial guesses, which keeps runs deterministic.
+EVAL_PLAN_BUDGET_S = 30.0
+
 
 def _navigator_config(spec: RunSpec):
     from splam_filter.sim.navigator import NavigatorConfig
 
-    if spec.variant in ("odom", "reloc-odom"):  # SLAM bridged by wheel odometry (slam.fusion.OdometryBridge)
-        return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
-                               stop_on_slam_failure=False)
+    odom = spec.variant in ("odom", "reloc-odom")  # SLAM bridged by wheel odometry (slam.fusion.OdometryBridge)
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
-                           stop_on_slam_failure=True)
+                           stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
 
 
 def run_one(spec: RunSpec) -> RunRecord:
@@ -314,7 +328,7 @@ def run_one(spec: RunSpec) -> RunRecord:
         vetoes=int(res.n_vetoes), ate_rmse_m=ate, ate_frames=n_ate,
         final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
         rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
-        relocalisations=gen.attempts if spec.variant == "reloc-odom" else None)
+        relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift())
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -164,3 +164,22 @@ def test_running_rotation_average_equals_the_batch_mean():
     assert np.allclose(run.mean(), rotation_average(Rs), atol=1e-12)
     with pytest.raises(InvalidInputError):
         RunningRotationAverage().mean()
+
+
+def test_local_scales_see_a_scale_that_collapses_and_not_a_steady_one():
+    from splam_filter.core.alignment import local_scales, scale_drift
+
+    gt = np.column_stack([np.linspace(0.0, 3.0, 301), np.zeros(301), np.zeros(301)])
+    steady = 0.2 * gt + np.array([1.0, 2.0, 3.0])  # one unknown scale (5) and an offset: no drift
+    s = local_scales(steady, gt, 0.5)
+    assert s.size == 6 and np.allclose(s, 5.0)
+    assert scale_drift(steady, gt) == pytest.approx(1.0)
+    # the estimate's step length shrinks from 1 to 1/3 of the truth over the drive (own SLAM on training:default
+    # went from ~2 to ~6.3 within 7 s): segment scales rise from 1 towards 3
+    k = np.linspace(1.0, 1.0 / 3.0, 300)
+    collapsing = np.vstack([[0.0, 0.0, 0.0], np.cumsum(np.column_stack([0.01 * k, np.zeros(300), np.zeros(300)]), axis=0)])
+    d = scale_drift(collapsing, gt, 0.5)
+    assert 2.0 < d < 3.0
+    assert scale_drift(steady[:40], gt[:40]) is None  # 0.39 m: no segment
+    with pytest.raises(InvalidInputError):
+        local_scales(steady, gt[:-1])
