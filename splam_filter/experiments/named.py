@@ -200,6 +200,9 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
                     rrd = os.path.join(os.fspath(out_dir), "rrd", name)
                 specs.append(replace(base, rrd=rrd))
     uniq = list({s.key(): s for s in specs}.values())
+    # seed by seed (every row's first seed, then every row's second, ...): an evaluation filled across sessions
+    # has every row at nearly the same count (e.g. 3/10 each) rather than one row full and the rest empty
+    uniq.sort(key=lambda s: s.seed)
     return ExperimentPlan(cfg, tuple(uniq), tuple(sorted(not_run.items())))
 
 

@@ -47,3 +47,14 @@ def test_a_broken_map_file_stops_with_the_maps_message(tmp_path):
 def test_bad_values_are_refused(kw):
     with pytest.raises(ConfigError):
         RunSpec(map="map1", **kw)
+
+
+def test_an_experiment_runs_seed_by_seed_so_a_partial_table_fills_every_row_evenly():
+    from splam_filter.experiments.named import named_experiment, plan_experiment, row_key
+
+    specs = plan_experiment(named_experiment("table2"), "/tmp/x").specs
+    rows = {row_key(s.to_dict()) for s in specs}
+    assert len(rows) == 18
+    assert [s.seed for s in specs] == sorted(s.seed for s in specs)
+    first = specs[:len(rows)]  # the first 18 runs: every row's first seed
+    assert {row_key(s.to_dict()) for s in first} == rows and {s.seed for s in first} == {0}
