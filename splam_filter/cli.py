@@ -214,14 +214,16 @@ def _cmd_eval(args) -> int:
     import os
     import time
 
-    from splam_filter.core.errors import ConfigError, NotBuiltYetError
+    from splam_filter.core.errors import ConfigError
     from splam_filter.experiments.named import compose, named_experiment, plan_experiment
     from splam_filter.experiments.report import write_report
-    from splam_filter.experiments.runner import run_experiment
+    from splam_filter.experiments.runner import execution_backend, run_experiment
 
+    backend = execution_backend(args.workers, args.ray)  # --ray: RayConfig validates the address before any run
     if args.ray:
-        raise NotBuiltYetError(f"--ray {args.ray}: running on a Ray cluster is not built yet; run on this machine "
-                               "with --workers N (one worker process per run)")
+        from splam_filter.experiments.ray_backend import import_ray
+
+        import_ray()  # DependencyNotInstalled names pip install 'splam_filter[ray]' before any run
     name = "quick" if args.quick else args.experiment
     if args.quick and args.experiment not in (None, "quick"):
         raise ConfigError(f"--quick is its own experiment; drop {args.experiment!r} or --quick")
@@ -241,16 +243,15 @@ def _cmd_eval(args) -> int:
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
     uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
     uses_shipped = any(s.scorer == "q" and s.table is None for s in plan.specs)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     print(f"eval {cfg.name}: {len(plan.specs)} runs ({cfg.runs} per row, seeds {cfg.seed}..{cfg.seed + cfg.runs - 1}), "
-          f"{cfg.camera} camera, {cfg.max_time_s:g} s limit, {workers} worker process(es); results in {out}"
+          f"{cfg.camera} camera, {cfg.max_time_s:g} s limit, {backend.describe()}; results in {out}"
           + ("; table: reward prior (a prior, not a learned Q table)" if uses_prior else "")
           + ("; table: shipped own_fast (learned; see docs/RESULTS.md for what it is worth)" if uses_shipped else ""),
           flush=True)
     for what, why in plan.not_run:
         print(f"  not run: {what}: {why}", flush=True)
     t0 = time.perf_counter()
-    new = run_experiment(plan, out, workers=workers, progress=not args.no_progress)
+    new = run_experiment(plan, out, backend=backend, progress=not args.no_progress)
     path, text = write_report(out)
     print(text)
     print(f"eval {cfg.name}: {len(new)} new runs in {time.perf_counter() - t0:.0f} s; report written to {path}"
@@ -343,7 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-time", type=float, default=None, help="simulated time limit per run, seconds")
     e.add_argument("--out", default=None, help="results folder (default runs/eval/<experiment>); resumes")
     e.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: in-process)")
-    e.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster (not built yet)")
+    e.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run each run as a Ray task of 1 CPU: 'local' (a private instance on this machine), 'auto' "
+                        "(the cluster joined with `ray start`), HOST:PORT or ray://HOST:PORT; extra [ray], and the "
+                        "same splam_filter installed on every node")
     e.add_argument("--no-rrd", action="store_true", help="write no rerun log per run")
     e.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run only)")
     e.set_defaults(func=_cmd_eval)

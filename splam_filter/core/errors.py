@@ -230,3 +230,8 @@ class ScorerUnavailableError(ConfigError):
 
 class ResultsMismatchError(SplamError):
     """A results folder holds an experiment with another configuration; it is refused rather than mixed."""
+
+
+class RayClusterError(SplamError):
+    """The Ray cluster of ``eval --ray`` cannot run the evaluation (no connection, no CPUs, a node without
+    the same splam_filter); the message names the node and the fix."""

@@ -25,8 +25,10 @@ import time
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol, Sequence
 
+from splam_filter.core.errors import ConfigError
 from splam_filter.experiments.run import error_record, run_one
 from splam_filter.experiments.spec import RunSpec
 from splam_filter.experiments.store import ResultsStore
@@ -67,14 +69,128 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
         p.join(timeout=5)
 
 
-def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1, run_fn: RunFn = run_one,
+class Backend(Protocol):
+    """Where the runs of an evaluation execute: the one choice :func:`run_specs` delegates.
+
+    ``run(todo, run_fn, keep)`` runs ``run_fn`` on every spec of ``todo`` and calls ``keep(record)`` in this
+    process for each record as it arrives (``keep`` stores it: one fsynced JSON line).  A run that raises or
+    whose worker dies must still reach ``keep``, as an ``error`` record; ``KeyboardInterrupt`` stops the
+    workers and propagates, with nothing of an unfinished run kept.  Implementations: :class:`InProcess`,
+    :class:`ProcessPool`, :class:`~splam_filter.experiments.ray_backend.RayBackend`.
+    """
+
+    def run(self, todo: Sequence[RunSpec], run_fn: RunFn, keep: Callable[[dict[str, Any]], None]) -> None: ...
+
+    def describe(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class InProcess:
+    """Every run in this process, one after the other (``--workers 0``: debugging, and the cheapest tests)."""
+
+    def describe(self) -> str:
+        return "in this process"
+
+    def run(self, todo: Sequence[RunSpec], run_fn: RunFn, keep: Callable[[dict[str, Any]], None]) -> None:
+        try:  # as in a worker (_worker_init): one OpenCV thread, so records match whatever the worker count
+            import cv2
+
+            cv2.setNumThreads(1)
+        except ImportError:  # pragma: no cover - OpenCV is a hard dependency
+            pass
+        for s in todo:
+            keep(_call(run_fn, s))
+
+
+@dataclass(frozen=True)
+class ProcessPool:
+    """``workers`` spawned worker processes on this machine, one run per task (module docstring: a dead
+    worker's runs in flight are re-run one at a time, so only the run that kills its worker is an error)."""
+
+    workers: int
+
+    def __post_init__(self) -> None:
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ConfigError(f"ProcessPool.workers must be an integer >= 1, got {self.workers!r} "
+                              "(use InProcess, --workers 0, to run in this process)")
+
+    def describe(self) -> str:
+        return f"{self.workers} worker process(es)"
+
+    def run(self, todo: Sequence[RunSpec], run_fn: RunFn, keep: Callable[[dict[str, Any]], None]) -> None:
+        # inherited by the workers before they import numpy / OpenCV: one thread each, EGL rendering
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        ctx = multiprocessing.get_context("spawn")
+        queue = deque(todo)
+        isolate: deque[RunSpec] = deque()  # runs in flight when a worker died: re-run one at a time
+
+        while queue or isolate:
+            alone = bool(isolate)
+            source = isolate if alone else queue
+            n = 1 if alone else self.workers
+            pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+            running: dict[Future, RunSpec] = {}
+            try:
+                while source or running:
+                    while source and len(running) < n:
+                        s = source.popleft()
+                        running[pool.submit(_call, run_fn, s)] = s
+                    finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                    broken = False
+                    for f in finished:
+                        s = running.pop(f)
+                        try:
+                            keep(f.result())
+                        except BrokenProcessPool as e:
+                            broken = True
+                            if alone:
+                                keep(error_record(s, f"worker process died while running this run (a crash in native "
+                                                     f"code, e.g. the SLAM child, or os._exit): {e}").to_dict())
+                            else:
+                                isolate.append(s)
+                    if broken:
+                        for f, s in running.items():  # they died with the pool: re-run each alone
+                            isolate.append(s)
+                        running.clear()
+                        break
+                    if alone and not isolate and not running:
+                        break  # isolation done: back to the shared pool for the rest of the queue
+            except BaseException:
+                _terminate(pool)
+                raise
+            pool.shutdown(wait=True)
+
+
+def execution_backend(workers: int | None = None, ray: str | None = None) -> Backend:
+    """The backend the command line asks for: ``ray`` (a Ray address: ``auto``, ``ray://host:port``,
+    ``host:port`` or ``local``) -> :class:`~splam_filter.experiments.ray_backend.RayBackend` (``workers`` must
+    then be None: the cluster's CPUs decide); else ``workers`` None = one process per core, 0 = in this
+    process, N = a pool of N."""
+    if ray is not None:
+        if workers is not None:
+            raise ConfigError(f"--workers {workers} and --ray {ray}: choose one (on Ray every run is one task of "
+                              "1 CPU and the cluster's CPUs decide how many run at once)")
+        from splam_filter.experiments.ray_backend import RayBackend, RayConfig
+
+        return RayBackend(RayConfig(address=ray))
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    return InProcess() if workers <= 0 else ProcessPool(int(workers))
+
+
+def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1, backend: Backend | None = None,
+              run_fn: RunFn = run_one,
               on_record: Callable[[dict[str, Any], int, int], None] | None = None) -> list[dict[str, Any]]:
     """Run every spec not yet in ``store`` (module docstring); returns the new records in finishing order.
 
+    ``backend``: where the runs execute (:class:`InProcess`, :class:`ProcessPool`, a
+    :class:`~splam_filter.experiments.ray_backend.RayBackend`); None: ``execution_backend(workers)``
+    (``workers=0``: in this process).
     ``run_fn``: the function run per spec (default :func:`run_one`; tests inject fakes from
-    :mod:`splam_filter.testing.fakes`; with ``workers >= 1`` it must be importable by name).
+    :mod:`splam_filter.testing.fake_runs`; in worker processes it must be importable by name).
     ``on_record(record, n_done, n_total)``: called after each record is stored (progress).
     """
+    backend = execution_backend(workers) if backend is None else backend
     done = store.done_keys()
     seen: set[str] = set()
     todo = []
@@ -92,59 +208,8 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
         if on_record is not None:
             on_record(rec, len(out), total)
 
-    if workers <= 0:
-        try:  # as in a worker (_worker_init): one OpenCV thread, so records match whatever the worker count
-            import cv2
-
-            cv2.setNumThreads(1)
-        except ImportError:  # pragma: no cover - OpenCV is a hard dependency
-            pass
-        for s in todo:
-            keep(_call(run_fn, s))
-        return out
-
-    # inherited by the workers before they import numpy / OpenCV: one thread each, EGL rendering
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    ctx = multiprocessing.get_context("spawn")
-    queue = deque(todo)
-    isolate: deque[RunSpec] = deque()  # runs in flight when a worker died: re-run one at a time
-
-    while queue or isolate:
-        alone = bool(isolate)
-        source = isolate if alone else queue
-        n = 1 if alone else max(1, int(workers))
-        pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
-        running: dict[Future, RunSpec] = {}
-        try:
-            while source or running:
-                while source and len(running) < n:
-                    s = source.popleft()
-                    running[pool.submit(_call, run_fn, s)] = s
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
-                broken = False
-                for f in finished:
-                    s = running.pop(f)
-                    try:
-                        keep(f.result())
-                    except BrokenProcessPool as e:
-                        broken = True
-                        if alone:
-                            keep(error_record(s, f"worker process died while running this run (a crash in native "
-                                                 f"code, e.g. the SLAM child, or os._exit): {e}").to_dict())
-                        else:
-                            isolate.append(s)
-                if broken:
-                    for f, s in running.items():  # they died with the pool: re-run each alone
-                        isolate.append(s)
-                    running.clear()
-                    break
-                if alone and not isolate and not running:
-                    break  # isolation done: back to the shared pool for the rest of the queue
-        except BaseException:
-            _terminate(pool)
-            raise
-        pool.shutdown(wait=True)
+    if todo:
+        backend.run(todo, run_fn, keep)
     return out
 
 
@@ -189,14 +254,15 @@ def progress_line(rec: dict[str, Any], n_done: int, n_total: int) -> str:
     return "; ".join(parts)
 
 
-def run_experiment(plan, out_dir, *, workers: int | None = None, run_fn: RunFn = run_one, printer=print,
-                   progress: bool = True) -> list[dict[str, Any]]:
+def run_experiment(plan, out_dir, *, workers: int | None = None, backend: Backend | None = None,
+                   run_fn: RunFn = run_one, printer=print, progress: bool = True) -> list[dict[str, Any]]:
     """Run an :class:`~splam_filter.experiments.named.ExperimentPlan` into ``out_dir`` (resuming what is there;
     another configuration there raises :class:`~splam_filter.core.errors.ResultsMismatchError`).
-    ``workers``: None = one per core.  ``progress``: a tqdm bar when tqdm is installed (one line per run
-    either way).  Returns the new records."""
+    ``backend``: where the runs execute (:class:`Backend`); None: ``execution_backend(workers)``, ``workers``
+    None = one process per core.  ``progress``: a tqdm bar when tqdm is installed (one line per run either
+    way).  Returns the new records."""
     store = ResultsStore(out_dir, experiment_config(plan))
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    backend = execution_backend(workers) if backend is None else backend
     done = store.done_keys()
     todo = [s for s in plan.specs if s.key() not in done]
     bar = None
@@ -215,10 +281,11 @@ def run_experiment(plan, out_dir, *, workers: int | None = None, run_fn: RunFn =
             bar.update(1)
 
     try:
-        return run_specs(plan.specs, store, workers=workers, run_fn=run_fn, on_record=on_record)
+        return run_specs(plan.specs, store, backend=backend, run_fn=run_fn, on_record=on_record)
     finally:
         if bar is not None:
             bar.close()
 
 
-__all__ = ["experiment_config", "progress_line", "run_experiment", "run_specs"]
+__all__ = ["Backend", "InProcess", "ProcessPool", "execution_backend", "experiment_config", "progress_line",
+           "run_experiment", "run_specs"]
