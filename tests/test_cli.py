@@ -120,7 +120,7 @@ def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
 
 
 def test_eval_not_built_options_say_so(tmp_path, capsys):
-    for args, text in ((["--quick", "--ray", "localhost:6379"], "not built yet"), (["steps"], "steps_till_failure.py"),
+    for args, text in ((["--quick", "--ray", "no-address"], "is not a Ray address"), (["steps"], "steps_till_failure.py"),
                        (["--quick", "--scorer", "svm"], "--svm-model"),
                        (["--quick", "--scorer", "nbv"], "--threshold nbv=")):
         assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2

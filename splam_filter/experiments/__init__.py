@@ -5,7 +5,8 @@
   :class:`RunRecord`);
 * :mod:`~splam_filter.experiments.store`: the results folder (``config.json``, ``runs.jsonl``; resume,
   refusal of another configuration);
-* :mod:`~splam_filter.experiments.runner`: runs in parallel worker processes, crashes recorded as errors;
+* :mod:`~splam_filter.experiments.runner`: runs in parallel worker processes (or on Ray,
+  :mod:`~splam_filter.experiments.ray_backend`), crashes recorded as errors;
 * :mod:`~splam_filter.experiments.named`: ``table1`` / ``table2`` / ``steps`` / ``quick`` and flag overrides;
 * :mod:`~splam_filter.experiments.report`: the markdown report.
 

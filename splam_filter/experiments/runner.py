@@ -1,17 +1,25 @@
-"""Run many independent :class:`RunSpec` s in worker processes and store each record as it finishes.
+"""Run many independent :class:`RunSpec` s and store each record, in this process, as it finishes.
 
-:func:`run_specs` skips the runs already in the results folder (resume), runs the rest in a
-``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method (each worker builds its own
-renderer and SLAM backend; ``workers=0`` runs in this process, for debugging), and appends each record to
-``runs.jsonl`` the moment it arrives.  Records depend on the spec only (seeds are in it), not on the number
-of workers or the order they finish in (except ``wall_time_s``).
+:func:`run_specs` skips the runs already in the results folder (resume) and hands the rest to one
+:class:`Backend`, the only choice of where runs execute (:func:`execution_backend` makes it from the command
+line's ``--workers`` / ``--ray``):
+
+* :class:`ProcessPool` (the default, one worker per core): a ``concurrent.futures.ProcessPoolExecutor`` with
+  the ``spawn`` start method (each worker builds its own renderer and SLAM backend);
+* :class:`InProcess` (``workers=0``): one after the other in this process, for debugging;
+* :class:`~splam_filter.experiments.ray_backend.RayBackend` (``--ray ADDRESS``, extra ``[ray]``): one Ray task
+  of 1 CPU per run, on a local instance or a cluster.
+
+Each record is appended to ``runs.jsonl`` the moment it arrives.  Records depend on the spec only (seeds are
+in it), not on the backend, the number of workers or the order they finish in (except ``wall_time_s``).
 
 Failures are recorded, not fatal:
 
 * a run that raises becomes an ``error`` record carrying ``ExceptionType: message``;
 * a worker process that dies (a SLAM child crash taking it down, ``os._exit``, a segfault) breaks the pool:
   the runs in flight are re-run one at a time in a fresh pool, so the run that kills its worker alone is
-  recorded as ``error`` ("worker process died ...") and the others are unharmed;
+  recorded as ``error`` ("worker process died ...") and the others are unharmed (on Ray: the task is
+  retried once, then recorded so);
 * Ctrl-C (``KeyboardInterrupt``) stops the workers and re-raises; every finished run is already on disk and
   the unfinished ones are not recorded, so the same command resumes.
 """
