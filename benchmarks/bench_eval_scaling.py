@@ -5,9 +5,10 @@ fast camera, no ``.rrd``) with a ``--max-time`` simulated limit (default 1 s: ea
 SLAM and drives the initialisation manoeuvre, ~6 s simulated, 180 frames rendered and tracked).  Each
 configuration runs the same specs into a fresh results folder through :func:`run_specs`; runs per hour =
 runs / wall seconds x 3600, the wall time including the pool's start (spawned workers import everything).
-The configurations alternate (``--rounds``: 1 worker, 2 workers, Ray, then the reverse order, ...), so a
-shared machine's load falls on each alike.  Target (issue 9): 2 workers >= 1.8x the runs per hour of 1 worker.
-Ray's ``ray.init`` (a local instance, 2 CPUs, no dashboard) is timed apart, not counted in its runs per hour.
+The two pools alternate (``--rounds``: 1 worker, 2 workers, then 2, 1, ...; Ray after them in each round), so
+a shared machine's load falls on each alike; the load average before and after each is recorded.  Target (issue 9): 2 workers >= 1.8x the runs per hour of 1 worker.
+Ray's ``ray.init`` (a local instance, 2 CPUs, no dashboard; started for Ray's turn only and stopped after it)
+is timed apart, not counted in its runs per hour.
 Records must not depend on the backend (seeds are in the spec): ``records_identical`` checks that.
 
     python benchmarks/bench_eval_scaling.py [--runs 4] [--max-time 1] [--rounds 1] [--no-ray]
@@ -48,7 +49,7 @@ def main() -> int:
     specs = [RunSpec(map="map1", scorer=("naive", "q")[i % 2], seed=i // 2, max_time_s=args.max_time)
              for i in range(args.runs)]
     configs = {"1 worker": ProcessPool(1), "2 workers": ProcessPool(2)}
-    ray_init_s = None
+    ray = None
     if not args.no_ray:
         try:
             import ray
@@ -56,23 +57,32 @@ def main() -> int:
             from splam_filter.experiments.ray_backend import WORKER_ENV, RayBackend, RayConfig
         except ImportError:
             print("ray is not installed: Ray left out (pip install 'splam_filter[ray]')", flush=True)
+            ray = None
         else:
-            t0 = time.perf_counter()
-            ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": dict(WORKER_ENV)},
-                     logging_level="WARNING")
-            ray_init_s = time.perf_counter() - t0
-            print(f"ray.init (local, 2 CPUs): {ray_init_s:.1f} s", flush=True)
             configs["ray 2 CPUs"] = RayBackend(RayConfig("local"))
-    rows, records = [], {}
-    names = list(configs)
+    rows, records, ray_init_s = [], {}, []
+    pools = ["1 worker", "2 workers"]
     with tempfile.TemporaryDirectory() as tmp:
         for rnd in range(args.rounds):
-            for name in (names if rnd % 2 == 0 else names[::-1]):
+            # the pools alternate; Ray's instance runs only for its own turn (its idle processes would load the
+            # pools' measurements), its ray.init timed apart
+            order = (pools if rnd % 2 == 0 else pools[::-1]) + (["ray 2 CPUs"] if ray is not None else [])
+            for name in order:
+                if name == "ray 2 CPUs":
+                    t0 = time.perf_counter()
+                    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": dict(WORKER_ENV)},
+                             logging_level="WARNING")
+                    ray_init_s.append(time.perf_counter() - t0)
+                    print(f"round {rnd} ray.init (local, 2 CPUs): {ray_init_s[-1]:.1f} s", flush=True)
                 load0 = os.getloadavg()
                 t0 = time.perf_counter()
-                recs = run_specs(specs, ResultsStore(Path(tmp) / f"{rnd}-{name}", {"bench": name}),
-                                 backend=configs[name])
-                wall = time.perf_counter() - t0
+                try:
+                    recs = run_specs(specs, ResultsStore(Path(tmp) / f"{rnd}-{name}", {"bench": name}),
+                                     backend=configs[name])
+                finally:
+                    wall = time.perf_counter() - t0
+                    if name == "ray 2 CPUs":
+                        ray.shutdown()
                 errors = [r["message"] for r in recs if r["outcome"] == "error"]
                 records.setdefault(name, _strip(recs))
                 row = {"config": name, "round": rnd, "runs": len(recs), "wall_s": wall,
@@ -83,10 +93,7 @@ def main() -> int:
                 print(f"round {rnd} {name:10s}: {len(recs)} runs in {wall:6.1f} s = {row['runs_per_hour']:6.0f} runs/h "
                       f"(a run {row['mean_run_wall_s']:.1f} s wall; load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f})"
                       + (f"; {len(errors)} errors: {errors[0][:200]}" if errors else ""), flush=True)
-    if ray_init_s is not None:
-        import ray
-
-        ray.shutdown()
+    names = list(configs)
 
     def per_hour(name):
         got = [r for r in rows if r["config"] == name]
@@ -95,10 +102,14 @@ def main() -> int:
     summary = {name: per_hour(name) for name in names}
     ratio = summary["2 workers"] / summary["1 worker"]
     result = {"benchmark": "eval_scaling", "machine": machine_info(), "runs": args.runs, "max_time_s": args.max_time,
-              "rounds": args.rounds, "specs": [s.label() for s in specs], "ray_init_s": ray_init_s,
+              "rounds": args.rounds, "specs": [s.label() for s in specs], "ray_init_s": ray_init_s or None,
               "runs_per_hour": summary, "ratio_2_vs_1_workers": ratio, "target_ratio": 1.8,
               "ratio_ray2_vs_pool2": (summary["ray 2 CPUs"] / summary["2 workers"]) if "ray 2 CPUs" in summary else None,
-              "records_identical": len({json.dumps(v) for v in records.values()}) == 1, "rows": rows}
+              "records_identical": len({json.dumps(v) for v in records.values()}) == 1,
+              "note": (f"{os.cpu_count()} cores; 1-minute load average "
+                       f"{min(r['load_avg_before'][0] for r in rows):.1f}-{max(r['load_avg_after'][0] for r in rows):.1f} "
+                       "around the measurements (this process's own workers included)"),
+              "rows": rows}
     print(f"runs per hour: " + ", ".join(f"{k} {v:.0f}" for k, v in summary.items())
           + f"; 2 vs 1 workers x{ratio:.2f} (target x1.8); records identical across backends: "
           f"{result['records_identical']}", flush=True)
