@@ -110,7 +110,7 @@ def main() -> int:
                        f"{min(r['load_avg_before'][0] for r in rows):.1f}-{max(r['load_avg_after'][0] for r in rows):.1f} "
                        "around the measurements (this process's own workers included)"),
               "rows": rows}
-    print(f"runs per hour: " + ", ".join(f"{k} {v:.0f}" for k, v in summary.items())
+    print("runs per hour: " + ", ".join(f"{k} {v:.0f}" for k, v in summary.items())
           + f"; 2 vs 1 workers x{ratio:.2f} (target x1.8); records identical across backends: "
           f"{result['records_identical']}", flush=True)
     OUT.parent.mkdir(parents=True, exist_ok=True)
