@@ -1,7 +1,9 @@
 """The Ray execution backend: its config, the error without ray, and real runs through a local Ray instance.
 
-The local-instance tests share one ``ray.init(num_cpus=2, include_dashboard=False)`` (13-17 s on the shared
-2-core machine); the backend then uses that connection as it is.  Measured: the whole file ~50 s there.
+The local-instance tests share one ``ray.init(num_cpus=2, include_dashboard=False)``; the backend then uses
+that connection as it is (and a subprocess driver joins it by address).  Measured on the shared 2-core machine
+at a load average of 12-16: ray.init 17-28 s, the real run 22-34 s, the dying worker 11-17 s, the SIGINT
+test 25 s -- about 80-100 s for the file under that load.
 """
 
 import json
@@ -138,3 +140,37 @@ def test_a_node_with_other_splam_filter_files_stops_the_eval_before_any_run(loca
         run_specs([RunSpec(map="map1", seed=0)], ResultsStore(tmp_path, {"e": 1}),
                   backend=RayBackend(RayConfig("local")), run_fn=fake_run_record)
     assert read_runs(tmp_path) == []
+
+
+@pytest.mark.slow
+@pytest.mark.ray
+def test_sigint_to_a_ray_eval_cancels_it_and_leaves_a_resumable_file(local_ray, tmp_path):
+    """Another driver joins the running instance by its HOST:PORT address (the cluster path), is interrupted
+    after two records, and the same specs resume."""
+    import signal
+    import subprocess
+    import time
+
+    from splam_filter.testing.fake_runs import fake_run_record
+
+    address = local_ray.get_runtime_context().gcs_address
+    code = ("from splam_filter.experiments.spec import RunSpec; "
+            "from splam_filter.experiments.store import ResultsStore; from splam_filter.experiments.runner import run_specs; "
+            "from splam_filter.experiments.ray_backend import RayBackend, RayConfig; "
+            "from splam_filter.testing.fake_runs import fake_run_slow; "
+            "specs = [RunSpec(map='map1', seed=i, max_time_s=10.0) for i in range(8)]; "
+            f"run_specs(specs, ResultsStore({str(tmp_path)!r}, {{'e': 1}}), backend=RayBackend(RayConfig({address!r})), "
+            "run_fn=fake_run_slow)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_runs(tmp_path)) < 2 and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and "KeyboardInterrupt" in err, err[-2000:]
+    first = read_runs(tmp_path)
+    assert 2 <= len(first) < 8 and all(r["outcome"] != "error" for r in first)  # nothing recorded as a failure
+    assert local_ray.is_initialized()  # the interrupted driver left the instance it joined running
+    new = run_specs([RunSpec(map="map1", seed=i, max_time_s=10.0) for i in range(8)], ResultsStore(tmp_path, {"e": 1}),
+                    backend=RayBackend(RayConfig("local")), run_fn=fake_run_record)
+    assert len(new) == 8 - len(first) and sorted(r["seed"] for r in read_runs(tmp_path)) == list(range(8))
