@@ -140,10 +140,17 @@ def _task(run_fn: RunFn, spec: RunSpec) -> dict[str, Any]:  # pragma: no cover -
     return _call(run_fn, spec)
 
 
-def _died_message(e: BaseException, retries: int) -> str:
+#: Ray errors that mean the process running the task is gone (the pool's BrokenProcessPool)
+_DEATHS = ("WorkerCrashedError", "NodeDiedError", "OutOfMemoryError", "LocalRayletDiedError")
+
+
+def _ray_error_message(e: BaseException, retries: int) -> str:
     first = str(e).strip().splitlines()[0] if str(e).strip() else ""
-    return (f"worker process died while running this run (a crash in native code, e.g. the SLAM child, os._exit, "
-            f"or Ray's out-of-memory killer; tried {retries + 1} time(s)): Ray {type(e).__name__}: {first}")
+    if type(e).__name__ in _DEATHS:
+        return (f"worker process died while running this run (a crash in native code, e.g. the SLAM child, "
+                f"os._exit, Ray's out-of-memory killer or a lost node; tried {retries + 1} time(s)): "
+                f"Ray {type(e).__name__}: {first}")
+    return f"Ray could not run this run: {type(e).__name__}: {first}"
 
 
 class RayBackend:
@@ -233,8 +240,8 @@ class RayBackend:
                     except ray.exceptions.RayTaskError as e:  # raised past _call (a BaseException in the run)
                         cause = e.cause if getattr(e, "cause", None) is not None else e
                         rec = error_record(s, f"{type(cause).__name__}: {cause}").to_dict()
-                    except ray.exceptions.RayError as e:  # the worker died (after the retries), node lost, OOM
-                        rec = error_record(s, _died_message(e, self.config.max_retries)).to_dict()
+                    except ray.exceptions.RayError as e:  # the worker died (after the retries), node lost, OOM, ...
+                        rec = error_record(s, _ray_error_message(e, self.config.max_retries)).to_dict()
                     keep(rec)
         except BaseException:
             for ref in pending:
