@@ -15,8 +15,9 @@ process stores each record the moment its task finishes (same store, resume, pro
 ``RayConfig.address``: ``local`` starts a private Ray instance on this machine for the evaluation and stops
 it afterwards (a try-out; ``num_cpus`` sets its size); ``auto`` joins the cluster this machine belongs to
 (``ray start --head`` / ``ray start --address=HEAD:6379`` on the nodes); ``host:port`` joins the cluster
-whose head's GCS is there; ``ray://host:port`` connects through the Ray client (port 10001 by default).  If
-this process already called ``ray.init``, that connection is used as it is.
+whose head's GCS is there (checked with a TCP connect first: for an address where nothing answers, Ray
+itself retries for about 13 minutes); ``ray://host:port`` connects through the Ray client (port 10001 by
+default).  If this process already called ``ray.init``, that connection is used as it is.
 
 What a cluster user must do: **install the same splam_filter on every node** (``pip install
 'splam_filter[ray]'`` from the same commit or wheel, with its hard dependencies -- MuJoCo renders on each
@@ -181,6 +182,8 @@ class RayBackend:
                               "logging_level": "WARNING"}
         if c.address == "local":
             kw.update(num_cpus=c.num_cpus, include_dashboard=False)
+        elif not c.address.startswith("ray://") and c.address != "auto":
+            self._reachable(c.address)  # Ray itself retries an unreachable GCS for about 13 minutes
         try:
             ray.init(address=c.address, **kw)
         except (ConnectionError, RuntimeError, ValueError) as e:
@@ -189,6 +192,18 @@ class RayBackend:
                 "`ray start --head` on this machine (then --ray auto), give its head's address (HOST:6379, or "
                 "ray://HOST:10001 for the Ray client), or use --ray local for a private instance") from None
         return True
+
+    def _reachable(self, address: str, timeout_s: float = 10.0) -> None:
+        import socket
+
+        host, _, port = address.rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+        except OSError as e:
+            raise RayClusterError(
+                f"--ray {address}: nothing answers at {address} ({type(e).__name__}: {e}); give the address of a "
+                "running cluster's head (the GCS port, 6379 by default: `ray start --head` prints it), "
+                "ray://HOST:10001 for the Ray client, or use --ray local for a private instance") from None
 
     def _check_nodes(self, ray) -> int:
         """Probe every alive node with CPUs; returns the cluster's CPU count (or raises RayClusterError)."""

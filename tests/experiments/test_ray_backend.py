@@ -62,6 +62,30 @@ def test_without_ray_the_error_names_the_extra(monkeypatch, tmp_path):
     assert not (tmp_path / "o").exists()  # refused before any run
 
 
+def test_an_address_where_nothing_answers_is_refused_before_ray_init():
+    import socket
+    import time
+
+    from splam_filter.core.errors import RayClusterError
+
+    class FakeRayNotConnected:  # a fake of the ray module: not initialised, and init must not be reached
+        @staticmethod
+        def is_initialized():
+            return False
+
+        @staticmethod
+        def init(**kw):
+            raise AssertionError("ray.init reached: it would retry an unreachable GCS for ~13 minutes")
+
+    with socket.socket() as s:  # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(RayClusterError, match=f"nothing answers at 127.0.0.1:{port}"):
+        RayBackend(RayConfig(f"127.0.0.1:{port}"))._connect(FakeRayNotConnected)
+    assert time.perf_counter() - t0 < 15
+
+
 def test_the_cli_refuses_a_bad_address_and_workers_with_ray(tmp_path, capsys):
     from splam_filter.cli import main
 
