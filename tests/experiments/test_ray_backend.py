@@ -2,8 +2,8 @@
 
 The local-instance tests share one ``ray.init(num_cpus=2, include_dashboard=False)``; the backend then uses
 that connection as it is (and a subprocess driver joins it by address).  Measured on the shared 2-core machine
-at a load average of 12-16: ray.init 17-28 s, the real run 22-34 s, the dying worker 11-17 s, the SIGINT
-test 25 s -- about 80-100 s for the file under that load.
+(other engineers' jobs running): the file took 66 s at a load average of 10-12 (ray.init 13 s, the real run
+21 s, the SIGINT test 18 s, the dying worker 7 s, the rest < 2 s) and ~100 s at 14-20.
 """
 
 import json
