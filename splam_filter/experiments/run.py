@@ -59,6 +59,9 @@ class RunRecord:
     the first map (None: fewer than 3).  ``scale_drift``: over the same frames, the largest over the smallest
     true-to-SLAM scale of consecutive 0.5 m pieces (:func:`~splam_filter.core.alignment.scale_drift`; 1 = none,
     None: under 1 m tracked) -- tells a failure from collapsing scale apart from lost tracking.  ``table``: ``reward prior`` or the table file's provenance.
+    ``shadow_failures``: only for a run given ``shadows`` (:func:`run_one`): per named failure rule, what it would
+    have judged on the same frames (its first failure's time, reason and step errors, and how many steps it
+    flagged) while the run itself was judged by its own rule.
     """
 
     key: str
@@ -91,6 +94,7 @@ class RunRecord:
     git_commit: str | None
     relocalisations: int | None = None
     scale_drift: float | None = None
+    shadow_failures: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -198,20 +202,30 @@ def build_generator(spec: RunSpec, hub=None):
 
 class _TrajectoryJudge:
     """A :class:`~splam_filter.loop.Judge` that passes every frame to the run's SLAM judge and keeps the
-    estimated and true camera centres of the tracked frames of SLAM's first map (for the ATE)."""
+    estimated and true camera centres of the tracked frames of SLAM's first map (for the ATE).  ``shadows``:
+    named :class:`~splam_filter.slam.failure.FailureConfig` s judged on the same frames and steps by their own
+    monitors, which never end the run (:meth:`shadow_report`)."""
 
-    def __init__(self, inner, session) -> None:
+    def __init__(self, inner, session, shadows=None) -> None:
+        from splam_filter.slam.failure import FailureMonitor
+
         self.inner = inner
         self.session = session
         self.map_id = None
         self.est: list[np.ndarray] = []
         self.gt: list[np.ndarray] = []
+        self.shadows = {name: FailureMonitor(cfg) for name, cfg in (shadows or {}).items()}
+        self._flagged: dict[str, set[int]] = {name: set() for name in self.shadows}
 
     def judge(self, frame):
         from splam_filter.slam.session import TRACKED
 
         verdict = self.inner.judge(frame)
         out = self.session.last
+        for name, monitor in self.shadows.items():
+            v = monitor.update(out, frame.world_from_camera)
+            if v.failed:
+                self._flagged[name].add(v.step_index)
         if out is not None and out.tracking in TRACKED:
             if self.map_id is None:
                 self.map_id = out.map_id
@@ -222,6 +236,25 @@ class _TrajectoryJudge:
 
     def begin_step(self) -> None:
         self.inner.begin_step()
+        for monitor in self.shadows.values():
+            monitor.begin_step()
+
+    def shadow_report(self) -> dict[str, Any] | None:
+        """Per shadow rule: its first failure (sim time, reason, step errors) or None, and the steps it flagged."""
+        if not self.shadows:
+            return None
+        report: dict[str, Any] = {}
+        for name, monitor in self.shadows.items():
+            f = monitor.first_failure
+            report[name] = {
+                "failure_time_s": None if f is None else float(f.timestamp_s),
+                "failure_reason": None if f is None else f.reason.value,
+                "step_translation_error_m": None if f is None or np.isnan(f.step_translation_error_m)
+                else float(f.step_translation_error_m),
+                "step_rotation_error_deg": None if f is None or np.isnan(f.step_rotation_error_deg)
+                else float(f.step_rotation_error_deg),
+                "steps_flagged": len(self._flagged[name]), "steps": int(monitor.step_index)}
+        return report
 
     def ate(self) -> tuple[float | None, int]:
         from splam_filter.core.alignment import ate_rmse
@@ -252,8 +285,13 @@ def _navigator_config(spec: RunSpec):
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
 
 
-def run_one(spec: RunSpec) -> RunRecord:
-    """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``."""
+def run_one(spec: RunSpec, *, failure=None, shadows=None) -> RunRecord:
+    """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``.
+
+    ``failure``: a :class:`~splam_filter.slam.failure.FailureConfig` that judges the run instead of the
+    navigator's default (the rule studies of ``scripts/failure_rule_shadow.py``; ``eval`` never passes one).
+    ``shadows``: ``{name: FailureConfig}`` judged on the same frames without ending the run; what each would
+    have judged is in ``RunRecord.shadow_failures``."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from collections import Counter
 
@@ -272,6 +310,15 @@ def run_one(spec: RunSpec) -> RunRecord:
     if (why := unavailable_reason(spec)) is not None:
         raise ScorerUnavailableError(why)
     nav_cfg = _navigator_config(spec)
+    if failure is not None:
+        from dataclasses import replace
+
+        from splam_filter.core.errors import ConfigError
+        from splam_filter.slam.failure import FailureConfig
+
+        if not isinstance(failure, FailureConfig):
+            raise ConfigError(f"run_one: failure must be a FailureConfig, got {type(failure).__name__}")
+        nav_cfg = replace(nav_cfg, failure=failure)
     map_spec = load_map(spec.map)
     task = get_task(map_spec, spec.task)
     camera = CameraConfig.fast() if spec.camera == "fast" else CameraConfig.default()
@@ -291,7 +338,7 @@ def run_one(spec: RunSpec) -> RunRecord:
         backend = make_backend(spec.slam, world.camera_model(), seed=spec.seed, hub=hub)
         try:
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
-            judge = _TrajectoryJudge(base.judge, base.source)
+            judge = _TrajectoryJudge(base.judge, base.source, shadows)
             kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner == "bernstein")
             source = base.source
             if spec.variant in ("odom", "reloc-odom"):
@@ -328,7 +375,8 @@ def run_one(spec: RunSpec) -> RunRecord:
         vetoes=int(res.n_vetoes), ate_rmse_m=ate, ate_frames=n_ate,
         final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
         rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
-        relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift())
+        relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift(),
+        shadow_failures=judge.shadow_report())
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -117,6 +117,12 @@ class FailureConfig:
       more than the 0.4 m initialisation manoeuvre, so the first step after initialisation is judged on
       tracking and rotation only (with 0.3 m, random walks in ``training`` flagged 3 of 11 first steps
       at 0.254-0.255 m: a scale fitted on the few tracked frames of the manoeuvre, not the step's fault).
+    * ``scale_window_m = None``: if set, the scale is fitted on only the most recent frames of the window
+      whose true path covers this many metres (at least ``min_scale_extent_m``), so a scale change well
+      before the step does not count against it.  Not the default yet: measured in navigation with
+      ORB-SLAM3 in ``training`` (walk_ne), the 300-frame window spanned the scale change after
+      initialisation (true-to-SLAM scale ~7 -> ~15 within 10 s): fitted 12.3 against ~15 during the step,
+      a 0.21 m error at the 0.25 m bound on a drive ATE put at 0.04 m.
     """
 
     max_position_error_m: float = 0.3
@@ -132,8 +138,14 @@ class FailureConfig:
     auto_step_deg: float = 30.0
     scale_window_frames: int = 300
     min_scale_extent_m: float = 0.5
+    scale_window_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.scale_window_m is not None and not (
+                isinstance(self.scale_window_m, (int, float)) and math.isfinite(self.scale_window_m)
+                and self.scale_window_m >= self.min_scale_extent_m):
+            raise ConfigError(f"FailureConfig.scale_window_m must be None or a finite number >= min_scale_extent_m "
+                              f"({self.min_scale_extent_m}), got {self.scale_window_m!r}")
         if not isinstance(self.rule, FailureRule):
             raise ConfigError(f"FailureConfig.rule must be a FailureRule (STEP or ABSOLUTE), got {self.rule!r}")
         if not (isinstance(self.scale_window_frames, int) and not isinstance(self.scale_window_frames, bool)
@@ -277,9 +289,15 @@ class FailureMonitor:
 
     def _set_anchor(self, T_slam: np.ndarray, T_gt: np.ndarray) -> None:
         scale = None
-        if len(self._window) >= 3:
-            src = np.asarray([w[0] for w in self._window])
-            dst = np.asarray([w[1] for w in self._window])
+        window = list(self._window)
+        if self.config.scale_window_m is not None and len(window) >= 2:
+            g = np.asarray([w[1] for w in window])
+            walked = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g[::-1], axis=0), axis=1))])
+            k = int(np.searchsorted(walked, self.config.scale_window_m)) + 1  # most recent frames covering it
+            window = window[len(window) - min(k, len(window)):]
+        if len(window) >= 3:
+            src = np.asarray([w[0] for w in window])
+            dst = np.asarray([w[1] for w in window])
             if float(np.linalg.norm(dst.max(axis=0) - dst.min(axis=0))) >= self.config.min_scale_extent_m:
                 try:
                     scale = umeyama(src, dst, with_scale=True).scale

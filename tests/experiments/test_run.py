@@ -66,3 +66,43 @@ def test_svm_needs_a_model_and_nbv_a_threshold(tmp_path):
 def test_navstack_stack():
     gen, _, _ = build_generator(RunSpec(map="map5", planner="navstack", scorer="q"))
     assert repr(gen).startswith("SlamSafetyFilter<NavStack<InformedRRT*")
+
+
+def test_shadow_rules_judge_the_same_frames_and_steps_without_touching_the_run():
+    """_TrajectoryJudge feeds every shadow FailureMonitor what the run's own judge saw; a shadow's failure
+    is reported, never returned (the run's verdict is its own judge's)."""
+    from types import SimpleNamespace
+
+    from splam_filter.core.protocols import SlamOutput, TrackingState
+    from splam_filter.experiments.run import _TrajectoryJudge
+    from splam_filter.slam.failure import FailureConfig
+
+    class FakeInnerJudge:  # the run's own judge: never fails, counts steps
+        def __init__(self):
+            self.steps = 0
+
+        def judge(self, frame):
+            return "own verdict"
+
+        def begin_step(self):
+            self.steps += 1
+
+    session = SimpleNamespace(last=None)
+    inner = FakeInnerJudge()
+    j = _TrajectoryJudge(inner, session, {"lenient": FailureConfig(), "strict": FailureConfig(
+        max_step_translation_error_m=0.01)})
+    for i in range(120):
+        if i in (40, 80):
+            j.begin_step()
+        T_gt = np.eye(4)
+        T_gt[0, 3] = 0.02 * i
+        T_slam = T_gt.copy()
+        T_slam[0, 3] = 0.02 * i if i < 80 else 1.6 + 0.024 * (i - 80)  # the last step 20% too long: 0.16 m in 0.8 m
+        session.last = SlamOutput(timestamp_s=i / 30.0, tracking=TrackingState.OK, slam_from_camera=T_slam,
+                                  points_slam=np.zeros((0, 3)), map_id=0)
+        assert j.judge(SimpleNamespace(world_from_camera=T_gt)) == "own verdict"
+    rep = j.shadow_report()
+    assert inner.steps == 2 and rep["lenient"]["failure_time_s"] is None and rep["lenient"]["steps"] == 2
+    assert rep["strict"]["failure_reason"] == "step_translation_error" and rep["strict"]["steps_flagged"] == 1
+    assert rep["strict"]["failure_time_s"] > 80 / 30.0
+    assert _TrajectoryJudge(inner, session).shadow_report() is None

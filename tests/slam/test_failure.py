@@ -315,3 +315,37 @@ def test_a_reported_map_correction_re_anchors_the_step_instead_of_failing_it():
     assert jumped.first_failure is not None and jumped.first_failure.reason is FailureReason.STEP_TRANSLATION_ERROR
     corrected = run(True)
     assert corrected.first_failure is None and corrected.corrections == 1
+
+
+@pytest.mark.parametrize("window_m, flagged", [(None, True), (1.0, False)])
+def test_a_scale_change_long_before_the_step_counts_only_with_the_long_window(window_m, flagged):
+    """SLAM's scale halves over the first 2 m (as ORB-SLAM3's map settles after initialisation) and then holds for
+    2 m of steady tracking; a 2.5 m step after that is tracked perfectly at the new scale.  The 300-frame window
+    spans the change, so its fitted scale is 12% off and the perfect step fails (0.31 m); a 1 m window sees only the new scale.
+    (The automatic steps during the change are flagged under either window: the scale changes within them.)"""
+    gts = gt_poses(n=325, speed=0.02)  # 6.5 m straight, 2 cm per frame
+    mon = FailureMonitor(FailureConfig(scale_window_m=window_m))
+    slam_pos = np.zeros(3)
+    in_step = []
+    for i, T in enumerate(gts):
+        if i == 200:
+            mon.begin_step()
+        k = 1.0 + min(i, 100) / 100.0  # SLAM's step length shrinks from 1 to 1/2 of the truth, then holds
+        if i:
+            slam_pos = slam_pos + (T[:3, 3] - gts[i - 1][:3, 3]) / k
+        Ts = T.copy()
+        Ts[:3, 3] = slam_pos
+        v = mon.update(out(i, to_slam(Ts)), T)
+        if i >= 200:
+            in_step.append(v)
+    assert any(v.reason is FailureReason.STEP_TRANSLATION_ERROR for v in in_step) is flagged
+    assert not any(v.failed and v.reason is not FailureReason.STEP_TRANSLATION_ERROR for v in in_step)
+    if window_m is not None:
+        assert abs(mon.last_step_scale - 2.0 / SLAM_FROM_WORLD.scale) < 1e-6
+
+
+def test_the_scale_window_length_is_validated():
+    with pytest.raises(ConfigError, match="scale_window_m"):
+        FailureConfig(scale_window_m=0.1)  # shorter than min_scale_extent_m
+    with pytest.raises(ConfigError, match="scale_window_m"):
+        FailureConfig(scale_window_m=float("nan"))
