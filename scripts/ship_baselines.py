@@ -18,6 +18,8 @@ The split is the one ``scripts/learning_report.py --save-table`` made the shippe
   :class:`~splam_filter.core.scorers.NbvScorer` (default :class:`~splam_filter.core.scorers.NbvConfig`) before it
   is driven; the replay log is kept (one JSON line per step, resumable per episode) and the threshold is chosen
   on it by the same rule, with the replay's labels; the agreement of the replay with the log is recorded.
+  Under ``--max-minutes`` the episodes are replayed shortest first and the threshold is chosen on those replayed
+  (the metadata says how many of the calibration part; rerun to complete it).
 
 Nothing is hard-coded: every number comes from the input file and the replay.
 """
@@ -156,7 +158,9 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
     max_steps = max(r.step for r in records)
     scorer = NbvScorer(NbvConfig())
     t0 = time.perf_counter()
-    todo = [k for k in calib if (k[2], k[3]) not in done]
+    # shortest logged episode first: under a time budget the replay covers as many episodes (and, since an
+    # episode ends at its failure or the cap, as many failures) as it can; the order does not change a score
+    todo = sorted((k for k in calib if (k[2], k[3]) not in done), key=lambda k: (len(calib[k]), k))
     if keep[0].get("nbv_config") != _nbv_config_dict(NbvConfig()):
         raise SystemExit(f"{log} was replayed with another NbvConfig; move it away to replay again")
     if todo:
@@ -164,8 +168,9 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
                                    max_steps_per_episode=max(50, max_steps))) as env, log.open("a") as f:
             for key in todo:
                 if (time.perf_counter() - t0) / 60 > args.max_minutes:
-                    print("nbv: time budget reached; rerun to resume the replay", flush=True)
-                    return None
+                    print("nbv: time budget reached; calibrating on the episodes replayed so far (rerun to resume "
+                          "the replay and recalibrate on all of them)", flush=True)
+                    break
                 te = time.perf_counter()
                 steps = calib[key]
                 rep = replay_episode(env, steps, scorer)
@@ -187,12 +192,22 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
     agreement = {k: int(sum(e[k] for e in eps)) for k in ("steps_replayed", "steps_logged", "labels_differ",
                                                           "n3d_differ", "failures_replayed", "failures_logged")}
     agreement["max_n3d_abs_diff"] = float(max((e["max_n3d_abs_diff"] for e in eps), default=0.0))
+    if not usable or not y.any() or y.all():
+        print(f"nbv: {len(usable)} replayed steps with {int(y.sum())} failures: too few to calibrate; rerun to "
+              "replay more", flush=True)
+        return None
+    complete = len(eps) == len(calib)
     meta = {**common_metadata(records, parts, args, transitions, "calibration (replayed)"),
             "kind": "nbv", "version": 1, "nbv_config": _nbv_config_dict(NbvConfig()),
             "threshold": float(choice.threshold),
             "calibration": {**choice.to_dict(), "auc": None if math.isnan(roc_auc(sc, y)) else float(roc_auc(sc, y)),
                             "labels": "the replay's (SLAM failed during the replayed step)"},
-            "replay": {"log": _rel(log), "sha256": _sha256(log), "episodes": len(eps), **agreement}}
+            "replay": {"log": _rel(log), "sha256": _sha256(log), "episodes": len(eps),
+                       "calibration_episodes": len(calib), "complete": complete,
+                       "order": "shortest logged episode first", **agreement}}
+    if not complete:
+        meta["split"]["used"] = (f"calibration (replayed: {len(eps)} of {len(calib)} episodes, "
+                                 f"{agreement['steps_replayed']} of {len(parts[1])} steps)")
     out = Path(args.nbv)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(meta, indent=1, default=str) + "\n")
