@@ -13,6 +13,8 @@
                       [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
                       [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--out DIR] [--workers N]
                       [--ray ADDRESS] [--no-rrd] [--no-progress]
+    splam-filter eval steps [--scorer naive,n3d,svm,nbv,q] [--runs 10] [--seed 2] [--max-steps 30]
+                      [--max-minutes M] [--map training] [--slam own] [--out DIR] (steps till SLAM failure)
     splam-filter report DIR
     splam-filter view FILE.rrd
     splam-filter maps list
@@ -225,6 +227,11 @@ def _cmd_eval(args) -> int:
     name = "quick" if args.quick else args.experiment
     if args.quick and args.experiment not in (None, "quick"):
         raise ConfigError(f"--quick is its own experiment; drop {args.experiment!r} or --quick")
+    if name == "steps":
+        return _cmd_eval_steps(args)
+    if getattr(args, "max_steps", None) is not None or getattr(args, "max_minutes", None) is not None:
+        raise ConfigError("--max-steps and --max-minutes are flags of eval steps (the random-walk experiment); "
+                          "navigation runs are bounded by --max-time (simulated seconds)")
     base = named_experiment(name) if name else None
     scorers = tuple(x.strip() for x in args.scorer.split(",") if x.strip()) if args.scorer else None
     tables = {}
@@ -255,6 +262,53 @@ def _cmd_eval(args) -> int:
     print(text)
     print(f"eval {cfg.name}: {len(new)} new runs in {time.perf_counter() - t0:.0f} s; report written to {path}"
           + ("; table: reward prior" if uses_prior else ""))
+    return 0
+
+
+def _cmd_eval_steps(args) -> int:
+    """``eval steps``: the steps-till-failure experiment (:mod:`splam_filter.experiments.steps`)."""
+    import math
+    import os
+    import time
+
+    from splam_filter.core.errors import ConfigError
+    from splam_filter.experiments.report import write_report
+    from splam_filter.experiments.steps import StepsConfig, run_steps, steps_config
+
+    for flag, value in (("--task", args.task), ("--planner", args.planner), ("--variant", args.variant),
+                        ("--max-time", args.max_time)):
+        if value is not None:
+            raise ConfigError(f"{flag} is a navigation flag; eval steps is a filtered random walk (flags: --scorer, "
+                              "--runs, --seed, --max-steps, --max-minutes, --map, --slam, --camera, --table, "
+                              "--svm-model, --threshold, --out)")
+    if args.workers not in (None, 0, 1):
+        raise ConfigError(f"--workers {args.workers}: eval steps runs its episodes in one process (one environment, "
+                          "reused); drop --workers")
+    names = lambda v: None if v is None else tuple(x.strip() for x in v.split(",") if x.strip())  # noqa: E731
+    maps, slams = names(args.map), names(args.slam)
+    for flag, v in (("--map", maps), ("--slam", slams)):
+        if v is not None and len(v) != 1:
+            raise ConfigError(f"eval steps takes one {flag[2:]}, got {', '.join(v)}")
+    scorers = names(args.scorer)
+    tables = {}
+    if args.table:
+        tables["q"] = args.table
+    if args.svm_model:
+        tables["svm"] = args.svm_model
+    ths = _thresholds(args.threshold, scorers or StepsConfig().scorers)
+    cfg = steps_config(scorers, episodes=args.runs, seed=args.seed, max_steps=args.max_steps,
+                       map=maps[0] if maps else None, slam=slams[0] if slams else None, camera=args.camera,
+                       tables=tuple(sorted(tables.items())) or None,
+                       thresholds=tuple(sorted(ths.items())) if ths else None)
+    out = args.out or os.path.join("runs", "eval", "steps")
+    print(f"eval steps: {cfg.episodes} episodes x {len(cfg.scorers)} scorers ({', '.join(cfg.scorers)}) in "
+          f"{cfg.map}, {cfg.slam} SLAM, {cfg.camera} camera, cap {cfg.max_steps} steps, seed {cfg.seed}; results in "
+          f"{out}", flush=True)
+    t0 = time.perf_counter()
+    new = run_steps(cfg, out, max_minutes=math.inf if args.max_minutes is None else args.max_minutes)
+    path, text = write_report(out)
+    print(text)
+    print(f"eval steps: {len(new)} new episodes in {time.perf_counter() - t0:.0f} s; report written to {path}")
     return 0
 
 
@@ -333,14 +387,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--planner", default=None, help="bernstein (known grid) or navstack (online costmap), comma-separated")
     e.add_argument("--scorer", default=None, help="naive, n3d, svm, nbv, q (comma-separated); naive = no filter")
     e.add_argument("--table", default=None, help="Q table .npz for the q scorer, or 'prior' for the reward prior (default: the shipped, learned table)")
-    e.add_argument("--svm-model", default=None, help="fitted SvmModel .npz for the svm scorer")
+    e.add_argument("--svm-model", default=None, help="fitted SvmModel .npz for the svm scorer (default: the shipped one)")
     e.add_argument("--threshold", default=None, help="SCORER=VALUE[,...] (default: each scorer's calibrated one)")
     e.add_argument("--slam", default=None, help=f"SLAM backends, comma-separated: {', '.join(names)}")
     e.add_argument("--variant", default=None, help="plain, odom, reloc-odom (comma-separated)")
-    e.add_argument("--runs", type=int, default=None, help="runs per row (seeds --seed, --seed + 1, ...)")
+    e.add_argument("--runs", type=int, default=None, help="runs per row (seeds --seed, --seed + 1, ...); eval steps: "
+                                                          "episodes per scorer (default 10)")
     e.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
     e.add_argument("--camera", default=None, choices=["fast", "default"], help="camera profile (default fast)")
     e.add_argument("--max-time", type=float, default=None, help="simulated time limit per run, seconds")
+    e.add_argument("--max-steps", type=int, default=None, help="eval steps: step cap per episode (default 30)")
+    e.add_argument("--max-minutes", type=float, default=None,
+                   help="eval steps: stop after the episode running when this wall-clock budget is spent (resume later)")
     e.add_argument("--out", default=None, help="results folder (default runs/eval/<experiment>); resumes")
     e.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: in-process)")
     e.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster (not built yet)")

@@ -57,6 +57,11 @@ class QTableError(InvalidInputError):
     """A Q table has the wrong shape, non-finite entries or a malformed file."""
 
 
+class BaselineArtifactError(InvalidInputError):
+    """A shipped (or given) baseline artifact -- an SVM model or an NBV calibration -- is missing, malformed or lacks
+    the metadata it must carry (:mod:`splam_filter.core.shipped`); the message names the file and how to rewrite it."""
+
+
 class MapFileError(SplamError, ValueError):
     """A map file is malformed. Carries the file, the field and the fix."""
 

@@ -16,12 +16,29 @@ on held-out episodes it orders failing steps below safe ones (ROC AUC well above
 alone ranks them better on the same data.  ``default_threshold(backend)`` raises for a backend the table has no
 threshold for (ORB-SLAM3 has none yet: its transitions are not collected), naming what to do.
 
-Imports numpy only (through :mod:`splam_filter.core.qtable`).
+The two baselines ship beside it, fitted and calibrated on the same transitions and the same split by
+
+    python scripts/ship_baselines.py docs/results/transitions/training_fast_own_s1.transitions.jsonl
+
+* ``splam_filter/data/baselines/svm_own_fast.npz``: the SVM (:class:`~splam_filter.core.scorers.SvmModel`, arrays
+  only) fitted on the TRAIN part, C and gamma by cross-validation grouped by episode; its ``info`` JSON holds the
+  metadata (:data:`BASELINE_FIELDS`) and the threshold chosen on the CALIBRATION part by the same FP-first rule;
+* ``splam_filter/data/baselines/nbv_own_fast.json``: the :class:`~splam_filter.core.scorers.NbvConfig` and the NBV
+  threshold chosen by that rule on the calibration episodes, driven again to score them (the transitions carry
+  no map points; :mod:`splam_filter.learning.replay`), with the replay's agreement with the log.
+
+``default_svm()`` / ``default_nbv()`` return a :class:`ShippedBaseline` (scorer, threshold, metadata, path); a
+missing file, a file of another kind, or metadata without a required field is a :class:`BaselineArtifactError`
+naming the file and the script that writes it.
+
+Imports numpy only (through :mod:`splam_filter.core.qtable` and :mod:`splam_filter.core.scorers`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from splam_filter.core.qtable import QTable
 
@@ -64,4 +81,132 @@ def default_threshold(backend: str = "own", table: QTable | None = None, *, tran
         return t.threshold(transfer_from)
 
 
-__all__ = ["DEFAULT_NAME", "SHIPPED", "default_table", "default_threshold", "shipped_table_path"]
+# ------------------------------------------------------------------ the baselines
+#: the shipped baselines: name -> (SVM model file, NBV calibration file) in splam_filter/data/baselines
+SHIPPED_BASELINES = {"own_fast": ("svm_own_fast.npz", "nbv_own_fast.json")}
+#: what a shipped baseline's metadata must state (written by scripts/ship_baselines.py)
+BASELINE_FIELDS = ("data", "split", "slam_backend", "map", "camera_profile", "n3d_config", "threshold_rule",
+                   "threshold", "machine")
+_FIX = "rewrite it with scripts/ship_baselines.py"
+
+
+@dataclass(frozen=True, eq=False)
+class ShippedBaseline:
+    """A shipped baseline: its ``scorer``, its ``threshold`` (calibrated for ``metadata["slam_backend"]``), the
+    ``metadata`` it records, and the ``path`` it was loaded from."""
+
+    scorer: Any
+    threshold: float
+    metadata: dict
+    path: Path
+
+    @property
+    def backend(self) -> str:
+        return str(self.metadata["slam_backend"])
+
+    def describe(self) -> str:
+        sp = self.metadata["split"]
+        return (f"shipped {self.path.name} ({self.metadata['kind']}, threshold {self.threshold:.4g} on the "
+                f"{sp['used']} part of {self.metadata['data']['file']}, {self.backend} SLAM, "
+                f"{self.metadata['camera_profile']['name']} camera)")
+
+
+def shipped_baseline_path(kind: str, name: str = DEFAULT_NAME) -> Path:
+    """The file of a shipped baseline, ``kind`` ``"svm"`` or ``"nbv"``; a typed error lists the names."""
+    from splam_filter.core.errors import ConfigError
+
+    if kind not in ("svm", "nbv"):
+        raise ConfigError(f"no shipped baseline of kind {kind!r}; kinds: svm, nbv")
+    if name not in SHIPPED_BASELINES:
+        raise ConfigError(f"no shipped baselines named {name!r}; shipped: {sorted(SHIPPED_BASELINES)}")
+    svm, nbv = SHIPPED_BASELINES[name]
+    return Path(__file__).resolve().parents[1] / "data" / "baselines" / (svm if kind == "svm" else nbv)
+
+
+def _check_metadata(meta: Any, path: Path, kind: str) -> dict:
+    import math
+
+    from splam_filter.core.errors import BaselineArtifactError
+
+    if not isinstance(meta, dict):
+        raise BaselineArtifactError(f"{path}: its metadata is not a JSON object; {_FIX}")
+    if meta.get("kind") != kind:
+        raise BaselineArtifactError(f"{path}: metadata kind {meta.get('kind')!r}, expected {kind!r} (another artifact?); "
+                                    f"{_FIX}")
+    missing = [k for k in BASELINE_FIELDS if k not in meta]
+    if missing:
+        raise BaselineArtifactError(f"{path}: the {kind} metadata lacks {missing} (what data, which split, which camera "
+                                    f"and N3D rule, which threshold rule); {_FIX}")
+    th = meta["threshold"]
+    if isinstance(th, bool) or not isinstance(th, (int, float)) or not math.isfinite(th):
+        raise BaselineArtifactError(f"{path}: the {kind} threshold must be a finite number, got {th!r}; {_FIX}")
+    return meta
+
+
+def load_svm_baseline(path: str | Path) -> ShippedBaseline:
+    """An SvmModel file written by scripts/ship_baselines.py (its ``info`` carries the metadata), checked."""
+    import json
+
+    from splam_filter.core.errors import BaselineArtifactError, InvalidInputError
+    from splam_filter.core.scorers import SvmModel, SvmScorer
+
+    p = Path(path)
+    if not p.is_file():
+        raise BaselineArtifactError(f"{p}: no such SVM model file; {_FIX}")
+    try:
+        model = SvmModel.load(p)
+    except InvalidInputError as e:
+        raise BaselineArtifactError(f"{e}; {_FIX}") from e
+    try:
+        meta = json.loads(model.info)
+    except json.JSONDecodeError as e:
+        raise BaselineArtifactError(f"{p}: its info is not JSON ({e}); {_FIX}") from e
+    meta = _check_metadata(meta, p, "svm")
+    return ShippedBaseline(SvmScorer(model), float(meta["threshold"]), meta, p)
+
+
+def load_nbv_baseline(path: str | Path) -> ShippedBaseline:
+    """An NBV calibration JSON written by scripts/ship_baselines.py (config + threshold + metadata), checked."""
+    import json
+    from dataclasses import fields
+
+    from splam_filter.core.errors import BaselineArtifactError, ConfigError
+    from splam_filter.core.features import N3DConfig
+    from splam_filter.core.scorers import NbvConfig, NbvScorer
+
+    p = Path(path)
+    if not p.is_file():
+        raise BaselineArtifactError(f"{p}: no such NBV calibration file; {_FIX}")
+    try:
+        meta = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise BaselineArtifactError(f"{p}: not a JSON NBV calibration ({e}); {_FIX}") from e
+    meta = _check_metadata(meta, p, "nbv")
+    if meta.get("version") != 1 or not isinstance(meta.get("nbv_config"), dict):
+        raise BaselineArtifactError(f"{p}: NBV calibration version {meta.get('version')!r} or its nbv_config is not "
+                                    f"supported (version 1 with an nbv_config object); {_FIX}")
+    c = dict(meta["nbv_config"])
+    try:
+        n3d = N3DConfig(**c.pop("n3d", {}))
+        unknown = set(c) - {f.name for f in fields(NbvConfig)}
+        if unknown:
+            raise ConfigError(f"unknown NbvConfig fields {sorted(unknown)}")
+        cfg = NbvConfig(**c, n3d=n3d)
+    except (TypeError, ConfigError) as e:
+        raise BaselineArtifactError(f"{p}: its nbv_config is not a valid NbvConfig ({e}); {_FIX}") from e
+    return ShippedBaseline(NbvScorer(cfg), float(meta["threshold"]), meta, p)
+
+
+def default_svm(name: str = DEFAULT_NAME) -> ShippedBaseline:
+    """The shipped SVM baseline (module docstring)."""
+    return load_svm_baseline(shipped_baseline_path("svm", name))
+
+
+def default_nbv(name: str = DEFAULT_NAME) -> ShippedBaseline:
+    """The shipped NBV baseline: its NbvConfig and calibrated threshold (module docstring)."""
+    return load_nbv_baseline(shipped_baseline_path("nbv", name))
+
+
+__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "SHIPPED", "SHIPPED_BASELINES", "ShippedBaseline", "default_nbv",
+           "default_svm", "default_table", "default_threshold", "load_nbv_baseline", "load_svm_baseline",
+           "shipped_baseline_path", "shipped_table_path"]

@@ -9,13 +9,14 @@ duplicated runs collapse, since a run is its :class:`RunSpec` key).
   SLAM, and naive, q with ORB-SLAM3; 10 runs (Table 1 of the paper).
 * ``table2``: maps map5-7, planner ``navstack``, ORB-SLAM3; naive and q, each plain / odom / reloc-odom;
   15 runs (Table 2).
-* ``steps``: the steps-till-failure experiment is not yet behind ``eval``
-  (:class:`~splam_filter.core.errors.NotBuiltYetError` names ``scripts/steps_till_failure.py``).
+* ``steps``: the steps-till-failure experiment, a filtered random walk rather than navigation runs: its own
+  config and runner in :mod:`splam_filter.experiments.steps` (``named_experiment("steps")`` says so).
 * ``quick`` (``--quick``): map1, naive and q, own SLAM, fast camera, 15 s of simulated time, 1 run each:
   the end-to-end check CI runs (a few minutes on 2 cores).
 
-Runs a named experiment lists that cannot run yet (svm without a fitted model, nbv without a threshold)
-are left out with a note (:attr:`ExperimentPlan.not_run`, written to ``config.json`` and the
+Every scorer has a shipped default (the Q table, the SVM, the NBV calibration; :mod:`splam_filter.core.shipped`).
+Runs a named experiment lists that cannot run with what is given (e.g. a shipped artifact with another camera
+profile) are left out with a note (:attr:`ExperimentPlan.not_run`, written to ``config.json`` and the
 report); asking for them explicitly with a flag is an error instead.
 """
 
@@ -26,7 +27,7 @@ import os
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from splam_filter.core.errors import ConfigError, NotBuiltYetError, ScorerUnavailableError, UnknownNameError
+from splam_filter.core.errors import ConfigError, ScorerUnavailableError, UnknownNameError
 from splam_filter.experiments.run import unavailable_reason
 from splam_filter.experiments.spec import CAMERA_PROFILES, PLANNERS, SCORERS, VARIANTS, RunSpec
 
@@ -120,8 +121,9 @@ def named_experiment(name: str) -> ExperimentConfig:
     if name == "demo":  # `splam-filter demo`, the README's first command: naive and filtered side by side
         return ExperimentConfig("demo", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=120.0)
     if name == "steps":
-        raise NotBuiltYetError("eval steps is not built yet: run the steps-till-failure experiment with "
-                               "scripts/steps_till_failure.py (its results are in docs/results/steps_till_failure/)")
+        raise ConfigError("steps is the steps-till-failure experiment (filtered random walks, not navigation runs): "
+                          "build it with splam_filter.experiments.steps.StepsConfig / run_steps, or run "
+                          "splam-filter eval steps")
     raise UnknownNameError("experiment", name, EXPERIMENTS)
 
 

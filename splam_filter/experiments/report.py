@@ -4,7 +4,8 @@ One row per map:task x planner x SLAM x variant x scorer: successes over finishe
 runs finished than the experiment planned, "3/10 of 15 planned" -- a partial table is never extrapolated),
 the outcomes, mean path length and simulated time of the successful runs, recoveries per run, the mean
 ATE of the successful runs and of all runs, and the mean final distance to the goal (drift and progress are
-shown beside the count, not counted as failures).  The table the runs were scored with (``reward prior`` until a learned one
+shown beside the count, not counted as failures).  A ``steps`` folder (``eval steps``) is rendered by
+:func:`splam_filter.experiments.steps.render_steps_report` (steps till failure per scorer, and a bar chart PNG).  The table the runs were scored with (``reward prior`` until a learned one
 ships) is stated above the table.
 """
 
@@ -41,6 +42,10 @@ def render_report(out_dir: str | os.PathLike) -> str:
                           "run splam-filter eval --out DIR first")
     cfg = json.loads((d / CONFIG_FILE).read_text()) if (d / CONFIG_FILE).exists() else {}
     runs = read_runs(d)
+    if cfg.get("experiment", {}).get("name") == "steps":  # the steps-till-failure experiment: its own table + PNG
+        from splam_filter.experiments.steps import render_steps_report
+
+        return render_steps_report(d, cfg, runs)
     planned = cfg.get("planned", {})
     rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in runs:

@@ -17,9 +17,14 @@ names a Q table file (or ``prior``: the reward prior, threshold -10, the paper's
 threshold for the run's SLAM backend; a backend the table has none for (ORB-SLAM3 today) gets the own-SLAM
 threshold and the record says ``threshold transferred from own (not measured)``.  The shipped table was
 learned with the fast camera profile and refuses another camera, so ``q`` without a table needs
-``camera="fast"`` (checked before any run).  ``n3d`` with :data:`N3D_THRESHOLD` points; ``svm`` needs a fitted
-SvmModel file (``RunSpec.table``), threshold 0 (the decision boundary); ``nbv`` has no calibrated threshold
-yet, so it needs an explicit one.
+``camera="fast"`` (checked before any run).  ``n3d`` with :data:`N3D_THRESHOLD` points.  ``svm`` scores with the
+shipped SVM (:func:`splam_filter.core.shipped.default_svm`: fitted on the train part of the same transitions,
+its threshold chosen on the calibration part by the same rule) unless ``RunSpec.table`` names an SvmModel file
+(its recorded threshold, or 0 -- the decision boundary -- when it records none); ``nbv`` with the shipped NBV
+calibration (:func:`splam_filter.core.shipped.default_nbv`: NbvConfig + threshold chosen on the replayed
+calibration episodes).  Both shipped baselines were calibrated with own SLAM and the fast camera: another
+camera needs an explicit model / threshold (checked before any run); another SLAM backend gets the own-SLAM
+threshold and the record says it is transferred.  ``RunSpec.threshold`` overrides every default.
 """
 
 from __future__ import annotations
@@ -102,13 +107,35 @@ def default_threshold(spec: RunSpec, table=None) -> float | None:
         return float(spec.threshold)
     if spec.scorer == "n3d":
         return N3D_THRESHOLD
-    if spec.scorer == "svm":
-        return SVM_THRESHOLD
-    if spec.scorer == "nbv":
-        raise ScorerUnavailableError("the nbv scorer has no calibrated threshold yet (the transitions file carries no "
-                                     "perception state to calibrate it on); give one explicitly (eval --threshold "
-                                     "nbv=VALUE, or RunSpec.threshold)")
+    if spec.scorer in ("svm", "nbv"):
+        return _baseline(spec)[1]
     return _q_threshold(spec, table)[0]
+
+
+def _baseline(spec: RunSpec):
+    """(scorer, threshold, description) of an ``svm`` / ``nbv`` run: the shipped baseline or the given SvmModel
+    file, at ``spec.threshold`` or the artifact's calibrated threshold (module docstring)."""
+    from splam_filter.core import shipped
+    from splam_filter.core.errors import BaselineArtifactError
+    from splam_filter.core.scorers import SvmScorer
+
+    if (why := unavailable_reason(spec)) is not None:
+        raise ScorerUnavailableError(why)
+    if spec.scorer == "svm" and spec.table is not None:
+        try:
+            b = shipped.load_svm_baseline(spec.table)
+            scorer, th, desc, backend = b.scorer, b.threshold, f"svm model {os.path.basename(spec.table)}", b.backend
+        except BaselineArtifactError:  # a plain SvmModel.save file: no metadata, the decision boundary
+            scorer, th, backend = SvmScorer.load(spec.table), SVM_THRESHOLD, None
+            desc = f"svm model {os.path.basename(spec.table)} (no calibrated threshold recorded: decision boundary)"
+    else:
+        b = shipped.default_svm() if spec.scorer == "svm" else shipped.default_nbv()
+        scorer, th, desc, backend = b.scorer, b.threshold, b.describe(), b.backend
+    if spec.threshold is not None:
+        return scorer, float(spec.threshold), desc
+    if backend is not None and backend != spec.slam:
+        desc += f"; threshold transferred from {backend} (not measured)"
+    return scorer, float(th), desc
 
 
 def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
@@ -130,20 +157,21 @@ def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
 
 def unavailable_reason(spec: RunSpec) -> str | None:
     """Why ``spec`` cannot run with what is built and given (None: it can); checked before any run."""
-    if spec.scorer == "svm" and spec.table is None:
-        return ("the svm scorer needs a fitted SVM model (no fitted model ships yet): fit one with "
-                "splam_filter.learning.baselines.fit_svm, save it with SvmModel.save and pass it (eval --svm-model FILE)")
+    if spec.scorer == "svm" and spec.table is None and spec.camera != "fast":
+        return ("the shipped SVM was fitted with the fast camera profile (320x240; N3D depends on the resolution): run "
+                "with camera fast (eval --camera fast), or give a model fitted for this one (eval --svm-model FILE)")
     if spec.scorer == "q" and spec.table is None and spec.camera != "fast":
         return ("the shipped Q table was learned with the fast camera profile (320x240) and refuses another camera: "
                 "run with camera fast (eval --camera fast), or give a table learned for this one (eval --table FILE)")
-    if spec.scorer == "nbv" and spec.threshold is None:
-        return "the nbv scorer has no calibrated threshold yet; give one (eval --threshold nbv=VALUE)"
+    if spec.scorer == "nbv" and spec.threshold is None and spec.camera != "fast":
+        return ("the shipped NBV threshold was calibrated with the fast camera profile (320x240; the score counts "
+                "points, which depends on the resolution): run with camera fast, or give one (eval --threshold nbv=VALUE)")
     return None
 
 
 def build_scorer(spec: RunSpec, camera=None):
     """(scorer, threshold, table description) of ``spec``; ``(None, None, None)`` for ``naive``."""
-    from splam_filter.core.scorers import N3DScorer, NbvScorer, QTableScorer, SvmScorer
+    from splam_filter.core.scorers import N3DScorer, QTableScorer
 
     if spec.scorer == "naive":
         return None, None, None
@@ -165,11 +193,7 @@ def build_scorer(spec: RunSpec, camera=None):
         return QTableScorer(table), th, desc + (f"; {note}" if note else "")
     if spec.scorer == "n3d":
         return N3DScorer(), default_threshold(spec), None
-    if spec.scorer == "svm":
-        if spec.table is None:
-            raise ScorerUnavailableError(unavailable_reason(spec))
-        return SvmScorer.load(spec.table), default_threshold(spec), f"svm model {os.path.basename(spec.table)}"
-    return NbvScorer(), default_threshold(spec), None
+    return _baseline(spec)
 
 
 def build_generator(spec: RunSpec, hub=None):

@@ -148,6 +148,20 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
     return out
 
 
+def shipped_baseline_digests(specs) -> dict[str, str]:
+    """sha256 (16 hex) of the shipped SVM / NBV files the runs of ``specs`` use (an svm run without a model file,
+    an nbv run; a results folder is tied to them as to the shipped Q table)."""
+    import hashlib
+
+    from splam_filter.core.shipped import shipped_baseline_path
+
+    out = {}
+    for kind in ("svm", "nbv"):
+        if any(s.scorer == kind and (kind == "nbv" or s.table is None) for s in specs):
+            out[f"{kind} (shipped)"] = hashlib.sha256(shipped_baseline_path(kind).read_bytes()).hexdigest()[:16]
+    return out
+
+
 def experiment_config(plan) -> dict[str, Any]:
     """What ``config.json`` holds: the resolved experiment, the planned run counts, what is not run, the machine."""
     from datetime import datetime, timezone
@@ -162,6 +176,7 @@ def experiment_config(plan) -> dict[str, Any]:
         from splam_filter.core.shipped import shipped_table_path
 
         digests["q (shipped)"] = hashlib.sha256(shipped_table_path().read_bytes()).hexdigest()[:16]
+    digests.update(shipped_baseline_digests(plan.specs))
     return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
             "n_runs": len(plan.specs),
             "not_run": [list(x) for x in plan.not_run], "machine": machine_info(),
@@ -221,4 +236,4 @@ def run_experiment(plan, out_dir, *, workers: int | None = None, run_fn: RunFn =
             bar.close()
 
 
-__all__ = ["experiment_config", "progress_line", "run_experiment", "run_specs"]
+__all__ = ["experiment_config", "progress_line", "run_experiment", "run_specs", "shipped_baseline_digests"]

@@ -70,6 +70,8 @@ LEARNING_STEP = Kinds.LEARNING_STEP
 LEARNING_EPISODE = Kinds.LEARNING_EPISODE
 
 CAMERA_PROFILES = ("fast", "default")
+#: where ``obs["valid"]`` is checked from (StepEnvConfig.validity_pose)
+VALIDITY_POSES = ("odometry", "true")
 
 
 def _pos_int(name: str, v: Any, lo: int = 1) -> None:
@@ -92,7 +94,12 @@ class StepEnvConfig:
       start poses before :meth:`StepEnv.reset` gives up; ``init_distance_m = 0.4`` (the navigator's);
     * ``start_clearance_m = 0.4``: random starts are uniform over grid cells at least this far from any obstacle,
       with a uniform random yaw; ``grid_resolution_m = 0.05``;
-    * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward.
+    * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward;
+    * ``validity_pose = "odometry"``: the pose ``obs["valid"]`` (collision-free arcs on the grid) is checked
+      from -- the agent's wheel-odometry belief (training and collection), or ``"true"``: the pose the arc is
+      executed from (a simulator-side action mask; the steps-till-failure experiment uses it so that odometry
+      drift, several times the 5 cm clearance after ten metres, does not end an episode in a wall).  N3D and
+      ``info["pose"]`` come from SLAM and odometry either way.
     """
 
     map: str = "training"
@@ -108,6 +115,7 @@ class StepEnvConfig:
     actions: ActionSet = field(default_factory=ActionSet)
     n3d: N3DConfig = field(default_factory=N3DConfig)
     reward: PaperReward = field(default_factory=PaperReward)
+    validity_pose: str = "odometry"
 
     def __post_init__(self) -> None:
         if not isinstance(self.map, (str, os.PathLike)) or not str(self.map):
@@ -119,6 +127,8 @@ class StepEnvConfig:
         for name, typ in (("failure", FailureConfig), ("actions", ActionSet), ("n3d", N3DConfig), ("reward", PaperReward)):
             if not isinstance(getattr(self, name), typ):
                 raise ConfigError(f"StepEnvConfig.{name} must be a {typ.__name__}, got {type(getattr(self, name)).__name__}")
+        if self.validity_pose not in VALIDITY_POSES:
+            raise ConfigError(f"StepEnvConfig.validity_pose must be one of {VALIDITY_POSES}, got {self.validity_pose!r}")
         _pos_int("max_steps_per_episode", self.max_steps_per_episode)
         _pos_int("init_attempts", self.init_attempts)
         _pos_int("max_start_samples", self.max_start_samples)
@@ -345,7 +355,8 @@ class StepEnv(gym.Env):
 
     def _empty_obs(self) -> dict[str, np.ndarray]:
         n = self.action_set.n_actions
-        return {"n3d": np.zeros(n), "valid": self.action_set.valid_mask(self.robot.odometry, self.grid)}
+        at = self.robot.odometry if self.config.validity_pose == "odometry" else self.robot.pose
+        return {"n3d": np.zeros(n), "valid": self.action_set.valid_mask(at, self.grid)}
 
     def _observe(self) -> dict[str, np.ndarray]:
         pose = self.robot.odometry

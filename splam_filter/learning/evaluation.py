@@ -60,6 +60,7 @@ class WalkEpisode:
     truncation: str | None
     distance_m: float
     no_safe_steps: int  # steps where no valid action scored >= threshold (the best-scoring one was driven)
+    failure_reason: str | None = None  # the SLAM failure verdict's reason when the episode ended by one
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,7 +112,7 @@ def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes:
         pose = info.get("pose", Pose2D(0.0, 0.0, 0.0))
         steps = no_safe = 0
         dist = 0.0
-        term = trunc = None
+        term = trunc = reason = None
         done = False
         while not done:
             valid = np.asarray(obs["valid"], dtype=bool)
@@ -142,8 +143,10 @@ def filtered_random_walk(env, scorer: StepScorer, threshold: float, *, episodes:
             else:
                 dist += aset.step_length_m
             term, trunc = info.get("termination"), info.get("truncation")
+            if term == "slam_failure":
+                reason = getattr(getattr(info.get("failure"), "reason", None), "value", None)
             done = bool(te or tr)
-        out.append(WalkEpisode(i, env_seed, steps, term, trunc, dist, no_safe))
+        out.append(WalkEpisode(i, env_seed, steps, term, trunc, dist, no_safe, reason))
     return WalkResult(repr(scorer), float(threshold), tuple(out))
 
 
