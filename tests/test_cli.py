@@ -120,19 +120,20 @@ def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
 
 
 def test_eval_not_built_options_say_so(tmp_path, capsys):
-    for args, text in ((["--quick", "--ray", "localhost:6379"], "not built yet"), (["steps"], "steps_till_failure.py"),
-                       (["--quick", "--scorer", "svm"], "--svm-model"),
-                       (["--quick", "--scorer", "nbv"], "--threshold nbv=")):
+    for args, text in ((["--quick", "--ray", "localhost:6379"], "not built yet"),
+                       (["--quick", "--scorer", "svm", "--camera", "default"], "--svm-model"),
+                       (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),
+                       (["--quick", "--max-steps", "3"], "flags of eval steps")):
         assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
         assert text in capsys.readouterr().err
 
 
-def test_named_experiments_leave_out_what_is_not_built_and_say_so():
+def test_named_experiments_run_every_scorer_with_the_shipped_artifacts():
     from splam_filter.experiments.named import named_experiment, plan_experiment
 
     p1 = plan_experiment(named_experiment("table1"), "/tmp/x")
-    assert len(p1.specs) == 3 * 10 * (3 + 2)  # naive, n3d, q with own SLAM; naive, q with ORB-SLAM3
-    assert {w for w, _ in p1.not_run} == {"svm", "nbv"}
+    assert len(p1.specs) == 3 * 10 * (5 + 2)  # all five scorers with own SLAM (shipped svm, nbv); naive, q with ORB-SLAM3
+    assert p1.not_run == () and {s.scorer for s in p1.specs} == {"naive", "n3d", "svm", "nbv", "q"}
     p2 = plan_experiment(named_experiment("table2"), "/tmp/x")
     assert len(p2.specs) == 3 * 15 * 2 * 3 and {s.planner for s in p2.specs} == {"navstack"}
     assert {s.slam for s in p2.specs} == {"orbslam3"} and p2.not_run == ()

@@ -1,4 +1,5 @@
-"""The shipped Q table (core/shipped.py): it loads, says what it is, and has a threshold for own SLAM."""
+"""The shipped artifacts (core/shipped.py): the Q table loads, says what it is, and has a threshold for own SLAM; the
+SVM and NBV baselines load with their metadata and calibrated thresholds, and every malformed file is a typed error."""
 
 import numpy as np
 import pytest
@@ -34,3 +35,81 @@ def test_a_transferred_threshold_warns():
     with pytest.warns(UserWarning, match="assumed, not measured"):
         th = default_threshold("orbslam3", transfer_from="own")
     assert th == default_threshold("own")
+
+
+# ------------------------------------------------------------------ the shipped baselines (SVM, NBV)
+def test_the_shipped_svm_is_fitted_on_train_and_thresholded_on_calibration():
+    from splam_filter.core.scorers import SvmScorer
+    from splam_filter.core.shipped import BASELINE_FIELDS, default_svm
+
+    b = default_svm()
+    m = b.metadata
+    assert isinstance(b.scorer, SvmScorer) and set(BASELINE_FIELDS) <= set(m) and m["kind"] == "svm"
+    assert m["data"]["file"] == "docs/results/transitions/training_fast_own_s1.transitions.jsonl"
+    assert m["split"]["used"].startswith("train") and m["split"]["seed"] == default_table().metadata["seed"]
+    assert m["split"]["train"]["episodes"] == default_table().metadata["episodes"]  # the Q table's train part
+    assert m["camera_profile"] == default_table().metadata["camera_profile"]
+    assert m["n3d_config"] == default_table().metadata["n3d_config"] and m["slam_backend"] == "own"
+    assert m["fit"]["n_train"] > 500 and m["fit"]["C"] > 0 and m["threshold"] == b.threshold
+    assert m["calibration"]["auc"] > 0.5 and b.scorer.model.support_vectors.shape[0] > 10
+    assert "+dirty" not in m["machine"]["git_commit"]
+
+
+def test_the_shipped_nbv_is_calibrated_on_the_replayed_calibration_part():
+    from splam_filter.core.scorers import NbvConfig, NbvScorer
+    from splam_filter.core.shipped import default_nbv
+
+    b = default_nbv()
+    m = b.metadata
+    assert isinstance(b.scorer, NbvScorer) and b.scorer.config == NbvConfig() and m["kind"] == "nbv"
+    assert m["split"]["used"].startswith("calibration") and m["camera_profile"]["name"] == "fast"
+    r = m["replay"]
+    assert r["episodes"] >= 1 and r["steps_replayed"] >= 1 and r["failures_replayed"] >= 1
+    assert r["labels_differ"] <= r["steps_replayed"] and 0 < b.threshold
+
+
+def _svm_file(tmp_path, info):
+    from splam_filter.core.scorers import SvmModel
+
+    return SvmModel(np.zeros((1, 3)), np.ones(1), 0.0, 0.5, np.zeros(3), np.ones(3), info=info).save(tmp_path / "s.npz")
+
+
+def test_baseline_load_errors_name_the_file_and_the_fix(tmp_path):
+    import json
+
+    from splam_filter.core.errors import BaselineArtifactError
+    from splam_filter.core.shipped import (default_svm, load_nbv_baseline, load_svm_baseline,
+                                           shipped_baseline_path)
+
+    with pytest.raises(BaselineArtifactError, match="no such SVM model file.*ship_baselines"):
+        load_svm_baseline(tmp_path / "none.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not an npz")
+    with pytest.raises(BaselineArtifactError, match="junk.npz"):
+        load_svm_baseline(tmp_path / "junk.npz")
+    with pytest.raises(BaselineArtifactError, match="kind None"):
+        load_svm_baseline(_svm_file(tmp_path, "{}"))  # a plain SvmModel.save file: no metadata
+    meta = dict(default_svm().metadata)
+    del meta["camera_profile"]
+    with pytest.raises(BaselineArtifactError, match="camera_profile"):
+        load_svm_baseline(_svm_file(tmp_path, json.dumps(meta)))
+    meta = dict(default_svm().metadata, threshold=float("nan"))
+    with pytest.raises(BaselineArtifactError, match="finite"):
+        load_svm_baseline(_svm_file(tmp_path, json.dumps(meta)))
+    with pytest.raises(BaselineArtifactError, match="kind 'svm', expected 'nbv'"):
+        p = tmp_path / "n.json"
+        p.write_text(json.dumps(default_svm().metadata))
+        load_nbv_baseline(p)
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(BaselineArtifactError, match="not a JSON"):
+        load_nbv_baseline(tmp_path / "bad.json")
+    good = json.loads(shipped_baseline_path("nbv").read_text())
+    for broken, text in ((dict(good, version=2), "version"),
+                         (dict(good, nbv_config=dict(good["nbv_config"], log_scale_sigma=-1.0)), "not a valid NbvConfig"),
+                         (dict(good, nbv_config=dict(good["nbv_config"], extra=1)), "unknown NbvConfig fields")):
+        (tmp_path / "b.json").write_text(json.dumps(broken))
+        with pytest.raises(BaselineArtifactError, match=text):
+            load_nbv_baseline(tmp_path / "b.json")
+    with pytest.raises(ConfigError, match="own_fast"):
+        shipped_baseline_path("svm", "nope")
+    with pytest.raises(ConfigError, match="svm, nbv"):
+        shipped_baseline_path("ppo")

@@ -13,6 +13,7 @@ from splam_filter.experiments.run import (
     Q_THRESHOLD,
     build_generator,
     build_scorer,
+    default_threshold,
     run_one,
     unavailable_reason,
 )
@@ -46,21 +47,56 @@ def test_n3d_default_threshold_and_naive_is_no_filter():
     assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == 176.0
 
 
-def test_svm_needs_a_model_and_nbv_a_threshold(tmp_path):
-    for spec in (RunSpec(map="map1", scorer="svm"), RunSpec(map="map1", scorer="nbv")):
-        assert unavailable_reason(spec)
+def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresholds(tmp_path):
+    from splam_filter.core.shipped import default_nbv, default_svm
+
+    scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="svm"))
+    assert isinstance(scorer, SvmScorer) and th == pytest.approx(default_svm().threshold) and th != 0.0
+    assert desc.startswith("shipped svm_own_fast.npz") and "calibration" in desc
+    scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="nbv"))
+    assert isinstance(scorer, NbvScorer) and th == pytest.approx(default_nbv().threshold)
+    assert desc.startswith("shipped nbv_own_fast.json")
+    assert scorer.config == default_nbv().scorer.config
+    for sc in ("svm", "nbv"):
+        spec = RunSpec(map="map1", scorer=sc)
+        assert unavailable_reason(spec) is None and default_threshold(spec) == build_scorer(spec)[1]
+        assert build_scorer(RunSpec(map="map1", scorer=sc, threshold=5.0))[1] == 5.0  # spec.threshold overrides
+        _, _, d = build_scorer(RunSpec(map="map1", scorer=sc, slam="orbslam3"))
+        assert "transferred from own (not measured)" in d
+        other = RunSpec(map="map1", scorer=sc, camera="default")  # calibrated at 320x240: refused before any run
+        assert "fast camera profile" in unavailable_reason(other)
         with pytest.raises(ScorerUnavailableError):
-            build_scorer(spec)
+            build_scorer(other)
         with pytest.raises(ScorerUnavailableError):
-            run_one(spec)  # before any simulation
+            run_one(other)
+    assert unavailable_reason(RunSpec(map="map1", scorer="nbv", camera="default", threshold=5.0)) is None
+    # a given SvmModel file: its recorded threshold, or the decision boundary when it records none
     model = SvmModel(np.zeros((1, 3)), np.ones(1), 0.0, 0.5, np.zeros(3), np.ones(3))
     path = model.save(tmp_path / "svm.npz")
-    scorer, th, _ = build_scorer(RunSpec(map="map1", scorer="svm", table=str(path)))
-    assert isinstance(scorer, SvmScorer) and th == 0.0
-    scorer, th, _ = build_scorer(RunSpec(map="map1", scorer="nbv", threshold=5.0))
-    assert isinstance(scorer, NbvScorer) and th == 5.0 and unavailable_reason(RunSpec(map="map1", scorer="nbv", threshold=5.0)) is None
+    scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="svm", table=str(path)))
+    assert isinstance(scorer, SvmScorer) and th == 0.0 and "decision boundary" in desc
+    from splam_filter.core.shipped import shipped_baseline_path
+
+    scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="svm", table=str(shipped_baseline_path("svm")),
+                                            camera="default"))
+    assert th == pytest.approx(default_svm().threshold) and desc == "svm model svm_own_fast.npz"
 
 
+def test_config_json_records_the_sha256_of_every_shipped_artifact_used(tmp_path):
+    import hashlib
+
+    from splam_filter.core.shipped import shipped_baseline_path, shipped_table_path
+    from splam_filter.experiments.named import ExperimentConfig, Group, plan_experiment
+    from splam_filter.experiments.runner import experiment_config
+
+    sha = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()[:16]  # noqa: E731
+    cfg = ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d", "svm", "nbv", "q")),), rrd=False)
+    d = experiment_config(plan_experiment(cfg, tmp_path))["artifacts_sha256"]
+    assert d == {"q (shipped)": sha(shipped_table_path()), "svm (shipped)": sha(shipped_baseline_path("svm")),
+                 "nbv (shipped)": sha(shipped_baseline_path("nbv"))}
+    d = experiment_config(plan_experiment(ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d")),)),
+                                          tmp_path))["artifacts_sha256"]
+    assert d == {}
 
 
 def test_navstack_stack():
