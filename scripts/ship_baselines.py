@@ -9,7 +9,7 @@ The split is the one ``scripts/learning_report.py --save-table`` made the shippe
 ``--fractions`` seeded by ``--seed`` (:func:`splam_filter.learning.offline.split_episodes`).  Then:
 
 * ``svm``: :func:`splam_filter.learning.baselines.fit_svm` on the TRAIN part (collisions excluded; C and gamma by
-  Monte Carlo cross-validation grouped by episode, 10 splits), its threshold chosen on the CALIBRATION part by the
+  Monte Carlo cross-validation grouped by episode, ``--cv-splits`` 10), its threshold chosen on the CALIBRATION part by the
   paper's FP-first rule (:mod:`splam_filter.learning.calibration`); written as an ``SvmModel`` ``.npz`` (arrays
   only, no pickle) whose ``info`` JSON holds the metadata (:data:`splam_filter.core.shipped.BASELINE_FIELDS`);
 * ``nbv``: the NBV score needs the SLAM map and pose, which the transitions do not carry, so every CALIBRATION
@@ -102,7 +102,7 @@ def ship_svm(records, parts, args, transitions: Path) -> dict:
     keys = sorted({r.episode_key for r in tr})
     t0 = time.perf_counter()
     fit = fit_svm([r.direction for r in tr], [r.heading_change_rad for r in tr], [r.n3d for r in tr],
-                  [r.failed for r in tr], seed=args.seed, groups=[keys.index(r.episode_key) for r in tr], n_splits=10,
+                  [r.failed for r in tr], seed=args.seed, groups=[keys.index(r.episode_key) for r in tr], n_splits=args.cv_splits,
                   n3d_cap=N3D_MAX)
     rule = ThresholdRule(min_safe_acceptance=args.min_safe_acceptance)
     sc = np.asarray(fit.scorer.score(step_batch(cal), None), dtype=float)
@@ -232,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fractions", default="0.6,0.2,0.2")
     ap.add_argument("--min-safe-acceptance", type=float, default=0.8)
     ap.add_argument("--max-minutes", type=float, default=math.inf, help="stop the NBV replay after the episode running")
+    ap.add_argument("--cv-splits", type=int, default=10, help="Monte Carlo cross-validation splits of the SVM fit")
     args = ap.parse_args(argv)
     args.fractions = [float(x) for x in args.fractions.split(",")]
     tpath = Path(args.transitions)

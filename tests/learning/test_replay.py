@@ -20,8 +20,8 @@ def test_a_deterministic_env_replays_its_log_exactly():
         assert agree["steps_replayed"] == len(steps) == agree["steps_logged"]
         assert agree["labels_differ"] == 0 and agree["n3d_differ"] == 0 and agree["max_n3d_abs_diff"] == 0.0
         assert [s.action for s in rep] == [r.action for r in steps]
-        # N3DScorer scores a step by its N3D: the logged action's score is the logged N3D
-        assert [s.score for s in rep] == pytest.approx([r.n3d for r in steps])
+        # N3DScorer scores a step by its N3D (a StepBatch holds whole points): the logged action's rounded N3D
+        assert [s.score for s in rep] == [float(np.round(r.n3d)) for r in steps]
         assert [s.failed for s in rep] == [r.failed for r in steps]
 
 

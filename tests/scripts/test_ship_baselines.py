@@ -34,7 +34,7 @@ def transitions(tmp_path_factory):
 def test_svm_is_fitted_on_train_and_thresholded_on_calibration(tmp_path, transitions):
     path, recs = transitions
     out = tmp_path / "svm.npz"
-    assert _load().main([str(path), "--only", "svm", "--svm", str(out)]) == 0
+    assert _load().main([str(path), "--only", "svm", "--svm", str(out), "--cv-splits", "2"]) == 0
     b = load_svm_baseline(out)
     m = b.metadata
     assert set(BASELINE_FIELDS) <= set(m) and m["kind"] == "svm" and m["slam_backend"] == "own"
