@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:  # the steps section imports splam_filter (the summary, the report)
+    sys.path.insert(0, str(REPO))
 BENCH = REPO / "benchmarks" / "results"
 OUT = REPO / "docs" / "RESULTS.md"
 
@@ -333,39 +336,68 @@ def n3d_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def _steps_rows(summary: dict, lines: list[str]) -> None:
+    lines += ["| scorer | threshold | episodes | steps per episode: mean (sd) [min, max] | SLAM failures | capped | "
+              "collisions | distance driven (m) | distance per failure (m) | no-safe steps |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        count = f"{s['episodes']}" + (f" of {s['planned']}" if s["planned"] > s["episodes"] else "")
+        stats = "–" if s["steps_mean"] is None else (
+            f"{s['steps_mean']:.1f} ({f(s['steps_std'], 1) if s['steps_std'] is not None else '–'}) "
+            f"[{s['steps_min']}, {s['steps_max']}]")
+        lines.append(f"| {name} | {f(s['threshold'], 3) if s['threshold'] is not None else '–'} | {count} | {stats} | "
+                     f"{s['slam_failures']} | {s['capped']} | {s['collisions']} | {s['distance_m']:.1f} | "
+                     f"{f(s['distance_per_failure_m'], 1) if s['distance_per_failure_m'] else '–'} | {s['no_safe_steps']} |")
+
+
 def steps_section(lines: list[str]) -> None:
-    p = REPO / "docs" / "results" / "steps_till_failure" / "episodes.jsonl"
-    if not p.exists():
+    """`splam-filter eval steps` into docs/results/steps_till_failure/ (config.json + runs.jsonl), and the
+    previous run (an older table, no svm / nbv) kept in previous/."""
+    from splam_filter.experiments.report import write_report
+    from splam_filter.experiments.steps import summarise
+    from splam_filter.experiments.store import read_runs
+
+    d = REPO / "docs" / "results" / "steps_till_failure"
+    cfg = load(d / "config.json")
+    prev = d / "previous" / "episodes.jsonl"
+    if not cfg and not prev.exists():
         return
-    rows = [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
-    if not rows:
-        return
-    meta = load(REPO / "docs" / "results" / "steps_till_failure" / "summary.json") or {}
-    by: dict[str, list] = {}
-    for r in rows:
-        by.setdefault(r["scorer"], []).append(r)
-    lines += ["## Steps till SLAM failure (issue 8, section 5; the paper's Fig. 5)", "",
-              "Produced by `scripts/steps_till_failure.py`: in `training` (own SLAM, 320x240), each scorer filters a "
-              "random walk (a random action among those it scores at or above its threshold) from the same seeded "
-              "starts (seed 2, apart from the collection's); an episode ends at a SLAM failure under the step rule, a "
-              f"collision or the {meta.get('max_steps', 30)}-step cap. The Q table is the offline one of "
-              "`docs/results/steps_till_failure/qtable.npz` (its threshold from the calibration part), N3D's "
-              f"threshold from the same report ({machine_line(meta.get('machine'))}). **Partial: the counts are per "
-              "scorer below** (the run resumes).", "",
-              "| scorer | threshold | episodes | steps per episode: mean (sd) [min, max] | SLAM failures | capped | "
-              "collisions | distance per failure (m) |", "|---|---|---|---|---|---|---|---|"]
-    for name in sorted(by):
-        rs = by[name]
-        st = [r["steps"] for r in rs]
-        n = len(st)
-        mean = sum(st) / n
-        sd = (sum((x - mean) ** 2 for x in st) / n) ** 0.5
-        fails = sum(r["termination"] == "slam_failure" for r in rs)
-        dist = sum(r["distance_m"] for r in rs)
-        lines.append(f"| {name} | {f(rs[0]['threshold'], 2)} | {n} | {mean:.1f} ({sd:.1f}) [{min(st)}, {max(st)}] | "
-                     f"{fails} | {sum(r['truncation'] == 'max_steps' for r in rs)} | "
-                     f"{sum(r['termination'] == 'collision' for r in rs)} | {f(dist / fails, 1) if fails else '–'} |")
-    lines.append("")
+    lines += ["## Steps till SLAM failure (issue 8, section 5; the paper's Fig. 5)", ""]
+    if cfg:
+        runs = read_runs(d)
+        exp = cfg["experiment"]
+        summ = summarise(runs, cfg.get("planned"), exp["scorers"])
+        write_report(d)  # report.md and steps.png next to the results
+        loads = [r["load_avg"][0] for r in runs if r.get("load_avg")]
+        commits = sorted({str(r.get("git_commit")) for r in runs})
+        n, planned = len(runs), cfg.get("n_runs")
+        ran = (f"; episodes run at commit(s) {', '.join(commits)}, load {min(loads):.1f}-{max(loads):.1f} while they "
+               "ran" if loads else "")
+        lines.append(
+            f"Produced by `splam-filter eval steps --out docs/results/steps_till_failure` "
+            f"({machine_line(cfg.get('machine'))}{ran}): in `{exp['map']}` ({exp['slam']} SLAM, {exp['camera']} camera), "
+            "each scorer filters a random walk (a random collision-free action among those it scores at or above its "
+            "threshold; none: the best-scoring one, counted as a no-safe step) from the same seeded starts (seed "
+            f"{exp['seed']}); an episode ends at a SLAM failure under the step rule, a collision or the "
+            f"{exp['max_steps']}-step cap. Scorers and thresholds are `eval table1`'s: the shipped Q table, SVM and NBV "
+            "calibration at their calibrated thresholds, N3D at its calibrated threshold. Collision-free is judged from "
+            "the true pose (the arcs are executed from it; judged from the drifting odometry, the previous run drove "
+            "into walls). "
+            + (f"**Partial: {n} of {planned} episodes; the counts are per scorer** (the run resumes; nothing is "
+               "extrapolated)." if planned and n < planned else f"{n} episodes."))
+        lines += ["", "![steps till failure](results/steps_till_failure/steps.png)", ""]
+        _steps_rows(summ, lines)
+        lines.append("")
+    if prev.exists():
+        rows = [json.loads(x) for x in prev.read_text().splitlines() if x.strip()]
+        meta = load(d / "previous" / "summary.json") or {}
+        lines += [f"The previous run (`scripts/steps_till_failure.py` before `eval steps`; "
+                  f"{machine_line(meta.get('machine'))}): an older offline table "
+                  f"(`docs/results/steps_till_failure/qtable.npz`: {meta.get('table_provenance', '?')}), no SVM or "
+                  "NBV, the N3D threshold of an earlier report, and collision-free judged from odometry (hence its "
+                  "collisions).", ""]
+        _steps_rows(summarise(rows), lines)
+        lines.append("")
 
 
 def fuzz_section(lines: list[str]) -> None:
