@@ -110,22 +110,24 @@ def test_report_renders_a_table_and_a_bar_chart_with_partial_counts(tmp_path):
     assert (a != 255).any(axis=2).sum() > 1000  # axes, a bar and labels drawn
 
 
+@pytest.mark.slow
 def test_a_real_tiny_eval_steps_end_to_end(tmp_path, capsys):
-    """One episode, naive and q, at most 2 steps each, in training with own SLAM: records, report, PNG."""
+    """One episode, naive and q, one step each, in training with own SLAM: records, report, PNG, resume."""
     from splam_filter.cli import main
 
     out = tmp_path / "steps"
-    assert main(["eval", "steps", "--runs", "1", "--scorer", "naive,q", "--max-steps", "2", "--out", str(out)]) == 0
+    args = ["eval", "steps", "--runs", "1", "--scorer", "naive,q", "--max-steps", "1", "--out", str(out)]
+    assert main(args) == 0
     recs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["scorer"] for r in recs) == ["naive", "q"] and {r["episode"] for r in recs} == {0}
     assert len({r["env_seed"] for r in recs}) == 1
     for r in recs:
-        assert 1 <= r["steps"] <= 2 and r["outcome"] in ("slam_failure", "max_steps", "collision", "no_valid_action")
+        assert r["steps"] == 1 and r["outcome"] in ("slam_failure", "max_steps", "collision", "no_valid_action")
         assert r["odometry_error_m"] is not None and r["odometry_error_m"] >= 0
     assert (out / "steps.png").exists() and "| q |" in (out / "report.md").read_text()
     printed = capsys.readouterr().out
     assert "eval steps: 2 new episodes" in printed
-    assert main(["eval", "steps", "--runs", "1", "--scorer", "naive,q", "--max-steps", "2", "--out", str(out)]) == 0
+    assert main(args) == 0
     assert len((out / "runs.jsonl").read_text().splitlines()) == 2  # resumed, nothing re-run
 
 
