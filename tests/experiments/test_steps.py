@@ -56,11 +56,11 @@ def _fake(cfg):
 
 
 def test_runner_same_starts_across_scorers_resume_and_refusal(tmp_path):
-    cfg = StepsConfig(scorers=("naive", "q", "svm"), episodes=3, max_steps=6)
+    cfg = StepsConfig(scorers=("naive", "q", "svm", "nbv"), episodes=3, max_steps=6)
     out = tmp_path / "o"
     lines = []
     new = run_steps(cfg, out, env_factory=_fake, printer=lines.append)
-    assert len(new) == 9 and len(lines) == 9
+    assert len(new) == 12 and len(lines) == 12
     assert [(r["episode"], r["scorer"]) for r in new] == [(i, s) for i in range(3) for s in cfg.scorers]
     for i in range(3):  # every scorer starts episode i from the same seeded reset
         assert len({r["env_seed"] for r in new if r["episode"] == i}) == 1
@@ -72,12 +72,14 @@ def test_runner_same_starts_across_scorers_resume_and_refusal(tmp_path):
     assert q[0]["table"].startswith("shipped own_fast") and q[0]["threshold"] < 0
     assert [r for r in new if r["scorer"] == "svm"][0]["table"].startswith("shipped svm_own_fast.npz")
     conf = json.loads((out / "config.json").read_text())
-    assert set(conf["artifacts_sha256"]) == {"q (shipped)", "svm (shipped)"} and conf["planned"] == {
-        "naive": 3, "q": 3, "svm": 3}
+    assert set(conf["artifacts_sha256"]) == {"q (shipped)", "svm (shipped)", "nbv (shipped)"}
+    assert conf["planned"] == {"naive": 3, "q": 3, "svm": 3, "nbv": 3}
+    nbv = [r for r in new if r["scorer"] == "nbv"]  # the fake has no perception: NBV scores 0, below its threshold
+    assert nbv[0]["table"].startswith("shipped nbv_own_fast.json") and all(r["no_safe_steps"] == r["steps"] for r in nbv)
     assert run_steps(cfg, out, env_factory=_fake) == []  # resumed: nothing left
-    assert len((out / "runs.jsonl").read_text().splitlines()) == 9
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 12
     with pytest.raises(ResultsMismatchError, match="max_steps"):
-        run_steps(StepsConfig(scorers=("naive", "q", "svm"), episodes=3, max_steps=7), out, env_factory=_fake)
+        run_steps(StepsConfig(scorers=("naive", "q", "svm", "nbv"), episodes=3, max_steps=7), out, env_factory=_fake)
     # the same seed reproduces the same episodes in a fresh folder
     again = run_steps(cfg, tmp_path / "o2", env_factory=_fake)
     strip = lambda rs: [{k: v for k, v in r.items() if k not in ("wall_time_s", "load_avg")} for r in rs]  # noqa: E731

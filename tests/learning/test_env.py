@@ -17,7 +17,7 @@ from splam_filter.slam.failure import FailureReason, FailureVerdict  # noqa: E40
 
 @pytest.mark.parametrize("kw", [dict(camera_profile="huge"), dict(backend="ptam"), dict(max_steps_per_episode=0),
                                 dict(init_attempts=0), dict(start_clearance_m=-1.0), dict(init_distance_m=5.0),
-                                dict(failure="strict")])
+                                dict(failure="strict"), dict(validity_pose="belief")])
 def test_config_validation(kw):
     with pytest.raises(ConfigError):
         StepEnvConfig(**kw)
