@@ -350,6 +350,40 @@ def _steps_rows(summary: dict, lines: list[str]) -> None:
                      f"{f(s['distance_per_failure_m'], 1) if s['distance_per_failure_m'] else '–'} | {s['no_safe_steps']} |")
 
 
+def baselines_section(lines: list[str]) -> None:
+    """The shipped SVM and NBV baselines (scripts/ship_baselines.py): what they were fitted / calibrated on."""
+    from splam_filter.core.errors import BaselineArtifactError
+    from splam_filter.core.shipped import default_nbv, default_svm
+
+    try:
+        svm, nbv = default_svm(), default_nbv()
+    except BaselineArtifactError:
+        return
+    sm, nm = svm.metadata, nbv.metadata
+    sc, nc = sm["calibration"]["confusion"], nm["calibration"]["confusion"]
+    r = nm["replay"]
+    lines += ["## Shipped baselines: SVM and NBV (issue 8, section 5)", "",
+              f"Produced by `scripts/ship_baselines.py` on `{sm['data']['file']}` with the shipped Q table's episode "
+              f"split (seed {sm['split']['seed']}, fractions {sm['split']['fractions']}), own SLAM, "
+              f"{sm['camera_profile']['name']} camera; threshold rule: {sm['threshold_rule']}.", "",
+              f"* **SVM** ({machine_line(sm['machine'])}): fitted on the train part ({sm['fit']['n_train']} steps, "
+              f"{sm['fit']['n_failed']} failures), C = {sm['fit']['C']:g}, gamma = {sm['fit']['gamma']:g} by "
+              f"{sm['fit']['cv']} (AUC {f(sm['fit']['cv_auc'], 3)} +- {f(sm['fit']['cv_auc_std'], 3)}); threshold "
+              f"{f(svm.threshold, 4)} on the calibration part ({sc['n_safe'] + sc['n_unsafe']} steps, {sc['n_unsafe']} "
+              f"failures: {sc['fp_unsafe_accepted']} unsafe accepted, {sc['fn_safe_vetoed']} safe vetoed; AUC "
+              f"{f(sm['calibration']['auc'], 3)}).",
+              f"* **NBV** ({machine_line(nm['machine'])}): the calibration episodes driven again to give the score its "
+              f"perception state ({r['episodes']} of {r['calibration_episodes']} episodes, {r['steps_replayed']} steps, "
+              f"{r['order']}{'' if r['complete'] else '; the replay was cut by its time budget'}); the replay matched the "
+              f"log on {r['steps_replayed'] - r['labels_differ']} of {r['steps_replayed']} labels and "
+              f"{r['steps_replayed'] - r['n3d_differ']} of {r['steps_replayed']} N3D values. Threshold "
+              f"{f(nbv.threshold, 2)} ({nc['n_safe'] + nc['n_unsafe']} steps, {nc['n_unsafe']} failures: "
+              f"{nc['fp_unsafe_accepted']} unsafe accepted, {nc['fn_safe_vetoed']} safe vetoed; AUC "
+              f"{f(nm['calibration']['auc'], 3)} on these steps)" + (
+                  ": a calibration on few failures, to be completed by rerunning the script." if not r["complete"] else "."),
+              ""]
+
+
 def steps_section(lines: list[str]) -> None:
     """`splam-filter eval steps` into docs/results/steps_till_failure/ (config.json + runs.jsonl), and the
     previous run (an older table, no svm / nbv) kept in previous/."""
@@ -426,6 +460,7 @@ def main() -> int:
     failure_rule_section(lines)
     learning_section(lines)
     n3d_section(lines)
+    baselines_section(lines)
     steps_section(lines)
     fuzz_section(lines)
     speed_section(lines)
