@@ -102,11 +102,12 @@ class StepsConfig:
         return json.dumps({"scorer": scorer, "episode": int(episode)}, sort_keys=True)
 
 
-def steps_config(plan_scorers: Sequence[str] | None = None, **over) -> StepsConfig:
-    """The named experiment ``steps`` with the given fields replaced (None: keep the default)."""
+def steps_config(scorers: Sequence[str] | None = None, **over: Any) -> StepsConfig:
+    """The named experiment ``steps`` with the given :class:`StepsConfig` fields replaced (None: keep the default);
+    how the command-line flags compose with it."""
     kw = {k: v for k, v in over.items() if v is not None}
-    if plan_scorers is not None:
-        kw["scorers"] = tuple(plan_scorers)
+    if scorers is not None:
+        kw["scorers"] = tuple(scorers)
     return StepsConfig(**kw)
 
 
