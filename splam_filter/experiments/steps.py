@@ -266,8 +266,10 @@ def render_steps_report(out_dir: str | os.PathLike, cfg: dict[str, Any], runs: l
     lines = [f"# Steps till SLAM failure ({len(runs)} episodes in {out_dir})", "",
              f"Map `{exp.get('map')}`, {exp.get('slam')} SLAM, {exp.get('camera')} camera, seed {exp.get('seed')}, "
              f"cap {exp.get('max_steps')} steps; each scorer filters a random walk from the same seeded starts.",
-             f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs (load {m.get('load_avg')}), commit "
-             f"{m.get('git_commit')}; artifacts sha256 {cfg.get('artifacts_sha256')}", "",
+             f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs (load "
+             f"{'/'.join(f'{x:.1f}' for x in m.get('load_avg') or [])}), commit {m.get('git_commit')}; episodes run "
+             f"at commit(s) {', '.join(sorted({str(r.get('git_commit')) for r in runs})) or '-'}; artifacts sha256 "
+             + ", ".join(f"{k} {v}" for k, v in sorted((cfg.get('artifacts_sha256') or {}).items())), "",
              "| scorer | threshold | episodes | steps mean | std | min | max | SLAM failures | capped | collisions | "
              "m driven | m per failure | no-safe steps |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in summ.items():
@@ -281,8 +283,9 @@ def render_steps_report(out_dir: str | os.PathLike, cfg: dict[str, Any], runs: l
               "", "std: sample standard deviation over episodes; a capped episode counts its cap (the mean is then a "
               "lower bound).  m per failure: distance driven (odometry chord per step) over all episodes / SLAM "
               "failures.  Partial results are shown with their counts, never extrapolated.", ""]
-    png = draw_steps_png(summ, Path(out_dir) / PNG_FILE, title=f"steps till SLAM failure ({exp.get('map')}, "
-                                                               f"{exp.get('slam')} SLAM, cap {exp.get('max_steps')})")
+    png = draw_steps_png(summ, Path(out_dir) / PNG_FILE, title=f"steps till SLAM failure: mean, bar = sample sd "
+                                                               f"({exp.get('map')}, {exp.get('slam')} SLAM, cap "
+                                                               f"{exp.get('max_steps')})")
     lines.insert(2, f"![steps till failure]({png.name})")
     lines.insert(3, "")
     return "\n".join(lines)
