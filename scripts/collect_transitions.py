@@ -8,7 +8,9 @@ Random walks in the paper's episodic environment (:class:`~splam_filter.learning
 a fresh SLAM per episode, then actions drawn uniformly over the collision-free ones until SLAM fails under the
 step rule (:class:`~splam_filter.slam.failure.FailureRule`), the robot collides or 50 steps pass.  Episode ``e``
 resets the env with seed ``seed * 100000 + e`` and draws its actions from ``default_rng(seed * 100000 + e + 7)``:
-deterministic per episode with own SLAM (ORB-SLAM3 is multi-threaded and is not).  Keep collection seeds apart
+deterministic per episode with own SLAM (ORB-SLAM3 is multi-threaded and is not: the header's
+``deterministic`` / ``determinism`` fields say which, and for ORB-SLAM3 ``backend_config`` records its settings:
+paced to the camera rate, a fresh child process per episode, the project's DBoW2 vocabulary).  Keep collection seeds apart
 from training seeds.
 
 One JSON line per executed step (``"kind": "step"``; fields in :data:`STEP_FIELDS`) and one per episode end
@@ -43,6 +45,32 @@ STEP_FIELDS = (
     "frames", "overlap", "ids_before", "collision", "terminated", "truncated", "wall_s",
 )
 RAY = N3DConfig(max_view_angle_deg=60.0)
+
+
+def _backend_header(backend: str) -> dict:
+    """What the header says about the backend: whether a rerun reproduces the file, and the backend's settings."""
+    if backend == "own":
+        return {"deterministic": True,
+                "determinism": "own SLAM is single-threaded and seeded: a rerun reproduces every episode"}
+    out: dict = {"deterministic": False,
+                 "determinism": (f"{backend} is not seeded by this script: a rerun gives other labels for some steps"
+                                 if backend != "orbslam3" else
+                                 "ORB-SLAM3 is multi-threaded (tracking, local mapping, loop closing) and NOT "
+                                 "deterministic: the same seed gives the same start poses and action draws, but "
+                                 "poses, tracked points and so labels and later N3D values differ from run to run; "
+                                 "it runs in a child process, paced to the camera rate (wall time = sim time)")}
+    if backend == "orbslam3":
+        from dataclasses import asdict
+
+        from splam_filter.slam.orbslam3 import OrbSlam3Config
+        from splam_filter.slam.vocabulary import shipped_vocabulary_path
+
+        cfg = asdict(OrbSlam3Config())
+        vocab = shipped_vocabulary_path()
+        cfg["vocabulary"] = {"path": vocab.name, "bytes": vocab.stat().st_size,
+                             "kind": "the project's own DBoW2 text vocabulary (splam_filter.slam.vocabulary)"}
+        out["backend_config"] = cfg
+    return out
 
 
 def _load(path: Path) -> tuple[list[dict], int]:
@@ -116,7 +144,7 @@ def main() -> int:
     header = {"kind": "header", "map": args.map, "profile": args.profile, "backend": args.backend, "seed": args.seed,
               "max_steps": args.max_steps, "failure": {k: getattr(v, "value", v) for k, v in vars(cfg.failure).items()},
               "n3d": vars(cfg.n3d), "n3d_ray60": vars(RAY), "policy": "uniform over collision-free actions",
-              "machine": machine_info(), "command": " ".join(sys.argv)}
+              "machine": machine_info(), "command": " ".join(sys.argv), **_backend_header(args.backend)}
     if not rows:
         rows = [header]
     elif rows[0].get("kind") == "header":
