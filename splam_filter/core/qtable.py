@@ -29,7 +29,9 @@ A table is an artifact (:meth:`QTable.save` / :meth:`QTable.load`): one
 bins, the N3D configuration and camera profile the table was trained with,
 the reward weights, alpha, gamma, terminal handling, training policy, SLAM
 backend, map, seed, schedule, visit-count shape, file version and the
-calibrated threshold per SLAM backend.  Loading checks all of it.
+calibrated threshold per SLAM backend.  Loading checks all of it.  Optional
+(:data:`OPTIONAL_METADATA_FIELDS`): ``threshold_provenance`` -- per backend, where
+its threshold comes from (transitions, steps, failures, rule, confusion).
 
 Visit counts (``QTable.visits``): how many Q updates each cell received
 (None: unknown, e.g. the reward prior or a hand-made table -- every cell is
@@ -186,6 +188,11 @@ METADATA_FIELDS = (
 )
 
 
+#: fields a table may have but need not (older files lack them): ``threshold_provenance`` maps a backend to where
+#: its calibrated threshold comes from (merged per backend by :meth:`QTable.with_metadata`, as ``thresholds``)
+OPTIONAL_METADATA_FIELDS = ("threshold_provenance",)
+
+
 def _jsonable(x: Any) -> Any:
     """Dataclasses, enums, numpy scalars/arrays and tuples as plain JSON values."""
     if is_dataclass(x) and not isinstance(x, type):
@@ -306,13 +313,14 @@ class QTable:
         return float(th[backend])
 
     def with_metadata(self, **fields: Any) -> "QTable":
-        """A copy with metadata fields replaced (``thresholds`` merges into the existing dict)."""
-        unknown = sorted(set(fields) - set(METADATA_FIELDS))
+        """A copy with metadata fields replaced (``thresholds`` and ``threshold_provenance`` merge per backend)."""
+        unknown = sorted(set(fields) - set(METADATA_FIELDS) - set(OPTIONAL_METADATA_FIELDS))
         if unknown:
-            raise QTableError(f"unknown metadata fields {unknown}; known: {list(METADATA_FIELDS)}")
+            raise QTableError(f"unknown metadata fields {unknown}; known: {list(METADATA_FIELDS + OPTIONAL_METADATA_FIELDS)}")
         meta = dict(self._metadata)
-        if "thresholds" in fields:
-            fields = {**fields, "thresholds": {**(meta.get("thresholds") or {}), **dict(fields["thresholds"] or {})}}
+        for merged in ("thresholds", "threshold_provenance"):
+            if merged in fields:
+                fields = {**fields, merged: {**(meta.get(merged) or {}), **dict(fields[merged] or {})}}
         meta.update(fields)
         prov = str(fields.get("provenance", self.provenance))
         return QTable(self._values, provenance=prov, visits=self._visits, metadata=meta, n3d_max=self.n3d_max)

@@ -14,7 +14,14 @@ The table's metadata states everything else (bins, N3D configuration, camera pro
 What it is worth is measured, not assumed (docs/RESULTS.md, "Labelled random walks and prediction quality"):
 on held-out episodes it orders failing steps below safe ones (ROC AUC well above 0.5), and the N3D threshold
 alone ranks them better on the same data.  ``default_threshold(backend)`` raises for a backend the table has no
-threshold for (ORB-SLAM3 has none yet: its transitions are not collected), naming what to do.
+threshold for, naming what to do.
+
+ORB-SLAM3 (the paper's transfer claim, measured): ``thresholds["orbslam3"]`` is chosen by the same rule on
+labelled ORB-SLAM3 random walks (``docs/results/transitions/training_fast_orbslam3_s5.transitions.jsonl``) and
+recorded by ``python scripts/orbslam3_transfer.py --record-table splam_filter/data/qtables/own_fast.npz``
+(re-run it after re-saving the table); ``threshold_provenance(backend)`` says where a threshold comes from
+(transitions, steps, failures, rule, confusion; for ORB-SLAM3 also the difference from own's).
+Results: ``docs/results/orbslam3_transfer.json``.
 
 Imports numpy only (through :mod:`splam_filter.core.qtable`).
 """
@@ -64,4 +71,10 @@ def default_threshold(backend: str = "own", table: QTable | None = None, *, tran
         return t.threshold(transfer_from)
 
 
-__all__ = ["DEFAULT_NAME", "SHIPPED", "default_table", "default_threshold", "shipped_table_path"]
+def threshold_provenance(backend: str = "own", table: QTable | None = None) -> dict | None:
+    """Where the table's threshold for ``backend`` comes from (``metadata["threshold_provenance"]``), or None."""
+    t = table or default_table()
+    return (t.metadata.get("threshold_provenance") or {}).get(backend)
+
+
+__all__ = ["DEFAULT_NAME", "SHIPPED", "default_table", "default_threshold", "shipped_table_path", "threshold_provenance"]
