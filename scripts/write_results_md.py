@@ -305,6 +305,65 @@ def learning_section(lines: list[str]) -> None:
     lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
 
 
+def orbslam3_transfer_section(lines: list[str]) -> None:
+    d = load(REPO / "docs" / "results" / "orbslam3_transfer.json")
+    if not d:
+        return
+    fo, fw = d["failure_rates"]["orbslam3"], d["failure_rates"]["own"]
+    c, th = d.get("collection") or {}, d["threshold"]
+    own_in = d["inputs"]["own"]
+    lines += ["## The transfer to ORB-SLAM3, measured (issue 8, sections 4 and 5)", "",
+              f"Produced by `scripts/orbslam3_transfer.py` ({machine_line(d.get('machine'))}): the "
+              "shipped table (learned with own SLAM only) scored on labelled ORB-SLAM3 random walks in `training` at "
+              f"320x240 (`{d['inputs']['orbslam3']['file']}`, all held out), against own SLAM's held-out steps (the "
+              f"calibration and test parts of `{own_in['held_out_parts']['file']}` and "
+              f"`{(own_in.get('other_seed') or {}).get('file', '–')}`). ORB-SLAM3 is multi-threaded and not "
+              f"deterministic, and paced to the camera rate: the collection ran at {f(c.get('steps_per_minute'), 1)} "
+              f"steps per minute ({c.get('steps', '–')} steps in {c.get('episodes_finished', '–')} episodes; "
+              f"ends {c.get('episode_ends', {})}). **ORB-SLAM3: {fo['steps']} steps, {fo['failures']} failures** "
+              f"({f(fo['rate'], 1, pct=True)}; reasons {fo['failure_reasons']}); own SLAM held out: {fw['steps']} steps, "
+              f"{fw['failures']} failures ({f(fw['rate'], 1, pct=True)}).", "",
+              "| | ORB-SLAM3 steps | failures | rate | own steps | failures | rate |", "|---|---|---|---|---|---|---|"]
+
+    def rows(key: str, unit: str, label: str) -> None:
+        for a, b in zip(fo[key], fw[key]):
+            if unit == "direction":
+                name = a["direction"]
+            else:
+                lo, hi = a[unit]
+                name = f"{label} {lo:g}–{hi:g}" if hi is not None else f"{label} >= {lo:g}"
+            lines.append(f"| {name} | {a['steps']} | {a['failures']} | {f(a['rate'], 1, pct=True)} | {b['steps']} | "
+                         f"{b['failures']} | {f(b['rate'], 1, pct=True)} |")
+
+    rows("by_n3d", "n3d", "N3D")
+    rows("by_dtheta_deg", "dtheta_deg", "abs heading change (deg)")
+    rows("by_direction", "direction", "")
+    lines += ["", "ROC AUC (95 % episode-bootstrap interval); `q` the shipped table, `prior` the reward prior, `svm` "
+              "fitted on the table's own-SLAM train part; nothing is fitted on these steps:", "",
+              "| scorer | ORB-SLAM3 | own SLAM (held out) |", "|---|---|---|"]
+    ao, aw = d["auc"]["orbslam3"].get("scorers", {}), d["auc"]["own"].get("scorers", {})
+    for n in ao:
+        ci = lambda v: f"{f(v['auc'], 3)} [{f(v['auc_ci95'][0], 3)}, {f(v['auc_ci95'][1], 3)}]" if v.get("auc_ci95") else "–"
+        lines.append(f"| {n} | {ci(ao[n])} | {ci(aw[n]) if n in aw else '–'} |")
+    oc = th["own_threshold_on_these"]
+    lines += ["", f"Threshold rule: {th['rule']}. Own SLAM's threshold {f(th['own_threshold'], 3)} on the ORB-SLAM3 "
+              f"steps: {oc['fp_unsafe_accepted']}/{oc['n_unsafe']} unsafe accepted, {oc['fn_safe_vetoed']}/{oc['n_safe']} "
+              "safe vetoed."]
+    if th.get("measured"):
+        cc, bs = th["confusion"], th["bootstrap"]
+        lines += ["", f"**Measured ORB-SLAM3 threshold: {f(th['threshold'], 3)}** (own: {f(th['own_threshold'], 3)}; "
+                  f"difference {f(th['difference_from_own'], 3)}, {th['distinct_q_values_between_own_and_orbslam3']} "
+                  f"distinct Q values of these steps between them): {cc['fp_unsafe_accepted']}/{cc['n_unsafe']} unsafe "
+                  f"accepted (FP), {cc['fn_safe_vetoed']}/{cc['n_safe']} safe vetoed (FN), {cc['tp_safe_accepted']} safe "
+                  f"accepted, {cc['tn_unsafe_vetoed']} unsafe vetoed. Episode bootstrap of the rule: median "
+                  f"{f(bs['median'], 3)}, 95 % [{f(bs['ci95'][0], 3)}, {f(bs['ci95'][1], 3)}], equal to own's in "
+                  f"{f(bs['share_equal_to_own'], 0, pct=True)} of {bs['n']} resamples. Recorded in the shipped table "
+                  "(`thresholds[\"orbslam3\"]`, with `threshold_provenance`); eval and example 05 use it.", ""]
+    else:
+        lines += ["", f"**No ORB-SLAM3 threshold measured**: {th['reason']}.", ""]
+    lines += ["ROC curves own vs ORB-SLAM3: `docs/results/orbslam3_transfer.png`.", ""]
+
+
 def n3d_section(lines: list[str]) -> None:
     d = load(REPO / "docs" / "results" / "n3d_report.json")
     if not d:
@@ -393,6 +452,7 @@ def main() -> int:
     slam_section(lines)
     failure_rule_section(lines)
     learning_section(lines)
+    orbslam3_transfer_section(lines)
     n3d_section(lines)
     steps_section(lines)
     fuzz_section(lines)

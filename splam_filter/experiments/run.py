@@ -14,8 +14,10 @@ The stacks (outermost first):
 Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with the shipped, learned
 table (:mod:`splam_filter.core.shipped`; records say ``table: shipped own_fast ...``) unless ``RunSpec.table``
 names a Q table file (or ``prior``: the reward prior, threshold -10, the paper's), with the table's calibrated
-threshold for the run's SLAM backend; a backend the table has none for (ORB-SLAM3 today) gets the own-SLAM
-threshold and the record says ``threshold transferred from own (not measured)``.  The shipped table was
+threshold for the run's SLAM backend.  ORB-SLAM3 gets the shipped table's threshold MEASURED on ORB-SLAM3
+transitions (``scripts/orbslam3_transfer.py``; the record says ``threshold measured for orbslam3 (N steps, F
+failures)``); a backend the table has no threshold for gets the own-SLAM one and the record says ``threshold
+transferred from own (not measured)``.  The shipped table was
 learned with the fast camera profile and refuses another camera, so ``q`` without a table needs
 ``camera="fast"`` (checked before any run).  ``n3d`` with :data:`N3D_THRESHOLD` points; ``svm`` needs a fitted
 SvmModel file (``RunSpec.table``), threshold 0 (the decision boundary); ``nbv`` has no calibrated threshold
@@ -112,8 +114,9 @@ def default_threshold(spec: RunSpec, table=None) -> float | None:
 
 
 def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
-    """(threshold, note) of a q run: the table's calibrated one for the backend, else own SLAM's (transferred,
-    said in the note), else the paper's -10 (the reward prior, or a table that records none)."""
+    """(threshold, note) of a q run: the table's calibrated one for the backend (another backend than own: where
+    it was measured, in the note), else own SLAM's (transferred, said in the note), else the paper's -10 (the
+    reward prior, or a table that records none)."""
     if table is None and spec.table != PRIOR:
         from splam_filter.core.shipped import default_table
 
@@ -121,7 +124,11 @@ def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
     if table is not None:
         ths = table.metadata.get("thresholds") or {}
         if ths.get(spec.slam) is not None:
-            return float(ths[spec.slam]), ""
+            prov = (table.metadata.get("threshold_provenance") or {}).get(spec.slam)
+            if spec.slam == "own" or not prov:
+                return float(ths[spec.slam]), ""
+            return float(ths[spec.slam]), (f"threshold measured for {spec.slam} ({prov.get('steps')} steps, "
+                                           f"{prov.get('failures')} failures)")
         if ths.get("own") is not None:
             return float(ths["own"]), "threshold transferred from own (not measured)"
     return Q_THRESHOLD, ""

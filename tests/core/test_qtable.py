@@ -7,6 +7,7 @@ import pytest
 from splam_filter.core.errors import ConfigError, QTableError
 from splam_filter.core.qtable import (
     METADATA_FIELDS,
+    OPTIONAL_METADATA_FIELDS,
     SHAPE,
     UnvisitedRule,
     fallback_values,
@@ -53,6 +54,19 @@ def test_value_and_vectorised_values_index_the_right_cell():
     want = [t.value(a, b, c) for a, b, c in zip(n, d, th)]
     np.testing.assert_array_equal(got, want)
     assert not t.array.flags.writeable
+
+
+def test_threshold_provenance_is_optional_merges_per_backend_and_round_trips(tmp_path):
+    assert "threshold_provenance" in OPTIONAL_METADATA_FIELDS and "threshold_provenance" not in METADATA_FIELDS
+    t = QTable.constant(-5.0).with_metadata(thresholds={"own": -9.0})
+    assert "threshold_provenance" not in t.metadata  # older tables lack it and still load
+    assert QTable.load(t.save(tmp_path / "old.npz")).threshold("own") == -9.0
+    u = t.with_metadata(thresholds={"orbslam3": -8.0}, threshold_provenance={"orbslam3": {"steps": 300, "failures": 12}})
+    u = u.with_metadata(threshold_provenance={"own": {"steps": 222, "failures": 10}})  # merged, not replaced
+    v = QTable.load(u.save(tmp_path / "new.npz"))
+    assert v.metadata["threshold_provenance"] == {"orbslam3": {"steps": 300, "failures": 12},
+                                                  "own": {"steps": 222, "failures": 10}}
+    assert v.threshold("orbslam3") == -8.0 and v.threshold("own") == -9.0
 
 
 def test_save_load_round_trip(tmp_path):
