@@ -271,6 +271,51 @@ def verify_own_threshold(table: QTable, own: Path, rule: ThresholdRule) -> dict[
             "confusion": ch.confusion.to_dict()}
 
 
+#: a step translation error this large in one step is the signature of a pose jump (on the harmless reference
+#: loop ORB-SLAM3 at 320x240 was flagged once with 2.26 m: docs/results/failure_rule.json), not of a motion's error
+JUMP_M = 1.0
+
+
+def label_check(log: Path | None, records: Sequence[StepRecord], table: QTable, rule: ThresholdRule,
+                min_failures: int) -> dict[str, Any] | None:
+    """Do the labels mean "this motion broke SLAM"?  The failures by reason and by step of the episode, the
+    translation-error failures with a jump-sized error (``JUMP_M``), and -- as a sensitivity check -- the AUCs
+    and the chosen threshold when every failure that is not LOST / re-initialised is dropped."""
+    if log is None or not Path(log).exists():
+        return None
+    rows = [json.loads(x) for x in Path(log).read_text().splitlines() if x.strip()]
+    done = {r["episode"] for r in rows if r.get("kind") == "episode"}
+    fails = [r for r in rows if r.get("kind") == "step" and r["episode"] in done and r["failed"]]
+    jumps = [{"episode": r["episode"], "step": r["step"], "step_translation_error_m": round(r["step_translation_error_m"], 3),
+              "step_rotation_error_deg": round(r["step_rotation_error_deg"], 2), "n3d": r["n3d"]}
+             for r in fails if r["reason"] == "step_translation_error" and r["step_translation_error_m"] > JUMP_M]
+    by_step: dict[str, int] = {}
+    for r in fails:
+        k = "1" if r["step"] == 1 else ("2-5" if r["step"] <= 5 else ">5")
+        by_step[k] = by_step.get(k, 0) + 1
+    out: dict[str, Any] = {
+        "n_failures": len(fails), "by_step_of_episode": by_step, "jump_m": JUMP_M,
+        "translation_error_failures_above_jump_m": jumps,
+        "failures": [{"episode": r["episode"], "step": r["step"], "reason": r["reason"], "n3d": r["n3d"],
+                      "dtheta_deg": round(math.degrees(abs(r["dtheta_rad"])), 1), "direction": r["direction"],
+                      "step_translation_error_m": _num(r["step_translation_error_m"]),
+                      "step_rotation_error_deg": _num(r["step_rotation_error_deg"]), "frames": r["frames"]}
+                     for r in fails]}
+    lost = [r for r in usable(records) if not r.failed or r.reason in ("lost", "not_initialized")]
+    y = np.array([r.failed for r in lost], dtype=bool)
+    sens: dict[str, Any] = {"labels": "LOST (tracking lost or re-initialised) only; steps that failed by a step pose error dropped",
+                            "steps": len(lost), "failures": int(y.sum())}
+    if y.any() and (~y).any():
+        q = np.asarray(QTableScorer(table).score(step_batch(lost), None), dtype=float)
+        sens["auc_q"] = _num(roc_auc(q, y))
+        sens["auc_n3d"] = _num(roc_auc(np.asarray(N3DScorer().score(step_batch(lost), None), float), y))
+        if int(y.sum()) >= min_failures:
+            ch = choose_threshold(q, y, rule)
+            sens["threshold"], sens["confusion"] = ch.threshold, ch.confusion.to_dict()
+    out["sensitivity_lost_only"] = sens
+    return out
+
+
 # ------------------------------------------------------------------ report
 def build(orb: Path, own: Path, own_log: Path | None, orb_log: Path | None, table: QTable, *, n_boot: int = 1000,
           min_failures: int = 10, with_svm: bool = True) -> dict[str, Any]:
@@ -303,6 +348,7 @@ def build(orb: Path, own: Path, own_log: Path | None, orb_log: Path | None, tabl
         "not_evaluated": not_eval,
         "threshold": threshold_section(table, orb_recs, rule, own_threshold, min_failures, n_boot),
         "own_threshold_provenance": verify_own_threshold(table, own, rule),
+        "label_check": label_check(orb_log, orb_recs, table, rule, min_failures),
     }
     rep["roc"] = {}
     for name, recs in (("orbslam3", orb_recs), ("own", own_recs)):
@@ -398,6 +444,11 @@ def print_summary(rep: dict[str, Any]) -> None:
         a = rep["auc"][data]
         for n, v in a.get("scorers", {}).items():
             print(f"  AUC {n:6s} {v['auc']}  95% CI {v['auc_ci95']}")
+    lc = rep.get("label_check")
+    if lc:
+        print(f"\nlabel check: {lc['n_failures']} failures, by step of episode {lc['by_step_of_episode']}, "
+              f"{len(lc['translation_error_failures_above_jump_m'])} translation-error failures above {lc['jump_m']} m; "
+              f"lost-only sensitivity {lc['sensitivity_lost_only']}")
     th = rep["threshold"]
     print(f"\nthreshold rule: {th['rule']}")
     print(f"own threshold {th['own_threshold']} on ORB-SLAM3 steps: {th['own_threshold_on_these']}")
