@@ -7,8 +7,10 @@ range sensor into an online costmap (navigation stack only), plans, lets the fil
 ~1 m, executes it while SLAM tracks every rendered frame, and judges SLAM failure against ground truth.
 
 The scorer reads the shipped, LEARNED Q table (``splam_filter.core.shipped.default_table()``, learned with own
-SLAM at 320x240, the default ``--profile fast``; it refuses another camera) with its threshold calibrated for own SLAM (with ORB-SLAM3 the own
-threshold is transferred, with a warning: not measured yet).  Its measured worth: docs/RESULTS.md.
+SLAM at 320x240, the default ``--profile fast``; it refuses another camera) with its threshold calibrated for the
+SLAM backend: own SLAM's, or with ORB-SLAM3 the one measured on ORB-SLAM3 random walks when the table records it
+(``scripts/orbslam3_transfer.py``, ``docs/results/orbslam3_transfer.json``); a backend without one gets own
+SLAM's, with a warning that the transfer is assumed, not measured.  Its measured worth: docs/RESULTS.md.
 
     python examples/05_closed_loop_navigation.py [--slam own|orbslam3] [--stack navstack|bernstein]
                                                 [--profile fast|default] [--max-cycles 40] [--rrd run.rrd]
