@@ -165,6 +165,15 @@ def _band_rows(values: np.ndarray, failed: np.ndarray, edges: Sequence[float], u
     return rows
 
 
+def wilson(f: int, n: int, z: float = 1.96) -> list[float | None]:
+    """95 % Wilson score interval of a failure rate (steps treated as independent: a lower bound on the width)."""
+    if n == 0:
+        return [None, None]
+    p, d = f / n, 1 + z * z / n
+    c, h = (p + z * z / (2 * n)) / d, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return [_num(max(0.0, c - h)), _num(min(1.0, c + h))]
+
+
 def failure_table(records: Sequence[StepRecord]) -> dict[str, Any]:
     """Failure rate per N3D band, |dtheta| band and direction (collisions excluded), and the failure reasons."""
     rs = usable(records)
@@ -177,6 +186,7 @@ def failure_table(records: Sequence[StepRecord]) -> dict[str, Any]:
         if r.failed:
             reasons[r.reason] = reasons.get(r.reason, 0) + 1
     return {"steps": len(rs), "failures": int(y.sum()), "rate": _num(y.mean()) if len(rs) else None,
+            "rate_wilson95": wilson(int(y.sum()), len(rs)),
             "episodes": len(episodes(rs)), "collisions_excluded": len(records) - len(rs), "failure_reasons": reasons,
             "n3d_median": _num(float(np.median(n3d))) if len(rs) else None,
             "by_n3d": _band_rows(n3d, y, N3D_BANDS, "n3d"),

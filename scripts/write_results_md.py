@@ -312,7 +312,7 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
     fo, fw = d["failure_rates"]["orbslam3"], d["failure_rates"]["own"]
     c, th = d.get("collection") or {}, d["threshold"]
     own_in = d["inputs"]["own"]
-    lines += ["## The transfer to ORB-SLAM3, measured (issue 8, sections 4 and 5)", "",
+    lines += ["## The shipped table with ORB-SLAM3: the transfer claim, measured as far as the data go (issue 8, sections 4, 5)", "",
               f"Produced by `scripts/orbslam3_transfer.py` ({machine_line(d.get('machine'))}): the "
               "shipped table (learned with own SLAM only) scored on labelled ORB-SLAM3 random walks in `training` at "
               f"320x240 (`{d['inputs']['orbslam3']['file']}`, all held out), against own SLAM's held-out steps (the "
@@ -321,8 +321,10 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
               f"deterministic, and paced to the camera rate: the collection ran at {f(c.get('steps_per_minute'), 1)} "
               f"steps per minute ({c.get('steps', '–')} steps in {c.get('episodes_finished', '–')} episodes; "
               f"ends {c.get('episode_ends', {})}). **ORB-SLAM3: {fo['steps']} steps, {fo['failures']} failures** "
-              f"({f(fo['rate'], 1, pct=True)}; reasons {fo['failure_reasons']}); own SLAM held out: {fw['steps']} steps, "
-              f"{fw['failures']} failures ({f(fw['rate'], 1, pct=True)}).", "",
+              f"({f(fo['rate'], 1, pct=True)}, 95 % Wilson [{f(fo['rate_wilson95'][0], 1, pct=True)}, "
+              f"{f(fo['rate_wilson95'][1], 1, pct=True)}]; reasons {fo['failure_reasons']}); own SLAM held out: "
+              f"{fw['steps']} steps, {fw['failures']} failures ({f(fw['rate'], 1, pct=True)}, 95 % Wilson "
+              f"[{f(fw['rate_wilson95'][0], 1, pct=True)}, {f(fw['rate_wilson95'][1], 1, pct=True)}]).", "",
               "| | ORB-SLAM3 steps | failures | rate | own steps | failures | rate |", "|---|---|---|---|---|---|---|"]
 
     def rows(key: str, unit: str, label: str) -> None:
@@ -342,9 +344,9 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
               "fitted on the table's own-SLAM train part; nothing is fitted on these steps:", "",
               "| scorer | ORB-SLAM3 | own SLAM (held out) |", "|---|---|---|"]
     ao, aw = d["auc"]["orbslam3"].get("scorers", {}), d["auc"]["own"].get("scorers", {})
-    for n in ao:
+    for n in (ao or aw):
         ci = lambda v: f"{f(v['auc'], 3)} [{f(v['auc_ci95'][0], 3)}, {f(v['auc_ci95'][1], 3)}]" if v.get("auc_ci95") else "–"
-        lines.append(f"| {n} | {ci(ao[n])} | {ci(aw[n]) if n in aw else '–'} |")
+        lines.append(f"| {n} | {ci(ao[n]) if n in ao else 'no failures: undefined'} | {ci(aw[n]) if n in aw else '–'} |")
     oc = th["own_threshold_on_these"]
     lines += ["", f"Threshold rule: {th['rule']}. Own SLAM's threshold {f(th['own_threshold'], 3)} on the ORB-SLAM3 "
               f"steps: {oc['fp_unsafe_accepted']}/{oc['n_unsafe']} unsafe accepted, {oc['fn_safe_vetoed']}/{oc['n_safe']} "
@@ -360,7 +362,8 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
                   f"{f(bs['share_equal_to_own'], 0, pct=True)} of {bs['n']} resamples. Recorded in the shipped table "
                   "(`thresholds[\"orbslam3\"]`, with `threshold_provenance`); eval and example 05 use it.", ""]
     else:
-        lines += ["", f"**No ORB-SLAM3 threshold measured**: {th['reason']}.", ""]
+        lines += ["", f"**No ORB-SLAM3 threshold measured**: {th['reason']}. ORB-SLAM3 runs keep own SLAM's "
+                  "threshold, recorded as transferred (not measured).", ""]
     lines += ["ROC curves own vs ORB-SLAM3: `docs/results/orbslam3_transfer.png`.", ""]
 
 
