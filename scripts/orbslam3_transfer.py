@@ -196,6 +196,27 @@ def failure_table(records: Sequence[StepRecord]) -> dict[str, Any]:
                              for name, d in (("forward", 1), ("backward", -1))]}
 
 
+def rate_difference(a: Sequence[StepRecord], b: Sequence[StepRecord], n_boot: int, seed: int = 11) -> dict[str, Any]:
+    """Per-step failure rate of ``a`` minus that of ``b``, with a 95 % interval resampling each one's EPISODES
+    (steps of one walk are not independent)."""
+    def per_episode(recs):
+        eps = episodes(usable(recs))
+        return np.array([[sum(r.failed for r in v), len(v)] for v in eps.values()], dtype=float)
+
+    ea, eb = per_episode(a), per_episode(b)
+    if not len(ea) or not len(eb):
+        return {"difference": None, "ci95": None}
+    rng = np.random.default_rng(seed)
+    d = []
+    for _ in range(n_boot):
+        sa = ea[rng.integers(0, len(ea), len(ea))].sum(0)
+        sb = eb[rng.integers(0, len(eb), len(eb))].sum(0)
+        d.append(sa[0] / sa[1] - sb[0] / sb[1])
+    ra, rb = ea.sum(0), eb.sum(0)
+    return {"difference": _num(ra[0] / ra[1] - rb[0] / rb[1]), "ci95": [_num(np.percentile(d, 2.5)), _num(np.percentile(d, 97.5))],
+            "n_boot": n_boot, "resampled": "episodes of each data set"}
+
+
 # ------------------------------------------------------------------ scorers
 class _Fixed:
     """A cross-validation factory that fits nothing: the same scorer for every fold."""
@@ -218,14 +239,20 @@ def fit_own_svm(own_train: Sequence[StepRecord]):
                    n_splits=5).scorer
 
 
-def auc_section(records: Sequence[StepRecord], scorers: dict[str, Any], n_boot: int) -> dict[str, Any]:
-    """Per scorer the AUC and its 95 % episode-bootstrap interval; paired differences (learning.crossval)."""
+def auc_section(records: Sequence[StepRecord], scorers: dict[str, Any], n_boot: int,
+                min_failures: int = 10) -> dict[str, Any]:
+    """Per scorer the AUC and its 95 % episode-bootstrap interval; paired differences (learning.crossval).
+    With fewer than ``min_failures`` failures the numbers are reported but marked as not meaningful (with one
+    failure the AUC is the rank of one step and every resample that holds it repeats it)."""
     rs = usable(records)
     if not any(r.failed for r in rs) or all(r.failed for r in rs):
         return {"steps": len(rs), "failures": sum(r.failed for r in rs), "error": "needs both classes"}
     cv = cross_validate(rs, {n: _Fixed(s) for n, s in scorers.items()}, k=2, seed=0, n_boot=n_boot)
     s = cv.summary()
     return {"steps": s["steps"], "failures": s["failures"], "episodes": s["episodes"], "n_boot": n_boot,
+            "meaningful": s["failures"] >= min_failures,
+            "note": None if s["failures"] >= min_failures else
+            f"{s['failures']} failures < {min_failures}: AUC and interval are not meaningful",
             "scorers": {n: {"auc": v["auc"], "auc_ci95": v["auc_ci95"]} for n, v in s["scorers"].items()},
             "pairs": s["pairs"], "errors": s["errors"]}
 
@@ -353,8 +380,10 @@ def build(orb: Path, own: Path, own_log: Path | None, orb_log: Path | None, tabl
         "inputs": {"orbslam3": {"file": _rel(orb), "sha256_16": _sha(orb), "held_out": "all (the table never saw ORB-SLAM3)"},
                    "own": own_src},
         "collection": collection_speed(orb_log) if orb_log else None,
-        "failure_rates": {"orbslam3": failure_table(orb_recs), "own": failure_table(own_recs)},
-        "auc": {"orbslam3": auc_section(orb_recs, scorers, n_boot), "own": auc_section(own_recs, scorers, n_boot)},
+        "failure_rates": {"orbslam3": failure_table(orb_recs), "own": failure_table(own_recs),
+                          "orbslam3_minus_own": rate_difference(orb_recs, own_recs, n_boot)},
+        "auc": {"orbslam3": auc_section(orb_recs, scorers, n_boot, min_failures),
+                "own": auc_section(own_recs, scorers, n_boot, min_failures)},
         "not_evaluated": not_eval,
         "threshold": threshold_section(table, orb_recs, rule, own_threshold, min_failures, n_boot),
         "own_threshold_provenance": verify_own_threshold(table, own, rule),
@@ -444,6 +473,7 @@ def print_summary(rep: dict[str, Any]) -> None:
     if c:
         print(f"collection: {c['steps']} steps in {c['episodes_finished']} episodes, {c['steps_per_minute']} steps/min, "
               f"ends {c['episode_ends']}")
+    print(f"failure rate ORB-SLAM3 - own: {rep['failure_rates']['orbslam3_minus_own']}")
     for data in ("orbslam3", "own"):
         fr = rep["failure_rates"][data]
         print(f"\n{data}: {fr['failures']}/{fr['steps']} steps failed ({fr['rate']}), {fr['episodes']} episodes, "
@@ -452,6 +482,8 @@ def print_summary(rep: dict[str, Any]) -> None:
             print("  " + key + ": " + ", ".join(f"{b[unit]}: {b['failures']}/{b['steps']}" for b in fr[key]))
         print("  by_direction: " + ", ".join(f"{b['direction']}: {b['failures']}/{b['steps']}" for b in fr["by_direction"]))
         a = rep["auc"][data]
+        if a.get("note"):
+            print(f"  ({a['note']})")
         for n, v in a.get("scorers", {}).items():
             print(f"  AUC {n:6s} {v['auc']}  95% CI {v['auc_ci95']}")
     lc = rep.get("label_check")

@@ -312,6 +312,7 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
     fo, fw = d["failure_rates"]["orbslam3"], d["failure_rates"]["own"]
     c, th = d.get("collection") or {}, d["threshold"]
     own_in = d["inputs"]["own"]
+    dd = d["failure_rates"].get("orbslam3_minus_own") or {}
     lines += ["## The shipped table with ORB-SLAM3: the transfer claim, measured as far as the data go (issue 8, sections 4, 5)", "",
               f"Produced by `scripts/orbslam3_transfer.py` ({machine_line(d.get('machine'))}): the "
               "shipped table (learned with own SLAM only) scored on labelled ORB-SLAM3 random walks in `training` at "
@@ -324,7 +325,9 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
               f"({f(fo['rate'], 1, pct=True)}, 95 % Wilson [{f(fo['rate_wilson95'][0], 1, pct=True)}, "
               f"{f(fo['rate_wilson95'][1], 1, pct=True)}]; reasons {fo['failure_reasons']}); own SLAM held out: "
               f"{fw['steps']} steps, {fw['failures']} failures ({f(fw['rate'], 1, pct=True)}, 95 % Wilson "
-              f"[{f(fw['rate_wilson95'][0], 1, pct=True)}, {f(fw['rate_wilson95'][1], 1, pct=True)}]).", "",
+              f"[{f(fw['rate_wilson95'][0], 1, pct=True)}, {f(fw['rate_wilson95'][1], 1, pct=True)}]); ORB-SLAM3 minus own "
+              f"{f(dd.get('difference'), 1, pct=True)} per step, 95 % episode bootstrap "
+              f"[{f((dd.get('ci95') or [None, None])[0], 1, pct=True)}, {f((dd.get('ci95') or [None, None])[1], 1, pct=True)}].", "",
               "| | ORB-SLAM3 steps | failures | rate | own steps | failures | rate |", "|---|---|---|---|---|---|---|"]
 
     def rows(key: str, unit: str, label: str) -> None:
@@ -344,6 +347,8 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
               "fitted on the table's own-SLAM train part; nothing is fitted on these steps:", "",
               "| scorer | ORB-SLAM3 | own SLAM (held out) |", "|---|---|---|"]
     ao, aw = d["auc"]["orbslam3"].get("scorers", {}), d["auc"]["own"].get("scorers", {})
+    if d["auc"]["orbslam3"].get("note"):
+        lines[-2] = lines[-2].replace("| ORB-SLAM3 |", f"| ORB-SLAM3 ({d['auc']['orbslam3']['note']}) |")
     for n in (ao or aw):
         ci = lambda v: f"{f(v['auc'], 3)} [{f(v['auc_ci95'][0], 3)}, {f(v['auc_ci95'][1], 3)}]" if v.get("auc_ci95") else "–"
         lines.append(f"| {n} | {ci(ao[n]) if n in ao else 'no failures: undefined'} | {ci(aw[n]) if n in aw else '–'} |")
