@@ -13,7 +13,9 @@ it waypoints from a global path.  :class:`GlobalBernstein` is a
    ``clearance_m + robot_radius_m`` of room) and its corners, at least ``min_waypoint_spacing_m`` apart,
    become the waypoints (all of them: a curve from a dropped corner to the goal would cut through walls);
 3. :meth:`BernsteinPlanner.plan_through <splam_filter.bernstein.BernsteinPlanner.plan_through>` plans a
-   G1 chain of Bezier curves from the start pose through the waypoints to the goal.
+   G1 chain of Bezier curves from the start pose through the waypoints to the goal -- a receding horizon:
+   only through the waypoints of the first ``GridPathConfig.horizon_m`` (3 m) of the path, to the first
+   waypoint beyond (``Plan.info["horizon_target"]``; None once the goal is within reach).
 
 No waypoint (a straight run to the goal) is the plain Bernstein plan.  Wrap it as usual:
 ``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>>``.
@@ -33,7 +35,7 @@ import numpy as np
 
 from splam_filter.core.errors import ConfigError, GoalInvalidError, InvalidInputError, NoPathError, StartInvalidError
 from splam_filter.core.robot import ROBOT_RADIUS_M
-from splam_filter.core.types import OccupancyGrid, Plan, PlanningRequest
+from splam_filter.core.types import Goal, OccupancyGrid, Plan, PlanningRequest
 from splam_filter.planners._common import DistanceField
 
 __all__ = ["GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
@@ -49,9 +51,18 @@ class GridPathConfig:
     * ``clearance_m``: extra room the path prefers (cells closer than radius + this cost up to
       ``1 + clearance_weight`` times their length) and line-of-sight shortcuts keep (0.25 m).
     * ``min_waypoint_spacing_m``: corners closer than this to the previous waypoint are dropped (1.0 m:
-      the Bernstein chain needs room to turn within its 0.5 m radius).
-    * ``max_waypoints``: more corners than this raise :class:`NoPathError` (12: a bigger NLP per cycle
-      would take too long to be useful).
+      the Bernstein chain needs room to turn within its 0.5 m radius).  The chord that replaces dropped
+      corners may cut a wall's end: the curve keeps its clearance by its own constraints (keeping such
+      corners was tried: around map1's divider end it left three pass-through points 0.45-0.6 m apart and
+      every solve failed its curvature check).
+    * ``max_waypoints``: more corners than this (within the horizon, when there is one) raise
+      :class:`NoPathError` (12: a bigger NLP per cycle would take too long to be useful).
+    * ``horizon_m``: :class:`GlobalBernstein` plans the curve only through the waypoints of the first
+      ``horizon_m`` of the grid path, to the first waypoint beyond it (the goal once it is within reach);
+      None: through every waypoint to the goal.  3.0 m: the navigator executes 1 m and replans, and one
+      NLP through a whole winding path failed where short ones succeed (map3 from its first bay, 12 m to
+      the goal: through every waypoint, 7 IPOPT attempts in 66 s without a feasible curve; 3 m, 1 waypoint:
+      solved at the first attempt in 0.5 s; 4 m, 2 waypoints: 1.0 s; 6 m, 4 waypoints: failed).
     """
 
     robot_radius_m: float = ROBOT_RADIUS_M
@@ -59,8 +70,12 @@ class GridPathConfig:
     clearance_weight: float = 4.0
     min_waypoint_spacing_m: float = 1.0
     max_waypoints: int = 12
+    horizon_m: float | None = 3.0
 
     def __post_init__(self) -> None:
+        if self.horizon_m is not None and not (isinstance(self.horizon_m, (int, float)) and not isinstance(
+                self.horizon_m, bool) and math.isfinite(self.horizon_m) and self.horizon_m > 0):
+            raise ConfigError(f"GridPathConfig.horizon_m must be None or a finite number > 0, got {self.horizon_m!r}")
         for name in ("robot_radius_m", "clearance_m", "clearance_weight", "min_waypoint_spacing_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -179,10 +194,29 @@ class GridPathPlanner:
 
     def waypoints(self, grid: OccupancyGrid, start_xy, goal_xy) -> np.ndarray:
         """(k, 2) corners of the line-of-sight shortened path, start and goal excluded (module docstring)."""
+        return self._check_count(self._waypoints(grid, start_xy, goal_xy)[0])
+
+    def within_horizon(self, grid: OccupancyGrid, start_xy, goal_xy,
+                       horizon_m: float | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The waypoints of the first ``horizon_m`` of the path and the local target: ``(waypoints, target)``.
+
+        ``target`` is the first waypoint at least ``horizon_m`` along the grid path (the waypoints before it are
+        returned), or None when the goal itself is within the horizon (then every waypoint is returned).
+        ``horizon_m=None``: the whole path (:meth:`waypoints`, target None)."""
+        W, along, total = self._waypoints(grid, start_xy, goal_xy)
+        if horizon_m is not None:
+            for k, a in enumerate(along):
+                if a >= horizon_m and total - a >= self.config.min_waypoint_spacing_m:
+                    return self._check_count(W[:k]), W[k].copy()
+        return self._check_count(W), None
+
+    def _waypoints(self, grid: OccupancyGrid, start_xy, goal_xy) -> tuple[np.ndarray, list[float], float]:
+        """The waypoints, the path length from the start to each, and the path's whole length."""
         cfg = self.config
         xy = self.path(grid, start_xy, goal_xy)
         field = self._field(grid)
         need = cfg.robot_radius_m + cfg.clearance_m
+        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
 
         def clear_line(a: np.ndarray, b: np.ndarray) -> bool:
             n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * grid.resolution_m))) + 1)
@@ -199,16 +233,25 @@ class GridPathPlanner:
                 j = (i + j) // 2 if j - i > 8 else j - 1
             corners.append(j)
             i = j
-        pts = [xy[k] for k in corners[:-1]]  # the last corner is the goal
-        out, prev = [], np.asarray(start_xy, dtype=float)
-        for p in pts:
-            if np.linalg.norm(p - prev) >= cfg.min_waypoint_spacing_m and np.linalg.norm(p - xy[-1]) >= cfg.min_waypoint_spacing_m:
+        idx = corners[:-1]  # the last corner is the goal
+        out: list[np.ndarray] = []
+        out_along: list[float] = []
+        prev = np.asarray(start_xy, dtype=float)
+        for ci in idx:
+            p = xy[ci]
+            if (np.linalg.norm(p - prev) >= cfg.min_waypoint_spacing_m
+                    and np.linalg.norm(p - xy[-1]) >= cfg.min_waypoint_spacing_m):
                 out.append(p)
+                out_along.append(float(along[ci]))
                 prev = p
-        if len(out) > cfg.max_waypoints:
-            raise NoPathError(f"the grid path has {len(out)} corners, more than max_waypoints={cfg.max_waypoints}",
+        return np.array(out).reshape(-1, 2), out_along, float(along[-1])
+
+    def _check_count(self, W: np.ndarray) -> np.ndarray:
+        if len(W) > self.config.max_waypoints:
+            raise NoPathError(f"the grid path has {len(W)} corners, more than max_waypoints={self.config.max_waypoints}"
+                              + ("" if self.config.horizon_m is None else f" within the {self.config.horizon_m} m horizon"),
                               generator=repr(self))
-        return np.array(out).reshape(-1, 2)
+        return W
 
 
 class GlobalBernstein:
@@ -242,8 +285,11 @@ class GlobalBernstein:
             raise InvalidInputError(f"{self!r} plans on the known grid: the request's world must be an OccupancyGrid, "
                                     f"got {type(request.world).__name__}")
         s, g = request.start, request.goal
-        wps = self.global_planner.waypoints(request.world, (s.x, s.y), (g.x, g.y))
-        plan = self.local_optimizer.plan_through(s, wps, g, request.world, time_budget_s=request.time_budget_s)
+        wps, target = self.global_planner.within_horizon(request.world, (s.x, s.y), (g.x, g.y),
+                                                         self.global_planner.config.horizon_m)
+        local = g if target is None else Goal(float(target[0]), float(target[1]), g.tolerance_m)
+        plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s)
         info = dict(plan.info)
         info["waypoints"] = wps.tolist()
+        info["horizon_target"] = None if target is None else target.tolist()
         return Plan(plan.trajectory, repr(self), plan.interventions, plan.commit, info)

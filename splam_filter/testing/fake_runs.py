@@ -57,8 +57,10 @@ def fake_run_exiting(spec: RunSpec) -> RunRecord:
 
 
 def fake_run_slow(spec: RunSpec) -> RunRecord:
-    """:func:`fake_run_record` after 2 s (for interruption tests)."""
-    time.sleep(2.0)
+    """:func:`fake_run_record` after 4 s (for interruption tests: with 8 runs on 2 workers, at least 12 s remain
+    after the second record for the test's SIGINT to land, even on a loaded machine; with 2 s an eval under a
+    load of ~10 finished before the signal)."""
+    time.sleep(4.0)
     return fake_run_record(spec)
 
 

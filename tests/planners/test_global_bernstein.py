@@ -1,0 +1,63 @@
+"""GlobalBernstein (planners/global_bernstein.py): the receding horizon that keeps each curve's NLP small."""
+
+import numpy as np
+import pytest
+
+from splam_filter.core.errors import ConfigError
+from splam_filter.core.types import Goal, PlanningRequest, Pose2D
+from splam_filter.planners._common import DistanceField
+from splam_filter.planners.global_bernstein import GlobalBernstein, GridPathConfig, GridPathPlanner
+from splam_filter.sim.grid import map_to_grid
+from splam_filter.sim.maps import load_map
+
+
+@pytest.fixture(scope="module")
+def map3_grid():
+    return map_to_grid(load_map("map3"))
+
+
+def chords(start, W, goal):
+    return list(zip(np.vstack([start, W]), np.vstack([W, goal])))
+
+
+def min_chord_clearance(grid, a, b):
+    d = DistanceField.from_grid(grid).query(a + np.linspace(0, 1, 200)[:, None] * (b - a))
+    return float(d[1:-1].min())
+
+
+def test_the_horizon_cuts_the_waypoints_at_the_first_beyond_it(map3_grid):
+    gp = GridPathPlanner(GridPathConfig(max_waypoints=100))
+    start, goal = np.array([2.86, 4.33]), np.array([12.0, 8.5])
+    W_all, none = gp.within_horizon(map3_grid, start, goal, None)
+    W, target = gp.within_horizon(map3_grid, start, goal, 3.0)
+    assert none is None and target is not None
+    k = len(W)
+    assert np.allclose(W, W_all[:k]) and np.allclose(target, W_all[k])  # the waypoints before it, then it
+    path = gp.path(map3_grid, start, goal)
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    at = along[int(np.argmin(np.linalg.norm(path - target, axis=1)))]
+    before = along[int(np.argmin(np.linalg.norm(path - W[-1], axis=1)))] if k else 0.0
+    assert at >= 3.0 > before
+    # near the goal the goal itself is the target
+    W_end, t_end = gp.within_horizon(map3_grid, np.array([11.0, 7.5]), goal, 3.0)
+    assert t_end is None
+
+
+def test_global_bernstein_plans_to_the_horizon_target_and_says_so(map3_grid):
+    """The request of a map3 run from its first bay (12 m to the goal round the bay wall): through every waypoint
+    7 IPOPT attempts found no feasible curve; to the horizon target the curve is solved and keeps its clearance."""
+    gb = GlobalBernstein()
+    req = PlanningRequest(start=Pose2D(2.86, 4.33, 1.02), goal=Goal(12.0, 8.5, 0.3), world=map3_grid, seed=0,
+                          time_budget_s=60.0)
+    plan = gb.plan(req)
+    tgt = plan.info["horizon_target"]
+    assert tgt is not None and np.allclose(plan.trajectory.poses[-1, :2], tgt, atol=0.05)
+    assert np.linalg.norm(np.asarray(tgt) - [12.0, 8.5]) > 3.0
+    clearance = DistanceField.from_grid(map3_grid).query(plan.trajectory.poses[:, :2])
+    assert clearance.min() >= 0.18  # the robot radius
+
+
+def test_horizon_is_validated():
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="horizon_m"):
+            GridPathConfig(horizon_m=bad)
