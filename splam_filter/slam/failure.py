@@ -122,7 +122,12 @@ class FailureConfig:
       before the step does not count against it.  Not the default yet: measured in navigation with
       ORB-SLAM3 in ``training`` (walk_ne), the 300-frame window spanned the scale change after
       initialisation (true-to-SLAM scale ~7 -> ~15 within 10 s): fitted 12.3 against ~15 during the step,
-      a 0.21 m error at the 0.25 m bound on a drive ATE put at 0.04 m.
+      a 0.21 m error at the 0.25 m bound on a drive ATE put at 0.04 m.  Measured side by side since
+      (``scripts/failure_rule_shadow.py``, docs/results/failure_rule_shadow/: 6 naive Table 1 runs per backend,
+      every rule judging the same frames): a 1 m or 2 m window changed no first failure by more than 0.4 s,
+      with ORB-SLAM3 (5 of 6 runs flagged STEP_TRANSLATION_ERROR at 11.5-19.7 s under every window, errors
+      0.25-0.27 m, the runs' scale drift 1.3-3.8) or own SLAM (3 of 6 LOST at ~33 s, nothing else).  Those
+      failures are the scale changing within the step, not a stale window; the default stays.
     """
 
     max_position_error_m: float = 0.3
