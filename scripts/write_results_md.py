@@ -519,6 +519,83 @@ def fuzz_section(lines: list[str]) -> None:
               "CI runs a 500-case slice (`tests/scripts/test_fuzz_stacks.py`).", ""]
 
 
+#: the paper's Table 1 (goal-based, Bernstein curves, PTAM; successes of 10 runs per map)
+PAPER_TABLE1 = {"map1": {"naive": 2, "q": 9}, "map2": {"naive": 0, "q": 8}, "map3": {"naive": 0, "q": 6}}
+
+
+def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> None:
+    """Successes per map and scorer with the runs they come from, beside the paper's (RL = q, naive)."""
+    from collections import defaultdict
+
+    ok, n = defaultdict(int), defaultdict(int)
+    for r in runs:
+        if r.get("outcome") == "error":
+            continue
+        n[(r["map"], r["scorer"])] += 1
+        ok[(r["map"], r["scorer"])] += bool(r.get("success"))
+    scorers = sorted({r["scorer"] for r in runs}, key=lambda x: ["naive", "n3d", "svm", "nbv", "q"].index(x)
+                     if x in ("naive", "n3d", "svm", "nbv", "q") else 9)
+    per_row = max(planned.values()) if planned else None
+    lines += ["| map | " + " | ".join(f"{sc} (ours)" for sc in scorers) + " | naive (paper) | RL (paper) |",
+              "|---|" + "---|" * (len(scorers) + 2)]
+    for m in sorted({r["map"] for r in runs}):
+        cells = [f"{ok[(m, sc)]}/{n[(m, sc)]}" + (f" of {per_row}" if per_row and n[(m, sc)] < per_row else "")
+                 for sc in scorers]
+        p = PAPER_TABLE1.get(m, {})
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {p.get('naive', '–')}/10 | {p.get('q', '–')}/10 |")
+    lines.append("")
+
+
+def navigation_section(lines: list[str]) -> None:
+    """The navigation evaluations in docs/results/eval/*/ and docs/results/nav_probe/ (written by `splam-filter
+    eval`), and the failure-rule study of docs/results/failure_rule_shadow/."""
+    from splam_filter.experiments.report import render_report
+    from splam_filter.experiments.store import read_runs
+
+    folders = sorted(p.parent for p in (REPO / "docs" / "results" / "eval").glob("*/config.json"))
+    probe = REPO / "docs" / "results" / "nav_probe"
+    shadow = sorted((REPO / "docs" / "results" / "failure_rule_shadow").glob("*/summary.json"))
+    if not folders and not (probe / "config.json").exists() and not shadow:
+        return
+    lines += ["## Navigation: the paper's Table 1 and Table 2 (issue 9)", "",
+              "Each folder below was written by `splam-filter eval` (one JSON line per finished run, resumable) and is "
+              "rendered here by `splam_filter.experiments.report.render_report`. A partial table shows its counts "
+              "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
+    for d in folders:
+        cfg = load(d / "config.json") or {}
+        runs = read_runs(d)
+        exp = cfg.get("experiment", {})
+        loads = [r.get("load_avg", [None])[0] for r in runs if r.get("load_avg")]
+        commits = sorted({str(r.get("git_commit")) for r in runs})
+        lines += [f"### `{d.relative_to(REPO)}` ({exp.get('name', '?')}: {len(runs)} of {cfg.get('n_runs', '?')} runs)",
+                  "", f"{machine_line(cfg.get('machine'))}; runs at commit(s) {', '.join(commits) or '–'}"
+                  + (f", load {min(loads):.1f}-{max(loads):.1f}" if loads else "") + ".", ""]
+        if exp.get("name") == "table1" and runs:
+            lines += ["Successes beside the paper's Table 1 (PTAM there; RL = the q scorer):", ""]
+            _table1_beside_paper(runs, cfg.get("planned", {}), lines)
+        body = render_report(d).split("\n")
+        lines += [("#" + x if x.startswith("# ") else x) for x in body[1:]]
+        lines.append("")
+    if (probe / "config.json").exists():
+        cfg = load(probe / "config.json") or {}
+        lines += ["### Navigation probe in `training` (docs/results/nav_probe)", "",
+                  "Naive runs (no filter) on four `training` tasks with both backends, 60 s: what fails before any "
+                  "filter is involved. " + machine_line(cfg.get("machine")) + ".", ""]
+        body = render_report(probe).split("\n")
+        lines += [x for x in body[1:] if not x.startswith("# ")]
+        lines.append("")
+    for sfile in shadow:
+        d = sfile.parent
+        rep = (d / "report.md").read_text().split("\n") if (d / "report.md").exists() else []
+        lines += [f"### Failure rules on the same runs: {d.name} (docs/results/failure_rule_shadow/{d.name})", "",
+                  "Produced by `scripts/failure_rule_shadow.py`: naive Table 1 runs judged by a rule that stops "
+                  "only on lost tracking, while every candidate rule judges the same frames and steps; the first "
+                  "failure each would have called. Used to decide `FailureConfig.scale_window_m` (kept off: no "
+                  "first failure moved by more than 0.4 s).", ""]
+        lines += [x for x in rep[1:] if not x.startswith("# ")]
+        lines.append("")
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
@@ -530,6 +607,7 @@ def main() -> int:
     n3d_section(lines)
     baselines_section(lines)
     steps_section(lines)
+    navigation_section(lines)
     fuzz_section(lines)
     speed_section(lines)
     planning_section(lines)

@@ -68,7 +68,8 @@ class RunRecord:
     None: under 1 m tracked) -- tells a failure from collapsing scale apart from lost tracking.  ``table``: ``reward prior`` or the table file's provenance.
     ``shadow_failures``: only for a run given ``shadows`` (:func:`run_one`): per named failure rule, what it would
     have judged on the same frames (its first failure's time, reason and step errors, and how many steps it
-    flagged) while the run itself was judged by its own rule.
+    flagged) while the run itself was judged by its own rule.  ``load_avg``: the machine's 1/5/15-minute load
+    when the run ended (ORB-SLAM3 is paced to the camera rate: a starved machine can change its tracking).
     """
 
     key: str
@@ -102,6 +103,7 @@ class RunRecord:
     relocalisations: int | None = None
     scale_drift: float | None = None
     shadow_failures: dict[str, Any] | None = None
+    load_avg: list[float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -407,7 +409,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None) -> RunRecord:
         final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
         rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
         relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift(),
-        shadow_failures=judge.shadow_report())
+        shadow_failures=judge.shadow_report(), load_avg=[round(x, 2) for x in os.getloadavg()])
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:
