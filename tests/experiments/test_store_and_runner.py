@@ -139,7 +139,9 @@ def test_sigint_to_a_pooled_eval_stops_it_and_leaves_a_resumable_file(tmp_path):
             "from splam_filter.testing.fake_runs import fake_run_slow; "
             "specs = [RunSpec(map='map1', seed=i, max_time_s=10.0) for i in range(8)]; "
             f"run_specs(specs, ResultsStore({str(tmp_path)!r}, {{'e': 1}}), workers=2, run_fn=fake_run_slow)")
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal gives it: a shell runs background jobs with SIGINT ignored, and the child would inherit that
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(read_runs(tmp_path)) < 2:
         time.sleep(0.2)
