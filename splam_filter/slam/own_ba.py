@@ -56,6 +56,28 @@ def parallax_deg(Tcw1: np.ndarray, Tcw2: np.ndarray, X: np.ndarray) -> np.ndarra
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def rotation_residual_deg(K: np.ndarray, uv1: np.ndarray, uv2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The parallax no camera rotation can explain: ``(R, residual)``.
+
+    ``R`` (3x3) is the rotation that best maps the bearing vectors of ``uv1`` onto those of ``uv2``
+    (least squares, Kabsch); ``residual`` (N,) is each pair's angle, degrees, between its second bearing and
+    the rotated first.  It uses only the pixels: unlike the parallax of the triangulated points it does not
+    depend on a fitted translation or on the points' (noisy) depths, and near-zero motion gives near-zero
+    residuals however the essential matrix came out.
+    """
+    Kinv = np.linalg.inv(K)
+    b1 = np.c_[uv1, np.ones(len(uv1))] @ Kinv.T
+    b2 = np.c_[uv2, np.ones(len(uv2))] @ Kinv.T
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
+    if len(b1) == 0:
+        return np.eye(3), np.zeros(0)
+    U, _, Vt = np.linalg.svd(b2.T @ b1)
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0]) @ Vt
+    cos = (b2 * (b1 @ R.T)).sum(1)
+    return R, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def _huber_weights(e: np.ndarray, delta: float) -> np.ndarray:
     return np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12))
 

@@ -1,0 +1,290 @@
+"""Own SLAM's scale on forward drives in `training`, next to the reference loop.
+
+    python scripts/own_scale_check.py [--seeds 0] [--drives default_forward,centre_west,east_north,reference_loop]
+                                      [--diagnose] [--config key=value ...] [--out docs/results/own_scale.json]
+
+Drives (training only: map1..map7 are evaluation maps, never tuned on): the initialisation manoeuvre, then
+straight forward with the camera looking ahead, from the starts of training:default (diagonal, 45 deg),
+training:walk_center (facing the west wall) and training:walk_east (facing north); and the scripted
+reference loop (splam_filter.sim.drives.reference_loop).  Every drive is scored by
+splam_filter.slam.evaluate.evaluate_frames (tracked fraction, Sim(3) ATE, failure verdict); the script adds the
+true-to-SLAM local scales of 0.5 m pieces (core.alignment.local_scales / scale_drift) over the first map.
+
+``--diagnose``: for every triangulation (initialisation and new keyframe points) the candidates' SLAM depths are
+compared with the true depth (rendered depth image at the keyframe's true pose), divided by the pair's
+SLAM-to-true baseline scale: 1 = the point agrees with the map's current scale; < 1 = put too close.  Reported
+per gate: accepted vs rejected candidates.
+
+``--config key=value``: OwnSlamConfig overrides (for A/B runs in the same invocation use --variants).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import fields, replace
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from splam_filter.core.alignment import local_scales, scale_drift  # noqa: E402
+from splam_filter.core.types import Pose2D, TrackingState  # noqa: E402
+from splam_filter.demo import machine_info  # noqa: E402
+from splam_filter.sim.drives import ScriptedDrive, _check_clear, reference_loop  # noqa: E402
+from splam_filter.sim.maps import get_task, load_map  # noqa: E402
+from splam_filter.sim.robot import DiffDriveRobot, arc, init_manoeuvre, straight  # noqa: E402
+from splam_filter.sim.world import CameraConfig, World  # noqa: E402
+from splam_filter.slam.evaluate import evaluate_frames  # noqa: E402
+from splam_filter.slam.own import OwnSlam, OwnSlamConfig  # noqa: E402
+from splam_filter.slam.own_ba import parallax_deg, project, rotation_residual_deg  # noqa: E402
+from splam_filter.slam.registry import make_backend  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SEGMENT_M = 0.5
+_TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
+
+# (task whose start is used, legs (length m, heading change deg)), clear of the boxes and walls (checked);
+# training:default's diagonal is blocked by the box at (2, 3) after 1 m: a gentle right arc passes it
+FORWARD = {"default_forward": ("default", ((0.5, 0.0), (1.0, -30.0), (2.5, 0.0))),
+           "centre_west": ("walk_center", ((2.5, 0.0),)),
+           "east_north": ("walk_east", ((3.5, 0.0),))}
+
+
+def forward_drive(spec, name: str) -> ScriptedDrive:
+    task_name, legs = FORWARD[name]
+    task = get_task(spec, task_name)
+    start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+    init = init_manoeuvre(start)
+    tr = init
+    for length, dth in legs:
+        tr = tr.then(arc(tr.end, length, math.radians(dth), 0.3) if dth else straight(tr.end, length, 0.3))
+    _check_clear(spec, tr, name)
+    return ScriptedDrive(name, tr, {"init_end": float(init.duration_s)})
+
+
+class _Recorder:
+    """Wraps a backend: keeps every output (the SLAM side of the local scales)."""
+
+    def __init__(self, backend) -> None:
+        self.backend = backend
+        self.outputs = []
+
+    def track(self, image_rgb, timestamp_s):
+        out = self.backend.track(image_rgb, timestamp_s)
+        self.outputs.append(out)
+        return out
+
+    def reset(self) -> None:
+        self.backend.reset()
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+class _TriangulationLog:
+    """Records every candidate set OwnSlam._good_points judges (the poses, pixels and points, and the gate)."""
+
+    def __init__(self, slam: OwnSlam) -> None:
+        self.slam = slam
+        self.calls = []
+        self._orig = slam._good_points
+        slam._good_points = self._good_points  # instance attribute: this run only
+
+    def _good_points(self, T1, T2, X, uv1, uv2, min_parallax):
+        ok = self._orig(T1, T2, X, uv1, uv2, min_parallax)
+        s = self.slam
+        if s._state == "init":
+            kind, fa, fb = "init", s._init_ref.frame.index, s._frame_index
+            ok_geom = ok  # the init's per-point gate is applied afterwards, see analyse()
+        else:
+            kind = "kf"
+            fa = s._kfs[-1].frame_index
+            fb = next((kf.frame_index for kf in s._kfs if kf.Tcw is T2), None)
+            ok_geom = self._orig(T1, T2, X, uv1, uv2, 0.0)
+        self.calls.append({"kind": kind, "fa": fa, "fb": fb, "T1": T1.copy(), "T2": T2.copy(), "X": X.copy(),
+                           "uv1": uv1.copy(), "uv2": uv2.copy(), "ok": ok.copy(), "ok_geom": ok_geom.copy()})
+        return ok
+
+
+def _gt_Tcw(world_from_camera) -> np.ndarray:
+    T = np.linalg.inv(np.asarray(world_from_camera))
+    return T
+
+
+def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: OwnSlamConfig) -> dict:
+    """Depth ratio (SLAM depth / (pair scale * true depth)) of accepted vs rejected candidates, per kind."""
+    K = log.slam.K
+    rows = {"init": {"acc": [], "rej": [], "acc_par": [], "rej_par": []}, "kf": {"acc": [], "rej": [], "acc_par": [], "rej_par": []}}
+    per_call = []
+    depth_cache: dict[int, np.ndarray] = {}
+    for c in log.calls:
+        if c["fb"] is None or not c["ok_geom"].any():
+            continue
+        fa, fb = c["fa"], c["fb"]
+        if fa not in depth_cache:
+            depth_cache[fa] = world.render_depth(bases[fa])
+        D = depth_cache[fa]
+        ca_s = -c["T1"][:3, :3].T @ c["T1"][:3, 3]
+        cb_s = -c["T2"][:3, :3].T @ c["T2"][:3, 3]
+        base_gt = float(np.linalg.norm(np.asarray(gts[fa])[:3, 3] - np.asarray(gts[fb])[:3, 3]))
+        if base_gt < 1e-4:
+            continue
+        s_pair = float(np.linalg.norm(ca_s - cb_s)) / base_gt  # SLAM units per metre
+        g = c["ok_geom"]
+        X = c["X"][g]
+        uv = c["uv1"][g]
+        _, z = project(K, c["T1"], X)
+        h, w = D.shape
+        px = np.clip(np.round(uv).astype(int), 0, [w - 1, h - 1])
+        zt = D[px[:, 1], px[:, 0]].astype(float)
+        ratio = z / (s_pair * zt)
+        par = parallax_deg(c["T1"], c["T2"], X)
+        acc = (par >= cfg.init_min_point_parallax_deg) if c["kind"] == "init" else c["ok"][g]
+        r = rows[c["kind"]]
+        r["acc"] += ratio[acc].tolist()
+        r["rej"] += ratio[~acc].tolist()
+        r["acc_par"] += par[acc].tolist()
+        r["rej_par"] += par[~acc].tolist()
+        # the pair's relative pose against the truth, and the true parallax of the candidates (rendered depth)
+        T_ba = c["T2"] @ np.linalg.inv(c["T1"])
+        G_ba = _gt_Tcw(gts[fb]) @ np.asarray(gts[fa])
+        rot_err = math.degrees(math.acos(np.clip((np.trace(T_ba[:3, :3].T @ G_ba[:3, :3]) - 1) / 2, -1, 1)))
+        te, tg = T_ba[:3, 3], G_ba[:3, 3]
+        t_ang = math.degrees(math.acos(np.clip(te @ tg / max(np.linalg.norm(te) * np.linalg.norm(tg), 1e-12), -1, 1)))
+        rays = np.c_[uv, np.ones(len(uv))] @ np.linalg.inv(K).T
+        Xa_true = rays * zt[:, None]  # camera-a frame, metres
+        par_true = parallax_deg(np.eye(4), G_ba, Xa_true)
+        per_call.append({"kind": c["kind"], "fa": fa, "fb": fb, "baseline_m": base_gt, "rot_err_deg": rot_err,
+                         "t_dir_err_deg": t_ang, "parallax_median_deg": float(np.median(par)),
+                         "true_parallax_median_deg": float(np.median(par_true)),
+                         "rotation_residual_median_deg": float(np.median(rotation_residual_deg(K, uv, c["uv2"][g])[1])),
+                         "n_acc": int(acc.sum()),
+                         "n_rej": int((~acc).sum()),
+                         "acc_ratio_median": float(np.median(ratio[acc])) if acc.any() else None,
+                         "all_ratio_median": float(np.median(ratio))})
+    out = {}
+    for kind, r in rows.items():
+        a, j = np.asarray(r["acc"]), np.asarray(r["rej"])
+        out[kind] = {"n_acc": int(a.size), "n_rej": int(j.size),
+                     "acc_ratio_median": float(np.median(a)) if a.size else None,
+                     "rej_ratio_median": float(np.median(j)) if j.size else None,
+                     "all_ratio_median": float(np.median(np.r_[a, j])) if a.size + j.size else None,
+                     "acc_parallax_median_deg": float(np.median(r["acc_par"])) if a.size else None}
+    out["per_call"] = per_call
+    return out
+
+
+def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool) -> dict:
+    cam = world.camera_model()
+    backend = make_backend("own", cam, seed=seed)
+    if cfg is not None:
+        backend = OwnSlam(cam, replace(cfg, seed=backend.config.seed))  # same seeding as the registry's
+    rec = _Recorder(backend)
+    log = _TriangulationLog(backend) if diagnose else None
+    robot = DiffDriveRobot(world, start=drive.trajectory.start)
+    gts, bases = [], []
+
+    def frames(it):
+        for fr in it:
+            gts.append(fr.world_from_camera)
+            bases.append(fr.world_from_base)
+            yield fr
+
+    drv = robot.drive(drive.trajectory, np.random.default_rng(seed))
+    try:
+        ev = evaluate_frames(frames(drv), rec, backend_name="own", drive_name=drive.name,
+                             base_from_camera=world.camera.base_from_camera())
+    finally:
+        n_kf = backend.n_keyframes
+        rec.close()
+    # first map's tracked frames (as evaluate_frames' ATE)
+    first_map = next((o.map_id for o in rec.outputs if o.tracking in _TRACKED), None)
+    est, gt = [], []
+    for o, g in zip(rec.outputs, gts):
+        if o.tracking in _TRACKED and o.map_id == first_map:
+            est.append(o.slam_from_camera[:3, 3])
+            gt.append(np.asarray(g)[:3, 3])
+    ls = local_scales(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else np.zeros(0)
+    d = {k: v for k, v in ev.as_dict().items() if k in (
+        "n_frames", "init_frame", "tracked_fraction", "ate_rmse_m", "path_length_m", "ate_percent_of_path",
+        "n_maps", "n_lost_frames", "first_failure_reason", "first_failure_time_s", "track_fps")}
+    d["local_scales"] = [round(float(x), 3) for x in ls]
+    d["scale_drift"] = scale_drift(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else None
+    d["n_keyframes"] = n_kf
+    if log is not None:
+        d["triangulation"] = analyse(log, world, bases, gts, backend.config)
+    return d
+
+
+def _parse_cfg(items: list[str]) -> dict:
+    types = {f.name: f.type for f in fields(OwnSlamConfig)}
+    out = {}
+    for it in items:
+        k, v = it.split("=", 1)
+        if k not in types:
+            raise SystemExit(f"unknown OwnSlamConfig field {k!r}")
+        t = str(types[k])
+        out[k] = (v.lower() in ("1", "true", "yes")) if t == "bool" else int(v) if t == "int" else float(v)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", default="0")
+    ap.add_argument("--drives", default="default_forward,centre_west,east_north,reference_loop")
+    ap.add_argument("--diagnose", action="store_true")
+    ap.add_argument("--variants", default="", help="name:key=value,key=value;name2:... (OwnSlamConfig overrides); "
+                                                    "the default config is always run first as 'current'")
+    ap.add_argument("--out", default=str(REPO / "docs" / "results" / "own_scale.json"))
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    variants = {"current": {}}
+    for v in [v for v in args.variants.split(";") if v]:
+        name, _, kv = v.partition(":")
+        variants[name] = _parse_cfg([x for x in kv.split(",") if x])
+    spec = load_map("training")
+    camera = CameraConfig.fast()
+    res = {"what": __doc__.split("\n\n")[0], "machine": machine_info(), "command": " ".join(sys.argv),
+           "camera": [camera.width_px, camera.height_px, camera.rate_hz], "segment_m": SEGMENT_M, "seeds": seeds,
+           "variants": variants, "runs": {}}
+    t0 = time.time()
+    with World.from_spec(spec, camera=camera) as world:
+        for dname in [d for d in args.drives.split(",") if d]:
+            drive = reference_loop(spec) if dname == "reference_loop" else forward_drive(spec, dname)
+            for vname, over in variants.items():
+                cfg = replace(OwnSlamConfig(), **over) if over else None
+                for seed in seeds:
+                    r = run_drive(world, drive, cfg, seed, args.diagnose and dname != "reference_loop")
+                    res["runs"].setdefault(dname, {}).setdefault(vname, []).append({"seed": seed, **r})
+                    tri = r.get("triangulation")
+                    extra = ""
+                    if tri:
+                        extra = " | " + "; ".join(
+                            f"{k}: acc {tri[k]['acc_ratio_median']} rej {tri[k]['rej_ratio_median']} "
+                            f"(n {tri[k]['n_acc']}/{tri[k]['n_rej']})" for k in ("init", "kf") if tri[k]["n_acc"])
+                    print(f"{dname} {vname} seed {seed}: tracked {100 * r['tracked_fraction']:.1f}%, ATE "
+                          f"{r['ate_percent_of_path']:.2f}% of {r['path_length_m']:.1f} m, maps {r['n_maps']}, drift "
+                          f"{r['scale_drift'] if r['scale_drift'] is None else round(r['scale_drift'], 2)}, "
+                          f"scales {r['local_scales']}, failure {r['first_failure_reason']}{extra}", flush=True)
+                    _save(res, args.out)
+    res["wall_time_s"] = round(time.time() - t0, 1)
+    res["machine"]["load_avg_end"] = list(os.getloadavg())
+    _save(res, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _save(res: dict, out: str) -> None:
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(res, indent=2, default=str))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
