@@ -72,13 +72,17 @@ def forward_drive(spec, name: str) -> ScriptedDrive:
 class _Recorder:
     """Wraps a backend: keeps every output (the SLAM side of the local scales)."""
 
-    def __init__(self, backend) -> None:
+    def __init__(self, backend, gts=None) -> None:
         self.backend = backend
         self.outputs = []
+        self.gts = gts
+        self.init_pair = None
 
     def track(self, image_rgb, timestamp_s):
         out = self.backend.track(image_rgb, timestamp_s)
         self.outputs.append(out)
+        if self.init_pair is None and self.gts is not None and getattr(self.backend, "n_keyframes", 0) >= 2:
+            self.init_pair = _init_pair_error(self.backend, self.gts)  # after the initial bundle adjustment
         return out
 
     def reset(self) -> None:
@@ -108,9 +112,33 @@ class _TriangulationLog:
             fa = s._kfs[-1].frame_index
             fb = next((kf.frame_index for kf in s._kfs if kf.Tcw is T2), None)
             ok_geom = self._orig(T1, T2, X, uv1, uv2, 0.0)
-        self.calls.append({"kind": kind, "fa": fa, "fb": fb, "T1": T1.copy(), "T2": T2.copy(), "X": X.copy(),
+        ex_uv = ex_X = None
+        if kind == "kf" and not any(c["kind"] == "kf" and c["fa"] == fa for c in self.calls):
+            a = s._kfs[-1]  # the new keyframe's map points before this triangulation (first pair only)
+            m = np.flatnonzero(a.pt >= 0)
+            m = m[s._pts.alive[a.pt[m]]]
+            ex_uv, ex_X = a.uv[m].copy(), s._pts.X[a.pt[m]].copy()
+        self.calls.append({"kind": kind, "fa": fa, "fb": fb, "ex_uv": ex_uv, "ex_X": ex_X, "T1": T1.copy(), "T2": T2.copy(), "X": X.copy(),
                            "uv1": uv1.copy(), "uv2": uv2.copy(), "ok": ok.copy(), "ok_geom": ok_geom.copy()})
         return ok
+
+
+def _pose_error(T_ba: np.ndarray, G_ba: np.ndarray) -> tuple[float, float]:
+    """Rotation error and translation-direction error (degrees) of a relative pose against the truth."""
+    rot = math.degrees(math.acos(np.clip((np.trace(T_ba[:3, :3].T @ G_ba[:3, :3]) - 1) / 2, -1, 1)))
+    te, tg = T_ba[:3, 3], G_ba[:3, 3]
+    ang = math.degrees(math.acos(np.clip(te @ tg / max(np.linalg.norm(te) * np.linalg.norm(tg), 1e-12), -1, 1)))
+    return rot, ang
+
+
+def _init_pair_error(slam: OwnSlam, gts: list) -> dict:
+    """The two initial keyframes' relative pose against the truth, after the initial bundle adjustment."""
+    a, b = slam._kfs[0], slam._kfs[1]
+    T_ba = b.Tcw @ np.linalg.inv(a.Tcw)
+    G_ba = _gt_Tcw(gts[b.frame_index]) @ np.asarray(gts[a.frame_index])
+    rot, ang = _pose_error(T_ba, G_ba)
+    return {"frames": [a.frame_index, b.frame_index], "baseline_m": float(np.linalg.norm(G_ba[:3, 3])),
+            "rot_err_deg": rot, "t_dir_err_deg": ang}
 
 
 def _gt_Tcw(world_from_camera) -> np.ndarray:
@@ -124,6 +152,9 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
     rows = {"init": {"acc": [], "rej": [], "acc_par": [], "rej_par": []}, "kf": {"acc": [], "rej": [], "acc_par": [], "rej_par": []}}
     per_call = []
     depth_cache: dict[int, np.ndarray] = {}
+    map_scale: dict[int, float] = {}
+    map_depth: dict[int, float] = {}
+    nv = {"acc": [], "all": [], "expected_gate": []}
     for c in log.calls:
         if c["fb"] is None or not c["ok_geom"].any():
             continue
@@ -155,12 +186,25 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
         # the pair's relative pose against the truth, and the true parallax of the candidates (rendered depth)
         T_ba = c["T2"] @ np.linalg.inv(c["T1"])
         G_ba = _gt_Tcw(gts[fb]) @ np.asarray(gts[fa])
-        rot_err = math.degrees(math.acos(np.clip((np.trace(T_ba[:3, :3].T @ G_ba[:3, :3]) - 1) / 2, -1, 1)))
-        te, tg = T_ba[:3, 3], G_ba[:3, 3]
-        t_ang = math.degrees(math.acos(np.clip(te @ tg / max(np.linalg.norm(te) * np.linalg.norm(tg), 1e-12), -1, 1)))
+        rot_err, t_ang = _pose_error(T_ba, G_ba)
         rays = np.c_[uv, np.ones(len(uv))] @ np.linalg.inv(K).T
         Xa_true = rays * zt[:, None]  # camera-a frame, metres
         par_true = parallax_deg(np.eye(4), G_ba, Xa_true)
+        # new points against the map already seen from keyframe a (same keyframe, same true depth image)
+        if c["kind"] == "kf":
+            if c["ex_uv"] is not None and len(c["ex_uv"]):
+                epx = np.clip(np.round(c["ex_uv"]).astype(int), 0, [w - 1, h - 1])
+                _, ez = project(K, c["T1"], c["ex_X"])
+                map_scale[fa] = float(np.median(ez / D[epx[:, 1], epx[:, 0]]))
+                map_depth[fa] = float(np.median(ez))
+            if fa in map_scale:
+                r_abs = z / zt / map_scale[fa]
+                # the expected-parallax gate (offline): each ray's parallax at the map's median depth
+                Xexp = rays / np.linalg.norm(rays, axis=1, keepdims=True) * map_depth[fa]
+                Xexp_w = (Xexp - c["T1"][:3, 3]) @ c["T1"][:3, :3]
+                exp_ok = parallax_deg(c["T1"], c["T2"], Xexp_w) >= cfg.min_point_parallax_deg
+                for key, sel in (("acc", acc), ("all", np.ones_like(acc)), ("expected_gate", exp_ok)):
+                    nv[key] += r_abs[sel].tolist()
         per_call.append({"kind": c["kind"], "fa": fa, "fb": fb, "baseline_m": base_gt, "rot_err_deg": rot_err,
                          "t_dir_err_deg": t_ang, "parallax_median_deg": float(np.median(par)),
                          "true_parallax_median_deg": float(np.median(par_true)),
@@ -177,6 +221,8 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
                      "rej_ratio_median": float(np.median(j)) if j.size else None,
                      "all_ratio_median": float(np.median(np.r_[a, j])) if a.size + j.size else None,
                      "acc_parallax_median_deg": float(np.median(r["acc_par"])) if a.size else None}
+    # new keyframe points' depth / true depth, over the map's ratio seen from the same keyframe (1 = agrees)
+    out["new_vs_map"] = {k: {"median": float(np.median(v)) if v else None, "n": len(v)} for k, v in nv.items()}
     out["per_call"] = per_call
     return out
 
@@ -186,10 +232,10 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool) -> di
     backend = make_backend("own", cam, seed=seed)
     if cfg is not None:
         backend = OwnSlam(cam, replace(cfg, seed=backend.config.seed))  # same seeding as the registry's
-    rec = _Recorder(backend)
+    gts, bases = [], []
+    rec = _Recorder(backend, gts)
     log = _TriangulationLog(backend) if diagnose else None
     robot = DiffDriveRobot(world, start=drive.trajectory.start)
-    gts, bases = [], []
 
     def frames(it):
         for fr in it:
@@ -218,9 +264,14 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool) -> di
     d["local_scales"] = [round(float(x), 3) for x in ls]
     d["scale_drift"] = scale_drift(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else None
     d["n_keyframes"] = n_kf
+    d["init_pair"] = rec.init_pair  # first map's two initial keyframes vs the truth (after the initial BA)
     if log is not None:
         d["triangulation"] = analyse(log, world, bases, gts, backend.config)
     return d
+
+
+def _brief(xs: list) -> str:
+    return str(xs) if len(xs) <= 8 else f"[{', '.join(map(str, xs[:4]))}, ..., {', '.join(map(str, xs[-3:]))}] ({len(xs)})"
 
 
 def _parse_cfg(items: list[str]) -> dict:
@@ -261,7 +312,7 @@ def main() -> int:
             for vname, over in variants.items():
                 cfg = replace(OwnSlamConfig(), **over) if over else None
                 for seed in seeds:
-                    r = run_drive(world, drive, cfg, seed, args.diagnose and dname != "reference_loop")
+                    r = run_drive(world, drive, cfg, seed, args.diagnose)
                     res["runs"].setdefault(dname, {}).setdefault(vname, []).append({"seed": seed, **r})
                     tri = r.get("triangulation")
                     extra = ""
@@ -269,10 +320,16 @@ def main() -> int:
                         extra = " | " + "; ".join(
                             f"{k}: acc {tri[k]['acc_ratio_median']} rej {tri[k]['rej_ratio_median']} "
                             f"(n {tri[k]['n_acc']}/{tri[k]['n_rej']})" for k in ("init", "kf") if tri[k]["n_acc"])
+                        extra += "; new kf points vs map: " + ", ".join(
+                            f"{k} {v['median']:.3f}" for k, v in tri["new_vs_map"].items() if v["median"] is not None)
+                    ip = r["init_pair"]
+                    if ip:
+                        extra = (f" | init frames {ip['frames']} ({ip['baseline_m']:.2f} m): rotation "
+                                 f"{ip['rot_err_deg']:.2f} deg, translation {ip['t_dir_err_deg']:.1f} deg off") + extra
                     print(f"{dname} {vname} seed {seed}: tracked {100 * r['tracked_fraction']:.1f}%, ATE "
                           f"{r['ate_percent_of_path']:.2f}% of {r['path_length_m']:.1f} m, maps {r['n_maps']}, drift "
                           f"{r['scale_drift'] if r['scale_drift'] is None else round(r['scale_drift'], 2)}, "
-                          f"scales {r['local_scales']}, failure {r['first_failure_reason']}{extra}", flush=True)
+                          f"scales {_brief(r['local_scales'])}, failure {r['first_failure_reason']}{extra}", flush=True)
                     _save(res, args.out)
     res["wall_time_s"] = round(time.time() - t0, 1)
     res["machine"]["load_avg_end"] = list(os.getloadavg())

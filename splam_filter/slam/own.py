@@ -57,7 +57,7 @@ from splam_filter.core.errors import ConfigError, DependencyNotInstalled, Invali
 from splam_filter.core.events import EventHub, emit
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import CameraModel, TrackingState
-from splam_filter.slam.own_ba import bundle_adjust, parallax_deg, project, triangulate
+from splam_filter.slam.own_ba import bundle_adjust, parallax_deg, project, rotation_residual_deg, triangulate
 from splam_filter.slam.own_match import match_brute_force, match_in_window
 
 try:
@@ -120,7 +120,9 @@ class OwnSlamConfig:
     init_min_parallax_deg: float = 1.0
     init_min_points: int = 60
     init_min_point_parallax_deg: float = 1.0
-    init_max_frames: int = 60
+    init_min_observed_parallax_deg: float = 0.5
+    init_max_parallax_ratio: float = 3.0
+    init_max_frames: int = 90
     init_search_radius_fraction: float = 0.15
     search_radius_px: float = 15.0
     max_descriptor_distance: int = 64
@@ -176,6 +178,12 @@ class OwnSlamConfig:
         v = self.triangulation_min_baseline_ratio
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise ConfigError(f"OwnSlamConfig.triangulation_min_baseline_ratio must be a finite number >= 0, got {v!r}")
+        v = self.init_min_observed_parallax_deg
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ConfigError(f"OwnSlamConfig.init_min_observed_parallax_deg must be a finite number >= 0, got {v!r}")
+        v = self.init_max_parallax_ratio
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 1.0):  # inf: no check
+            raise ConfigError(f"OwnSlamConfig.init_max_parallax_ratio must be a number >= 1, got {v!r}")
         if not (isinstance(self.detect_oversample, (int, float)) and 1.0 <= self.detect_oversample <= 10.0):
             raise ConfigError(f"OwnSlamConfig.detect_oversample must be in [1, 10], got {self.detect_oversample!r}")
         if not 1.0 < self.scale_factor < 2.0:
@@ -505,6 +513,14 @@ class OwnSlam:
         if E is None or E.shape != (3, 3):
             return not_init, None, None
         inl = mask.ravel() > 0
+        # the parallax the pixels show, whatever the decomposition: near-zero motion (forward, near the focus
+        # of expansion) fits an essential matrix with a wrong rotation and a sideways translation whose
+        # triangulated points show parallax the views do not have
+        _, res_deg = rotation_residual_deg(self.K, p1[inl], p2[inl])
+        observed = float(np.median(res_deg)) if res_deg.size else 0.0
+        self.last_stats.extra = {"init_observed_parallax_deg": observed}
+        if observed < c.init_min_observed_parallax_deg:
+            return not_init, None, None
         # recoverPose picks (R, t) by cheirality; its own mask drops points farther than 50 baselines,
         # so the points are triangulated and checked here from the essential-matrix inliers
         _, R, t, _ = cv2.recoverPose(E, p1, p2, self.K, mask=mask.copy())
@@ -516,8 +532,11 @@ class OwnSlam:
         ok = self._good_points(T1, T2, X, p1[inl], p2[inl], min_parallax=0.0)
         par = parallax_deg(T1, T2, X[ok])
         self.last_stats.n_matches = int(len(qi))
-        self.last_stats.extra = {"init_points": int(ok.sum()), "init_parallax_deg": float(np.median(par)) if par.size else 0.0}
+        self.last_stats.extra.update(init_points=int(ok.sum()), init_parallax_deg=float(np.median(par)) if par.size else 0.0)
         if ok.sum() < c.init_min_points or np.median(par) < c.init_min_parallax_deg:
+            return not_init, None, None
+        # a decomposition that shows much more parallax than the pixels do has a wrong rotation
+        if np.median(par) > c.init_max_parallax_ratio * observed:
             return not_init, None, None
         # keep points with enough individual parallax too
         sel = np.flatnonzero(inl)[ok]

@@ -220,7 +220,8 @@ def test_pure_rotation_in_a_textured_scene_does_not_initialise():
         G[:3, :3] = [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
         o = slam.track(render_planes(CAM.K, np.linalg.inv(G), planes), i / 30.0)
         assert o.tracking is TrackingState.NOT_INITIALIZED and o.slam_from_camera is None
-    assert slam.last_stats.extra["init_parallax_deg"] < 0.5  # it matched features, but found no parallax
+    # it matched features, but found no parallax (the pixels show none: rejected before decomposing)
+    assert slam.last_stats.extra["init_observed_parallax_deg"] < 0.5
 
 
 def test_a_single_dropped_frame_is_lost_then_relocalised(synthetic):
