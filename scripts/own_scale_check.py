@@ -223,7 +223,8 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
                      "acc_parallax_median_deg": float(np.median(r["acc_par"])) if a.size else None}
     # new keyframe points' depth / true depth, over the map's ratio seen from the same keyframe (1 = agrees)
     out["new_vs_map"] = {k: {"median": float(np.median(v)) if v else None, "n": len(v)} for k, v in nv.items()}
-    out["per_call"] = per_call
+    # every initialisation attempt that got to triangulation, and the first keyframes' pairs (the file stays small)
+    out["per_call"] = [c for c in per_call if c["kind"] == "init"] + [c for c in per_call if c["kind"] == "kf"][:30]
     return out
 
 
@@ -282,7 +283,7 @@ def _parse_cfg(items: list[str]) -> dict:
         if k not in types:
             raise SystemExit(f"unknown OwnSlamConfig field {k!r}")
         t = str(types[k])
-        out[k] = (v.lower() in ("1", "true", "yes")) if t == "bool" else int(v) if t == "int" else float(v)
+        out[k] = (v.lower() in ("1", "true", "yes")) if t == "bool" else int(v) if t == "int" else v if t == "str" else float(v)
     return out
 
 

@@ -139,6 +139,7 @@ class OwnSlamConfig:
     triangulation_neighbors: int = 6
     triangulation_min_baseline_ratio: float = 0.05
     min_point_parallax_deg: float = 0.5
+    point_parallax_gate: str = "triangulated"
     max_reprojection_px: float = 2.5
     ba_window: int = 10
     ba_fixed_keyframes: int = 2
@@ -184,6 +185,9 @@ class OwnSlamConfig:
         v = self.init_max_parallax_ratio
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 1.0):  # inf: no check
             raise ConfigError(f"OwnSlamConfig.init_max_parallax_ratio must be a number >= 1, got {v!r}")
+        if self.point_parallax_gate not in ("expected", "triangulated"):
+            raise ConfigError(f"OwnSlamConfig.point_parallax_gate must be 'expected' or 'triangulated', "
+                              f"got {self.point_parallax_gate!r}")
         if not (isinstance(self.detect_oversample, (int, float)) and 1.0 <= self.detect_oversample <= 10.0):
             raise ConfigError(f"OwnSlamConfig.detect_oversample must be in [1, 10], got {self.detect_oversample!r}")
         if not 1.0 < self.scale_factor < 2.0:
@@ -540,7 +544,11 @@ class OwnSlam:
             return not_init, None, None
         # keep points with enough individual parallax too
         sel = np.flatnonzero(inl)[ok]
-        good_par = par >= c.init_min_point_parallax_deg
+        if c.point_parallax_gate == "expected":
+            rng_med = float(np.median(np.linalg.norm(X[ok], axis=1)))  # camera 1 is the origin
+            good_par = self._expected_parallax(T1, T2, p1[inl][ok], rng_med) >= c.init_min_point_parallax_deg
+        else:
+            good_par = par >= c.init_min_point_parallax_deg
         sel, Xg = sel[good_par], X[ok][good_par]
         if len(sel) < c.init_min_points:
             return not_init, None, None
@@ -779,13 +787,37 @@ class OwnSlam:
         if ia.size == 0:
             return 0
         X = triangulate(self.K, a.Tcw, b.Tcw, a.uv[ia], b.uv[ib])
-        ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], c.min_point_parallax_deg)
+        if c.point_parallax_gate == "expected":
+            # plus half the threshold on the triangulated parallax, to keep out near-infinite points
+            ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], 0.5 * c.min_point_parallax_deg)
+            ok &= self._expected_parallax(a.Tcw, b.Tcw, a.uv[ia], self._map_range(a)) >= c.min_point_parallax_deg
+        else:
+            ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], c.min_point_parallax_deg)
         if not ok.any():
             return 0
         ids = self._pts.add(X[ok], a.desc[ia[ok]])
         a.pt[ia[ok]] = ids
         b.pt[ib[ok]] = ids
         return int(ok.sum())
+
+    def _map_range(self, kf: _Keyframe) -> float:
+        """Median distance from ``kf``'s centre to the map points it sees (the scene-depth prior)."""
+        m = kf.pt[kf.pt >= 0]
+        m = m[self._pts.alive[m]]
+        if m.size == 0:
+            return self._median_depth
+        return float(np.median(np.linalg.norm(self._pts.X[m] @ kf.Tcw[:3, :3].T + kf.Tcw[:3, 3], axis=1)))
+
+    def _expected_parallax(self, T1: np.ndarray, T2: np.ndarray, uv1: np.ndarray, range_: float) -> np.ndarray:
+        """Parallax (degrees) each ray of view 1 would see at the distance ``range_`` from camera 1.
+
+        It depends on the pair's baseline and the ray's angle to it, not on the point's own triangulated
+        depth, so a threshold on it selects points without favouring those whose noise put them close.
+        """
+        rays = np.c_[uv1, np.ones(len(uv1))] @ np.linalg.inv(self.K).T
+        Xc = rays * (range_ / np.linalg.norm(rays, axis=1, keepdims=True))
+        Xw = (Xc - T1[:3, 3]) @ T1[:3, :3]
+        return parallax_deg(T1, T2, Xw)
 
     def _local_bundle_adjust(self, initial: bool) -> None:
         c = self.config
