@@ -1,7 +1,7 @@
 """Own SLAM's scale on forward drives in `training`, next to the reference loop.
 
     python scripts/own_scale_check.py [--seeds 0] [--drives default_forward,centre_west,east_north,reference_loop]
-                                      [--diagnose] [--config key=value ...] [--out docs/results/own_scale.json]
+                                      [--diagnose] [--variants "name:key=value,...;..."] [--out docs/results/own_scale.json]
 
 Drives (training only: map1..map7 are evaluation maps, never tuned on): the initialisation manoeuvre, then
 straight forward with the camera looking ahead, from the starts of training:default (diagonal, 45 deg),
@@ -13,9 +13,13 @@ true-to-SLAM local scales of 0.5 m pieces (core.alignment.local_scales / scale_d
 ``--diagnose``: for every triangulation (initialisation and new keyframe points) the candidates' SLAM depths are
 compared with the true depth (rendered depth image at the keyframe's true pose), divided by the pair's
 SLAM-to-true baseline scale: 1 = the point agrees with the map's current scale; < 1 = put too close.  Reported
-per gate: accepted vs rejected candidates.
+per gate: accepted vs rejected candidates (with ``point_parallax_gate="expected"`` the keyframe columns see the
+geometric checks only: that gate is applied after them), and the new keyframe points against the map already seen
+from the same keyframe (``new_vs_map``; ``expected_gate``: the selection that gate would make, offline).
+Before it, the initial pair's relative pose error after the initial bundle adjustment (``init_pair``).
 
-``--config key=value``: OwnSlamConfig overrides (for A/B runs in the same invocation use --variants).
+``--variants "name:key=value,key=value;name2:..."``: OwnSlamConfig overrides, run after the defaults
+(``current``) on the same drives, for before/after comparisons in one invocation.
 """
 
 from __future__ import annotations

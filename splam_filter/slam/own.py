@@ -6,10 +6,12 @@ Pipeline, frame by frame (:meth:`OwnSlam.track`):
 2. **Initialisation** (two views): the first frame with enough features is the
    reference; later frames are matched to it (guided by where each reference
    feature was last seen), an essential matrix is fitted with RANSAC and
-   decomposed (``recoverPose``); the inliers are triangulated and the pair is
-   accepted only if enough points survive the cheirality/reprojection checks
-   and their median triangulation angle is at least ``init_min_parallax_deg``
-   (pure rotation and featureless views never pass).  The scale is normalised
+   decomposed (``recoverPose``); the pair is accepted only if the pixels
+   themselves show parallax (the median angle between the matched rays that no
+   rotation explains, ``init_min_observed_parallax_deg``), enough inliers survive
+   the cheirality/reprojection checks, their median triangulation angle is at
+   least ``init_min_parallax_deg`` and at most ``init_max_parallax_ratio`` times
+   the observed one (pure rotation and featureless views never pass).  The scale is normalised
    so that the median depth seen from the reference is 1.  Both views become
    keyframes and a bundle adjustment refines them.
 3. **Tracking** by projection: the points tracked in the last frame are
@@ -77,7 +79,31 @@ class OwnSlamConfig:
     Initialisation: ``init_min_parallax_deg=1.0`` median triangulation angle,
     ``init_min_points=60`` triangulated inliers, each kept with at least
     ``init_min_point_parallax_deg=1.0`` (was tied to ``0.5 * min_point_parallax_deg``; decoupled when
-    that was lowered, see below), ``init_max_frames=60`` frames before the reference frame is replaced.
+    that was lowered, see below), ``init_max_frames=90`` frames before the reference frame is replaced;
+    ``init_min_observed_parallax_deg=0.5``, ``init_max_parallax_ratio=3``.
+    Why (forward-motion scale collapse): driving forward from training:default's start the local scale
+    (gt/slam, 0.5 m pieces) went 2.19 -> 5.65 in the first piece (drift 2.64, a step failure).  The cause
+    was the initial pair, not the keyframes: it was accepted 13 frames in, after 4.3 cm of true forward
+    motion (true median parallax 0.09 deg, from rendered depth), because the essential matrix fitted to
+    nearly motionless pixels came out with a rotation 2.6 deg wrong and a translation 103 deg off
+    (sideways), and the rotation error showed up as 2.36 deg of triangulated parallax: a gate on the
+    reconstruction's own parallax selects the decompositions that invented parallax, the same selection
+    bias as the per-point gate below, one level up (triangulated init points came out at 0.21 of their
+    true depth relative to the baseline).  A sweep over the 0.4 m manoeuvre at that start: the median
+    rotation residual of the matched rays (``own_ba.rotation_residual_deg``, pixels only) stays at
+    0.5-0.9x the true parallax, while the decomposition's parallax jumps whenever its rotation is wrong
+    (9.4 deg triangulated vs 0.93 deg true, rotation 8.6 deg off, at 0.39 m); ratios of good
+    decompositions were <= 2.5, bad ones 5-30.  ``init_max_frames`` 60 -> 90 lets the reference span
+    the whole 0.4 m forward leg (with 60 the honest gate did not initialise from training:default or
+    walk_sw on the plain manoeuvre; with 90 all six free training starts initialise on the first).
+    scripts/own_scale_check.py, 320x240 (seed-independent: the results do not change with the seed):
+    scale drift (ATE % of path, tracked) before -> after: default_forward 2.64, local scales 2.19 -> 5.65
+    -> 5.77 (6.30 %, failure STEP_ROTATION_ERROR) -> 1.07, 6.20 -> 5.83 (0.31 %, no failure);
+    centre_west 1.06 (0.81 %) unchanged (same initial pair); east_north 1.07 (0.70 %) -> 1.09 (1.70 %)
+    (the old pair, 12 frames in, was 64 deg off and happened to recover; the new one at 0.40 m is
+    1.4 deg / 13 deg off after BA); reference loop unchanged (same initial pair): ATE 1.78 %, tracked
+    100 %, drift 1.47.  The loop's remaining drift (scales 3.30 -> 4.66 over 21.9 m) is gradual, from
+    the keyframes (below), not from the initialisation.
     Tracking: ``search_radius_px=15`` projection window (doubled on a retry),
     ``max_descriptor_distance=64`` Hamming, ``match_ratio=0.9``, PnP
     threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
@@ -88,7 +114,10 @@ class OwnSlamConfig:
     ``kf_max_frames=20`` frames.  New points are triangulated against the
     ``triangulation_neighbors=6`` previous keyframes whose baseline is at least
     ``triangulation_min_baseline_ratio=0.05`` of the median scene depth, and need
-    ``min_point_parallax_deg=0.5`` and ``max_reprojection_px=2.5``.
+    ``min_point_parallax_deg=0.5`` and ``max_reprojection_px=2.5``; ``point_parallax_gate="triangulated"``
+    applies it to the triangulated point, ``"expected"`` (opt-in) to the parallax each ray would see at the
+    map's median range (no dependence on the point's own noisy depth; plus half the threshold on the
+    triangulated parallax against near-infinite points), at initialisation too.
     Why (scale drift): the per-point parallax is measured on the noisy triangulated point, so a
     threshold on it keeps the points whose noise increased the parallax, i.e. put them too close
     (synthetic, 1 px noise, 1 deg threshold: accepted depths 8 % short, median; no bias without the
@@ -100,6 +129,16 @@ class OwnSlamConfig:
     near-infinite points.  Full reference loop (tracked 100 %, 1 map): ATE 2.93 % -> 1.78 % at 320x240,
     1.09 % -> 0.86 % at 640x480.  (Per-point threshold 0.3-0.4 alone also helped, 1.3-2.6 %, but erratically,
     and let in far noisy points: the short rendered drive's points-in-room check fell below 90 %.)
+    The per-point bias is still there but small, and mostly not the threshold's: new keyframe points vs
+    the map seen from the same keyframe (true depth from rendering) on the reference loop: accepted 0.946,
+    all candidates passing cheirality/reprojection 0.957 (dropping points behind a camera truncates the
+    far tail of the near-epipole points), the expected-parallax selection 0.968; synthetic 10 cm forward
+    towards a wall, 1 px: 0.90 with the threshold on the triangulated parallax, 0.98 with the expected
+    one.  Closed loop, ``"expected"`` vs the default (same run): reference loop ATE 1.78 -> 0.76 %,
+    drift 1.47 -> 1.28, tracked 100 % both; default_forward drift 1.07 -> 1.04, east_north 1.09 -> 1.06,
+    but centre_west lost track for 3 frames (tracked 99.2 %, driving at the west wall: the gate rejects the
+    rays near the focus of expansion, probably where the wall ahead stays in view), and without the half-threshold
+    floor the loop lost track too (ATE 1.75 %): promising, one run per drive, not the default yet.
     Bundle adjustment: window ``ba_window=10`` keyframes, oldest
     ``ba_fixed_keyframes=2`` fixed, plus ``ba_anchor_keyframes=10`` older ones fixed
     (on the training map's reference loop at 640x480, 2 neighbours and window 5 lost the
