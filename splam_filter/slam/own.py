@@ -103,7 +103,10 @@ class OwnSlamConfig:
     (the old pair, 12 frames in, was 64 deg off and happened to recover; the new one at 0.40 m is
     1.4 deg / 13 deg off after BA); reference loop unchanged (same initial pair): ATE 1.78 %, tracked
     100 %, drift 1.47.  The loop's remaining drift (scales 3.30 -> 4.66 over 21.9 m) is gradual, from
-    the keyframes (below), not from the initialisation.
+    the keyframes (below), not from the initialisation.  Cost: from a start with a far scene the honest
+    gate needs more motion; map1:default (not tuned on) now initialises on the second manoeuvre, after the
+    look-around, instead of the first (tests/loop/test_texture_search.py and the quick eval in
+    tests/test_cli.py fail on that; left for a decision, thresholds not changed for it).
     Tracking: ``search_radius_px=15`` projection window (doubled on a retry),
     ``max_descriptor_distance=64`` Hamming, ``match_ratio=0.9``, PnP
     threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
