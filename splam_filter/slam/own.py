@@ -6,10 +6,12 @@ Pipeline, frame by frame (:meth:`OwnSlam.track`):
 2. **Initialisation** (two views): the first frame with enough features is the
    reference; later frames are matched to it (guided by where each reference
    feature was last seen), an essential matrix is fitted with RANSAC and
-   decomposed (``recoverPose``); the inliers are triangulated and the pair is
-   accepted only if enough points survive the cheirality/reprojection checks
-   and their median triangulation angle is at least ``init_min_parallax_deg``
-   (pure rotation and featureless views never pass).  The scale is normalised
+   decomposed (``recoverPose``); the pair is accepted only if the pixels
+   themselves show parallax (the median angle between the matched rays that no
+   rotation explains, ``init_min_observed_parallax_deg``), enough inliers survive
+   the cheirality/reprojection checks, their median triangulation angle is at
+   least ``init_min_parallax_deg`` and at most ``init_max_parallax_ratio`` times
+   the observed one (pure rotation and featureless views never pass).  The scale is normalised
    so that the median depth seen from the reference is 1.  Both views become
    keyframes and a bundle adjustment refines them.
 3. **Tracking** by projection: the points tracked in the last frame are
@@ -57,7 +59,7 @@ from splam_filter.core.errors import ConfigError, DependencyNotInstalled, Invali
 from splam_filter.core.events import EventHub, emit
 from splam_filter.core.protocols import SlamOutput
 from splam_filter.core.types import CameraModel, TrackingState
-from splam_filter.slam.own_ba import bundle_adjust, parallax_deg, project, triangulate
+from splam_filter.slam.own_ba import bundle_adjust, parallax_deg, project, rotation_residual_deg, triangulate
 from splam_filter.slam.own_match import match_brute_force, match_in_window
 
 try:
@@ -77,7 +79,34 @@ class OwnSlamConfig:
     Initialisation: ``init_min_parallax_deg=1.0`` median triangulation angle,
     ``init_min_points=60`` triangulated inliers, each kept with at least
     ``init_min_point_parallax_deg=1.0`` (was tied to ``0.5 * min_point_parallax_deg``; decoupled when
-    that was lowered, see below), ``init_max_frames=60`` frames before the reference frame is replaced.
+    that was lowered, see below), ``init_max_frames=90`` frames before the reference frame is replaced;
+    ``init_min_observed_parallax_deg=0.5``, ``init_max_parallax_ratio=3``.
+    Why (forward-motion scale collapse): driving forward from training:default's start the local scale
+    (gt/slam, 0.5 m pieces) went 2.19 -> 5.65 in the first piece (drift 2.64, a step failure).  The cause
+    was the initial pair, not the keyframes: it was accepted 13 frames in, after 4.3 cm of true forward
+    motion (true median parallax 0.09 deg, from rendered depth), because the essential matrix fitted to
+    nearly motionless pixels came out with a rotation 2.6 deg wrong and a translation 103 deg off
+    (sideways), and the rotation error showed up as 2.36 deg of triangulated parallax: a gate on the
+    reconstruction's own parallax selects the decompositions that invented parallax, the same selection
+    bias as the per-point gate below, one level up (triangulated init points came out at 0.21 of their
+    true depth relative to the baseline).  A sweep over the 0.4 m manoeuvre at that start: the median
+    rotation residual of the matched rays (``own_ba.rotation_residual_deg``, pixels only) stays at
+    0.5-0.9x the true parallax, while the decomposition's parallax jumps whenever its rotation is wrong
+    (9.4 deg triangulated vs 0.93 deg true, rotation 8.6 deg off, at 0.39 m); ratios of good
+    decompositions were <= 2.5, bad ones 5-30.  ``init_max_frames`` 60 -> 90 lets the reference span
+    the whole 0.4 m forward leg (with 60 the honest gate did not initialise from training:default or
+    walk_sw on the plain manoeuvre; with 90 all six free training starts initialise on the first).
+    scripts/own_scale_check.py, 320x240 (seed-independent: the results do not change with the seed):
+    scale drift (ATE % of path, tracked) before -> after: default_forward 2.64, local scales 2.19 -> 5.65
+    -> 5.77 (6.30 %, failure STEP_ROTATION_ERROR) -> 1.07, 6.20 -> 5.83 (0.31 %, no failure);
+    centre_west 1.06 (0.81 %) unchanged (same initial pair); east_north 1.07 (0.70 %) -> 1.09 (1.70 %)
+    (the old pair, 12 frames in, was 64 deg off and happened to recover; the new one at 0.40 m is
+    1.4 deg / 13 deg off after BA); reference loop unchanged (same initial pair): ATE 1.78 %, tracked
+    100 %, drift 1.47.  The loop's remaining drift (scales 3.30 -> 4.66 over 21.9 m) is gradual, from
+    the keyframes (below), not from the initialisation.  Cost: from a start with a far scene the honest
+    gate needs more motion; map1:default (not tuned on) now initialises on the second manoeuvre, after the
+    look-around, instead of the first (tests/loop/test_texture_search.py and the quick eval in
+    tests/test_cli.py fail on that; left for a decision, thresholds not changed for it).
     Tracking: ``search_radius_px=15`` projection window (doubled on a retry),
     ``max_descriptor_distance=64`` Hamming, ``match_ratio=0.9``, PnP
     threshold ``pnp_reprojection_px=3.0``, ``min_inliers=30``.
@@ -88,7 +117,10 @@ class OwnSlamConfig:
     ``kf_max_frames=20`` frames.  New points are triangulated against the
     ``triangulation_neighbors=6`` previous keyframes whose baseline is at least
     ``triangulation_min_baseline_ratio=0.05`` of the median scene depth, and need
-    ``min_point_parallax_deg=0.5`` and ``max_reprojection_px=2.5``.
+    ``min_point_parallax_deg=0.5`` and ``max_reprojection_px=2.5``; ``point_parallax_gate="triangulated"``
+    applies it to the triangulated point, ``"expected"`` (opt-in) to the parallax each ray would see at the
+    map's median range (no dependence on the point's own noisy depth; plus half the threshold on the
+    triangulated parallax against near-infinite points), at initialisation too.
     Why (scale drift): the per-point parallax is measured on the noisy triangulated point, so a
     threshold on it keeps the points whose noise increased the parallax, i.e. put them too close
     (synthetic, 1 px noise, 1 deg threshold: accepted depths 8 % short, median; no bias without the
@@ -100,6 +132,16 @@ class OwnSlamConfig:
     near-infinite points.  Full reference loop (tracked 100 %, 1 map): ATE 2.93 % -> 1.78 % at 320x240,
     1.09 % -> 0.86 % at 640x480.  (Per-point threshold 0.3-0.4 alone also helped, 1.3-2.6 %, but erratically,
     and let in far noisy points: the short rendered drive's points-in-room check fell below 90 %.)
+    The per-point bias is still there but small, and mostly not the threshold's: new keyframe points vs
+    the map seen from the same keyframe (true depth from rendering) on the reference loop: accepted 0.946,
+    all candidates passing cheirality/reprojection 0.957 (dropping points behind a camera truncates the
+    far tail of the near-epipole points), the expected-parallax selection 0.968; synthetic 10 cm forward
+    towards a wall, 1 px: 0.90 with the threshold on the triangulated parallax, 0.98 with the expected
+    one.  Closed loop, ``"expected"`` vs the default (same run): reference loop ATE 1.78 -> 0.76 %,
+    drift 1.47 -> 1.28, tracked 100 % both; default_forward drift 1.07 -> 1.04, east_north 1.09 -> 1.06,
+    but centre_west lost track for 3 frames (tracked 99.2 %, driving at the west wall: the gate rejects the
+    rays near the focus of expansion, probably where the wall ahead stays in view), and without the half-threshold
+    floor the loop lost track too (ATE 1.75 %): promising, one run per drive, not the default yet.
     Bundle adjustment: window ``ba_window=10`` keyframes, oldest
     ``ba_fixed_keyframes=2`` fixed, plus ``ba_anchor_keyframes=10`` older ones fixed
     (on the training map's reference loop at 640x480, 2 neighbours and window 5 lost the
@@ -120,7 +162,9 @@ class OwnSlamConfig:
     init_min_parallax_deg: float = 1.0
     init_min_points: int = 60
     init_min_point_parallax_deg: float = 1.0
-    init_max_frames: int = 60
+    init_min_observed_parallax_deg: float = 0.5
+    init_max_parallax_ratio: float = 3.0
+    init_max_frames: int = 90
     init_search_radius_fraction: float = 0.15
     search_radius_px: float = 15.0
     max_descriptor_distance: int = 64
@@ -137,6 +181,7 @@ class OwnSlamConfig:
     triangulation_neighbors: int = 6
     triangulation_min_baseline_ratio: float = 0.05
     min_point_parallax_deg: float = 0.5
+    point_parallax_gate: str = "triangulated"
     max_reprojection_px: float = 2.5
     ba_window: int = 10
     ba_fixed_keyframes: int = 2
@@ -176,6 +221,15 @@ class OwnSlamConfig:
         v = self.triangulation_min_baseline_ratio
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise ConfigError(f"OwnSlamConfig.triangulation_min_baseline_ratio must be a finite number >= 0, got {v!r}")
+        v = self.init_min_observed_parallax_deg
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ConfigError(f"OwnSlamConfig.init_min_observed_parallax_deg must be a finite number >= 0, got {v!r}")
+        v = self.init_max_parallax_ratio
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 1.0):  # inf: no check
+            raise ConfigError(f"OwnSlamConfig.init_max_parallax_ratio must be a number >= 1, got {v!r}")
+        if self.point_parallax_gate not in ("expected", "triangulated"):
+            raise ConfigError(f"OwnSlamConfig.point_parallax_gate must be 'expected' or 'triangulated', "
+                              f"got {self.point_parallax_gate!r}")
         if not (isinstance(self.detect_oversample, (int, float)) and 1.0 <= self.detect_oversample <= 10.0):
             raise ConfigError(f"OwnSlamConfig.detect_oversample must be in [1, 10], got {self.detect_oversample!r}")
         if not 1.0 < self.scale_factor < 2.0:
@@ -505,6 +559,14 @@ class OwnSlam:
         if E is None or E.shape != (3, 3):
             return not_init, None, None
         inl = mask.ravel() > 0
+        # the parallax the pixels show, whatever the decomposition: near-zero motion (forward, near the focus
+        # of expansion) fits an essential matrix with a wrong rotation and a sideways translation whose
+        # triangulated points show parallax the views do not have
+        _, res_deg = rotation_residual_deg(self.K, p1[inl], p2[inl])
+        observed = float(np.median(res_deg)) if res_deg.size else 0.0
+        self.last_stats.extra = {"init_observed_parallax_deg": observed}
+        if observed < c.init_min_observed_parallax_deg:
+            return not_init, None, None
         # recoverPose picks (R, t) by cheirality; its own mask drops points farther than 50 baselines,
         # so the points are triangulated and checked here from the essential-matrix inliers
         _, R, t, _ = cv2.recoverPose(E, p1, p2, self.K, mask=mask.copy())
@@ -516,12 +578,19 @@ class OwnSlam:
         ok = self._good_points(T1, T2, X, p1[inl], p2[inl], min_parallax=0.0)
         par = parallax_deg(T1, T2, X[ok])
         self.last_stats.n_matches = int(len(qi))
-        self.last_stats.extra = {"init_points": int(ok.sum()), "init_parallax_deg": float(np.median(par)) if par.size else 0.0}
+        self.last_stats.extra.update(init_points=int(ok.sum()), init_parallax_deg=float(np.median(par)) if par.size else 0.0)
         if ok.sum() < c.init_min_points or np.median(par) < c.init_min_parallax_deg:
+            return not_init, None, None
+        # a decomposition that shows much more parallax than the pixels do has a wrong rotation
+        if np.median(par) > c.init_max_parallax_ratio * observed:
             return not_init, None, None
         # keep points with enough individual parallax too
         sel = np.flatnonzero(inl)[ok]
-        good_par = par >= c.init_min_point_parallax_deg
+        if c.point_parallax_gate == "expected":
+            rng_med = float(np.median(np.linalg.norm(X[ok], axis=1)))  # camera 1 is the origin
+            good_par = self._expected_parallax(T1, T2, p1[inl][ok], rng_med) >= c.init_min_point_parallax_deg
+        else:
+            good_par = par >= c.init_min_point_parallax_deg
         sel, Xg = sel[good_par], X[ok][good_par]
         if len(sel) < c.init_min_points:
             return not_init, None, None
@@ -760,13 +829,37 @@ class OwnSlam:
         if ia.size == 0:
             return 0
         X = triangulate(self.K, a.Tcw, b.Tcw, a.uv[ia], b.uv[ib])
-        ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], c.min_point_parallax_deg)
+        if c.point_parallax_gate == "expected":
+            # plus half the threshold on the triangulated parallax, to keep out near-infinite points
+            ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], 0.5 * c.min_point_parallax_deg)
+            ok &= self._expected_parallax(a.Tcw, b.Tcw, a.uv[ia], self._map_range(a)) >= c.min_point_parallax_deg
+        else:
+            ok = self._good_points(a.Tcw, b.Tcw, X, a.uv[ia], b.uv[ib], c.min_point_parallax_deg)
         if not ok.any():
             return 0
         ids = self._pts.add(X[ok], a.desc[ia[ok]])
         a.pt[ia[ok]] = ids
         b.pt[ib[ok]] = ids
         return int(ok.sum())
+
+    def _map_range(self, kf: _Keyframe) -> float:
+        """Median distance from ``kf``'s centre to the map points it sees (the scene-depth prior)."""
+        m = kf.pt[kf.pt >= 0]
+        m = m[self._pts.alive[m]]
+        if m.size == 0:
+            return self._median_depth
+        return float(np.median(np.linalg.norm(self._pts.X[m] @ kf.Tcw[:3, :3].T + kf.Tcw[:3, 3], axis=1)))
+
+    def _expected_parallax(self, T1: np.ndarray, T2: np.ndarray, uv1: np.ndarray, range_: float) -> np.ndarray:
+        """Parallax (degrees) each ray of view 1 would see at the distance ``range_`` from camera 1.
+
+        It depends on the pair's baseline and the ray's angle to it, not on the point's own triangulated
+        depth, so a threshold on it selects points without favouring those whose noise put them close.
+        """
+        rays = np.c_[uv1, np.ones(len(uv1))] @ np.linalg.inv(self.K).T
+        Xc = rays * (range_ / np.linalg.norm(rays, axis=1, keepdims=True))
+        Xw = (Xc - T1[:3, 3]) @ T1[:3, :3]
+        return parallax_deg(T1, T2, Xw)
 
     def _local_bundle_adjust(self, initial: bool) -> None:
         c = self.config
