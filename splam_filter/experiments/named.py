@@ -11,7 +11,8 @@ duplicated runs collapse, since a run is its :class:`RunSpec` key).
   15 runs (Table 2).
 * ``steps``: the steps-till-failure experiment, a filtered random walk rather than navigation runs: its own
   config and runner in :mod:`splam_filter.experiments.steps` (``named_experiment("steps")`` says so).
-* ``quick`` (``--quick``): map1, naive and q, own SLAM, fast camera, 15 s of simulated time, 1 run each:
+* ``quick`` (``--quick``): map1, naive and q, own SLAM, fast camera, 45 s of simulated time (own SLAM initialises
+  there after the look-around, ~30 s), 1 run each:
   the end-to-end check CI runs (a few minutes on 2 cores).
 
 Every scorer has a shipped default (the Q table, the SVM, the NBV calibration; :mod:`splam_filter.core.shipped`).
@@ -117,7 +118,7 @@ def named_experiment(name: str) -> ExperimentConfig:
             Group(("map5", "map6", "map7"), planners=("navstack",), slams=("orbslam3",),
                   variants=("plain", "odom", "reloc-odom"), scorers=("naive", "q")),), runs=15)
     if name == "quick":
-        return ExperimentConfig("quick", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=15.0)
+        return ExperimentConfig("quick", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=45.0)
     if name == "demo":  # `splam-filter demo`, the README's first command: naive and filtered side by side
         return ExperimentConfig("demo", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=120.0)
     if name == "steps":

@@ -158,6 +158,12 @@ def _init(world, task, search):
         slam.close()
 
 
+#: starts whose 0.4 m manoeuvre looks down a long strip at far scenery: since own SLAM's initialisation rejects pairs
+#: whose pixels show under 0.5 deg of parallax no rotation explains (OwnSlamConfig.init_min_observed_parallax_deg:
+#: the forward-motion scale collapse came from such a pair), they initialise after the look-around
+FAR_SCENERY = {("map1", "default")}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("map_name,task_name", GOAL_TASKS)
 def test_goal_tasks_initialise_own_slam_with_the_navigators_default(map_name, task_name):
@@ -175,5 +181,7 @@ def test_goal_tasks_initialise_own_slam_with_the_navigators_default(map_name, ta
         if (map_name, task_name) in FACING_A_PLAIN_WALL:
             assert out.attempts >= 2 and out.look_around is not None  # the start heading failed, texture worked
             assert not _init(world, task, None).initialized  # the fault: 3 manoeuvres at the start heading
+        elif (map_name, task_name) in FAR_SCENERY:
+            assert out.attempts >= 2  # the start heading's manoeuvre shows too little parallax to initialise from
         else:
             assert out.attempts == 1 and out.look_around is None  # unchanged: initialised at the start heading
