@@ -107,6 +107,13 @@ class NoSafePolicy(Enum):
     BEST_EFFORT = "best_effort"  # execute the highest-scoring candidate, verdict VETOED_NO_SAFE
 
 
+class ReplanFailurePolicy(Enum):
+    """What to do when the inner planner cannot plan from the chosen recovery arc's end."""
+
+    ARC_ONLY = "arc_only"  # default: return the recovery arc alone, committed; the robot runs it and plans again
+    RAISE = "raise"  # re-raise the inner PlanningError (after the filter.replan_failed event)
+
+
 class NoPerceptionPolicy(Enum):
     """What to do without a perception state (None, or SLAM not initialised yet)."""
 
@@ -133,7 +140,13 @@ class FilterConfig:
     ``unsafe_margin_rad``, ``alignment_lookahead_m``,
     ``alignment_heading_weight_m_per_rad``: the choice rule (module docstring).
     ``no_safe_policy``: RAISE by default.  ``no_perception_policy``:
-    PASS_THROUGH by default (recorded as UNSCORED).
+    PASS_THROUGH by default (recorded as UNSCORED).  ``replan_failure_policy``: ARC_ONLY by default --
+    when the inner planner cannot plan from the recovery's end (it is asked to continue in the arc's
+    direction, so a backward arc asks for a backward plan), the plan is the recovery arc alone, committed
+    and recorded (``Plan.info["replan_error"]``, the ``filter.replan_failed`` event): the paper's robot
+    executes the recovery and then plans again, from where it is and in either direction.  With RAISE
+    (the earlier behaviour) every such case ended a navigation run as PLANNING_FAILED: Table 1 with own
+    SLAM on map1, both nbv runs, after the first recovery.
     ``check_recovery_collisions``: drop recovery arcs that collide in the
     request's grid (robot radius + clearance from ``recovery``).
     ``max_alignment_residual_m``: a perception state whose SLAM-to-world
@@ -155,6 +168,7 @@ class FilterConfig:
     alignment_heading_weight_m_per_rad: float = 1.0
     no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
     no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
+    replan_failure_policy: ReplanFailurePolicy = ReplanFailurePolicy.ARC_ONLY
     check_recovery_collisions: bool = True
     max_alignment_residual_m: float | None = None
     start_tolerance_m: float = 0.01
@@ -178,7 +192,8 @@ class FilterConfig:
         if self.max_alignment_residual_m is not None:
             num("max_alignment_residual_m", 0.0, False)
         for name, typ in (("recovery", RecoveryConfig), ("n3d", N3DConfig), ("heading_mode", HeadingMode),
-                          ("no_safe_policy", NoSafePolicy), ("no_perception_policy", NoPerceptionPolicy)):
+                          ("no_safe_policy", NoSafePolicy), ("no_perception_policy", NoPerceptionPolicy),
+                          ("replan_failure_policy", ReplanFailurePolicy)):
             if not isinstance(getattr(self, name), typ):
                 raise ConfigError(f"FilterConfig.{name} must be a {typ.__name__}, got {getattr(self, name)!r}")
         if (self.max_step_heading_change_rad is not None
@@ -488,17 +503,29 @@ class SlamSafetyFilter(GeneratorWrapper):
 
         rec: RecoveryCandidate = cands[chosen]
         replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction)
+        replan_error = None
         try:
             replan = self.call_inner(replan_request, clock=clock)
         except PlanningError as e:
             emit(self.hub, EVENT_REPLAN_FAILED, float(traj.t_s[0]), error=e, recovery=rec.trajectory, generator=me)
-            raise
-        spliced = rec.trajectory.then(replan.trajectory)
+            if cfg.replan_failure_policy is ReplanFailurePolicy.RAISE:
+                raise
+            replan, replan_error = None, e
         verdict = Verdict.VETOED_RECOVERED if csafe[chosen] else Verdict.VETOED_NO_SAFE
-        shift = float(rec.trajectory.t_s[-1] - replan.trajectory.t_s[0])
+        why = reason + ("" if csafe[chosen] else "; no safe candidate, best effort") + (
+            "" if replan_error is None else f"; no plan from the recovery's end ({type(replan_error).__name__}): "
+                                            "the recovery arc alone")
         d = FilterDecision(verdict, me, cfg.threshold, feat, score, records, rs.rejected, chosen, rec.trajectory,
-                           rule, reason + ("" if csafe[chosen] else "; no safe candidate, best effort"),
-                           own(), clock[0], inner_plan.interventions, checked=traj)
+                           rule, why, own(), clock[0], inner_plan.interventions, checked=traj)
+        if replan is None:  # ARC_ONLY: the robot executes the recovery, then the next request plans from there
+            commit = Commitment(len(rec.trajectory) - 1, float(rec.trajectory.arc_length_m()[-1]), me,
+                                "recovery arc (no plan from its end)")
+            out = Plan(rec.trajectory, me, (d,), commit, {"replan_error": str(replan_error)})
+            emit(self.hub, EVENT_DECISION, float(rec.trajectory.t_s[0]), decision=d, generator=me)
+            emit(self.hub, Kinds.PLAN, float(rec.trajectory.t_s[0]), generator=me, trajectory=rec.trajectory)
+            return out
+        spliced = rec.trajectory.then(replan.trajectory)
+        shift = float(rec.trajectory.t_s[-1] - replan.trajectory.t_s[0])
         # the robot executes the recovery arc (what this filter scored), then plans again; the replanned
         # part's own commitment (an inner filter's arc after the recovery) is superseded by this one
         commit = Commitment(len(rec.trajectory) - 1, float(spliced.arc_length_m()[len(rec.trajectory) - 1]), me,
@@ -618,6 +645,6 @@ def slam_safety_filter(
 
 
 __all__ = [
-    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "CandidateRecord", "CandidateTable", "FilterConfig", "FilterDecision", "FunctionGenerator",
+    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "ReplanFailurePolicy", "CandidateRecord", "CandidateTable", "FilterConfig", "FilterDecision", "FunctionGenerator",
     "NoPerceptionPolicy", "NoSafePolicy", "SlamSafetyFilter", "Verdict", "slam_safety_filter",
 ]

@@ -23,6 +23,7 @@ from splam_filter.core.filter import (
     FunctionGenerator,
     NoPerceptionPolicy,
     NoSafePolicy,
+    ReplanFailurePolicy,
     SlamSafetyFilter,
     Verdict,
     slam_safety_filter,
@@ -382,15 +383,33 @@ def test_planning_errors_propagate_unchanged():
         f.plan(req(time_budget_s=0.01))
 
 
-def test_replan_failure_propagates_and_is_emitted():
+def test_replan_failure_propagates_and_is_emitted_with_the_raise_policy():
+    hub = EventHub()
+    seen = []
+    hub.subscribe(seen.append)
+    exc = NoPathError("blocked after recovery")
+    cfg = dataclasses.replace(CFG0, replan_failure_policy=ReplanFailurePolicy.RAISE)
+    f = SlamSafetyFilter(FakeFailOnCallGenerator(exc, fail_on=[2]), heading_scorer(10.0), cfg, hub)
+    with pytest.raises(NoPathError) as ei:
+        f.plan(req(goal=(0.0, 3.0)))
+    assert ei.value is exc and seen[-1].kind == EVENT_REPLAN_FAILED
+
+
+def test_by_default_a_failed_replan_leaves_the_recovery_arc_alone_committed():
+    """The paper's robot executes the recovery, then plans again: a planner that cannot continue from the arc's end
+    (in the arc's direction) does not end the run; the arc is the plan, committed whole, and the error is kept."""
     hub = EventHub()
     seen = []
     hub.subscribe(seen.append)
     exc = NoPathError("blocked after recovery")
     f = SlamSafetyFilter(FakeFailOnCallGenerator(exc, fail_on=[2]), heading_scorer(10.0), CFG0, hub)
-    with pytest.raises(NoPathError) as ei:
-        f.plan(req(goal=(0.0, 3.0)))
-    assert ei.value is exc and seen[-1].kind == EVENT_REPLAN_FAILED
+    plan = f.plan(req(goal=(0.0, 3.0)))
+    d = plan.interventions[-1]
+    assert d.verdict in (Verdict.VETOED_RECOVERED, Verdict.VETOED_NO_SAFE) and "recovery arc alone" in d.reason
+    assert plan.trajectory is d.recovery and plan.commit.end_index == len(plan.trajectory) - 1
+    assert plan.info["replan_error"] == str(exc) and plan.prefix_to_execute(0.5).arc_length_m()[-1] == (
+        pytest.approx(plan.trajectory.arc_length_m()[-1]))  # the whole arc, whatever the execute length
+    assert [e.kind for e in seen].count(EVENT_REPLAN_FAILED) == 1 and seen[-1].kind == "plan.trajectory"
 
 
 @pytest.mark.parametrize("scorer, match", [
