@@ -16,13 +16,13 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
 
+from splam_filter.demo import machine_info
 from splam_filter.planners.ruckig_param import RuckigConfig, RuckigTimeParametrizer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,7 +81,7 @@ def main() -> None:
         "configs": {k: {f: getattr(c, f) for f in c.__dataclass_fields__} for k, c in configs.items()},
         "repeats": args.repeats,
         "target_ms": 1.0,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg": os.getloadavg()},
+        "machine": machine_info(),  # commit, date, load (other jobs on a shared machine slow it)
         "cases": rows,
     }
     RESULTS.write_text(json.dumps(out, indent=2, default=str))
