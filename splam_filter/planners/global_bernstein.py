@@ -17,6 +17,13 @@ it waypoints from a global path.  :class:`GlobalBernstein` is a
    only through the waypoints of the first ``GridPathConfig.horizon_m`` (3 m) of the path, to the first
    waypoint beyond (``Plan.info["horizon_target"]``; None once the goal is within reach).
 
+When no curve can be solved from the start (a Bernstein chain cannot turn on the spot: a start facing a box, the end
+of a backward recovery arc facing away from the path), the plan is one collision-free arc of the recovery family
+(1 m forward or backward, up to 30 deg) whose end faces the first waypoint best, recorded in
+``Plan.info["fallback"]`` -- as Nav2's recovery behaviours back up or spin -- and the next request plans from
+there (``fallback_arcs=None``: the error instead; a request with ``start_direction`` set, a filter's replan
+after its own recovery arc, always gets the error: the filter decides).  No free arc: the error.
+
 No waypoint (a straight run to the goal) is the plain Bernstein plan.  Wrap it as usual:
 ``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>>``.
 
@@ -33,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError, GoalInvalidError, InvalidInputError, NoPathError, StartInvalidError
+from splam_filter.core.errors import (ConfigError, GoalInvalidError, InvalidInputError, NoPathError, PlanningError,
+                                      StartInvalidError)
 from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Goal, OccupancyGrid, Plan, PlanningRequest
 from splam_filter.planners._common import DistanceField
@@ -262,8 +270,17 @@ class GlobalBernstein:
     The request's ``world`` must be the known grid (an :class:`OccupancyGrid`).
     """
 
-    def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None) -> None:
+    def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None, *,
+                 fallback_arcs: "RecoveryConfig | None | str" = "default") -> None:
         from splam_filter.bernstein import BernsteinPlanner
+        from splam_filter.core.recovery import RecoveryConfig
+
+        if isinstance(fallback_arcs, str) and fallback_arcs == "default":
+            fallback_arcs = RecoveryConfig()
+        if fallback_arcs is not None and not isinstance(fallback_arcs, RecoveryConfig):
+            raise TypeError(f"GlobalBernstein fallback_arcs must be a RecoveryConfig or None, got "
+                            f"{type(fallback_arcs).__name__}")
+        self.fallback_arcs = fallback_arcs
 
         bernstein = bernstein if bernstein is not None else BernsteinPlanner()
         if not isinstance(bernstein, BernsteinPlanner):
@@ -288,8 +305,39 @@ class GlobalBernstein:
         wps, target = self.global_planner.within_horizon(request.world, (s.x, s.y), (g.x, g.y),
                                                          self.global_planner.config.horizon_m)
         local = g if target is None else Goal(float(target[0]), float(target[1]), g.tolerance_m)
-        plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s)
+        try:
+            plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s)
+        except PlanningError as e:
+            if self.fallback_arcs is None or request.start_direction is not None:
+                raise
+            aim = wps[0] if len(wps) else np.array([local.x, local.y])
+            return self._fallback_arc(request, np.asarray(aim, dtype=float), e)
         info = dict(plan.info)
         info["waypoints"] = wps.tolist()
         info["horizon_target"] = None if target is None else target.tolist()
+        info["fallback"] = None
         return Plan(plan.trajectory, repr(self), plan.interventions, plan.commit, info)
+
+    def _fallback_arc(self, request: PlanningRequest, aim: np.ndarray, error: Exception) -> Plan:
+        """A Bernstein chain cannot turn on the spot: from a pose facing away from the path (a start facing a box,
+        the end of a backward recovery arc) every solve can fail.  Then, as Nav2's recovery behaviours back up or
+        spin, the plan is one collision-free arc of the recovery family (1 m forward or backward, up to 30 deg)
+        whose end faces the first waypoint best; the next request plans from there.  None free: the error."""
+        from splam_filter.core.recovery import recovery_set
+
+        cands = recovery_set(request.start, self.fallback_arcs, grid=request.world).candidates
+        if not cands:
+            raise error
+        best, best_cost = None, math.inf
+        for c in cands:
+            e = c.trajectory.end
+            bearing = math.atan2(aim[1] - e.y, aim[0] - e.x)
+            off = abs(math.atan2(math.sin(bearing - e.yaw), math.cos(bearing - e.yaw)))
+            cost = off + 0.1 * math.hypot(aim[0] - e.x, aim[1] - e.y) + (0.01 if int(c.direction) < 0 else 0.0)
+            if cost < best_cost:
+                best, best_cost = c, cost
+        info = {"fallback": {"kind": "arc", "direction": int(best.direction),
+                             "deviation_deg": math.degrees(best.deviation_rad), "aim": aim.tolist(),
+                             "error": f"{type(error).__name__}: {error}"},
+                "waypoints": [], "horizon_target": None}
+        return Plan(best.trajectory, repr(self), (), None, info)

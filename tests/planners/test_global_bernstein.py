@@ -1,10 +1,15 @@
-"""GlobalBernstein (planners/global_bernstein.py): the receding horizon that keeps each curve's NLP small."""
+"""GlobalBernstein (planners/global_bernstein.py): the receding horizon that keeps each curve's NLP small, and the
+arc it falls back to when no curve can be solved."""
+
+import dataclasses
+import math
 
 import numpy as np
 import pytest
 
-from splam_filter.core.errors import ConfigError
-from splam_filter.core.types import Goal, PlanningRequest, Pose2D
+from splam_filter.bernstein import BernsteinPlanner
+from splam_filter.core.errors import ConfigError, NoPathError
+from splam_filter.core.types import Direction, Goal, PlanningRequest, Pose2D
 from splam_filter.planners._common import DistanceField
 from splam_filter.planners.global_bernstein import GlobalBernstein, GridPathConfig, GridPathPlanner
 from splam_filter.sim.grid import map_to_grid
@@ -61,3 +66,43 @@ def test_horizon_is_validated():
     for bad in (0.0, -1.0, float("nan"), True):
         with pytest.raises(ConfigError, match="horizon_m"):
             GridPathConfig(horizon_m=bad)
+
+
+class FakeFailingBernstein(BernsteinPlanner):
+    """A Bernstein planner whose every solve fails (as from a pose facing away from the path)."""
+
+    def plan_through(self, *a, **k):
+        raise NoPathError("fake: every solved curve failed the dense check", generator=repr(self))
+
+
+@pytest.fixture(scope="module")
+def training_grid():
+    return map_to_grid(load_map("training"))
+
+
+def test_when_every_solve_fails_the_plan_is_the_free_arc_that_turns_towards_the_path(training_grid):
+    start = Pose2D(3.5, 2.0, math.pi)  # open floor, facing west; the goal is north-east
+    req = PlanningRequest(start=start, goal=Goal(5.8, 8.5, 0.3), world=training_grid, seed=0)
+    plan = GlobalBernstein(FakeFailingBernstein()).plan(req)
+    fb = plan.info["fallback"]
+    assert fb["kind"] == "arc" and "fake: every solved curve" in fb["error"]
+    assert plan.trajectory.arc_length_m()[-1] == pytest.approx(1.0, abs=1e-3)  # one recovery-family arc
+    aim = np.asarray(fb["aim"])
+
+    def off(p):
+        b = math.atan2(aim[1] - p.y, aim[0] - p.x)
+        return abs(math.atan2(math.sin(b - p.yaw), math.cos(b - p.yaw)))
+
+    assert off(plan.trajectory.end) < off(start) - math.radians(20)  # turned towards the path (30 deg arcs)
+    assert DistanceField.from_grid(training_grid).query(plan.trajectory.poses[:, :2]).min() >= 0.18
+    with pytest.raises(NoPathError, match="fake"):
+        GlobalBernstein(FakeFailingBernstein(), fallback_arcs=None).plan(req)
+    with pytest.raises(NoPathError, match="fake"):  # a filter's replan after its recovery: the filter decides
+        GlobalBernstein(FakeFailingBernstein()).plan(dataclasses.replace(req, start_direction=Direction.FORWARD))
+
+
+def test_a_boxed_in_start_keeps_the_planning_error(training_grid):
+    """training:walk_sw's start, 0.95 m from the west wall, facing the box at (2, 3): no 1 m arc is free."""
+    req = PlanningRequest(start=Pose2D(0.956, 2.56, -0.005), goal=Goal(5.8, 8.5, 0.3), world=training_grid, seed=0)
+    with pytest.raises(NoPathError, match="fake"):
+        GlobalBernstein(FakeFailingBernstein()).plan(req)
