@@ -75,7 +75,8 @@ class Args:
 # ---------------------------------------------------------------- printing
 RULES = {
     "alignment": "the safe arc whose end best aligns with the planned path",
-    "best_score": "the best-aligned safe arc lies next to an unsafe one, so the highest-scoring safe arc (the paper's rule)",
+    "aligned_margin": "the best-aligned safe arc lies next to an unsafe one, so the best-aligned safe arc that does not",
+    "best_score": "every safe arc lies next to an unsafe one (or the paper's rule was chosen): the highest-scoring safe arc",
     "best_effort": "no arc was safe; the highest-scoring one",
 }
 

@@ -46,7 +46,11 @@ trajectory up to ``2 * alignment_lookahead_m + recovery length`` of arc length
 and ``w = alignment_heading_weight_m_per_rad`` (1 m per rad by default).
 "Too close to an unsafe candidate": an unsafe candidate in the same direction
 whose deviation differs by at most ``unsafe_margin_rad`` (2 deg, i.e. an
-adjacent arc, by default).
+adjacent arc, by default).  What replaces a discarded choice is
+``FilterConfig.near_unsafe_choice``: by default the best-aligned safe arc that
+is not too close to an unsafe one (``NearUnsafeChoice.ALIGNED_MARGIN``); the
+paper's literal "best Q value" (``BEST_SCORE``) made Table 1 runs back off and
+retry the same vetoed turn (see :class:`NearUnsafeChoice`).
 
 Imports numpy only.
 """
@@ -114,6 +118,23 @@ class ReplanFailurePolicy(Enum):
     RAISE = "raise"  # re-raise the inner PlanningError (after the filter.replan_failed event)
 
 
+class NearUnsafeChoice(Enum):
+    """What replaces the best-aligned safe recovery arc when it lies too close to an unsafe one.
+
+    The paper: "If the chosen pose is too close to the unsafe ones, it is discarded and the pose with the best
+    Q value is chosen" (``BEST_SCORE``).  Measured in Table 1 with own SLAM (map3, q, seed 0, a 300 s run that
+    never reached its goal): the best Q value is nearly always the straight backward arc -- retreating along the
+    arrival path keeps every mapped point in view --, so the robot backed off 1 m, the planner asked for the
+    same vetoed turn again, and the run became a limit cycle (44 recoveries, most of them straight back).
+    ``ALIGNED_MARGIN`` (the default) keeps the paper's intent -- never execute a safe arc that borders an unsafe
+    one -- and its first criterion -- alignment with the global path --: the best-aligned safe arc that is not
+    too close to an unsafe one; only when every safe arc is too close does it fall back to the paper's rule.
+    """
+
+    ALIGNED_MARGIN = "aligned_margin"  # default: the best-aligned safe arc not next to an unsafe one
+    BEST_SCORE = "best_score"  # the paper's literal rule: the safe arc with the best score among the others
+
+
 class NoPerceptionPolicy(Enum):
     """What to do without a perception state (None, or SLAM not initialised yet)."""
 
@@ -138,7 +159,8 @@ class FilterConfig:
     ``radians(30)``, the paper's "detrimental for SLAM" limit) to veto larger
     turns whatever the scorer says -- useful with the N3D baseline.
     ``unsafe_margin_rad``, ``alignment_lookahead_m``,
-    ``alignment_heading_weight_m_per_rad``: the choice rule (module docstring).
+    ``alignment_heading_weight_m_per_rad``, ``near_unsafe_choice``: the choice rule (module docstring,
+    :class:`NearUnsafeChoice`).
     ``no_safe_policy``: RAISE by default.  ``no_perception_policy``:
     PASS_THROUGH by default (recorded as UNSCORED).  ``replan_failure_policy``: ARC_ONLY by default --
     when the inner planner cannot plan from the recovery's end (it is asked to continue in the arc's
@@ -166,6 +188,7 @@ class FilterConfig:
     unsafe_margin_rad: float = math.radians(2.0)
     alignment_lookahead_m: float = 1.0
     alignment_heading_weight_m_per_rad: float = 1.0
+    near_unsafe_choice: NearUnsafeChoice = NearUnsafeChoice.ALIGNED_MARGIN
     no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
     no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
     replan_failure_policy: ReplanFailurePolicy = ReplanFailurePolicy.ARC_ONLY
@@ -192,6 +215,7 @@ class FilterConfig:
         if self.max_alignment_residual_m is not None:
             num("max_alignment_residual_m", 0.0, False)
         for name, typ in (("recovery", RecoveryConfig), ("n3d", N3DConfig), ("heading_mode", HeadingMode),
+                          ("near_unsafe_choice", NearUnsafeChoice),
                           ("no_safe_policy", NoSafePolicy), ("no_perception_policy", NoPerceptionPolicy),
                           ("replan_failure_policy", ReplanFailurePolicy)):
             if not isinstance(getattr(self, name), typ):
@@ -291,8 +315,8 @@ class FilterDecision:
     :class:`CandidateTable`: a sequence of :class:`CandidateRecord`, with the
     arrays behind it as attributes);
     ``rejected``: candidates dropped before scoring (collision, curvature).
-    ``choice_rule``: "alignment", "best_score" (the aligned choice was too
-    close to an unsafe candidate and was discarded), "alignment_near_unsafe"
+    ``choice_rule``: "alignment", "aligned_margin" / "best_score" (the aligned choice was too
+    close to an unsafe candidate and was discarded: :class:`NearUnsafeChoice`), "alignment_near_unsafe"
     (the discarded one was the only safe candidate), "best_effort" or "".  ``recovery``: the
     chosen arc, as scored (moved in time onto the timeline of the trajectory it
     is part of; where the robot runs it is ``Plan.commit``'s business).
@@ -488,7 +512,7 @@ class SlamSafetyFilter(GeneratorWrapper):
         devs = np.fromiter((c.deviation_rad for c in cands), dtype=float, count=m)
         cost = self._alignment_cost(traj, cft.end_poses) if m else np.zeros(0)
         near = self._near_unsafe(devs, cft.direction, csafe)
-        chosen, rule = self._choose(cscores, csafe, cost, near)
+        chosen, rule = self._choose(cscores, csafe, cost, near, cfg.near_unsafe_choice)
         if chosen is None and m and cfg.no_safe_policy is NoSafePolicy.BEST_EFFORT:
             best = np.flatnonzero(cscores == cscores.max())
             chosen, rule = int(best[np.argmin(cost[best])]), "best_effort"
@@ -568,13 +592,16 @@ class SlamSafetyFilter(GeneratorWrapper):
         return (same & close & ~safe[None, :]).any(axis=1)
 
     @staticmethod
-    def _choose(scores: np.ndarray, safe: np.ndarray, cost: np.ndarray, near: np.ndarray) -> tuple[int | None, str]:
-        """The paper's choice among the scored recovery candidates: (index or None, rule).
+    def _choose(scores: np.ndarray, safe: np.ndarray, cost: np.ndarray, near: np.ndarray,
+                near_choice: NearUnsafeChoice = NearUnsafeChoice.BEST_SCORE) -> tuple[int | None, str]:
+        """The choice among the scored recovery candidates: (index or None, rule).
 
         1. Among the safe candidates, the best aligned one (least ``cost``): rule "alignment".
-        2. If it is too close to an unsafe candidate (``near``) it is discarded -- never re-picked --
-           and the safe candidate with the best score among the *others* is chosen (ties: the
-           better aligned): rule "best_score".
+        2. If it is too close to an unsafe candidate (``near``) it is discarded -- never re-picked -- and
+           * ``NearUnsafeChoice.ALIGNED_MARGIN``: the best-aligned safe candidate that is not too close to an
+             unsafe one is chosen: rule "aligned_margin"; if every safe candidate is too close, as BEST_SCORE;
+           * ``NearUnsafeChoice.BEST_SCORE`` (the paper's words): the safe candidate with the best score among the
+             *others* is chosen (ties: the better aligned): rule "best_score".
         3. If the discarded one was the only safe candidate, it is kept after all (a safe arc
            next to an unsafe one beats stopping): rule "alignment_near_unsafe".
         None when no candidate is safe.
@@ -588,6 +615,10 @@ class SlamSafetyFilter(GeneratorWrapper):
         others = idx[idx != aligned]
         if others.size == 0:
             return aligned, "alignment_near_unsafe"
+        if near_choice is NearUnsafeChoice.ALIGNED_MARGIN:
+            clear = others[~near[others]]
+            if clear.size:
+                return int(clear[np.argmin(cost[clear])]), "aligned_margin"
         best = others[scores[others] == scores[others].max()]
         return int(best[np.argmin(cost[best])]), "best_score"
 
@@ -645,6 +676,6 @@ def slam_safety_filter(
 
 
 __all__ = [
-    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "ReplanFailurePolicy", "CandidateRecord", "CandidateTable", "FilterConfig", "FilterDecision", "FunctionGenerator",
+    "EVENT_DECISION", "EVENT_REPLAN_FAILED", "NearUnsafeChoice", "ReplanFailurePolicy", "CandidateRecord", "CandidateTable", "FilterConfig", "FilterDecision", "FunctionGenerator",
     "NoPerceptionPolicy", "NoSafePolicy", "SlamSafetyFilter", "Verdict", "slam_safety_filter",
 ]

@@ -21,6 +21,7 @@ from splam_filter.core.filter import (
     EVENT_REPLAN_FAILED,
     FilterConfig,
     FunctionGenerator,
+    NearUnsafeChoice,
     NoPerceptionPolicy,
     NoSafePolicy,
     ReplanFailurePolicy,
@@ -174,13 +175,20 @@ def test_veto_splices_a_safe_recovery_and_replans_from_its_end():
     again = inner.plan(dataclasses.replace(r, start=rec.end))
     np.testing.assert_allclose(out.trajectory.poses[k - 1:], again.trajectory.poses, atol=1e-12)
     # the best-aligned safe arc (+10 deg forward, towards the goal) is adjacent to the unsafe +12 deg one, so it is
-    # discarded (never re-picked) and the rule takes the best score among the other safe arcs; all safe scores tie,
-    # and ties go to the best-aligned of those
+    # discarded (never re-picked) and the default rule takes the best-aligned safe arc that is not next to an unsafe
+    # one (+8 deg)
     safe = [c for c in d.candidates if c.safe]
     aligned = min(safe, key=lambda c: c.alignment_cost)
     assert aligned.near_unsafe and aligned.direction is Direction.FORWARD and aligned.deviation_rad == pytest.approx(10 * DEG)
-    assert d.choice_rule == "best_score" and d.chosen is not aligned and d.chosen.chosen
-    assert d.chosen.alignment_cost == min(c.alignment_cost for c in safe if c is not aligned)
+    assert d.choice_rule == "aligned_margin" and d.chosen is not aligned and d.chosen.chosen and not d.chosen.near_unsafe
+    assert d.chosen.alignment_cost == min(c.alignment_cost for c in safe if not c.near_unsafe)
+    assert d.chosen.direction is Direction.FORWARD and d.chosen.deviation_rad == pytest.approx(8 * DEG)
+    # the paper's literal rule takes the best score among the other safe arcs; all safe scores tie here, and ties
+    # go to the best-aligned of those: the same arc, by the other rule
+    fb = SlamSafetyFilter(inner, sc, dataclasses.replace(CFG0, near_unsafe_choice=NearUnsafeChoice.BEST_SCORE))
+    db = fb.plan(r).interventions[-1]
+    assert db.choice_rule == "best_score"
+    assert db.chosen.alignment_cost == min(c.alignment_cost for c in safe if c is not aligned)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -234,8 +242,10 @@ def test_stacked_outer_veto_keeps_the_discarded_inner_decisions_as_superseded():
 
 def test_nested_vetoes_put_every_splice_on_the_output_timeline():
     inner = FakeStraightLineGenerator()
-    # the inner filter vetoes any turn > 10 deg; the outer one any backward step (the inner's choice here)
-    f1 = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)
+    # the inner filter vetoes any turn > 10 deg; the outer one any backward step (the inner's choice here, by the
+    # paper's best-score rule)
+    f1 = SlamSafetyFilter(inner, heading_scorer(10.0),
+                          dataclasses.replace(CFG0, near_unsafe_choice=NearUnsafeChoice.BEST_SCORE))
     f2 = SlamSafetyFilter(f1, FakeFunctionScorer(lambda s: 1.0 if s.direction is Direction.FORWARD else -1.0), CFG0)
     out = f2.plan(req(goal=(0.0, 3.0)))
     d1, d2 = out.interventions
@@ -259,6 +269,8 @@ def test_choose_never_re_picks_the_discarded_aligned_candidate():
     chosen, rule = SlamSafetyFilter._choose(np.array([-5.0, -5.0, -20.0]), np.array([T, T, F]),
                                             np.array([0.1, 0.5, 0.0]), np.array([T, F, F]))
     assert (chosen, rule) == (1, "best_score")
+    assert SlamSafetyFilter._choose(np.array([-5.0, -5.0, -20.0]), np.array([T, T, F]), np.array([0.1, 0.5, 0.0]),
+                                    np.array([T, F, F]), NearUnsafeChoice.ALIGNED_MARGIN) == (1, "aligned_margin")
     # not near: alignment wins
     assert SlamSafetyFilter._choose(np.array([-5.0, -5.0, -20.0]), np.array([T, T, F]),
                                     np.array([0.1, 0.5, 0.0]), np.array([F, F, F])) == (0, "alignment")
@@ -268,11 +280,22 @@ def test_choose_never_re_picks_the_discarded_aligned_candidate():
     # a better score elsewhere wins over alignment among the rest; ties among the rest go to the better aligned
     assert SlamSafetyFilter._choose(np.array([-1.0, -5.0, -2.0, -2.0]), np.array([T, T, T, T]),
                                     np.array([0.1, 0.2, 0.9, 0.4]), np.array([T, F, F, F])) == (3, "best_score")
+    # the default rule instead keeps alignment first: the best-aligned of the arcs not next to an unsafe one,
+    # whatever their scores; when every other safe arc is near an unsafe one too, the paper's rule decides
+    AM = NearUnsafeChoice.ALIGNED_MARGIN
+    assert SlamSafetyFilter._choose(np.array([-1.0, -5.0, -2.0, -2.0]), np.array([T, T, T, T]),
+                                    np.array([0.1, 0.2, 0.9, 0.4]), np.array([T, F, F, F]), AM) == (1, "aligned_margin")
+    assert SlamSafetyFilter._choose(np.array([-1.0, -5.0, -2.0, -2.0]), np.array([T, T, T, T]),
+                                    np.array([0.1, 0.2, 0.9, 0.4]), np.array([T, T, F, T]), AM) == (2, "aligned_margin")
+    assert SlamSafetyFilter._choose(np.array([-1.0, -5.0, -2.0, -3.0]), np.array([T, T, T, T]),
+                                    np.array([0.1, 0.2, 0.9, 0.4]), np.array([T, T, T, T]), AM) == (2, "best_score")
+    assert SlamSafetyFilter._choose(np.array([-5.0, -20.0]), np.array([T, F]), np.array([0.1, 0.0]),
+                                    np.array([T, F]), AM) == (0, "alignment_near_unsafe")
     assert SlamSafetyFilter._choose(np.array([-5.0, -5.0]), np.array([F, F]), np.array([0.1, 0.2]),
                                     np.array([F, F])) == (None, "")
 
 
-def test_too_close_to_unsafe_takes_the_best_score_instead():
+def test_too_close_to_unsafe_takes_the_best_score_with_the_papers_rule():
     # safe iff deviation in [4, 30] deg to the left, forward; score grows with deviation.
     def score(s):
         if s.direction is Direction.BACKWARD or s.heading_change_rad > 30 * DEG + 1e-9:
@@ -282,10 +305,16 @@ def test_too_close_to_unsafe_takes_the_best_score_instead():
 
     # goal straight ahead with a tiny left offset: the best-aligned safe arc is +4 deg, adjacent to unsafe +2 deg
     inner = FunctionGenerator(lambda r: _with_kink(r), "kinked")
-    f = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0))
+    f = SlamSafetyFilter(inner, FakeFunctionScorer(score),
+                         FilterConfig(threshold=0.0, near_unsafe_choice=NearUnsafeChoice.BEST_SCORE))
     d = f.plan(req(goal=(4.0, 0.0))).interventions[-1]
     assert d.verdict is Verdict.VETOED_RECOVERED
     assert d.choice_rule == "best_score" and d.chosen.deviation_rad == pytest.approx(30 * DEG)
+    # the default rule keeps to the path: +6 deg, the best-aligned safe arc with safe neighbours
+    fd = SlamSafetyFilter(inner, FakeFunctionScorer(score), FilterConfig(threshold=0.0))
+    dd = fd.plan(req(goal=(4.0, 0.0))).interventions[-1]
+    assert dd.choice_rule == "aligned_margin" and dd.chosen.deviation_rad == pytest.approx(6 * DEG)
+    assert dd.chosen.direction is Direction.FORWARD
     near = [c for c in d.candidates if c.safe and c.near_unsafe]
     assert [round(c.deviation_rad / DEG) for c in near] == [4]
     # with the margin off, alignment wins: +4 deg
@@ -567,8 +596,12 @@ def test_seeded_fuzz_invariants_over_random_tables_clouds_and_goals():
             assert d.chosen.alignment_cost == aligned.alignment_cost and not d.chosen.near_unsafe
         elif d.choice_rule == "alignment_near_unsafe":
             assert safe == [aligned] and d.chosen is aligned
-        else:  # the aligned one is discarded and never re-picked
+        elif d.choice_rule == "aligned_margin":  # the aligned one is discarded and never re-picked
+            assert aligned.near_unsafe and d.chosen is not aligned and not d.chosen.near_unsafe
+            assert d.chosen.alignment_cost == min(c.alignment_cost for c in safe if not c.near_unsafe)
+        else:  # every other safe arc is near an unsafe one too: the paper's rule
             assert d.choice_rule == "best_score" and aligned.near_unsafe and d.chosen is not aligned
+            assert all(c.near_unsafe for c in safe)
             assert d.chosen.score == max(c.score for c in safe if c is not aligned)
     assert n_veto > 20 and n_safe > 10 and n_none > 5, (n_veto, n_safe, n_none)
 
@@ -580,7 +613,7 @@ def test_decision_summary_is_json_ready():
     d = f.plan(req(goal=(0.0, 3.0))).interventions[-1]
     s = json.loads(json.dumps(d.summary()))
     assert s["verdict"] == "vetoed_recovered" and s["n_candidates"] == 62 and s["chosen"]["safe"] is True
-    assert s["chosen"]["deviation_deg"] == pytest.approx(10.0) and s["step"]["heading_change_deg"] == pytest.approx(90.0)
+    assert s["chosen"]["deviation_deg"] == pytest.approx(8.0) and s["step"]["heading_change_deg"] == pytest.approx(90.0)
     u = SlamSafetyFilter(FakeStraightLineGenerator(), heading_scorer(10.0), CFG0).plan(req(perception=None))
     assert json.loads(json.dumps(u.interventions[-1].summary()))["step"] is None
 
