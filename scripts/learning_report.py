@@ -365,7 +365,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cv", type=int, default=5, help="episode-grouped cross-validation folds (0: off)")
     ap.add_argument("--n-boot", type=int, default=1000, help="episode bootstrap resamples of the CV AUCs")
     ap.add_argument("--save-table", default=None, metavar="QTABLE.npz",
-                    help="save the offline-learned table (train part), its threshold chosen on the calibration part "
+                    help="save the offline-learned table (train part) -- raw or its monotone projection, whichever "
+                         "ranks the calibration part better --, its threshold chosen on the calibration part "
                          "recorded in its metadata for the transitions' backend")
     args = ap.parse_args(argv)
     records = read_transitions(args.transitions)
@@ -400,7 +401,19 @@ def main(argv: list[str] | None = None) -> int:
             described = {"camera_profile": None, "n3d_config": None}
             print("learning_report --save-table: the transitions name no camera profile; the table records "
                   "camera_profile and n3d_config as unknown (not checked when scoring)")
-        t = kept["table"].with_metadata(map=",".join(rep["inputs"]["maps"]), slam_backend=",".join(backends),
+        # raw or monotone: whichever ranks the CALIBRATION part better (never the test part); ties go to the
+        # monotone projection, the table with less freedom (splam_filter.learning.smoothing)
+        auc_raw = rep["scorers"]["q"]["calibration"]["auc"]
+        auc_mono = rep["scorers"]["q[monotone]"]["calibration"]["auc"]
+        use_mono = auc_mono is not None and (auc_raw is None or auc_mono >= auc_raw)
+        chosen = kept["monotone"] if use_mono else kept["table"]
+        print(f"shipping the {'monotone projection' if use_mono else 'raw table'}: calibration AUC "
+              f"raw {auc_raw}, monotone {auc_mono}")
+        t = chosen.with_metadata(map=",".join(rep["inputs"]["maps"]), slam_backend=",".join(backends),
+                                        variant_choice={"shipped": "monotone" if use_mono else "raw",
+                                                        "rule": "higher ROC AUC on the calibration part; ties: "
+                                                                "monotone",
+                                                        "calibration_auc": {"raw": auc_raw, "monotone": auc_mono}},
                                         **described,
                                         policy="offline Q-learning replay of uniform random walks",
                                         seed=args.seed, schedule=f"offline: {args.passes} passes over the train part "

@@ -31,7 +31,8 @@ the reward weights, alpha, gamma, terminal handling, training policy, SLAM
 backend, map, seed, schedule, visit-count shape, file version and the
 calibrated threshold per SLAM backend.  Loading checks all of it.  Optional
 (:data:`OPTIONAL_METADATA_FIELDS`): ``threshold_provenance`` -- per backend, where
-its threshold comes from (transitions, steps, failures, rule, confusion).
+its threshold comes from (transitions, steps, failures, rule, confusion) --, ``smoothing`` and
+``variant_choice`` (a shipped table that is the monotone projection of the learned one says so, and why).
 
 Visit counts (``QTable.visits``): how many Q updates each cell received
 (None: unknown, e.g. the reward prior or a hand-made table -- every cell is
@@ -189,8 +190,10 @@ METADATA_FIELDS = (
 
 
 #: fields a table may have but need not (older files lack them): ``threshold_provenance`` maps a backend to where
-#: its calibrated threshold comes from (merged per backend by :meth:`QTable.with_metadata`, as ``thresholds``)
-OPTIONAL_METADATA_FIELDS = ("threshold_provenance",)
+#: its calibrated threshold comes from (merged per backend by :meth:`QTable.with_metadata`, as ``thresholds``);
+#: ``smoothing``: the shape constraint applied after learning (:mod:`splam_filter.learning.smoothing`);
+#: ``variant_choice``: which of the raw / smoothed tables was shipped and by what rule (``scripts/learning_report.py``)
+OPTIONAL_METADATA_FIELDS = ("threshold_provenance", "smoothing", "variant_choice")
 
 
 def _jsonable(x: Any) -> Any:

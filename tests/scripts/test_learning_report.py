@@ -68,6 +68,12 @@ def test_save_table_writes_the_learned_table_with_its_calibrated_threshold(tmp_p
                      "--passes", "3", "--cv", "0", "--save-table", str(q)]) == 0
     t = QTable.load(q)
     rep = json.loads((tmp_path / "r.json").read_text())
-    assert t.threshold("none") == pytest.approx(rep["scorers"]["q"]["calibration"]["threshold"])
+    vc = t.metadata["variant_choice"]  # raw or monotone: the better ranking of the calibration part, ties monotone
+    auc = {k: rep["scorers"][n]["calibration"]["auc"] for k, n in (("raw", "q"), ("monotone", "q[monotone]"))}
+    assert vc["calibration_auc"] == auc
+    assert vc["shipped"] == ("monotone" if auc["monotone"] >= auc["raw"] else "raw")
+    name = "q[monotone]" if vc["shipped"] == "monotone" else "q"
+    assert t.threshold("none") == pytest.approx(rep["scorers"][name]["calibration"]["threshold"])
+    assert ("smoothing" in t.metadata) == (vc["shipped"] == "monotone")
     assert t.visits is not None and t.visits.sum() > 0 and t.metadata["map"] == "fake"
     assert t.metadata["camera_profile"] is None  # the fake names no camera: unknown, not invented
