@@ -92,9 +92,14 @@ def describe(d: FilterDecision, plan: Plan) -> list[str]:
         lines.append(f"  recovery  : {c.direction.name.lower()} arc {math.degrees(c.deviation_rad):+.0f} deg, N3D {c.features.n3d}, "
                      f"score {c.score:.2f}; {n_safe}/{len(d.candidates)} candidates safe, {len(d.rejected)} rejected (collision)")
         lines.append(f"  rule      : '{d.choice_rule}' - {RULES.get(d.choice_rule, d.choice_rule)}")
-        lines.append(f"  commit    : the recovery arc ({plan.commit.length_m:.2f} m, until t = "
-                     f"{plan.trajectory.t_s[plan.commit.end_index]:.2f} s) runs first; Bernstein replanned from "
-                     f"({c.features.end_pose.x:.2f}, {c.features.end_pose.y:.2f}, {math.degrees(c.features.end_pose.yaw):.0f} deg)")
+        end = (f"({c.features.end_pose.x:.2f}, {c.features.end_pose.y:.2f}, "
+               f"{math.degrees(c.features.end_pose.yaw):.0f} deg)")
+        if plan.info.get("replan_error"):  # ReplanFailurePolicy.ARC_ONLY: the arc alone, the next cycle plans
+            lines.append(f"  commit    : the recovery arc ({plan.commit.length_m:.2f} m) alone: Bernstein found no "
+                         f"plan from its end {end}, so the robot runs the arc and plans again from there")
+        else:
+            lines.append(f"  commit    : the recovery arc ({plan.commit.length_m:.2f} m, until t = "
+                         f"{plan.trajectory.t_s[plan.commit.end_index]:.2f} s) runs first; Bernstein replanned from {end}")
     lines.append(f"  plan      : {plan.trajectory}, ends at ({plan.trajectory.end.x:.2f}, {plan.trajectory.end.y:.2f}); "
                  f"filter {d.elapsed_s * 1e3:.1f} ms, planners {d.inner_elapsed_s * 1e3:.0f} ms")
     return lines

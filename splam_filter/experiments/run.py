@@ -318,13 +318,15 @@ def _navigator_config(spec: RunSpec):
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
 
 
-def run_one(spec: RunSpec, *, failure=None, shadows=None) -> RunRecord:
+def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRecord:
     """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``.
 
     ``failure``: a :class:`~splam_filter.slam.failure.FailureConfig` that judges the run instead of the
     navigator's default (the rule studies of ``scripts/failure_rule_shadow.py``; ``eval`` never passes one).
     ``shadows``: ``{name: FailureConfig}`` judged on the same frames without ending the run; what each would
-    have judged is in ``RunRecord.shadow_failures``."""
+    have judged is in ``RunRecord.shadow_failures``.
+    ``listeners``: callables subscribed to the run's :class:`~splam_filter.core.events.EventHub` (every event of
+    the world, SLAM, filter and navigator; ``scripts/trace_run.py`` prints each filter decision this way)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from collections import Counter
 
@@ -355,10 +357,14 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None) -> RunRecord:
     map_spec = load_map(spec.map)
     task = get_task(map_spec, spec.task)
     camera = CameraConfig.fast() if spec.camera == "fast" else CameraConfig.default()
-    hub = EventHub() if spec.rrd else None
+    hub = EventHub() if spec.rrd or listeners else None
+    for listener in listeners:
+        if not callable(listener):
+            raise TypeError(f"run_one: a listener must be callable(event), got {type(listener).__name__}")
+        hub.subscribe(listener)
     logger = None
     with World.from_spec(map_spec, camera=camera) as world:
-        if hub is not None:
+        if spec.rrd:
             from splam_filter.rerun_log import RerunLogger
 
             os.makedirs(os.path.dirname(os.path.abspath(spec.rrd)), exist_ok=True)
