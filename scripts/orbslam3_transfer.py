@@ -1,8 +1,8 @@
 """The paper's transfer claim, measured: the shipped Q table (learned with own SLAM only) on ORB-SLAM3 transitions.
 
     python scripts/orbslam3_transfer.py [--orb docs/results/transitions/training_fast_orbslam3_s5.transitions.jsonl]
-        [--own docs/results/transitions/training_fast_own_s1.transitions.jsonl]
-        [--own-log docs/results/transitions/training_fast_own_s3.jsonl]
+        [--own docs/results/transitions/training_fast_own_s7s8.transitions.jsonl]
+        [--own-log OTHER_OWN_COLLECTION.jsonl]
         [--out-json docs/results/orbslam3_transfer.json] [--out-png docs/results/orbslam3_transfer.png]
         [--record-table splam_filter/data/qtables/own_fast.npz] [--min-failures 10] [--n-boot 1000]
 
@@ -61,8 +61,8 @@ from splam_filter.learning.offline import StepRecord, episodes, read_transitions
 TR = ROOT / "docs" / "results" / "transitions"
 DEFAULT_ORB = TR / "training_fast_orbslam3_s5.transitions.jsonl"
 DEFAULT_ORB_LOG = TR / "training_fast_orbslam3_s5.jsonl"
-DEFAULT_OWN = TR / "training_fast_own_s1.transitions.jsonl"
-DEFAULT_OWN_LOG = TR / "training_fast_own_s3.jsonl"
+DEFAULT_OWN = TR / "training_fast_own_s7s8.transitions.jsonl"
+DEFAULT_OWN_LOG = ""  # another own-SLAM collection with the same SLAM: none yet (s1 and s3 predate the init fix)
 DEFAULT_JSON = ROOT / "docs" / "results" / "orbslam3_transfer.json"
 DEFAULT_PNG = ROOT / "docs" / "results" / "orbslam3_transfer.png"
 BACKEND = "orbslam3"

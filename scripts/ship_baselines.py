@@ -1,8 +1,9 @@
-"""Ship the SVM and NBV baselines: fitted / calibrated on the same labelled transitions and split as the Q table.
+"""Ship the SVM, N3D and NBV baselines: fitted / calibrated on the same labelled transitions and split as the Q table.
 
-    python scripts/ship_baselines.py [docs/results/transitions/training_fast_own_s1.transitions.jsonl]
+    python scripts/ship_baselines.py [docs/results/transitions/training_fast_own_s7s8.transitions.jsonl]
         [--svm splam_filter/data/baselines/svm_own_fast.npz] [--nbv splam_filter/data/baselines/nbv_own_fast.json]
-        [--replay-log docs/results/transitions/training_fast_own_s1.nbv_replay.jsonl] [--only svm|nbv]
+        [--n3d splam_filter/data/baselines/n3d_own_fast.json]
+        [--replay-log docs/results/transitions/training_fast_own_s7s8.nbv_replay.jsonl] [--only svm|n3d|nbv]
         [--seed 0] [--fractions 0.6,0.2,0.2] [--min-safe-acceptance 0.8] [--max-minutes M]
 
 The split is the one ``scripts/learning_report.py --save-table`` made the shipped Q table with: by episode,
@@ -12,6 +13,8 @@ The split is the one ``scripts/learning_report.py --save-table`` made the shippe
   Monte Carlo cross-validation grouped by episode, ``--cv-splits`` 10), its threshold chosen on the CALIBRATION part by the
   paper's FP-first rule (:mod:`splam_filter.learning.calibration`); written as an ``SvmModel`` ``.npz`` (arrays
   only, no pickle) whose ``info`` JSON holds the metadata (:data:`splam_filter.core.shipped.BASELINE_FIELDS`);
+* ``n3d``: N3D alone (:class:`~splam_filter.core.scorers.N3DScorer`), nothing fitted; its point threshold chosen
+  on the CALIBRATION part by the same rule; written as JSON (threshold + metadata);
 * ``nbv``: the NBV score needs the SLAM map and pose, which the transitions do not carry, so every CALIBRATION
   episode is driven again in :class:`~splam_filter.learning.env.StepEnv` (own SLAM is deterministic given the
   episode's seed; :mod:`splam_filter.learning.replay`), each logged action scored by
@@ -50,7 +53,7 @@ from splam_filter.core.qtable import N3D_MAX, camera_profile_dict  # noqa: E402
 from splam_filter.learning.calibration import ThresholdRule, choose_threshold, roc_auc  # noqa: E402
 from splam_filter.learning.offline import episodes, read_transitions, split_episodes, step_batch  # noqa: E402
 
-DEFAULT_TRANSITIONS = ROOT / "docs" / "results" / "transitions" / "training_fast_own_s1.transitions.jsonl"
+DEFAULT_TRANSITIONS = ROOT / "docs" / "results" / "transitions" / "training_fast_own_s7s8.transitions.jsonl"
 DATA = ROOT / "splam_filter" / "data" / "baselines"
 
 
@@ -122,6 +125,30 @@ def ship_svm(records, parts, args, transitions: Path) -> dict:
           f"steps ({fit.n_failed} failures); threshold {choice.threshold:.4f} on {len(cal)} calibration steps "
           f"({int(y.sum())} failures); wrote {path}", flush=True)
     return meta
+
+
+def ship_n3d(records, parts, args, transitions: Path) -> dict:
+    """The N3D baseline: nothing to fit, its point threshold chosen on the CALIBRATION part by the same rule."""
+    from splam_filter.core.scorers import N3DScorer
+
+    cal = [r for r in parts[1] if not r.collision]
+    rule = ThresholdRule(min_safe_acceptance=args.min_safe_acceptance)
+    sc = np.asarray(N3DScorer().score(step_batch(cal), None), dtype=float)
+    y = np.array([r.failed for r in cal], dtype=bool)
+    choice = choose_threshold(sc, y, rule)
+    meta = {**common_metadata(records, parts, args, transitions, "calibration (threshold)"),
+            "kind": "n3d", "version": 1, "threshold": float(choice.threshold),
+            "calibration": {**choice.to_dict(), "auc": None if math.isnan(roc_auc(sc, y)) else float(roc_auc(sc, y))}}
+    path = _write_json(Path(args.n3d), meta)
+    print(f"n3d: threshold {choice.threshold:g} points on {len(cal)} calibration steps ({int(y.sum())} failures); "
+          f"wrote {path}", flush=True)
+    return meta
+
+
+def _write_json(path: Path, meta: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(meta, indent=1, default=str) + "\n")
+    return path
 
 
 def _read_replay(path: Path) -> list[dict]:
@@ -208,9 +235,7 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
     if not complete:
         meta["split"]["used"] = (f"calibration (replayed: {len(eps)} of {len(calib)} episodes, "
                                  f"{agreement['steps_replayed']} of {len(parts[1])} steps)")
-    out = Path(args.nbv)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(meta, indent=1, default=str) + "\n")
+    out = _write_json(Path(args.nbv), meta)
     print(f"nbv: threshold {choice.threshold:.3f} on {len(usable)} replayed calibration steps ({int(y.sum())} failures); "
           f"replay agreement {agreement}; wrote {out}", flush=True)
     return meta
@@ -226,8 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("transitions", nargs="?", default=str(DEFAULT_TRANSITIONS))
     ap.add_argument("--svm", default=str(DATA / "svm_own_fast.npz"))
     ap.add_argument("--nbv", default=str(DATA / "nbv_own_fast.json"))
+    ap.add_argument("--n3d", default=str(DATA / "n3d_own_fast.json"))
     ap.add_argument("--replay-log", default=None, help="default: next to the transitions, .nbv_replay.jsonl")
-    ap.add_argument("--only", choices=["svm", "nbv"], default=None)
+    ap.add_argument("--only", choices=["svm", "n3d", "nbv"], default=None)
     ap.add_argument("--seed", type=int, default=0, help="seed of the episode split (the Q table's: 0)")
     ap.add_argument("--fractions", default="0.6,0.2,0.2")
     ap.add_argument("--min-safe-acceptance", type=float, default=0.8)
@@ -242,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
     parts = split_episodes(records, args.fractions, seed=args.seed)
     if args.only in (None, "svm"):
         ship_svm(records, parts, args, tpath)
+    if args.only in (None, "n3d"):
+        ship_n3d(records, parts, args, tpath)
     if args.only in (None, "nbv"):
         if ship_nbv(records, parts, args, tpath) is None:
             return 3

@@ -2,7 +2,7 @@
 
 ``splam_filter/data/qtables/own_fast.npz`` (+ its JSON metadata) is written by
 
-    python scripts/learning_report.py docs/results/transitions/training_fast_own_s1.transitions.jsonl \\
+    python scripts/learning_report.py docs/results/transitions/training_fast_own_s7s8.transitions.jsonl \\
         --save-table splam_filter/data/qtables/own_fast.npz
 
 offline Q-learning (the paper's reward, Eq. 2, alpha 0.1, gamma 0.5, failure terminal, 50 passes) over the
@@ -25,11 +25,13 @@ Results: ``docs/results/orbslam3_transfer.json``.
 
 The two baselines ship beside it, fitted and calibrated on the same transitions and the same split by
 
-    python scripts/ship_baselines.py docs/results/transitions/training_fast_own_s1.transitions.jsonl
+    python scripts/ship_baselines.py docs/results/transitions/training_fast_own_s7s8.transitions.jsonl
 
 * ``splam_filter/data/baselines/svm_own_fast.npz``: the SVM (:class:`~splam_filter.core.scorers.SvmModel`, arrays
   only) fitted on the TRAIN part, C and gamma by cross-validation grouped by episode; its ``info`` JSON holds the
   metadata (:data:`BASELINE_FIELDS`) and the threshold chosen on the CALIBRATION part by the same FP-first rule;
+* ``splam_filter/data/baselines/n3d_own_fast.json``: the N3D point threshold (the ``n3d`` baseline,
+  :class:`~splam_filter.core.scorers.N3DScorer`) chosen on the CALIBRATION part by the same rule;
 * ``splam_filter/data/baselines/nbv_own_fast.json``: the :class:`~splam_filter.core.scorers.NbvConfig` and the NBV
   threshold chosen by that rule on the calibration episodes, driven again to score them (the transitions carry
   no map points; :mod:`splam_filter.learning.replay`), with the replay's agreement with the log.
@@ -96,7 +98,7 @@ def threshold_provenance(backend: str = "own", table: QTable | None = None) -> d
 
 # ------------------------------------------------------------------ the baselines
 #: the shipped baselines: name -> (SVM model file, NBV calibration file) in splam_filter/data/baselines
-SHIPPED_BASELINES = {"own_fast": ("svm_own_fast.npz", "nbv_own_fast.json")}
+SHIPPED_BASELINES = {"own_fast": {"svm": "svm_own_fast.npz", "nbv": "nbv_own_fast.json", "n3d": "n3d_own_fast.json"}}
 #: what a shipped baseline's metadata must state (written by scripts/ship_baselines.py)
 BASELINE_FIELDS = ("data", "split", "slam_backend", "map", "camera_profile", "n3d_config", "threshold_rule",
                    "threshold", "machine")
@@ -125,15 +127,14 @@ class ShippedBaseline:
 
 
 def shipped_baseline_path(kind: str, name: str = DEFAULT_NAME) -> Path:
-    """The file of a shipped baseline, ``kind`` ``"svm"`` or ``"nbv"``; a typed error lists the names."""
+    """The file of a shipped baseline, ``kind`` ``"svm"``, ``"nbv"`` or ``"n3d"``; a typed error lists the names."""
     from splam_filter.core.errors import ConfigError
 
-    if kind not in ("svm", "nbv"):
-        raise ConfigError(f"no shipped baseline of kind {kind!r}; kinds: svm, nbv")
+    if kind not in ("svm", "nbv", "n3d"):
+        raise ConfigError(f"no shipped baseline of kind {kind!r}; kinds: svm, nbv, n3d")
     if name not in SHIPPED_BASELINES:
         raise ConfigError(f"no shipped baselines named {name!r}; shipped: {sorted(SHIPPED_BASELINES)}")
-    svm, nbv = SHIPPED_BASELINES[name]
-    return Path(__file__).resolve().parents[1] / "data" / "baselines" / (svm if kind == "svm" else nbv)
+    return Path(__file__).resolve().parents[1] / "data" / "baselines" / SHIPPED_BASELINES[name][kind]
 
 
 def _check_metadata(meta: Any, path: Path, kind: str) -> dict:
@@ -178,23 +179,31 @@ def load_svm_baseline(path: str | Path) -> ShippedBaseline:
     return ShippedBaseline(SvmScorer(model), float(meta["threshold"]), meta, p)
 
 
+def _read_json_baseline(path: str | Path, kind: str, what: str) -> tuple[Path, dict]:
+    """(path, checked metadata) of a JSON baseline file of ``kind`` (``what`` names it in errors)."""
+    import json
+
+    from splam_filter.core.errors import BaselineArtifactError
+
+    p = Path(path)
+    if not p.is_file():
+        raise BaselineArtifactError(f"{p}: no such {what} file; {_FIX}")
+    try:
+        meta = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise BaselineArtifactError(f"{p}: not a JSON {what} ({e}); {_FIX}") from e
+    return p, _check_metadata(meta, p, kind)
+
+
 def load_nbv_baseline(path: str | Path) -> ShippedBaseline:
     """An NBV calibration JSON written by scripts/ship_baselines.py (config + threshold + metadata), checked."""
-    import json
     from dataclasses import fields
 
     from splam_filter.core.errors import BaselineArtifactError, ConfigError
     from splam_filter.core.features import N3DConfig
     from splam_filter.core.scorers import NbvConfig, NbvScorer
 
-    p = Path(path)
-    if not p.is_file():
-        raise BaselineArtifactError(f"{p}: no such NBV calibration file; {_FIX}")
-    try:
-        meta = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise BaselineArtifactError(f"{p}: not a JSON NBV calibration ({e}); {_FIX}") from e
-    meta = _check_metadata(meta, p, "nbv")
+    p, meta = _read_json_baseline(path, "nbv", "NBV calibration")
     if meta.get("version") != 1 or not isinstance(meta.get("nbv_config"), dict):
         raise BaselineArtifactError(f"{p}: NBV calibration version {meta.get('version')!r} or its nbv_config is not "
                                     f"supported (version 1 with an nbv_config object); {_FIX}")
@@ -210,6 +219,23 @@ def load_nbv_baseline(path: str | Path) -> ShippedBaseline:
     return ShippedBaseline(NbvScorer(cfg), float(meta["threshold"]), meta, p)
 
 
+def load_n3d_baseline(path: str | Path) -> ShippedBaseline:
+    """An N3D threshold JSON written by scripts/ship_baselines.py (threshold + metadata), checked."""
+    from splam_filter.core.errors import BaselineArtifactError
+    from splam_filter.core.scorers import N3DScorer
+
+    p, meta = _read_json_baseline(path, "n3d", "N3D threshold")
+    if meta.get("version") != 1:
+        raise BaselineArtifactError(f"{p}: N3D threshold file version {meta.get('version')!r} is not supported "
+                                    f"(version 1); {_FIX}")
+    return ShippedBaseline(N3DScorer(), float(meta["threshold"]), meta, p)
+
+
+def default_n3d(name: str = DEFAULT_NAME) -> ShippedBaseline:
+    """The shipped N3D baseline: :class:`~splam_filter.core.scorers.N3DScorer` and its calibrated point threshold."""
+    return load_n3d_baseline(shipped_baseline_path("n3d", name))
+
+
 def default_svm(name: str = DEFAULT_NAME) -> ShippedBaseline:
     """The shipped SVM baseline (module docstring)."""
     return load_svm_baseline(shipped_baseline_path("svm", name))
@@ -220,6 +246,7 @@ def default_nbv(name: str = DEFAULT_NAME) -> ShippedBaseline:
     return load_nbv_baseline(shipped_baseline_path("nbv", name))
 
 
-__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "SHIPPED", "SHIPPED_BASELINES", "ShippedBaseline", "default_nbv",
-           "default_svm", "default_table", "default_threshold", "load_nbv_baseline", "load_svm_baseline",
+__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "SHIPPED", "SHIPPED_BASELINES", "ShippedBaseline", "default_n3d",
+           "default_nbv", "default_svm", "default_table", "default_threshold", "load_n3d_baseline",
+           "load_nbv_baseline", "load_svm_baseline",
            "shipped_baseline_path", "shipped_table_path", "threshold_provenance"]

@@ -19,7 +19,8 @@ transitions (``scripts/orbslam3_transfer.py``; the record says ``threshold measu
 failures)``); a backend the table has no threshold for gets the own-SLAM one and the record says ``threshold
 transferred from own (not measured)``.  The shipped table was
 learned with the fast camera profile and refuses another camera, so ``q`` without a table needs
-``camera="fast"`` (checked before any run).  ``n3d`` with :data:`N3D_THRESHOLD` points.  ``svm`` scores with the
+``camera="fast"`` (checked before any run).  ``n3d`` with the shipped point threshold
+(:func:`splam_filter.core.shipped.default_n3d`: chosen on the calibration part by the same rule).  ``svm`` scores with the
 shipped SVM (:func:`splam_filter.core.shipped.default_svm`: fitted on the train part of the same transitions,
 its threshold chosen on the calibration part by the same rule) unless ``RunSpec.table`` names an SvmModel file
 (its recorded threshold, or 0 -- the decision boundary -- when it records none); ``nbv`` with the shipped NBV
@@ -41,11 +42,6 @@ import numpy as np
 from splam_filter.core.errors import ScorerUnavailableError
 from splam_filter.experiments.spec import RunSpec
 
-#: N3D threshold (points): the FP-first calibration of scripts/learning_report.py on the calibration part of
-#: 1,057 labelled random-walk steps (training, own SLAM, 320x240; docs/results/learning_report.json, the same
-#: split the shipped table's threshold comes from).  (The steps-till-failure run used 71.5, from an earlier
-#: report on 727 steps.)
-N3D_THRESHOLD = 176.0
 #: the paper's Q threshold (PTAM, its learned table); used with the reward prior
 Q_THRESHOLD = -10.0
 #: the SVM decision boundary (score = -decision value: >= 0 means "predicted not to fail")
@@ -116,9 +112,7 @@ def default_threshold(spec: RunSpec, table=None) -> float | None:
         return None
     if spec.threshold is not None:
         return float(spec.threshold)
-    if spec.scorer == "n3d":
-        return N3D_THRESHOLD
-    if spec.scorer in ("svm", "nbv"):
+    if spec.scorer in ("svm", "nbv", "n3d"):
         return _baseline(spec)[1]
     return _q_threshold(spec, table)[0]
 
@@ -140,7 +134,7 @@ def _baseline(spec: RunSpec):
             scorer, th, backend = SvmScorer.load(spec.table), SVM_THRESHOLD, None
             desc = f"svm model {os.path.basename(spec.table)} (no calibrated threshold recorded: decision boundary)"
     else:
-        b = shipped.default_svm() if spec.scorer == "svm" else shipped.default_nbv()
+        b = {"svm": shipped.default_svm, "nbv": shipped.default_nbv, "n3d": shipped.default_n3d}[spec.scorer]()
         scorer, th, desc, backend = b.scorer, b.threshold, b.describe(), b.backend
     if spec.threshold is not None:
         return scorer, float(spec.threshold), desc
@@ -179,6 +173,9 @@ def unavailable_reason(spec: RunSpec) -> str | None:
     if spec.scorer == "q" and spec.table is None and spec.camera != "fast":
         return ("the shipped Q table was learned with the fast camera profile (320x240) and refuses another camera: "
                 "run with camera fast (eval --camera fast), or give a table learned for this one (eval --table FILE)")
+    if spec.scorer == "n3d" and spec.threshold is None and spec.camera != "fast":
+        return ("the shipped N3D threshold was calibrated with the fast camera profile (320x240; N3D counts points, "
+                "which depends on the resolution): run with camera fast, or give one (eval --threshold n3d=VALUE)")
     if spec.scorer == "nbv" and spec.threshold is None and spec.camera != "fast":
         return ("the shipped NBV threshold was calibrated with the fast camera profile (320x240; the score counts "
                 "points, which depends on the resolution): run with camera fast, or give one (eval --threshold nbv=VALUE)")
@@ -207,8 +204,6 @@ def build_scorer(spec: RunSpec, camera=None):
         if spec.threshold is not None:
             th, note = float(spec.threshold), ""
         return QTableScorer(table), th, desc + (f"; {note}" if note else "")
-    if spec.scorer == "n3d":
-        return N3DScorer(), default_threshold(spec), None
     return _baseline(spec)
 
 
@@ -430,5 +425,5 @@ def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRe
                      wall_time_s=float(wall_time_s), rrd=spec.rrd, generator=None, git_commit=_git_commit())
 
 
-__all__ = ["N3D_THRESHOLD", "PRIOR_TABLE", "Q_THRESHOLD", "RunRecord", "SVM_THRESHOLD", "build_generator",
+__all__ = ["PRIOR_TABLE", "Q_THRESHOLD", "RunRecord", "SVM_THRESHOLD", "build_generator",
            "build_scorer", "default_threshold", "error_record", "run_one", "unavailable_reason"]

@@ -222,15 +222,16 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
 
 
 def shipped_baseline_digests(specs) -> dict[str, str]:
-    """sha256 (16 hex) of the shipped SVM / NBV files the runs of ``specs`` use (an svm run without a model file,
-    an nbv run; a results folder is tied to them as to the shipped Q table)."""
+    """sha256 (16 hex) of the shipped SVM / NBV / N3D files the runs of ``specs`` use (an svm run without a model
+    file, an nbv or n3d run without a threshold; a results folder is tied to them as to the shipped Q table)."""
     import hashlib
 
     from splam_filter.core.shipped import shipped_baseline_path
 
     out = {}
-    for kind in ("svm", "nbv"):
-        if any(s.scorer == kind and (kind == "nbv" or s.table is None) for s in specs):
+    for kind in ("svm", "nbv", "n3d"):
+        if any(s.scorer == kind and (s.table is None if kind == "svm" else kind == "nbv" or s.threshold is None)
+               for s in specs):
             out[f"{kind} (shipped)"] = hashlib.sha256(shipped_baseline_path(kind).read_bytes()).hexdigest()[:16]
     return out
 

@@ -57,13 +57,26 @@ def test_the_shipped_svm_is_fitted_on_train_and_thresholded_on_calibration():
     b = default_svm()
     m = b.metadata
     assert isinstance(b.scorer, SvmScorer) and set(BASELINE_FIELDS) <= set(m) and m["kind"] == "svm"
-    assert m["data"]["file"] == "docs/results/transitions/training_fast_own_s1.transitions.jsonl"
+    assert m["data"]["file"] == "docs/results/transitions/training_fast_own_s7s8.transitions.jsonl"
     assert m["split"]["used"].startswith("train") and m["split"]["seed"] == default_table().metadata["seed"]
     assert m["split"]["train"]["episodes"] == default_table().metadata["episodes"]  # the Q table's train part
     assert m["camera_profile"] == default_table().metadata["camera_profile"]
     assert m["n3d_config"] == default_table().metadata["n3d_config"] and m["slam_backend"] == "own"
     assert m["fit"]["n_train"] > 500 and m["fit"]["C"] > 0 and m["threshold"] == b.threshold
     assert m["calibration"]["auc"] > 0.5 and b.scorer.model.support_vectors.shape[0] > 10
+    assert "+dirty" not in m["machine"]["git_commit"]
+
+
+def test_the_shipped_n3d_threshold_is_chosen_on_the_calibration_part():
+    from splam_filter.core.scorers import N3DScorer
+    from splam_filter.core.shipped import BASELINE_FIELDS, default_n3d, default_svm
+
+    b = default_n3d()
+    m = b.metadata
+    assert isinstance(b.scorer, N3DScorer) and set(BASELINE_FIELDS) <= set(m) and m["kind"] == "n3d"
+    assert m["data"] == default_svm().metadata["data"] and m["split"]["seed"] == default_table().metadata["seed"]
+    assert m["split"]["used"].startswith("calibration") and m["camera_profile"]["name"] == "fast"
+    assert m["calibration"]["threshold"] == b.threshold > 0 and m["calibration"]["auc"] > 0.5
     assert "+dirty" not in m["machine"]["git_commit"]
 
 
@@ -90,7 +103,7 @@ def test_baseline_load_errors_name_the_file_and_the_fix(tmp_path):
     import json
 
     from splam_filter.core.errors import BaselineArtifactError
-    from splam_filter.core.shipped import (default_svm, load_nbv_baseline, load_svm_baseline,
+    from splam_filter.core.shipped import (default_svm, load_n3d_baseline, load_nbv_baseline, load_svm_baseline,
                                            shipped_baseline_path)
 
     with pytest.raises(BaselineArtifactError, match="no such SVM model file.*ship_baselines"):
@@ -123,8 +136,16 @@ def test_baseline_load_errors_name_the_file_and_the_fix(tmp_path):
             load_nbv_baseline(tmp_path / "b.json")
     with pytest.raises(ConfigError, match="own_fast"):
         shipped_baseline_path("svm", "nope")
-    with pytest.raises(ConfigError, match="svm, nbv"):
+    with pytest.raises(ConfigError, match="svm, nbv, n3d"):
         shipped_baseline_path("ppo")
+    with pytest.raises(BaselineArtifactError, match="no such N3D threshold file"):
+        load_n3d_baseline(tmp_path / "none.json")
+    with pytest.raises(BaselineArtifactError, match="kind 'nbv', expected 'n3d'"):
+        load_n3d_baseline(shipped_baseline_path("nbv"))
+    bad = tmp_path / "n3d.json"
+    bad.write_text(json.dumps(dict(json.loads(shipped_baseline_path("n3d").read_text()), version=7)))
+    with pytest.raises(BaselineArtifactError, match="version 7"):
+        load_n3d_baseline(bad)
 
 
 def test_the_orbslam3_threshold_is_what_the_committed_transfer_report_measured():

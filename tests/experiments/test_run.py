@@ -8,7 +8,6 @@ import pytest
 from splam_filter.core.errors import ScorerUnavailableError
 from splam_filter.core.scorers import N3DScorer, NbvScorer, QTableScorer, SvmModel, SvmScorer
 from splam_filter.experiments.run import (
-    N3D_THRESHOLD,
     PRIOR_TABLE,
     Q_THRESHOLD,
     build_generator,
@@ -38,13 +37,20 @@ def test_q_scores_with_the_shipped_table_at_its_threshold_the_prior_on_request_o
     assert build_scorer(RunSpec(map="map1", scorer="q", threshold=-7.0))[1] == -7.0
 
 
-def test_n3d_default_threshold_and_naive_is_no_filter():
-    scorer, th, _ = build_scorer(RunSpec(map="map1", scorer="n3d"))
-    assert isinstance(scorer, N3DScorer) and th == N3D_THRESHOLD == 176.0
+def test_n3d_defaults_to_the_shipped_threshold_and_naive_is_no_filter():
+    from splam_filter.core.shipped import default_n3d
+
+    shipped = default_n3d()
+    scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="n3d"))
+    assert isinstance(scorer, N3DScorer) and th == pytest.approx(shipped.threshold) and th > 0
+    assert desc.startswith("shipped n3d_own_fast.json") and "calibration" in desc
+    assert "fast camera profile" in unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default"))
+    assert unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default", threshold=300.0)) is None
+    assert build_scorer(RunSpec(map="map1", scorer="n3d", threshold=42.0))[1] == 42.0
     gen, th, table = build_generator(RunSpec(map="map1", scorer="naive"))
     assert repr(gen) == "Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>" and th is None and table is None
     gen, _, _ = build_generator(RunSpec(map="map1", scorer="n3d"))
-    assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == 176.0
+    assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == th
 
 
 def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresholds(tmp_path):
@@ -93,10 +99,13 @@ def test_config_json_records_the_sha256_of_every_shipped_artifact_used(tmp_path)
     cfg = ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d", "svm", "nbv", "q")),), rrd=False)
     d = experiment_config(plan_experiment(cfg, tmp_path))["artifacts_sha256"]
     assert d == {"q (shipped)": sha(shipped_table_path()), "svm (shipped)": sha(shipped_baseline_path("svm")),
-                 "nbv (shipped)": sha(shipped_baseline_path("nbv"))}
+                 "nbv (shipped)": sha(shipped_baseline_path("nbv")), "n3d (shipped)": sha(shipped_baseline_path("n3d"))}
     d = experiment_config(plan_experiment(ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d")),)),
                                           tmp_path))["artifacts_sha256"]
-    assert d == {}
+    assert d == {"n3d (shipped)": sha(shipped_baseline_path("n3d"))}
+    d = experiment_config(plan_experiment(ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d")),),
+                                                           thresholds=(("n3d", 100.0),)), tmp_path))["artifacts_sha256"]
+    assert d == {}  # a given threshold: no shipped file used
 
 
 def test_navstack_stack():
