@@ -7,8 +7,9 @@ re-times it with jerk limits, and the filter scores the first 1 m of every plan.
 The robot starts as the ``training`` map's ``plain_wall_turn`` task: 1.25 m from
 the featureless (plain) north wall, facing the feature-rich east wall.  Two goals:
 
-1. ahead and slightly left: the curve's first metre turns ~14 deg and keeps
-   enough of the east wall in view -> SAFE, the plan is returned unchanged;
+1. ahead and slightly left: the curve's first metre turns ~16 deg and keeps
+   enough of the east wall in view (N3D ~150: the shipped table wants about 150
+   points for a forward step) -> SAFE, the plan is returned unchanged;
 2. further left, towards the plain wall: the first metre turns ~24 deg and the
    camera would lose most of its map points -> VETOED, a 1 m recovery arc is
    executed instead and Bernstein replans from its end; the decision records
@@ -62,8 +63,8 @@ from splam_filter.testing.synthetic import synthetic_perception  # noqa: E402
 class Args:
     map: str = "training"
     task: str = "plain_wall_turn"  # its start pose is used; the goals are below
-    safe_goal_x: float = 6.0  # ahead, slightly left: a gentle turn
-    safe_goal_y: float = 9.3
+    safe_goal_x: float = 5.0  # ahead, slightly left: a gentle turn
+    safe_goal_y: float = 8.8
     turn_goal_x: float = 5.5  # further left: the plan turns towards the plain north wall
     turn_goal_y: float = 9.5
     max_points: int = 2000

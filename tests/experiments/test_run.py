@@ -47,8 +47,8 @@ def test_n3d_defaults_to_the_shipped_threshold_and_naive_is_no_filter():
     assert "fast camera profile" in unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default"))
     assert unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default", threshold=300.0)) is None
     assert build_scorer(RunSpec(map="map1", scorer="n3d", threshold=42.0))[1] == 42.0
-    gen, th, table = build_generator(RunSpec(map="map1", scorer="naive"))
-    assert repr(gen) == "Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>" and th is None and table is None
+    gen, th0, table = build_generator(RunSpec(map="map1", scorer="naive"))
+    assert repr(gen) == "Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>" and th0 is None and table is None
     gen, _, _ = build_generator(RunSpec(map="map1", scorer="n3d"))
     assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == th
 
