@@ -291,20 +291,28 @@ def learning_section(lines: list[str]) -> None:
         lines += ["", "| difference of AUCs (paired, same resamples) | difference | 95% interval |", "|---|---|---|"]
         for pair, r in cv["pairs"].items():
             a, b = pair.split(" - ")
-            if "n3d" in (a, b):
+            if "n3d" in (a, b) or "svm" in (a, b) and a.startswith("q"):
                 lines.append(f"| {pair} | {r['auc_diff']:+.3f} | [{r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f}] |")
-        q, qn = cv["scorers"].get("q"), cv["pairs"].get("q - n3d")
+        from splam_filter.core.shipped import default_table
+
+        vc = default_table().metadata.get("variant_choice") or {}
+        name = "q[monotone]" if vc.get("shipped") == "monotone" else "q"
+        q, qn = cv["scorers"].get(name), cv["pairs"].get(f"{name} - n3d")
+        if vc:
+            lines += ["", f"The shipped table is `{name}` ({vc.get('rule')}; calibration AUC raw "
+                          f"{f((vc.get('calibration_auc') or {}).get('raw'), 3)}, monotone "
+                          f"{f((vc.get('calibration_auc') or {}).get('monotone'), 3)})."]
         if q and qn and q.get("auc_ci95"):
             above = q["auc_ci95"][0] > 0.5
             worse, better = qn["ci95"][1] < 0, qn["ci95"][0] > 0
-            lines += ["", "Read from the intervals above: the shipped table (`q`, the paper's reward) "
+            lines += ["", f"Read from the intervals above: the shipped table (`{name}`, the paper's reward) "
                       + ("orders failing steps below safe ones (its AUC interval lies above 0.5)" if above else
                          "does NOT clearly order failing steps below safe ones (its AUC interval reaches 0.5)")
                       + "; against N3D alone it is "
-                      + ("worse (the paired interval of q - n3d lies below 0): on these labels the learned table "
+                      + (f"worse (the paired interval of {name} - n3d lies below 0): on these labels the learned table "
                          "has not earned its extra freedom" if worse else
-                         "better (the paired interval of q - n3d lies above 0)" if better else
-                         "not distinguishable (the paired interval of q - n3d contains 0)") + "."]
+                         f"better (the paired interval of {name} - n3d lies above 0)" if better else
+                         f"not distinguishable (the paired interval of {name} - n3d contains 0)") + "."]
     lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
 
 
@@ -418,18 +426,18 @@ def _steps_rows(summary: dict, lines: list[str]) -> None:
 
 
 def baselines_section(lines: list[str]) -> None:
-    """The shipped SVM and NBV baselines (scripts/ship_baselines.py): what they were fitted / calibrated on."""
+    """The shipped SVM, N3D and NBV baselines (scripts/ship_baselines.py): what they were fitted / calibrated on."""
     from splam_filter.core.errors import BaselineArtifactError
-    from splam_filter.core.shipped import default_nbv, default_svm
+    from splam_filter.core.shipped import default_n3d, default_nbv, default_svm
 
     try:
-        svm, nbv = default_svm(), default_nbv()
+        svm, nbv, n3d = default_svm(), default_nbv(), default_n3d()
     except BaselineArtifactError:
         return
-    sm, nm = svm.metadata, nbv.metadata
-    sc, nc = sm["calibration"]["confusion"], nm["calibration"]["confusion"]
+    sm, nm, dm = svm.metadata, nbv.metadata, n3d.metadata
+    sc, nc, dc = sm["calibration"]["confusion"], nm["calibration"]["confusion"], dm["calibration"]["confusion"]
     r = nm["replay"]
-    lines += ["## Shipped baselines: SVM and NBV (issue 8, section 5)", "",
+    lines += ["## Shipped baselines: SVM, N3D and NBV (issue 8, section 5)", "",
               f"Produced by `scripts/ship_baselines.py` on `{sm['data']['file']}` with the shipped Q table's episode "
               f"split (seed {sm['split']['seed']}, fractions {sm['split']['fractions']}), own SLAM, "
               f"{sm['camera_profile']['name']} camera; threshold rule: {sm['threshold_rule']}.", "",
@@ -439,6 +447,10 @@ def baselines_section(lines: list[str]) -> None:
               f"{f(svm.threshold, 4)} on the calibration part ({sc['n_safe'] + sc['n_unsafe']} steps, {sc['n_unsafe']} "
               f"failures: {sc['fp_unsafe_accepted']} unsafe accepted, {sc['fn_safe_vetoed']} safe vetoed; AUC "
               f"{f(sm['calibration']['auc'], 3)}).",
+              f"* **N3D** ({machine_line(dm['machine'])}): nothing fitted; threshold {f(n3d.threshold, 1)} points on the "
+              f"calibration part ({dc['n_safe'] + dc['n_unsafe']} steps, {dc['n_unsafe']} failures: "
+              f"{dc['fp_unsafe_accepted']} unsafe accepted, {dc['fn_safe_vetoed']} safe vetoed; AUC "
+              f"{f(dm['calibration']['auc'], 3)}).",
               f"* **NBV** ({machine_line(nm['machine'])}): the calibration episodes driven again to give the score its "
               f"perception state ({r['episodes']} of {r['calibration_episodes']} episodes, {r['steps_replayed']} steps, "
               f"{r['order']}{'' if r['complete'] else '; the replay was cut by its time budget'}); the replay matched the "
