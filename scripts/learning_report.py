@@ -68,6 +68,10 @@ def _rate(f: int, n: int) -> float | None:
     return None if n == 0 else f / n
 
 
+#: bands of a step's index in its episode (inclusive; None: open) for the young-map check of failure_rates
+EPISODE_STEP_BANDS = ((1, 1), (2, 3), (4, 7), (8, 15), (16, None))
+
+
 def failure_rates(records: Sequence[StepRecord], n3d_max: float = N3D_MAX) -> dict[str, Any]:
     steps = [r for r in records if not r.collision]
     failed = np.array([r.failed for r in steps], dtype=bool)
@@ -83,6 +87,13 @@ def failure_rates(records: Sequence[StepRecord], n3d_max: float = N3D_MAX) -> di
                "rate": _rate(int(failed[ib == i].sum()), int((ib == i).sum()))} for i in range(N3D_BINS)]
     by_dir = [{"direction": name, "steps": int((dr == d).sum()), "failures": int(failed[dr == d].sum()),
                "rate": _rate(int(failed[dr == d].sum()), int((dr == d).sum()))} for name, d in (("forward", 1), ("backward", -1))]
+    # by the step's index in its episode (1 = the first step after SLAM initialised): is a young map riskier?
+    si = np.array([r.step for r in steps], dtype=int)
+    by_step = []
+    for lo, hi in EPISODE_STEP_BANDS:
+        m = (si >= lo) & (si <= hi if hi is not None else True)
+        by_step.append({"steps_of_episode": [lo, hi], "steps": int(m.sum()), "failures": int(failed[m].sum()),
+                        "rate": _rate(int(failed[m].sum()), int(m.sum()))})
     heat = {}
     for name, d in (("forward", 1), ("backward", -1)):
         n = np.zeros((N3D_BINS, DTHETA_BINS), int)
@@ -93,7 +104,7 @@ def failure_rates(records: Sequence[StepRecord], n3d_max: float = N3D_MAX) -> di
         heat[name] = {"steps": n.tolist(), "failures": f.tolist()}
     return {"steps": len(steps), "failures": int(failed.sum()), "rate": _rate(int(failed.sum()), len(steps)),
             "collisions_excluded": len(records) - len(steps), "by_dtheta_bin": by_dtheta, "by_n3d_bin": by_n3d,
-            "by_direction": by_dir, "heatmap_n3d_bin_x_dtheta_bin": heat}
+            "by_direction": by_dir, "by_episode_step": by_step, "heatmap_n3d_bin_x_dtheta_bin": heat}
 
 
 # ------------------------------------------------------------------ scorers
@@ -264,6 +275,8 @@ def print_report(rep: dict[str, Any]) -> None:
 
     rows("failure rate per N3D bin", fr["by_n3d_bin"], n3d_label)
     rows("failure rate per direction", fr["by_direction"], lambda it: it["direction"])
+    rows("failure rate per step of the episode (1: the first after initialisation)", fr["by_episode_step"],
+         lambda it: f"steps {it['steps_of_episode'][0]}-{it['steps_of_episode'][1] or ''}")
     s = rep["split"]
     print(f"\nsplit by episode: train {s['train']['episodes']} ep / {s['train']['failures']} failures, calibration "
           f"{s['calibration']['episodes']} / {s['calibration']['failures']}, test {s['test']['episodes']} / "

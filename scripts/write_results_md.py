@@ -261,6 +261,13 @@ def learning_section(lines: list[str]) -> None:
     lines += ["", "| direction | steps | failures | rate |", "|---|---|---|---|"]
     for r in fr["by_direction"]:
         lines.append(f"| {r['direction']} | {r['steps']} | {r['failures']} | {f(r['rate'], 1, pct=True)} |")
+    if fr.get("by_episode_step"):  # a young map: steps soon after SLAM initialised
+        lines += ["", "| step of the episode (1: the first after SLAM initialised) | steps | failures | rate |",
+                  "|---|---|---|---|"]
+        for r in fr["by_episode_step"]:
+            lo, hi = r["steps_of_episode"]
+            lines.append(f"| {lo}{'' if hi == lo else '-' + (str(hi) if hi is not None else '')} | {r['steps']} | "
+                         f"{r['failures']} | {f(r['rate'], 1, pct=True)} |")
     sp = d["split"]
     lines += ["", f"Split by episode (seed {sp['seed']}): train {sp['train']['episodes']} episodes / "
               f"{sp['train']['failures']} failures, calibration {sp['calibration']['episodes']} / "
