@@ -102,6 +102,7 @@ class Verdict(Enum):
     VETOED_RECOVERED = "vetoed_recovered"  # vetoed; a safe recovery arc then a replan
     VETOED_NO_SAFE = "vetoed_no_safe"  # vetoed and no safe recovery (raised, or best effort executed)
     UNSCORED = "unscored"  # no perception state: passed through without a score
+    PASSED_STUCK = "passed_stuck"  # unsafe, but the loop vetoed from this place too often already: let through
 
 
 class NoSafePolicy(Enum):
@@ -161,6 +162,15 @@ class FilterConfig:
     ``unsafe_margin_rad``, ``alignment_lookahead_m``,
     ``alignment_heading_weight_m_per_rad``, ``near_unsafe_choice``: the choice rule (module docstring,
     :class:`NearUnsafeChoice`).
+    ``max_vetoes_at_pose``: the way out of a limit cycle (ours; the paper has none).  A veto sends the robot
+    on a recovery arc, the planner replans from its end -- and may bring the robot back to where the same
+    motion was vetoed: in Table 1 with own SLAM (map2, q, seed 0) the robot went back and forth between two
+    poses 1 m apart eleven times, every forward step vetoed at the same pose (N3D 0-74), until SLAM failed on
+    the way.  The filter stays a pure function of the request: the closed loop counts, per place, the cycles
+    that ended in a veto and passes the count as ``PlanningRequest.vetoes_here`` (the navigator does, within
+    ``NavigatorConfig.stuck_radius_m`` / ``stuck_yaw_rad``); an unsafe step planned from a place vetoed
+    ``max_vetoes_at_pose`` times already is let through, recorded as ``Verdict.PASSED_STUCK`` -- the robot
+    takes the risk the naive planner takes rather than oscillate until the time limit.  None: never.
     ``no_safe_policy``: RAISE by default.  ``no_perception_policy``:
     PASS_THROUGH by default (recorded as UNSCORED).  ``replan_failure_policy``: ARC_ONLY by default --
     when the inner planner cannot plan from the recovery's end (it is asked to continue in the arc's
@@ -189,6 +199,7 @@ class FilterConfig:
     alignment_lookahead_m: float = 1.0
     alignment_heading_weight_m_per_rad: float = 1.0
     near_unsafe_choice: NearUnsafeChoice = NearUnsafeChoice.ALIGNED_MARGIN
+    max_vetoes_at_pose: int | None = 2
     no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
     no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
     replan_failure_policy: ReplanFailurePolicy = ReplanFailurePolicy.ARC_ONLY
@@ -212,6 +223,9 @@ class FilterConfig:
         num("alignment_heading_weight_m_per_rad", 0.0, False)
         num("start_tolerance_m", 0.0, False)
         num("start_tolerance_rad", 0.0, False)
+        m = self.max_vetoes_at_pose
+        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
+            raise ConfigError(f"FilterConfig.max_vetoes_at_pose must be an integer >= 1 or None, got {m!r}")
         if self.max_alignment_residual_m is not None:
             num("max_alignment_residual_m", 0.0, False)
         for name, typ in (("recovery", RecoveryConfig), ("n3d", N3DConfig), ("heading_mode", HeadingMode),
@@ -494,10 +508,18 @@ class SlamSafetyFilter(GeneratorWrapper):
                                checked=traj)
             return self._record(inner_plan, traj, d, me)
 
-        # ---- vetoed: score the recovery arcs in one batch
         reason = (f"step score {score:.3g} < threshold {cfg.threshold:.3g}" if score < cfg.threshold else
                   f"step heading change {math.degrees(feat.heading_change_rad):.1f} deg > "
                   f"{math.degrees(cfg.max_step_heading_change_rad or 0.0):.1f} deg")
+        m = cfg.max_vetoes_at_pose
+        if m is not None and request.vetoes_here >= m:  # a limit cycle (the caller's count): let the step through
+            d = FilterDecision(Verdict.PASSED_STUCK, me, cfg.threshold, feat, score,
+                               reason=f"{reason}; {request.vetoes_here} earlier cycles from here were vetoed "
+                                      f"(request.vetoes_here >= max_vetoes_at_pose {m}): let through",
+                               elapsed_s=own(), inner_elapsed_s=clock[0], checked=traj)
+            return self._record(inner_plan, traj, d, me)
+
+        # ---- vetoed: score the recovery arcs in one batch
         rs = recovery_set(request.start, cfg.recovery, t0_s=float(traj.t_s[0]), validity=self.validity,
                           grid=request.world if cfg.check_recovery_collisions else None)
         cands = rs.candidates
@@ -526,7 +548,8 @@ class SlamSafetyFilter(GeneratorWrapper):
             raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
 
         rec: RecoveryCandidate = cands[chosen]
-        replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction)
+        replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction,
+                                             vetoes_here=0)  # another pose: no veto history there
         replan_error = None
         try:
             replan = self.call_inner(replan_request, clock=clock)

@@ -415,6 +415,9 @@ class PlanningRequest:
     ``perception``: the current SLAM state, for filters and perception-aware planners.
     ``seed``: randomness is passed in; same request, same seed, same plan
     (where the backend allows).  ``time_budget_s``: a soft budget.
+    ``vetoes_here``: how many earlier planning cycles of the caller's closed loop, planned from about this
+    pose, ended in a filter's veto (the navigator counts; 0 by default): how a stateless filter knows it is in
+    a limit cycle (``FilterConfig.max_vetoes_at_pose``).
     """
 
     start: Pose2D
@@ -424,10 +427,13 @@ class PlanningRequest:
     seed: int = 0
     time_budget_s: float = 1.0
     start_direction: Direction | None = None
+    vetoes_here: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.start, Pose2D):
             raise InvalidInputError(f"PlanningRequest.start must be a Pose2D, got {type(self.start).__name__}")
+        if isinstance(self.vetoes_here, bool) or not isinstance(self.vetoes_here, (int, np.integer)) or self.vetoes_here < 0:
+            raise InvalidInputError(f"PlanningRequest.vetoes_here must be an integer >= 0, got {self.vetoes_here!r}")
         if not isinstance(self.goal, Goal):
             raise InvalidInputError(f"PlanningRequest.goal must be a Goal, got {type(self.goal).__name__}")
         _finite("PlanningRequest.time_budget_s", self.time_budget_s)

@@ -64,7 +64,9 @@ class RunRecord:
     None: under 1 m tracked) -- tells a failure from collapsing scale apart from lost tracking.  ``table``: ``reward prior`` or the table file's provenance.
     ``shadow_failures``: only for a run given ``shadows`` (:func:`run_one`): per named failure rule, what it would
     have judged on the same frames (its first failure's time, reason and step errors, and how many steps it
-    flagged) while the run itself was judged by its own rule.  ``load_avg``: the machine's 1/5/15-minute load
+    flagged) while the run itself was judged by its own rule.  ``stuck_passes``: how often the filter let an
+    unsafe step through because it had vetoed it from the same place ``FilterConfig.max_vetoes_at_pose`` times
+    already (its way out of a limit cycle).  ``load_avg``: the machine's 1/5/15-minute load
     when the run ended (ORB-SLAM3 is paced to the camera rate: a starved machine can change its tracking).
     """
 
@@ -99,6 +101,7 @@ class RunRecord:
     relocalisations: int | None = None
     scale_drift: float | None = None
     shadow_failures: dict[str, Any] | None = None
+    stuck_passes: int | None = None  # steps the filter let through after vetoing them too often from one place
     load_avg: list[float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -410,7 +413,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         final_error_m=float(res.final_error_to_goal_m), wall_time_s=time.perf_counter() - t_wall,
         rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
         relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift(),
-        shadow_failures=judge.shadow_report(), load_avg=[round(x, 2) for x in os.getloadavg()])
+        shadow_failures=judge.shadow_report(), stuck_passes=int(verdicts.get(Verdict.PASSED_STUCK, 0)),
+        load_avg=[round(x, 2) for x in os.getloadavg()])
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -46,12 +46,14 @@ import numpy as np
 from splam_filter.core.errors import ConfigError, PlanningError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import PerceptionSource, SlamBackend, TrajectoryGenerator
+from splam_filter.core.filter import Verdict
 from splam_filter.core.types import (
     Goal,
     OccupancyGrid,
     PlanningRequest,
     PlanStatus,
     Pose2D,
+    wrap_angle,
 )
 from splam_filter.loop import (
     InitRule,
@@ -89,7 +91,11 @@ class NavigatorConfig:
     initialise at once are unchanged.  None: every manoeuvre at the start heading.
     ``localization``: "odometry" or "slam" (module docstring).  ``stop_on_slam_failure``:
     end the run at the first failure verdict (True: the paper counts a run with a SLAM failure as failed).
-    ``plan_time_budget_s``: passed to each request."""
+    ``plan_time_budget_s``: passed to each request.
+    ``stuck_radius_m`` / ``stuck_yaw_rad``: what "the same place" means when the loop counts the cycles that
+    ended in a filter's veto, per place, and passes the count as ``PlanningRequest.vetoes_here``
+    (``FilterConfig.max_vetoes_at_pose``: the filter's way out of a limit cycle); a cycle the filter let through
+    starts that place's count again."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -101,8 +107,14 @@ class NavigatorConfig:
     stop_on_slam_failure: bool = True
     plan_time_budget_s: float = 2.0
     failure: FailureConfig = field(default_factory=FailureConfig)
+    stuck_radius_m: float = 0.3
+    stuck_yaw_rad: float = math.radians(20.0)
 
     def __post_init__(self) -> None:
+        for name in ("stuck_radius_m", "stuck_yaw_rad"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"NavigatorConfig.{name} must be a finite number >= 0, got {v!r}")
         if self.execute_m is not None and not (isinstance(self.execute_m, (int, float)) and self.execute_m > 0):
             raise ConfigError(f"NavigatorConfig.execute_m must be None (derived) or a number > 0, got {self.execute_m!r}")
         if not (self.max_time_s > 0 and self.max_cycles >= 1 and self.init_attempts >= 1):
@@ -258,8 +270,10 @@ class Navigator:
                 scan = self.range_sensor.scan(robot.pose, rng)
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
+            place = st.veto_place(belief, cfg)  # the loop's count of vetoed cycles from here (limit cycles)
             req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.source.perception(),
-                                  seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s)
+                                  seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s,
+                                  vetoes_here=int(place[3]) if place is not None else 0)
             try:  # every layer's own plan.trajectory arrives as plan.inner: the cycle publishes one plan.trajectory
                 with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
                     plan = self.generator.plan(req)
@@ -268,6 +282,8 @@ class Navigator:
             st.cycles += 1
             new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
+            st.count_veto_place(belief, place, vetoed=bool(new),
+                                passed=any(d.verdict is Verdict.PASSED_STUCK for d in plan.interventions))
             st.decisions.extend(plan.interventions)
             adj = plan.info.get("goal_adjustment") if isinstance(plan.info, dict) else None
             if adj:  # a navigation stack planned to the nearest free cell: say so and keep it in the result
@@ -370,6 +386,26 @@ class _State:
         self.vetoes = 0
         self.decisions: list[Any] = []
         self.goal_adjustments: list[dict] = []
+        self.veto_places: list[list[float]] = []  # [x, y, yaw, vetoed cycles] (PlanningRequest.vetoes_here)
+
+    def veto_place(self, pose: Pose2D, cfg: NavigatorConfig) -> list[float] | None:
+        """The nearest remembered place within the stuck radius and yaw of ``pose``, or None."""
+        best, best_d = None, math.inf
+        for e in self.veto_places:
+            d = math.hypot(pose.x - e[0], pose.y - e[1])
+            if d <= cfg.stuck_radius_m and abs(float(wrap_angle(pose.yaw - e[2]))) <= cfg.stuck_yaw_rad and d < best_d:
+                best, best_d = e, d
+        return best
+
+    def count_veto_place(self, pose: Pose2D, place: list[float] | None, *, vetoed: bool, passed: bool) -> None:
+        """After a cycle planned from ``pose``: one more veto there, or (let through) its count starts again."""
+        if passed and place is not None:
+            place[3] = 0.0
+        elif vetoed:
+            if place is None:
+                self.veto_places.append([pose.x, pose.y, pose.yaw, 1.0])
+            else:
+                place[3] += 1.0
 
     def belief(self, odom: Pose2D, mode: str) -> Pose2D:
         if mode == "odometry":

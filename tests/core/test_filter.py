@@ -675,3 +675,31 @@ def test_safe_step_features_equal_the_batch_features_on_random_requests():
         assert d.step.n3d == int(ft.n3d[0])
         assert d.step.heading_change_rad == pytest.approx(float(ft.heading_change_rad[0]), abs=1e-12)
         assert d.step.length_m == pytest.approx(float(ft.length_m[0]), abs=1e-9)
+
+
+def test_a_step_vetoed_again_and_again_from_one_place_is_let_through():
+    from splam_filter.core.errors import InvalidInputError
+
+    # the closed loop counts the cycles vetoed from about this pose (PlanningRequest.vetoes_here); the filter stays
+    # a pure function of the request: below the limit the usual veto, at it the unsafe step is let through
+    inner = FakeStraightLineGenerator()
+    f = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)  # the fake's first 90-deg turn is vetoed
+    r = req(goal=(0.0, 3.0))
+    assert [f.plan(dataclasses.replace(r, vetoes_here=n)).interventions[-1].verdict for n in (0, 1)] == \
+        [Verdict.VETOED_RECOVERED] * 2
+    out = f.plan(dataclasses.replace(r, vetoes_here=2))
+    d = out.interventions[-1]
+    assert d.verdict is Verdict.PASSED_STUCK and not d.vetoed and d.recovery is None and d.checked is not None
+    assert d.step_score < d.threshold and "2 earlier cycles from here were vetoed" in d.reason
+    # let through means unchanged: the inner plan, as SAFE returns it
+    np.testing.assert_array_equal(out.trajectory.poses, inner.plan(r).trajectory.poses)
+    assert out.commit is None
+    # a safe step stays SAFE whatever the count; None never lets through
+    assert f.plan(req(goal=(3.0, 0.0), vetoes_here=5)).interventions[-1].verdict is Verdict.SAFE
+    never = SlamSafetyFilter(inner, heading_scorer(10.0), dataclasses.replace(CFG0, max_vetoes_at_pose=None))
+    assert never.plan(dataclasses.replace(r, vetoes_here=50)).interventions[-1].verdict is Verdict.VETOED_RECOVERED
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ConfigError, match="max_vetoes_at_pose"):
+            FilterConfig(max_vetoes_at_pose=bad)
+    with pytest.raises(InvalidInputError, match="vetoes_here"):
+        req(vetoes_here=-1)

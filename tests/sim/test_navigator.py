@@ -312,3 +312,28 @@ def test_map_knowledge_is_the_known_grid_or_a_sensor_and_an_empty_costmap_over_t
         unknown = map_knowledge(spec, world, known_map=False)
         assert isinstance(unknown["range_sensor"], RangeSensor) and isinstance(unknown["costmap"], OnlineCostmap)
         assert unknown["costmap"].config.width_m == spec.size_x_m + 1.0
+
+
+def test_the_loop_counts_vetoed_cycles_per_place_for_the_filter():
+    # PlanningRequest.vetoes_here comes from here: cycles that ended in a veto, per place (stuck radius and yaw);
+    # a cycle the filter let through (PASSED_STUCK) starts the place's count again
+    from splam_filter.sim.navigator import _State
+
+    cfg = NavigatorConfig()
+    st = _State(source=None)
+    a = Pose2D(2.0, 3.0, 0.5)
+    assert st.veto_place(a, cfg) is None
+    st.count_veto_place(a, None, vetoed=True, passed=False)
+    near = Pose2D(2.2, 3.1, 0.5 + math.radians(15))
+    place = st.veto_place(near, cfg)
+    assert place is not None and place[3] == 1
+    st.count_veto_place(near, place, vetoed=True, passed=False)
+    assert st.veto_place(a, cfg)[3] == 2
+    assert st.veto_place(Pose2D(2.4, 3.0, 0.5), cfg) is None  # beyond 0.3 m
+    assert st.veto_place(Pose2D(2.0, 3.0, 0.5 + math.radians(25)), cfg) is None  # turned beyond 20 deg
+    st.count_veto_place(a, st.veto_place(a, cfg), vetoed=False, passed=True)
+    assert st.veto_place(a, cfg)[3] == 0
+    st.count_veto_place(a, st.veto_place(a, cfg), vetoed=False, passed=False)  # a safe cycle changes nothing
+    assert st.veto_place(a, cfg)[3] == 0 and len(st.veto_places) == 1
+    with pytest.raises(ConfigError, match="stuck_radius_m"):
+        NavigatorConfig(stuck_radius_m=-1.0)
