@@ -170,7 +170,11 @@ class FilterConfig:
     that ended in a veto and passes the count as ``PlanningRequest.vetoes_here`` (the navigator does, within
     ``NavigatorConfig.stuck_radius_m`` / ``stuck_yaw_rad``); an unsafe step planned from a place vetoed
     ``max_vetoes_at_pose`` times already is let through, recorded as ``Verdict.PASSED_STUCK`` -- the robot
-    takes the risk the naive planner takes rather than oscillate until the time limit.  None: never.
+    takes the risk the naive planner takes rather than oscillate until the time limit.  None (default): never.
+    Measured on that run: with 2 the robot took the vetoed step at its third visit and SLAM failed on it at
+    32.4 s (step translation error; the naive run was lost at 34.6 s), against 103 s of oscillation without --
+    the table was right about that step, and letting it through wins nothing there, so it is off by default;
+    the way out that would help is a planner told to avoid the vetoed motion (not built yet).
     ``no_safe_policy``: RAISE by default.  ``no_perception_policy``:
     PASS_THROUGH by default (recorded as UNSCORED).  ``replan_failure_policy``: ARC_ONLY by default --
     when the inner planner cannot plan from the recovery's end (it is asked to continue in the arc's
@@ -199,7 +203,7 @@ class FilterConfig:
     alignment_lookahead_m: float = 1.0
     alignment_heading_weight_m_per_rad: float = 1.0
     near_unsafe_choice: NearUnsafeChoice = NearUnsafeChoice.ALIGNED_MARGIN
-    max_vetoes_at_pose: int | None = 2
+    max_vetoes_at_pose: int | None = None
     no_safe_policy: NoSafePolicy = NoSafePolicy.RAISE
     no_perception_policy: NoPerceptionPolicy = NoPerceptionPolicy.PASS_THROUGH
     replan_failure_policy: ReplanFailurePolicy = ReplanFailurePolicy.ARC_ONLY

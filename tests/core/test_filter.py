@@ -683,7 +683,11 @@ def test_a_step_vetoed_again_and_again_from_one_place_is_let_through():
     # the closed loop counts the cycles vetoed from about this pose (PlanningRequest.vetoes_here); the filter stays
     # a pure function of the request: below the limit the usual veto, at it the unsafe step is let through
     inner = FakeStraightLineGenerator()
-    f = SlamSafetyFilter(inner, heading_scorer(10.0), CFG0)  # the fake's first 90-deg turn is vetoed
+    assert FilterConfig().max_vetoes_at_pose is None  # off by default (FilterConfig docstring: measured)
+    assert CFG0.max_vetoes_at_pose is None and all(
+        SlamSafetyFilter(inner, heading_scorer(10.0), CFG0).plan(req(goal=(0.0, 3.0), vetoes_here=9)).interventions[-1].vetoed
+        for _ in range(2))
+    f = SlamSafetyFilter(inner, heading_scorer(10.0), dataclasses.replace(CFG0, max_vetoes_at_pose=2))
     r = req(goal=(0.0, 3.0))
     assert [f.plan(dataclasses.replace(r, vetoes_here=n)).interventions[-1].verdict for n in (0, 1)] == \
         [Verdict.VETOED_RECOVERED] * 2
@@ -696,8 +700,6 @@ def test_a_step_vetoed_again_and_again_from_one_place_is_let_through():
     assert out.commit is None
     # a safe step stays SAFE whatever the count; None never lets through
     assert f.plan(req(goal=(3.0, 0.0), vetoes_here=5)).interventions[-1].verdict is Verdict.SAFE
-    never = SlamSafetyFilter(inner, heading_scorer(10.0), dataclasses.replace(CFG0, max_vetoes_at_pose=None))
-    assert never.plan(dataclasses.replace(r, vetoes_here=50)).interventions[-1].verdict is Verdict.VETOED_RECOVERED
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ConfigError, match="max_vetoes_at_pose"):
             FilterConfig(max_vetoes_at_pose=bad)
