@@ -156,6 +156,11 @@ def test_report_of_fake_runs_counts_successes_per_row(tmp_path, capsys):
     assert text in capsys.readouterr().out
     rows = [x for x in text.splitlines() if x.startswith("| map1:default")]
     assert len(rows) == 2 and all("| 2/3 |" in x for x in rows)  # seeds 0 and 2 of the fake reach the goal
+    # path (all) = mean of 10, 11, 12 m; SLAM alive (all) = sim time 30 and 32 s of the successes, the failure
+    # time 1 s of seed 1: mean 21 s
+    header = [c.strip() for c in next(x for x in text.splitlines() if x.startswith("| map:task")).split("|")]
+    cells = [c.strip() for c in rows[0].split("|")]
+    assert cells[header.index("path m (all)")] == "11.0" and cells[header.index("SLAM alive s (all)")] == "21"
     assert "reward prior" in text  # the fake records say so
 
 

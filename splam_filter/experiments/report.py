@@ -61,9 +61,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
     if m:
         lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
     lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
-              "time s (succ.) | recoveries/run | ATE m (succ.) | ATE m (all) | final error m (all) | first SLAM failure | "
-              "scale drift (all) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "time s (succ.) | recoveries/run | path m (all) | SLAM alive s (all) | ATE m (succ.) | ATE m (all) | "
+              "final error m (all) | first SLAM failure | scale drift (all) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(rows):
         rs = rows[k]
         parts = k.split(" ")
@@ -78,6 +78,8 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines.append(f"| {mt} | {planner} | {slam} | {variant} | {scorer} | {count} | {outcomes} | "
                      f"{_fmt(_mean([r.get('path_length_m') for r in ok]), '.1f')} | "
                      f"{_fmt(_mean([r.get('sim_time_s') for r in ok]), '.0f')} | {_fmt(rec, '.1f')} | "
+                     f"{_fmt(_mean([r.get('path_length_m') for r in rs]), '.1f')} | "
+                     f"{_fmt(_mean([_alive_s(r) for r in rs]), '.0f')} | "
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} | "
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in rs]), '.3f')} | "
                      f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} | "
@@ -93,10 +95,21 @@ def render_report(out_dir: str | os.PathLike) -> str:
     lines += ["", "Success: the goal reached within its tolerance by ground truth, no collision, within the time "
               "limit; for plain runs also no SLAM failure under the step rule (the run stops at the first one).  "
               "odom and reloc-odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).  "
+              "SLAM alive: sim time until the first SLAM failure verdict (the whole run without one), with the path "
+              "driven beside it -- how long a filter kept SLAM working, whether or not the robot got anywhere (the final "
+              "error says that).  "
               "First SLAM failure: the reasons of the runs' first failure verdicts (step rule).  Scale drift: the largest "
               "over the smallest true-to-SLAM scale of consecutive 0.5 m pieces of the first map (1 = none): a failure "
               "with a large drift is the SLAM's scale collapsing, not lost tracking.", ""]
     return "\n".join(lines)
+
+
+def _alive_s(r: dict[str, Any]) -> float | None:
+    """Sim time until the run's first SLAM failure verdict, or its whole sim time without one (None: an error)."""
+    if r.get("outcome") == "error":
+        return None
+    t = r.get("failure_time_s")
+    return t if t is not None else r.get("sim_time_s")
 
 
 def _reasons(rs: list[dict[str, Any]]) -> str:
