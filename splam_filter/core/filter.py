@@ -552,8 +552,9 @@ class SlamSafetyFilter(GeneratorWrapper):
             raise NoSafeActionError(f"next step vetoed ({d.reason}); the robot should stop", generator=me, decision=d)
 
         rec: RecoveryCandidate = cands[chosen]
-        replan_request = dataclasses.replace(request, start=rec.trajectory.end, start_direction=rec.direction,
-                                             vetoes_here=0)  # another pose: no veto history there
+        replan_request = dataclasses.replace(  # another pose (no veto history there); route around this veto
+            request, start=rec.trajectory.end, start_direction=rec.direction, vetoes_here=0,
+            avoid_xy=request.avoid_xy + ((float(feat.end_pose.x), float(feat.end_pose.y)),))
         replan_error = None
         try:
             replan = self.call_inner(replan_request, clock=clock)

@@ -418,6 +418,9 @@ class PlanningRequest:
     ``vetoes_here``: how many earlier planning cycles of the caller's closed loop, planned from about this
     pose, ended in a filter's veto (the navigator counts; 0 by default): how a stateless filter knows it is in
     a limit cycle (``FilterConfig.max_vetoes_at_pose``).
+    ``avoid_xy``: positions ((x, y) pairs, world frame) where steps were vetoed earlier in this run -- the end
+    points of the vetoed steps (the navigator collects them; a filter adds its own vetoed step's end to its
+    replan): a global planner may route around them (``GridPathConfig.avoid_radius_m``); others ignore them.
     """
 
     start: Pose2D
@@ -428,12 +431,20 @@ class PlanningRequest:
     time_budget_s: float = 1.0
     start_direction: Direction | None = None
     vetoes_here: int = 0
+    avoid_xy: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.start, Pose2D):
             raise InvalidInputError(f"PlanningRequest.start must be a Pose2D, got {type(self.start).__name__}")
         if isinstance(self.vetoes_here, bool) or not isinstance(self.vetoes_here, (int, np.integer)) or self.vetoes_here < 0:
             raise InvalidInputError(f"PlanningRequest.vetoes_here must be an integer >= 0, got {self.vetoes_here!r}")
+        try:
+            a = np.asarray(self.avoid_xy, dtype=float).reshape(-1, 2) if len(self.avoid_xy) else np.zeros((0, 2))
+        except (TypeError, ValueError) as e:
+            raise InvalidInputError(f"PlanningRequest.avoid_xy must be (x, y) pairs, got {self.avoid_xy!r}") from e
+        if not (isinstance(self.avoid_xy, tuple) and len(a) == len(self.avoid_xy) and np.all(np.isfinite(a))):
+            raise InvalidInputError(f"PlanningRequest.avoid_xy must be a tuple of finite (x, y) pairs, got "
+                                    f"{self.avoid_xy!r}")
         if not isinstance(self.goal, Goal):
             raise InvalidInputError(f"PlanningRequest.goal must be a Goal, got {type(self.goal).__name__}")
         _finite("PlanningRequest.time_budget_s", self.time_budget_s)

@@ -71,6 +71,12 @@ class GridPathConfig:
       NLP through a whole winding path failed where short ones succeed (map3 from its first bay, 12 m to
       the goal: through every waypoint, 7 IPOPT attempts in 66 s without a feasible curve; 3 m, 1 waypoint:
       solved at the first attempt in 0.5 s; 4 m, 2 waypoints: 1.0 s; 6 m, 4 waypoints: failed).
+    * ``avoid_radius_m`` / ``avoid_weight``: the request's ``avoid_xy`` (where a filter vetoed steps earlier in
+      the run) cost ``1 + avoid_weight`` times their length within ``avoid_radius_m`` of each, and a
+      line-of-sight shortcut may not cross them: the path goes around a vetoed motion's end when there is
+      another way, and through it (at a cost) when there is none.  Why: after a veto and a recovery arc the
+      same path brought the robot back to the same vetoed step (Table 1, own SLAM: map2 q seed 0 went back and
+      forth eleven times).  Not tuned: 0.5 m (half a step), 20 (a detour of a few metres is cheaper).
     """
 
     robot_radius_m: float = ROBOT_RADIUS_M
@@ -79,12 +85,15 @@ class GridPathConfig:
     min_waypoint_spacing_m: float = 1.0
     max_waypoints: int = 12
     horizon_m: float | None = 3.0
+    avoid_radius_m: float = 0.5
+    avoid_weight: float = 20.0
 
     def __post_init__(self) -> None:
         if self.horizon_m is not None and not (isinstance(self.horizon_m, (int, float)) and not isinstance(
                 self.horizon_m, bool) and math.isfinite(self.horizon_m) and self.horizon_m > 0):
             raise ConfigError(f"GridPathConfig.horizon_m must be None or a finite number > 0, got {self.horizon_m!r}")
-        for name in ("robot_radius_m", "clearance_m", "clearance_weight", "min_waypoint_spacing_m"):
+        for name in ("robot_radius_m", "clearance_m", "clearance_weight", "min_waypoint_spacing_m", "avoid_radius_m",
+                     "avoid_weight"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"GridPathConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -115,8 +124,24 @@ class GridPathPlanner:
             return self._cache[2]
         return DistanceField.from_grid(grid)
 
-    def _cost_to_goal(self, grid: OccupancyGrid, goal_rc: tuple[int, int]) -> tuple[DistanceField, np.ndarray]:
-        if self._cache is not None and self._cache[0] is grid and self._cache[1] == goal_rc:
+    def _avoid_mask(self, grid: OccupancyGrid, avoid: tuple) -> np.ndarray | None:
+        """(h, w) bool: cells within ``avoid_radius_m`` of an ``avoid`` position (None: nothing to avoid)."""
+        if not avoid or self.config.avoid_radius_m <= 0:
+            return None
+        h, w = grid.occupied.shape
+        x0, y0 = grid.origin_xy
+        res = grid.resolution_m
+        xs = x0 + (np.arange(w) + 0.5) * res
+        ys = y0 + (np.arange(h) + 0.5) * res
+        m = np.zeros((h, w), dtype=bool)
+        r2 = self.config.avoid_radius_m ** 2
+        for ax, ay in avoid:
+            m |= ((ys[:, None] - ay) ** 2 + (xs[None, :] - ax) ** 2) <= r2
+        return m
+
+    def _cost_to_goal(self, grid: OccupancyGrid, goal_rc: tuple[int, int],
+                      avoid: tuple = ()) -> tuple[DistanceField, np.ndarray]:
+        if self._cache is not None and self._cache[0] is grid and self._cache[1] == (goal_rc, avoid):
             return self._cache[2], self._cache[3]
         field = self._field(grid)
         cfg = self.config
@@ -124,6 +149,9 @@ class GridPathPlanner:
         free = clear >= cfg.robot_radius_m
         want = cfg.robot_radius_m + cfg.clearance_m
         penalty = 1.0 + cfg.clearance_weight * np.clip((want - clear) / max(cfg.clearance_m, 1e-9), 0.0, 1.0)
+        mask = self._avoid_mask(grid, avoid)
+        if mask is not None:
+            penalty = penalty + cfg.avoid_weight * mask
         h, w = free.shape
         cost = np.full((h, w), np.inf)
         r0, c0 = goal_rc
@@ -145,7 +173,7 @@ class GridPathPlanner:
                         cl[rr][cc] = nd
                         heapq.heappush(heap, (nd, rr, cc))
         cost = np.array(cl)
-        self._cache = (grid, goal_rc, field, cost)
+        self._cache = (grid, (goal_rc, avoid), field, cost)
         return field, cost
 
     def _free_cell(self, grid: OccupancyGrid, field: DistanceField, xy, what: str) -> tuple[int, int]:
@@ -168,13 +196,14 @@ class GridPathPlanner:
         j = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
         return int(rr[j] + r0), int(cc[j] + c0)
 
-    def path(self, grid: OccupancyGrid, start_xy, goal_xy) -> np.ndarray:
-        """(k, 2) world positions from ``start_xy`` to ``goal_xy`` (both included), cell centres in between."""
+    def path(self, grid: OccupancyGrid, start_xy, goal_xy, avoid: tuple = ()) -> np.ndarray:
+        """(k, 2) world positions from ``start_xy`` to ``goal_xy`` (both included), cell centres in between;
+        ``avoid``: positions to route around (``GridPathConfig.avoid_radius_m``)."""
         if not isinstance(grid, OccupancyGrid):
             raise InvalidInputError(f"GridPathPlanner needs an OccupancyGrid (the known map), got {type(grid).__name__}")
         field = self._field(grid)
         goal_rc = self._free_cell(grid, field, goal_xy, "goal")
-        field, cost = self._cost_to_goal(grid, goal_rc)
+        field, cost = self._cost_to_goal(grid, goal_rc, tuple(avoid))
         r, c = self._free_cell(grid, field, start_xy, "start")
         if not np.isfinite(cost[r, c]):
             raise NoPathError(f"no path on the grid from ({start_xy[0]:.2f}, {start_xy[1]:.2f}) to "
@@ -200,38 +229,47 @@ class GridPathPlanner:
         xy[-1] = goal_xy
         return xy
 
-    def waypoints(self, grid: OccupancyGrid, start_xy, goal_xy) -> np.ndarray:
+    def waypoints(self, grid: OccupancyGrid, start_xy, goal_xy, avoid: tuple = ()) -> np.ndarray:
         """(k, 2) corners of the line-of-sight shortened path, start and goal excluded (module docstring)."""
-        return self._check_count(self._waypoints(grid, start_xy, goal_xy)[0])
+        return self._check_count(self._waypoints(grid, start_xy, goal_xy, avoid)[0])
 
     def within_horizon(self, grid: OccupancyGrid, start_xy, goal_xy,
-                       horizon_m: float | None) -> tuple[np.ndarray, np.ndarray | None]:
+                       horizon_m: float | None, avoid: tuple = ()) -> tuple[np.ndarray, np.ndarray | None]:
         """The waypoints of the first ``horizon_m`` of the path and the local target: ``(waypoints, target)``.
 
         ``target`` is the first waypoint at least ``horizon_m`` along the grid path (the waypoints before it are
         returned), or None when the goal itself is within the horizon (then every waypoint is returned).
         ``horizon_m=None``: the whole path (:meth:`waypoints`, target None)."""
-        W, along, total = self._waypoints(grid, start_xy, goal_xy)
+        W, along, total = self._waypoints(grid, start_xy, goal_xy, avoid)
         if horizon_m is not None:
             for k, a in enumerate(along):
                 if a >= horizon_m and total - a >= self.config.min_waypoint_spacing_m:
                     return self._check_count(W[:k]), W[k].copy()
         return self._check_count(W), None
 
-    def _waypoints(self, grid: OccupancyGrid, start_xy, goal_xy) -> tuple[np.ndarray, list[float], float]:
+    def _waypoints(self, grid: OccupancyGrid, start_xy, goal_xy,
+                   avoid: tuple = ()) -> tuple[np.ndarray, list[float], float]:
         """The waypoints, the path length from the start to each, and the path's whole length."""
         cfg = self.config
-        xy = self.path(grid, start_xy, goal_xy)
+        avoid = tuple(avoid)
+        xy = self.path(grid, start_xy, goal_xy, avoid)
         field = self._field(grid)
         need = cfg.robot_radius_m + cfg.clearance_m
         along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+        A = np.asarray(avoid, dtype=float).reshape(-1, 2) if avoid and cfg.avoid_radius_m > 0 else None
 
         def clear_line(a: np.ndarray, b: np.ndarray) -> bool:
             n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * grid.resolution_m))) + 1)
             pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
             d = field.query(pts)
             # the ends may sit closer to a wall than the margin (the robot is where it is): judge the inside
-            return bool(np.all(d[1:-1] >= min(need, float(min(d[0], d[-1])) if n > 2 else need)))
+            if not np.all(d[1:-1] >= min(need, float(min(d[0], d[-1])) if n > 2 else need)):
+                return False
+            if A is None:
+                return True
+            # a shortcut may not newly enter an avoided disc (the grid path went around it, or through it if it must)
+            da = np.sqrt(((pts[:, None, :] - A[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+            return bool(np.all(da[1:-1] > min(cfg.avoid_radius_m, float(min(da[0], da[-1])))))
 
         corners = []
         i, last = 0, len(xy) - 1
@@ -303,7 +341,8 @@ class GlobalBernstein:
                                     f"got {type(request.world).__name__}")
         s, g = request.start, request.goal
         wps, target = self.global_planner.within_horizon(request.world, (s.x, s.y), (g.x, g.y),
-                                                         self.global_planner.config.horizon_m)
+                                                         self.global_planner.config.horizon_m,
+                                                         tuple(tuple(map(float, p)) for p in request.avoid_xy))
         local = g if target is None else Goal(float(target[0]), float(target[1]), g.tolerance_m)
         try:
             plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s)

@@ -273,7 +273,8 @@ class Navigator:
             place = st.veto_place(belief, cfg)  # the loop's count of vetoed cycles from here (limit cycles)
             req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.source.perception(),
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s,
-                                  vetoes_here=int(place[3]) if place is not None else 0)
+                                  vetoes_here=int(place[3]) if place is not None else 0,
+                                  avoid_xy=tuple(st.avoid_xy))
             try:  # every layer's own plan.trajectory arrives as plan.inner: the cycle publishes one plan.trajectory
                 with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
                     plan = self.generator.plan(req)
@@ -282,6 +283,8 @@ class Navigator:
             st.cycles += 1
             new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
+            # where the vetoed steps would have ended, believed frame: a global planner routes around them
+            st.avoid_xy.extend((float(d.step.end_pose.x), float(d.step.end_pose.y)) for d in new if d.step is not None)
             st.count_veto_place(belief, place, vetoed=bool(new),
                                 passed=any(d.verdict is Verdict.PASSED_STUCK for d in plan.interventions))
             st.decisions.extend(plan.interventions)
@@ -387,6 +390,7 @@ class _State:
         self.decisions: list[Any] = []
         self.goal_adjustments: list[dict] = []
         self.veto_places: list[list[float]] = []  # [x, y, yaw, vetoed cycles] (PlanningRequest.vetoes_here)
+        self.avoid_xy: list[tuple[float, float]] = []  # vetoed steps' end points (PlanningRequest.avoid_xy)
 
     def veto_place(self, pose: Pose2D, cfg: NavigatorConfig) -> list[float] | None:
         """The nearest remembered place within the stuck radius and yaw of ``pose``, or None."""

@@ -106,3 +106,37 @@ def test_a_boxed_in_start_keeps_the_planning_error(training_grid):
     req = PlanningRequest(start=Pose2D(0.956, 2.56, -0.005), goal=Goal(5.8, 8.5, 0.3), world=training_grid, seed=0)
     with pytest.raises(NoPathError, match="fake"):
         GlobalBernstein(FakeFailingBernstein()).plan(req)
+
+
+def test_the_grid_path_routes_around_vetoed_step_ends_and_shortcuts_do_not_cross_them(training_grid):
+    # training: a straight run across the open south of the room; a vetoed step's end right on that line
+    gp = GridPathPlanner()
+    start, goal = np.array([1.5, 2.0]), np.array([5.5, 2.0])
+    plain = gp.path(training_grid, start, goal)
+    on_line = (3.5, 2.0)
+    assert np.min(np.hypot(*(plain - on_line).T)) < 0.1
+    around = gp.path(training_grid, start, goal, avoid=(on_line,))
+    r = gp.config.avoid_radius_m
+    assert np.min(np.hypot(*(around - on_line).T)) >= r - training_grid.resolution_m  # went around the disc
+    assert len(gp.waypoints(training_grid, start, goal)) == 0  # straight: no corner
+    W = gp.waypoints(training_grid, start, goal, avoid=(on_line,))
+    assert len(W) >= 1
+    for a, b in chords(start, W, goal):  # no shortcut cuts through the avoided disc
+        pts = a + np.linspace(0, 1, 200)[:, None] * (b - a)
+        assert np.min(np.hypot(*(pts - on_line).T)) >= r - 1e-9
+    assert len(gp.waypoints(training_grid, start, goal)) == 0  # the cache tells the two apart
+    # a whole GlobalBernstein request: the curve bends away from the vetoed end
+    plan = GlobalBernstein().plan(PlanningRequest(Pose2D(1.5, 2.0, 0.0), Goal(5.5, 2.0), world=training_grid,
+                                                  avoid_xy=(on_line,), time_budget_s=10.0))
+    assert plan.info["waypoints"] and np.min(np.hypot(*(plan.trajectory.poses[:, :2] - on_line).T)) > 0.3
+    with pytest.raises(ConfigError, match="avoid_radius_m"):
+        GridPathConfig(avoid_radius_m=-1.0)
+
+
+def test_avoid_xy_is_validated():
+    from splam_filter.core.errors import InvalidInputError
+
+    for bad in ([(1.0, 2.0)], ((1.0,),), ((1.0, float("nan")),), (("a", 1.0),)):
+        with pytest.raises(InvalidInputError, match="avoid_xy"):
+            PlanningRequest(Pose2D(0, 0, 0), Goal(1, 1), avoid_xy=bad)
+    assert PlanningRequest(Pose2D(0, 0, 0), Goal(1, 1), avoid_xy=((1.0, 2.0),)).avoid_xy == ((1.0, 2.0),)
