@@ -76,7 +76,12 @@ class GridPathConfig:
       line-of-sight shortcut may not cross them: the path goes around a vetoed motion's end when there is
       another way, and through it (at a cost) when there is none.  Why: after a veto and a recovery arc the
       same path brought the robot back to the same vetoed step (Table 1, own SLAM: map2 q seed 0 went back and
-      forth eleven times).  Not tuned: 0.5 m (half a step), 20 (a detour of a few metres is cheaper).
+      forth eleven times).  Off by default (radius 0); 0.5 m (half a step) and 20 (a detour of a few metres is
+      cheaper) when on -- not tuned.  Measured against the default on 7 paired Table 1 q runs with own SLAM
+      (docs/results/eval/table1_own_q_avoid beside table1_own): no success either way; SLAM alive 24.8 vs
+      103.3 s (map2 s0), 300 s without a failure vs 225 s (map2 s1, the time limit: 72 m driven, still in the
+      west room), 62.7 vs 51.3 s (map3 s0), the other four identical.  A wash, so the default stays the paper's
+      (replan without memory) and this is an option (``GridPathConfig(avoid_radius_m=0.5)``).
     """
 
     robot_radius_m: float = ROBOT_RADIUS_M
@@ -85,7 +90,7 @@ class GridPathConfig:
     min_waypoint_spacing_m: float = 1.0
     max_waypoints: int = 12
     horizon_m: float | None = 3.0
-    avoid_radius_m: float = 0.5
+    avoid_radius_m: float = 0.0
     avoid_weight: float = 20.0
 
     def __post_init__(self) -> None:

@@ -110,10 +110,13 @@ def test_a_boxed_in_start_keeps_the_planning_error(training_grid):
 
 def test_the_grid_path_routes_around_vetoed_step_ends_and_shortcuts_do_not_cross_them(training_grid):
     # training: a straight run across the open south of the room; a vetoed step's end right on that line
-    gp = GridPathPlanner()
-    start, goal = np.array([1.5, 2.0]), np.array([5.5, 2.0])
-    plain = gp.path(training_grid, start, goal)
+    assert GridPathConfig().avoid_radius_m == 0.0  # off by default (GridPathConfig docstring: measured)
     on_line = (3.5, 2.0)
+    start, goal = np.array([1.5, 2.0]), np.array([5.5, 2.0])
+    off = GridPathPlanner()
+    np.testing.assert_array_equal(off.path(training_grid, start, goal, avoid=(on_line,)), off.path(training_grid, start, goal))
+    gp = GridPathPlanner(GridPathConfig(avoid_radius_m=0.5))
+    plain = gp.path(training_grid, start, goal)
     assert np.min(np.hypot(*(plain - on_line).T)) < 0.1
     around = gp.path(training_grid, start, goal, avoid=(on_line,))
     r = gp.config.avoid_radius_m
@@ -126,7 +129,7 @@ def test_the_grid_path_routes_around_vetoed_step_ends_and_shortcuts_do_not_cross
         assert np.min(np.hypot(*(pts - on_line).T)) >= r - 1e-9
     assert len(gp.waypoints(training_grid, start, goal)) == 0  # the cache tells the two apart
     # a whole GlobalBernstein request: the curve bends away from the vetoed end
-    plan = GlobalBernstein().plan(PlanningRequest(Pose2D(1.5, 2.0, 0.0), Goal(5.5, 2.0), world=training_grid,
+    plan = GlobalBernstein(global_planner=GridPathPlanner(GridPathConfig(avoid_radius_m=0.5))).plan(PlanningRequest(Pose2D(1.5, 2.0, 0.0), Goal(5.5, 2.0), world=training_grid,
                                                   avoid_xy=(on_line,), time_budget_s=10.0))
     assert plan.info["waypoints"] and np.min(np.hypot(*(plan.trajectory.poses[:, :2] - on_line).T)) > 0.3
     with pytest.raises(ConfigError, match="avoid_radius_m"):
