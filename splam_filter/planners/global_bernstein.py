@@ -77,11 +77,12 @@ class GridPathConfig:
       another way, and through it (at a cost) when there is none.  Why: after a veto and a recovery arc the
       same path brought the robot back to the same vetoed step (Table 1, own SLAM: map2 q seed 0 went back and
       forth eleven times).  Off by default (radius 0); 0.5 m (half a step) and 20 (a detour of a few metres is
-      cheaper) when on -- not tuned.  Measured against the default on 7 paired Table 1 q runs with own SLAM
-      (docs/results/eval/table1_own_q_avoid beside table1_own): no success either way; SLAM alive 24.8 vs
-      103.3 s (map2 s0), 300 s without a failure vs 225 s (map2 s1, the time limit: 72 m driven, still in the
-      west room), 62.7 vs 51.3 s (map3 s0), the other four identical.  A wash, so the default stays the paper's
-      (replan without memory) and this is an option (``GridPathConfig(avoid_radius_m=0.5)``).
+      cheaper) when on -- not tuned.  Measured against the default on 9 paired Table 1 q runs with own SLAM,
+      seeds 0-2 (docs/results/eval/table1_own_q_avoid beside table1_own): no success either way; SLAM kept
+      alive longer in 3 (map2 s1: 300 s without a failure, the time limit, 72 m driven and still in the west
+      room, vs 225 s; map2 s2 225 vs 118 s; map3 s0 63 vs 51 s), shorter in 2 (map2 s0 25 vs 103 s; map3 s2
+      80 vs 147 s), the same in 4; the final distance to the goal never smaller.  A wash, so the default stays
+      the paper's (replan without memory) and this is an option (``GridPathConfig(avoid_radius_m=0.5)``).
     """
 
     robot_radius_m: float = ROBOT_RADIUS_M
