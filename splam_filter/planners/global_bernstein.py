@@ -209,7 +209,8 @@ class GridPathPlanner:
             raise InvalidInputError(f"GridPathPlanner needs an OccupancyGrid (the known map), got {type(grid).__name__}")
         field = self._field(grid)
         goal_rc = self._free_cell(grid, field, goal_xy, "goal")
-        field, cost = self._cost_to_goal(grid, goal_rc, tuple(avoid))
+        avoid = tuple(avoid) if self.config.avoid_radius_m > 0 else ()  # off: one cached field, as before
+        field, cost = self._cost_to_goal(grid, goal_rc, avoid)
         r, c = self._free_cell(grid, field, start_xy, "start")
         if not np.isfinite(cost[r, c]):
             raise NoPathError(f"no path on the grid from ({start_xy[0]:.2f}, {start_xy[1]:.2f}) to "

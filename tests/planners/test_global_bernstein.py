@@ -143,3 +143,11 @@ def test_avoid_xy_is_validated():
         with pytest.raises(InvalidInputError, match="avoid_xy"):
             PlanningRequest(Pose2D(0, 0, 0), Goal(1, 1), avoid_xy=bad)
     assert PlanningRequest(Pose2D(0, 0, 0), Goal(1, 1), avoid_xy=((1.0, 2.0),)).avoid_xy == ((1.0, 2.0),)
+
+
+def test_with_avoidance_off_the_cost_field_is_reused_whatever_avoid_xy_says(training_grid):
+    gp = GridPathPlanner()  # avoid_radius_m = 0
+    gp.path(training_grid, (1.5, 2.0), (5.5, 2.0))
+    field = gp._cache[3]
+    gp.path(training_grid, (1.6, 2.0), (5.5, 2.0), avoid=((3.5, 2.0),))
+    assert gp._cache[3] is field  # no new Dijkstra for an avoid list that is not used
