@@ -141,9 +141,17 @@ class ProcessPool:
             running: dict[Future, RunSpec] = {}
             try:
                 while source or running:
+                    submit_broken = False
                     while source and len(running) < n:
                         s = source.popleft()
-                        running[pool.submit(_call, run_fn, s)] = s
+                        try:
+                            running[pool.submit(_call, run_fn, s)] = s
+                        except BrokenProcessPool:  # a worker died before its future said so: s never started
+                            source.appendleft(s)
+                            submit_broken = True
+                            break
+                    if submit_broken and not running:
+                        break  # nothing in flight to learn from: a fresh pool for the same runs
                     finished, _ = wait(running, return_when=FIRST_COMPLETED)
                     broken = False
                     for f in finished:
