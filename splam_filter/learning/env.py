@@ -197,7 +197,6 @@ class StepEnv(gym.Env):
         camera = CameraConfig.fast() if cfg.camera_profile == "fast" else CameraConfig.default()
         self.world = World.from_spec(self.spec_map, camera)
         self.camera_model = self.world.camera_model()
-        self.robot = DiffDriveRobot(self.world)
         # start candidates: free cell centres far enough from every obstacle
         h, w = self.grid.occupied.shape
         res = self.grid.resolution_m
@@ -210,6 +209,9 @@ class StepEnv(gym.Env):
         if self._start_xy.shape[0] == 0:
             raise ConfigError(f"map {self.spec_map.name!r} has no cell {cfg.start_clearance_m} m clear of obstacles; "
                               "lower StepEnvConfig.start_clearance_m")
+        # parked on a free start candidate (the world's centre may be inside a wall); reset() moves it
+        x0, y0 = self._start_xy[0]
+        self.robot = DiffDriveRobot(self.world, start=Pose2D(float(x0), float(y0), 0.0))
         self._backend: SlamBackend | None = None
         self._perception: Perception | None = None  # the episode's SLAM session (source) and its failure judge
         self._obs: dict[str, np.ndarray] | None = None

@@ -132,3 +132,15 @@ def test_the_env_trains_with_orbslam3_too():
         obs, r, term, trunc, info = env.step(a)
         assert info["frames"] > 100 and (trunc or term)
         assert isinstance(info["failure"], FailureVerdict)
+
+
+def test_the_env_builds_on_a_map_whose_centre_is_inside_a_wall():
+    """map1's centre (5, 4) lies in a wall: the env parks the robot on a free start candidate instead of failing."""
+    from splam_filter.sim.grid import obstacle_distance_m
+
+    env = StepEnv(StepEnvConfig(map="map1"))
+    try:
+        p = env.robot.pose
+        assert float(np.asarray(obstacle_distance_m(env.spec_map, np.array([[p.x, p.y]])))[0]) >= 0.3
+    finally:
+        env.close()
