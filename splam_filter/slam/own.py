@@ -43,8 +43,9 @@ verify.  The first frame with a pose after a reported LOST is RELOCALIZED,
 whether the motion model picked the track up again (a drop-out shorter than
 ``lost_after_frames``) or relocalisation against the keyframes did.
 
-Deterministic for a seed: ORB and matching are deterministic, and OpenCV's
-RANSAC RNG is reseeded from ``(seed, frame index)`` before every call.
+Deterministic for a seed, and the seed matters: ORB and matching are
+deterministic, and every RANSAC call sees its correspondences in an order drawn
+from ``(seed, frame index, call)`` (OpenCV's RANSAC generator cannot be seeded).
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ class OwnSlamConfig:
     decompositions were <= 2.5, bad ones 5-30.  ``init_max_frames`` 60 -> 90 lets the reference span
     the whole 0.4 m forward leg (with 60 the honest gate did not initialise from training:default or
     walk_sw on the plain manoeuvre; with 90 all six free training starts initialise on the first).
-    scripts/own_scale_check.py, 320x240 (seed-independent: the results do not change with the seed):
+    scripts/own_scale_check.py, 320x240 (measured before the seed reached RANSAC: every seed gave the same results then):
     scale drift (ATE % of path, tracked) before -> after: default_forward 2.64, local scales 2.19 -> 5.65
     -> 5.77 (6.30 %, failure STEP_ROTATION_ERROR) -> 1.07, 6.20 -> 5.83 (0.31 %, no failure);
     centre_west 1.06 (0.81 %) unchanged (same initial pair); east_north 1.07 (0.70 %) -> 1.09 (1.70 %)
@@ -482,8 +483,17 @@ class OwnSlam:
         self._last_ids = np.zeros(0, np.int64)  # map points tracked in the last frame
         self._median_depth = 1.0
 
-    def _seed_rng(self, salt: int) -> None:
-        cv2.setRNGSeed(int((self.config.seed * 1000003 + self._frame_index * 7919 + salt) % (2**31 - 1)))
+    def _sample_order(self, n: int, salt: int) -> np.ndarray:
+        """A permutation of ``n`` correspondences drawn from ``(seed, frame index, salt)``.
+
+        OpenCV's RANSAC (``solvePnPRansac``; USAC in ``findEssentialMat``) draws its minimal samples from a
+        generator with a FIXED state that ``cv2.setRNGSeed`` does not reach (measured on OpenCV 5.1: the same
+        inliers for every seed).  Feeding the correspondences in a seeded order makes the samples, and so the
+        system's random choices, depend on the seed, as ORB-SLAM's own RANSAC does; the same seed gives the same
+        order, so a run stays reproducible.
+        """
+        rng = np.random.default_rng((self.config.seed, self._frame_index, salt))
+        return rng.permutation(n)
 
     def _process(self, frame: _Frame):
         if self._state == "init":
@@ -554,10 +564,13 @@ class OwnSlam:
         ref.last_uv[qi] = frame.uv[ki]
         p1 = ref.frame.uv[qi]
         p2 = frame.uv[ki]
-        self._seed_rng(1)
-        E, mask = cv2.findEssentialMat(p1, p2, self.K, method=cv2.USAC_ACCURATE, prob=0.999, threshold=1.0)
+        order = self._sample_order(len(p1), 1)
+        E, mask_o = cv2.findEssentialMat(p1[order], p2[order], self.K, method=cv2.USAC_ACCURATE, prob=0.999,
+                                         threshold=1.0)
         if E is None or E.shape != (3, 3):
             return not_init, None, None
+        mask = np.empty_like(mask_o)
+        mask[order] = mask_o  # back to the order of p1, p2
         inl = mask.ravel() > 0
         # the parallax the pixels show, whatever the decomposition: near-zero motion (forward, near the focus
         # of expansion) fits an essential matrix with a wrong rotation and a sideways translation whose
@@ -668,15 +681,15 @@ class OwnSlam:
         c = self.config
         if len(X) < max(6, c.min_inliers // 2):
             return None
-        self._seed_rng(salt)
+        order = self._sample_order(len(X), salt)
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            X.astype(np.float64), uv.astype(np.float64), self.K, None,
+            X[order].astype(np.float64), uv[order].astype(np.float64), self.K, None,
             iterationsCount=iterations, reprojectionError=c.pnp_reprojection_px, confidence=0.999,
             flags=cv2.SOLVEPNP_AP3P,
         )
         if not ok or inl is None or len(inl) < 6:
             return None
-        inl = inl.ravel()
+        inl = order[inl.ravel()]
         rvec, tvec = cv2.solvePnPRefineLM(X[inl].astype(np.float64), uv[inl].astype(np.float64), self.K, None, rvec, tvec)
         return _pose_from_rt(rvec, tvec)
 

@@ -397,3 +397,13 @@ def test_tracks_the_first_25_s_of_the_reference_loop_without_loss():
     assert all(s is TrackingState.OK for s in after), [(first + i, s.name) for i, s in enumerate(after) if s is not TrackingState.OK][:5]
     assert len({o.map_id for o in outs[first:]}) == 1
     assert mon.first_failure is None, mon.first_failure
+
+
+def test_the_seed_changes_the_ransac_samples(synthetic):
+    """OpenCV's RANSAC ignores cv2.setRNGSeed; own SLAM orders its correspondences by seed, so seeds differ."""
+    imgs, _ = synthetic
+    a = run(OwnSlam(CAM, OwnSlamConfig(seed=3)), imgs[:50])
+    b = run(OwnSlam(CAM, OwnSlamConfig(seed=4)), imgs[:50])
+    both = [(x, y) for x, y in zip(a, b) if x.slam_from_camera is not None and y.slam_from_camera is not None]
+    assert len(both) >= 10
+    assert any(not np.array_equal(x.slam_from_camera, y.slam_from_camera) for x, y in both)
