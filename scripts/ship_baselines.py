@@ -163,14 +163,15 @@ def _read_replay(path: Path) -> list[dict]:
     return rows
 
 
-def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
+def replay_nbv(eps: dict, records, log: Path, transitions: Path, max_minutes: float) -> None:
+    """Replay the episodes ``eps`` (key -> logged steps) not yet in ``log``, appending each replayed step's NBV
+    score and label and one agreement row per episode (resumable: a half-replayed episode is redone)."""
     from splam_filter.core.scorers import NbvConfig, NbvScorer
     from splam_filter.demo import machine_info
     from splam_filter.learning.env import StepEnv, StepEnvConfig
-    from splam_filter.learning.replay import ReplayedStep, replay_agreement, replay_episode
+    from splam_filter.learning.replay import replay_agreement, replay_episode
 
-    calib = episodes(parts[1])
-    log = Path(args.replay_log)
+    calib = eps
     rows = _read_replay(log)
     done = {(r["seed"], r["episode"]) for r in rows if r["kind"] == "episode"}
     keep = [r for r in rows if r["kind"] == "header" or (r["seed"], r["episode"]) in done]  # drop a half-replayed one
@@ -194,9 +195,8 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
         with StepEnv(StepEnvConfig(map=mp, camera_profile=prof, backend=backend,
                                    max_steps_per_episode=max(50, max_steps))) as env, log.open("a") as f:
             for key in todo:
-                if (time.perf_counter() - t0) / 60 > args.max_minutes:
-                    print("nbv: time budget reached; calibrating on the episodes replayed so far (rerun to resume "
-                          "the replay and recalibrate on all of them)", flush=True)
+                if (time.perf_counter() - t0) / 60 > max_minutes:
+                    print("nbv: time budget reached; using the episodes replayed so far (rerun to resume)", flush=True)
                     break
                 te = time.perf_counter()
                 steps = calib[key]
@@ -208,6 +208,15 @@ def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
                                     "wall_s": round(time.perf_counter() - te, 1)}) + "\n")
                 f.flush()
                 print(f"nbv replay episode {key[3]}: {agree}, {time.perf_counter() - te:.0f} s", flush=True)
+
+
+def ship_nbv(records, parts, args, transitions: Path) -> dict | None:
+    from splam_filter.core.scorers import NbvConfig
+    from splam_filter.learning.replay import ReplayedStep
+
+    calib = episodes(parts[1])
+    log = Path(args.replay_log)
+    replay_nbv(calib, records, log, transitions, args.max_minutes)
     rows = _read_replay(log)
     st = [ReplayedStep(**{k: v for k, v in r.items() if k != "kind"}) for r in rows if r["kind"] == "step"]
     eps = [r for r in rows if r["kind"] == "episode"]

@@ -390,6 +390,69 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
     lines += ["ROC curves own vs ORB-SLAM3: `docs/results/orbslam3_transfer.png`.", ""]
 
 
+def heldout_map_section(lines: list[str]) -> None:
+    for path in sorted((REPO / "docs" / "results").glob("heldout_*.json")):
+        d = load(path)
+        if not d:
+            continue
+        m = d["inputs"]["held_out_map"]["map"]
+        fh, ft = d["failure_rates"]["held_out_map"], d["failure_rates"]["training"]
+        c = d.get("collection") or {}
+        lines += [f"## Prediction quality on a map the scorers never saw: `{m}` (issue 8, section 5)", "",
+                  f"Produced by `scripts/heldout_map_report.py` ({machine_line(d.get('machine'))}). Own-SLAM random "
+                  f"walks in `{m}` (`{d['inputs']['held_out_map']['file']}`, collected at "
+                  f"{', '.join(str(x) for x in c.get('collected_at_commits', []))}; **{fh['steps']} steps, "
+                  f"{fh['failures']} failures, {fh['episodes']} episodes** so far, a partial collection reported "
+                  "with its counts) scored by the SHIPPED scorers and judged at their SHIPPED thresholds, all fitted "
+                  "and calibrated in `training`; nothing is fitted or tuned on this map. Beside it, the "
+                  f"`training` steps the artifacts did not learn from ({ft['steps']} steps, {ft['failures']} failures: the "
+                  "calibration part, on which the thresholds were chosen, and the test part).",
+                  "", f"| | `{m}` steps | failures | rate | `training` steps | failures | rate |",
+                  "|---|---|---|---|---|---|---|"]
+        for key, unit, label in (("by_n3d", "n3d", "N3D"), ("by_dtheta_deg", "dtheta_deg", "abs heading change (deg)"),
+                                 ("by_direction", "direction", "")):
+            for a, b in zip(fh[key], ft[key]):
+                if unit == "direction":
+                    name = a["direction"]
+                else:
+                    lo, hi = a[unit]
+                    name = f"{label} {lo:g}–{hi:g}" if hi is not None else f"{label} >= {lo:g}"
+                lines.append(f"| {name} | {a['steps']} | {a['failures']} | {f(a['rate'], 1, pct=True)} | {b['steps']} | "
+                             f"{b['failures']} | {f(b['rate'], 1, pct=True)} |")
+        lines += ["", "ROC AUC (95 % episode-bootstrap interval) and, at each scorer's shipped threshold, the share of "
+                  "unsafe steps accepted (FP) and of safe steps vetoed (FN):", "",
+                  f"| scorer | AUC `{m}` | FP `{m}` | FN `{m}` | AUC `training` | FP `training` | FN `training` |",
+                  "|---|---|---|---|---|---|---|"]
+        ah, at = d["auc"]["held_out_map"].get("scorers", {}), d["auc"]["training"].get("scorers", {})
+        ch, ct = d["at_shipped_threshold"]["held_out_map"], d["at_shipped_threshold"]["training"]
+
+        def ci(v):
+            return f"{f(v['auc'], 3)} [{f(v['auc_ci95'][0], 2)}, {f(v['auc_ci95'][1], 2)}]" if v.get("auc_ci95") else "–"
+
+        def fpfn(cc, n):
+            return (f"{cc[n]['fp_unsafe_accepted']}/{cc[n]['n_unsafe']}", f"{cc[n]['fn_safe_vetoed']}/{cc[n]['n_safe']}") \
+                if n in cc else ("–", "–")
+        for n in ah:
+            a1, a2 = fpfn(ch, n)
+            b1, b2 = fpfn(ct, n)
+            lines.append(f"| {n} | {ci(ah[n])} | {a1} | {a2} | {ci(at.get(n, {}))} | {b1} | {b2} |")
+        pairs = d["auc"]["held_out_map"].get("pairs") or {}
+        if pairs:
+            lines += ["", "Paired AUC differences on `" + m + "` (episode bootstrap): " + "; ".join(
+                f"{k} {f(v.get('auc_diff'), 3)} [{f((v.get('ci95') or [None, None])[0], 3)}, "
+                f"{f((v.get('ci95') or [None, None])[1], 3)}]" for k, v in pairs.items()) + "."]
+        nb = d.get("nbv")
+        if nb:
+            cc = nb["confusion"]
+            lines += ["", f"NBV (replayed, {nb['steps']} steps, {nb['failures']} failures, {nb['episodes']} episodes): "
+                      f"AUC {f(nb['auc'], 3)}; at its shipped threshold {cc['fp_unsafe_accepted']}/{cc['n_unsafe']} "
+                      f"unsafe accepted, {cc['fn_safe_vetoed']}/{cc['n_safe']} safe vetoed."]
+        else:
+            lines += ["", "NBV: not evaluated here (it needs the perception state: a replay of the episodes, "
+                      "`--replay-nbv MINUTES` at the collection's commit)."]
+        lines += ["", f"ROC curves: `{path.with_suffix('.png').relative_to(REPO)}`.", ""]
+
+
 def n3d_section(lines: list[str]) -> None:
     d = load(REPO / "docs" / "results" / "n3d_report.json")
     if not d:
@@ -623,6 +686,7 @@ def main() -> int:
     failure_rule_section(lines)
     learning_section(lines)
     orbslam3_transfer_section(lines)
+    heldout_map_section(lines)
     n3d_section(lines)
     baselines_section(lines)
     steps_section(lines)
