@@ -55,7 +55,11 @@ DEFAULT_OWN = TR / "training_fast_own_s7s8.transitions.jsonl"
 
 
 def export_log(log: Path) -> tuple[list[StepRecord], dict[str, Any]]:
-    """The finished episodes of a raw collection log as transitions (in memory)."""
+    """The finished episodes of a raw collection log as transitions (in memory); a ``.transitions.jsonl`` file
+    (already exported) is read as it is."""
+    if Path(log).name.endswith(".transitions.jsonl"):
+        recs = read_transitions(log)
+        return recs, {"steps": len(recs), "already_exported": True}
     from collect_transitions import export
 
     with tempfile.TemporaryDirectory() as d:
@@ -190,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                          "commit that collected --log")
     a = ap.parse_args(argv)
     log = Path(a.log)
-    stem = log.name.replace(".jsonl", "")
+    stem = log.name.replace(".transitions.jsonl", "").replace(".jsonl", "")
     nbv = Path(a.nbv_replay) if a.nbv_replay else log.with_name(stem + ".nbv_replay.jsonl")
     map_name = stem.split("_")[0]
     out_json = Path(a.out_json or ROOT / "docs" / "results" / f"heldout_{map_name}.json")
