@@ -32,6 +32,7 @@ threshold and the record says it is transferred.  ``RunSpec.threshold`` override
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -103,6 +104,8 @@ class RunRecord:
     shadow_failures: dict[str, Any] | None = None
     stuck_passes: int | None = None  # steps the filter let through after vetoing them too often from one place
     load_avg: list[float] | None = None
+    start_pose: list[float] | None = None  # x, y (m), yaw (deg) where the robot was placed (RunSpec.start_pose)
+    start_adjustments: int | None = None  # cycles planned from a free cell next to a believed start in collision
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -330,7 +333,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
 
     from splam_filter.core.events import EventHub
     from splam_filter.core.filter import Verdict
-    from splam_filter.core.types import Goal, Pose2D
+    from splam_filter.core.types import Goal
     from splam_filter.demo import _git_commit
     from splam_filter.loop import Perception, slam_perception
     from splam_filter.sim.maps import get_task, load_map
@@ -370,7 +373,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
             logger.log_map(map_spec)
             logger.log_camera(world.camera_model())
         gen, threshold, table = build_generator(spec, hub)
-        start = Pose2D(task.start_x, task.start_y, task.start_yaw_rad)
+        start = spec.start_pose()
         robot = DiffDriveRobot(world, start=start, hub=hub)
         backend = make_backend(spec.slam, world.camera_model(), seed=spec.seed, hub=hub)
         try:
@@ -414,7 +417,9 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         rrd=spec.rrd, generator=repr(gen), git_commit=_git_commit(),
         relocalisations=gen.attempts if spec.variant == "reloc-odom" else None, scale_drift=judge.scale_drift(),
         shadow_failures=judge.shadow_report(), stuck_passes=int(verdicts.get(Verdict.PASSED_STUCK, 0)),
-        load_avg=[round(x, 2) for x in os.getloadavg()])
+        load_avg=[round(x, 2) for x in os.getloadavg()],
+        start_pose=[round(start.x, 4), round(start.y, 4), round(math.degrees(start.yaw), 3)],
+        start_adjustments=len(res.start_adjustments))
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -261,6 +261,9 @@ def experiment_config(plan) -> dict[str, Any]:
     digests.update(shipped_baseline_digests(plan.specs))
     return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
             "n_runs": len(plan.specs),
+            # how the robot is placed at the start (RunSpec.start_jitter_*): a folder from before placement
+            # jitter has no such key, so it is refused rather than mixed with jittered runs
+            "start_placement": sorted({(float(s.start_jitter_m), float(s.start_jitter_deg)) for s in plan.specs}),
             "not_run": [list(x) for x in plan.not_run], "machine": machine_info(),
             "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 

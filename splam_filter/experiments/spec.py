@@ -39,6 +39,13 @@ class RunSpec:
     registered SLAM backend (:mod:`splam_filter.slam.registry`).  ``camera``: ``fast`` (320x240) or
     ``default`` (640x480).  ``max_time_s``: the run's simulated time limit.  ``rrd``: where to write the
     run's rerun log (None: none).
+
+    ``start_jitter_m`` / ``start_jitter_deg``: the robot is placed at the task's start as a person places it,
+    off by a seeded normal offset of this standard deviation in each of x and y and in heading (clipped at two
+    standard deviations; :meth:`start_pose`).  Without it the simulation is deterministic except for the SLAM's
+    own random choices, and runs with different seeds were near copies of one run (own SLAM: the same failure to
+    the frame on map1 for every seed).  0 places the robot exactly.  Records written before the field existed
+    read back with 0 (they were placed exactly).
     """
 
     map: str
@@ -53,6 +60,8 @@ class RunSpec:
     camera: str = "fast"
     max_time_s: float = 300.0
     rrd: str | None = None
+    start_jitter_m: float = 0.05
+    start_jitter_deg: float = 3.0
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
@@ -71,6 +80,10 @@ class RunSpec:
         if isinstance(self.max_time_s, bool) or not isinstance(self.max_time_s, (int, float)) or \
                 not (math.isfinite(self.max_time_s) and self.max_time_s > 0):
             raise ConfigError(f"RunSpec.max_time_s must be a number > 0, got {self.max_time_s!r}")
+        for name, hi in (("start_jitter_m", 0.5), ("start_jitter_deg", 30.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= hi):
+                raise ConfigError(f"RunSpec.{name} must be a number in [0, {hi:g}], got {v!r}")
         if self.threshold is not None and (isinstance(self.threshold, bool) or
                                            not isinstance(self.threshold, (int, float)) or not math.isfinite(self.threshold)):
             raise ConfigError(f"RunSpec.threshold must be None (the scorer's default) or a finite number, got {self.threshold!r}")
@@ -88,7 +101,22 @@ class RunSpec:
         if d["threshold"] is not None:
             d["threshold"] = float(d["threshold"])
         d["max_time_s"] = float(d["max_time_s"])
+        for name in ("start_jitter_m", "start_jitter_deg"):
+            d[name] = float(d[name])
         return json.dumps(d, sort_keys=True)
+
+    def start_pose(self):
+        """The run's start: the task's start moved by the seeded placement offset (class docstring)."""
+        import numpy as np
+
+        from splam_filter.core.types import Pose2D
+        from splam_filter.sim.maps import get_task, load_map
+
+        task = get_task(load_map(self.map), self.task)
+        rng = np.random.default_rng((self.seed, 0x5742))  # its own stream: the navigator's rng is untouched
+        dx, dy, dth = np.clip(rng.standard_normal(3), -2.0, 2.0)
+        return Pose2D(task.start_x + dx * self.start_jitter_m, task.start_y + dy * self.start_jitter_m,
+                      task.start_yaw_rad + math.radians(dth * self.start_jitter_deg))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -96,7 +124,10 @@ class RunSpec:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "RunSpec":
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        kw = {k: v for k, v in d.items() if k in names}
+        for name in ("start_jitter_m", "start_jitter_deg"):
+            kw.setdefault(name, 0.0)  # written before placement jitter existed: placed exactly
+        return cls(**kw)
 
     def label(self) -> str:
         """A short human label: ``map1:default bernstein/q own plain seed 3``."""

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError, PlanningError
+from splam_filter.core.errors import ConfigError, PlanningError, StartInvalidError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import PerceptionSource, SlamBackend, TrajectoryGenerator
 from splam_filter.core.filter import Verdict
@@ -95,7 +95,11 @@ class NavigatorConfig:
     ``stuck_radius_m`` / ``stuck_yaw_rad``: what "the same place" means when the loop counts the cycles that
     ended in a filter's veto, per place, and passes the count as ``PlanningRequest.vetoes_here``
     (``FilterConfig.max_vetoes_at_pose``: the filter's way out of a limit cycle); a cycle the filter let through
-    starts that place's count again."""
+    starts that place's count again.
+    ``start_tolerance_m``: when the believed start is in collision (a drifting belief next to a wall; the planner
+    raises :class:`~splam_filter.core.errors.StartInvalidError`), plan once more from the nearest free cell within
+    this distance, as a Nav2 planner's start tolerance does, and record it (``NavResult.start_adjustments``); the
+    robot executes the plan's relative motion from where it truly is.  0: fail the run instead."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -109,9 +113,10 @@ class NavigatorConfig:
     failure: FailureConfig = field(default_factory=FailureConfig)
     stuck_radius_m: float = 0.3
     stuck_yaw_rad: float = math.radians(20.0)
+    start_tolerance_m: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("stuck_radius_m", "stuck_yaw_rad"):
+        for name in ("stuck_radius_m", "stuck_yaw_rad", "start_tolerance_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"NavigatorConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -148,6 +153,7 @@ class NavResult:
     plan_status: PlanStatus | None = None
     initialisation: Any = None  # the loop.InitOutcome (attempts, look-around headings and texture, steps)
     goal_adjustments: tuple[dict, ...] = ()  # per cycle whose plan moved the goal (NavStack's goal tolerance)
+    start_adjustments: tuple[dict, ...] = ()  # per cycle planned from a free cell next to a start in collision
 
     @property
     def success(self) -> bool:
@@ -234,7 +240,8 @@ class Navigator:
                  level="info" if outcome is NavOutcome.REACHED else "warn")
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
-                             st.failure, pts, status, init, tuple(st.goal_adjustments))
+                             st.failure, pts, status, init, tuple(st.goal_adjustments),
+                             tuple(st.start_adjustments))
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -276,8 +283,22 @@ class Navigator:
                                   vetoes_here=int(place[3]) if place is not None else 0,
                                   avoid_xy=tuple(st.avoid_xy))
             try:  # every layer's own plan.trajectory arrives as plan.inner: the cycle publishes one plan.trajectory
-                with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
-                    plan = self.generator.plan(req)
+                plan = self._plan(req)
+            except StartInvalidError as e:
+                moved = self._free_start(req, robot.config.radius_m)
+                if moved is None:
+                    return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
+                d = math.hypot(moved.x - req.start.x, moved.y - req.start.y)
+                st.start_adjustments.append({"cycle": st.cycles + 1, "sim_time_s": robot.clock_s, "distance_m": d,
+                                             "believed": [req.start.x, req.start.y], "adjusted": [moved.x, moved.y]})
+                emit(self.hub, Kinds.TEXT, robot.clock_s, level="warn",
+                     text=f"cycle {st.cycles + 1}: believed start in collision, planned from the nearest free cell "
+                          f"{d:.2f} m away ({moved.x:.2f}, {moved.y:.2f})")
+                req = replace(req, start=moved)
+                try:
+                    plan = self._plan(req)
+                except PlanningError as e2:
+                    return finish(NavOutcome.PLANNING_FAILED, str(e2), e2.status)
             except PlanningError as e:
                 return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
             st.cycles += 1
@@ -298,7 +319,7 @@ class Navigator:
             # the committed prefix (a filter's recovery arc, carried through every wrapper) or the first execute_m
             step = plan.prefix_to_execute(cfg.execute_m)
             # the prefix is in the believed frame: the robot executes it relative to where it truly is
-            out = execute(robot, step, rng, perception, planned_from=belief, stop_on_failure=cfg.stop_on_slam_failure)
+            out = execute(robot, step, rng, perception, planned_from=req.start, stop_on_failure=cfg.stop_on_slam_failure)
             xy.append(out.true_xy)
             if st.failure is None:
                 st.failure = out.failure
@@ -310,6 +331,23 @@ class Navigator:
             if st.failure is not None and cfg.stop_on_slam_failure:
                 return finish(NavOutcome.SLAM_FAILED, out.message if out.status is StepStatus.FAILED else
                               f"SLAM failure: {st.failure.reason.name}")
+
+
+    def _plan(self, req: PlanningRequest):
+        with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
+            return self.generator.plan(req)
+
+    def _free_start(self, req: PlanningRequest, radius_m: float) -> Pose2D | None:
+        """The nearest free cell to the believed start within ``start_tolerance_m`` (its heading kept), or None."""
+        from splam_filter.planners._common import nearest_free_goal
+
+        tol = self.config.start_tolerance_m
+        if tol <= 0 or req.world is None:
+            return None
+        xy = nearest_free_goal(req.world, (req.start.x, req.start.y), radius_m, tol)
+        if xy is None or (xy[0] == req.start.x and xy[1] == req.start.y):
+            return None
+        return Pose2D(xy[0], xy[1], req.start.yaw)
 
 
 def map_knowledge(spec: Any, world: Any, *, known_map: bool) -> dict[str, Any]:
@@ -389,6 +427,7 @@ class _State:
         self.vetoes = 0
         self.decisions: list[Any] = []
         self.goal_adjustments: list[dict] = []
+        self.start_adjustments: list[dict] = []
         self.veto_places: list[list[float]] = []  # [x, y, yaw, vetoed cycles] (PlanningRequest.vetoes_here)
         self.avoid_xy: list[tuple[float, float]] = []  # vetoed steps' end points (PlanningRequest.avoid_xy)
 

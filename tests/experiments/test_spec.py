@@ -43,7 +43,9 @@ def test_a_broken_map_file_stops_with_the_maps_message(tmp_path):
 
 
 @pytest.mark.parametrize("kw", [dict(seed=-1), dict(seed=1.5), dict(max_time_s=0), dict(threshold=float("nan")),
-                                dict(scorer="n3d", table="x.npz"), dict(table="/no/such/table.npz")])
+                                dict(scorer="n3d", table="x.npz"), dict(table="/no/such/table.npz"),
+                                dict(start_jitter_m=-0.01), dict(start_jitter_m=1.0), dict(start_jitter_deg=float("inf")),
+                                dict(start_jitter_deg=True)])
 def test_bad_values_are_refused(kw):
     with pytest.raises(ConfigError):
         RunSpec(map="map1", **kw)
@@ -58,3 +60,28 @@ def test_an_experiment_runs_seed_by_seed_so_a_partial_table_fills_every_row_even
     assert [s.seed for s in specs] == sorted(s.seed for s in specs)
     first = specs[:len(rows)]  # the first 18 runs: every row's first seed
     assert {row_key(s.to_dict()) for s in first} == rows and {s.seed for s in first} == {0}
+
+
+def test_the_start_placement_is_seeded_bounded_and_exact_without_jitter():
+    import math
+
+    from splam_filter.sim.maps import get_task, load_map
+
+    task = get_task(load_map("map1"), "default")
+    poses = [RunSpec(map="map1", seed=k).start_pose() for k in range(40)]
+    assert poses[3] == RunSpec(map="map1", seed=3).start_pose()  # same seed, same placement
+    assert len({(p.x, p.y, p.yaw) for p in poses}) == 40  # every seed its own
+    for p in poses:  # clipped at two standard deviations (0.05 m, 3 deg)
+        assert abs(p.x - task.start_x) <= 0.1 + 1e-12 and abs(p.y - task.start_y) <= 0.1 + 1e-12
+        assert abs(math.degrees(p.yaw - task.start_yaw_rad)) <= 6.0 + 1e-9
+    assert max(abs(p.x - task.start_x) for p in poses) > 0.01
+    exact = RunSpec(map="map1", seed=5, start_jitter_m=0.0, start_jitter_deg=0.0).start_pose()
+    assert (exact.x, exact.y, exact.yaw) == (task.start_x, task.start_y, task.start_yaw_rad)
+    assert RunSpec(map="map1").key() != RunSpec(map="map1", start_jitter_m=0.0).key()
+
+
+def test_a_record_from_before_placement_jitter_reads_back_as_placed_exactly():
+    d = RunSpec(map="map1").to_dict()
+    del d["start_jitter_m"], d["start_jitter_deg"]
+    old = RunSpec.from_dict(d)
+    assert (old.start_jitter_m, old.start_jitter_deg) == (0.0, 0.0)

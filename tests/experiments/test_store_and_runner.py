@@ -153,3 +153,15 @@ def test_sigint_to_a_pooled_eval_stops_it_and_leaves_a_resumable_file(tmp_path):
     new = run_specs([RunSpec(map="map1", seed=i, max_time_s=10.0) for i in range(8)], ResultsStore(tmp_path, {"e": 1}),
                     workers=0, run_fn=fake_run_record)
     assert len(new) == 8 - len(first) and sorted(r["seed"] for r in read_runs(tmp_path)) == list(range(8))
+
+
+def test_a_folder_from_before_placement_jitter_is_refused_not_mixed(tmp_path):
+    from splam_filter.experiments.runner import experiment_config
+
+    plan = plan_experiment(ExperimentConfig("x", (Group(("map1",), scorers=("naive",)),), runs=1), tmp_path / "plan")
+    cfg = experiment_config(plan)
+    assert cfg["start_placement"] == [(0.05, 3.0)]
+    old = {k: v for k, v in cfg.items() if k != "start_placement"}
+    ResultsStore(tmp_path, old)
+    with pytest.raises(ResultsMismatchError, match="start_placement"):
+        ResultsStore(tmp_path, cfg)

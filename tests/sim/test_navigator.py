@@ -337,3 +337,33 @@ def test_the_loop_counts_vetoed_cycles_per_place_for_the_filter():
     assert st.veto_place(a, cfg)[3] == 0 and len(st.veto_places) == 1
     with pytest.raises(ConfigError, match="stuck_radius_m"):
         NavigatorConfig(stuck_radius_m=-1.0)
+
+
+class StartCheckingLine:
+    """line(), but refusing a start whose robot disc touches an occupied grid cell, as the real planners do."""
+
+    def __init__(self):
+        self.inner = line()
+        self.starts = []
+
+    def plan(self, request):
+        from splam_filter.planners._common import check_pose_valid
+
+        self.starts.append(request.start)
+        check_pose_valid(request.world, [request.start.x, request.start.y], 0.18, "start")
+        return self.inner.plan(request)
+
+
+def test_a_believed_start_in_collision_is_planned_from_the_nearest_free_cell_and_recorded(world):
+    """0.183 m from the west wall's face the robot is free, but its disc touches an occupied grid cell (cell
+    centres + half a cell): the planner refuses the start.  The loop plans from the nearest free cell instead
+    (Nav2's start tolerance) and records it; with start_tolerance_m=0 the run fails as before."""
+    start, goal = Pose2D(0.075 + 0.183, 5.0, 0.0), Goal(3.5, 5.0, 0.3)
+    gen = StartCheckingLine()
+    res = _run(world, gen, start=start, goal=goal)
+    assert res.outcome is NavOutcome.REACHED, res.message
+    assert res.start_adjustments, "the first plan should have been from an adjusted start"
+    a = res.start_adjustments[0]
+    assert a["cycle"] == 1 and 0 < a["distance_m"] <= 0.1 and a["adjusted"][0] > a["believed"][0]
+    strict = _run(world, StartCheckingLine(), start=start, goal=goal, start_tolerance_m=0.0)
+    assert strict.outcome is NavOutcome.PLANNING_FAILED and "in collision" in strict.message
