@@ -78,6 +78,10 @@ class NavOutcome(Enum):
     TIME_LIMIT = "time_limit"
 
 
+#: the extra clearance asked of an adjusted start (NavigatorConfig.start_tolerance_m), before settling for none
+START_MARGIN_M = 0.05
+
+
 @dataclass(frozen=True)
 class NavigatorConfig:
     """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
@@ -344,10 +348,13 @@ class Navigator:
         tol = self.config.start_tolerance_m
         if tol <= 0 or req.world is None:
             return None
-        xy = nearest_free_goal(req.world, (req.start.x, req.start.y), radius_m, tol)
-        if xy is None or (xy[0] == req.start.x and xy[1] == req.start.y):
-            return None
-        return Pose2D(xy[0], xy[1], req.start.yaw)
+        # with a margin first: a planner's own dense clearance check adds its margin to the radius (Bernstein:
+        # 0.191 m for the 0.18 m robot), and a cell free by the grid rule alone failed it (map2, odom run)
+        for margin in (START_MARGIN_M, 0.0):
+            xy = nearest_free_goal(req.world, (req.start.x, req.start.y), radius_m + margin, tol)
+            if xy is not None and (xy[0], xy[1]) != (req.start.x, req.start.y):
+                return Pose2D(xy[0], xy[1], req.start.yaw)
+        return None
 
 
 def map_knowledge(spec: Any, world: Any, *, known_map: bool) -> dict[str, Any]:
