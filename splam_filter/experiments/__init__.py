@@ -22,10 +22,11 @@ Success (``RunRecord.success``) per variant:
   and the run stops at the first SLAM failure.  Success = the goal reached within the task's tolerance by
   ground truth, no collision, within the time limit, and no SLAM failure under the step rule.  Slow drift is
   not a failure: it shows as ATE and final error beside the count.
-* ``odom``: the robot localises with SLAM bridged by wheel odometry
-  (:class:`~splam_filter.slam.fusion.OdometryBridge`: SLAM's pose while it tracks, the last SLAM pose moved
-  by the odometry increments while it does not -- a complementary switch standing in for the paper's
-  SLAM + odometry fusion until an EKF lands) and keeps going through SLAM failures
+* ``odom``: the robot localises with SLAM fused with wheel odometry
+  (:class:`~splam_filter.slam.fusion.OdometryEkf`: an EKF predicting with odometry increments and updating
+  with SLAM's pose, SLAM poses rejected by an innovation gate and by an odometry-consistency check of SLAM's
+  scale over the last half metre; until 2026-12-17 the complementary switch
+  :class:`~splam_filter.slam.fusion.OdometryBridge`) and keeps going through SLAM failures
   (``stop_on_slam_failure=False``); the filter scores with SLAM's map points whenever SLAM has them.
   Success = the goal reached within tolerance by ground truth, no collision, within the time limit (a SLAM
   failure on the way is recorded in ``failure_reason``, not counted against it).

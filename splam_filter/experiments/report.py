@@ -94,7 +94,7 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines += [f"* {row_key(r)} seed {r.get('seed')}: {r.get('message')}" for r in errors]
     lines += ["", "Success: the goal reached within its tolerance by ground truth, no collision, within the time "
               "limit; for plain runs also no SLAM failure under the step rule (the run stops at the first one).  "
-              "odom and reloc-odom runs localise by SLAM bridged by wheel odometry and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).  "
+              "odom and reloc-odom runs localise by SLAM fused with wheel odometry (an EKF) and keep going through SLAM failures (reloc-odom: at most 2 drives back to a well-tracked pose).  "
               "SLAM alive: sim time until the first SLAM failure verdict (the whole run without one), with the path "
               "driven beside it -- how long a filter kept SLAM working, whether or not the robot got anywhere (the final "
               "error says that).  "

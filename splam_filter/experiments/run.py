@@ -106,6 +106,7 @@ class RunRecord:
     load_avg: list[float] | None = None
     start_pose: list[float] | None = None  # x, y (m), yaw (deg) where the robot was placed (RunSpec.start_pose)
     start_adjustments: int | None = None  # cycles planned from a free cell next to a believed start in collision
+    fusion: dict[str, int] | None = None  # odom variants: the EKF's frame counts (slam.fusion.OdometryEkf.stats)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -314,7 +315,7 @@ EVAL_PLAN_BUDGET_S = 30.0
 def _navigator_config(spec: RunSpec):
     from splam_filter.sim.navigator import NavigatorConfig
 
-    odom = spec.variant in ("odom", "reloc-odom")  # SLAM bridged by wheel odometry (slam.fusion.OdometryBridge)
+    odom = spec.variant in ("odom", "reloc-odom")  # SLAM fused with wheel odometry (slam.fusion.OdometryEkf)
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
 
@@ -382,9 +383,9 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
             kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner == "bernstein")
             source = base.source
             if spec.variant in ("odom", "reloc-odom"):
-                from splam_filter.slam.fusion import OdometryBridge
+                from splam_filter.slam.fusion import OdometryEkf
 
-                source = OdometryBridge(base.source)
+                source = OdometryEkf(base.source)
             if spec.variant == "reloc-odom":
                 from splam_filter.planners.relocalise import RelocalisationShim
 
@@ -419,7 +420,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         shadow_failures=judge.shadow_report(), stuck_passes=int(verdicts.get(Verdict.PASSED_STUCK, 0)),
         load_avg=[round(x, 2) for x in os.getloadavg()],
         start_pose=[round(start.x, 4), round(start.y, 4), round(math.degrees(start.yaw), 3)],
-        start_adjustments=len(res.start_adjustments))
+        start_adjustments=len(res.start_adjustments),
+        fusion=source.stats() if hasattr(source, "stats") else None)
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:
