@@ -26,7 +26,9 @@ Success (``RunRecord.success``) per variant:
   (:class:`~splam_filter.slam.fusion.OdometryEkf`: an EKF predicting with odometry increments and updating
   with SLAM's pose, SLAM poses rejected by an innovation gate and by an odometry-consistency check of SLAM's
   scale over the last half metre; until 2026-12-17 the complementary switch
-  :class:`~splam_filter.slam.fusion.OdometryBridge`) and keeps going through SLAM failures
+  :class:`~splam_filter.slam.fusion.OdometryBridge`) and keeps going through SLAM failures; a vetoed step
+  with no safe recovery does not stop it either (``NoSafePolicy.BEST_EFFORT``: the highest-scoring candidate
+  runs; until 2026-12-17 such runs ended PLANNING_FAILED, as plain runs still do)
   (``stop_on_slam_failure=False``); the filter scores with SLAM's map points whenever SLAM has them.
   Success = the goal reached within tolerance by ground truth, no collision, within the time limit (a SLAM
   failure on the way is recorded in ``failure_reason``, not counted against it).

@@ -216,7 +216,7 @@ def build_scorer(spec: RunSpec, camera=None):
 
 def build_generator(spec: RunSpec, hub=None):
     """The generator stack of ``spec`` (module docstring) and its threshold / table description."""
-    from splam_filter.core.filter import FilterConfig, SlamSafetyFilter
+    from splam_filter.core.filter import FilterConfig, NoSafePolicy, SlamSafetyFilter
 
     if spec.planner == "bernstein":
         from splam_filter.planners.global_bernstein import GlobalBernstein
@@ -232,7 +232,11 @@ def build_generator(spec: RunSpec, hub=None):
     scorer, threshold, table = build_scorer(spec)
     if scorer is None:
         return inner, None, None
-    return SlamSafetyFilter(inner, scorer, FilterConfig(threshold=threshold), hub=hub), threshold, table
+    # odom variants keep going through SLAM failures, so a step with no safe recovery does not stop the robot:
+    # it runs the highest-scoring candidate (VETOED_NO_SAFE); plain runs stop there, as the paper's robot would
+    no_safe = NoSafePolicy.BEST_EFFORT if spec.variant in ("odom", "reloc-odom") else NoSafePolicy.RAISE
+    return (SlamSafetyFilter(inner, scorer, FilterConfig(threshold=threshold, no_safe_policy=no_safe), hub=hub),
+            threshold, table)
 
 
 class _TrajectoryJudge:

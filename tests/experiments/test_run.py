@@ -51,6 +51,12 @@ def test_n3d_defaults_to_the_shipped_threshold_and_naive_is_no_filter():
     assert repr(gen) == "Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>" and th0 is None and table is None
     gen, _, _ = build_generator(RunSpec(map="map1", scorer="n3d"))
     assert repr(gen).startswith("SlamSafetyFilter<Ruckig<GlobalBernstein<") and gen.config.threshold == th
+    from splam_filter.core.filter import NoSafePolicy
+
+    assert gen.config.no_safe_policy is NoSafePolicy.RAISE  # plain: no safe recovery stops the run
+    for variant in ("odom", "reloc-odom"):  # they keep going through SLAM failures, and through that too
+        g, _, _ = build_generator(RunSpec(map="map1", scorer="q", variant=variant))
+        assert g.config.no_safe_policy is NoSafePolicy.BEST_EFFORT
 
 
 def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresholds(tmp_path):
