@@ -103,13 +103,23 @@ def nbv_section(replay: Path | None, records: Sequence[StepRecord]) -> dict[str,
     from splam_filter.core.shipped import default_nbv
     from splam_filter.learning.calibration import roc_auc
 
-    rows = [r for r in _read_replay(Path(replay)) if r["kind"] == "step" and not r["collision"]]
+    allrows = _read_replay(Path(replay))
+    done = {(r["seed"], r["episode"]) for r in allrows if r["kind"] == "episode"}  # a half-replayed one is left out
+    rows = [r for r in allrows if r["kind"] == "step" and not r["collision"] and (r["seed"], r["episode"]) in done]
     y = np.array([bool(r["failed"]) for r in rows], dtype=bool)
     s = np.array([float(r["score"]) for r in rows], dtype=float)
     nbv = default_nbv()
     agree = sum(1 for r in rows if r.get("logged_failed") == r.get("failed"))
-    return {"file": _rel(replay), "steps": len(rows), "failures": int(y.sum()),
-            "episodes": len({r["episode"] for r in rows}),
+    # the other scorers on the SAME replayed steps (the replay covers the shortest episodes first: a subset)
+    by_key = {(r.seed, r.episode, r.step): r for r in usable(records)}
+    same = [by_key.get((r["seed"], r["episode"], r["step"])) for r in rows]
+    same_auc = None
+    if all(x is not None for x in same) and y.any() and (~y).any():
+        scorers, _, _ = shipped_scorers()
+        same_auc = {n: float(roc_auc(np.asarray(sc.score(step_batch(same), None), float), y)) for n, sc in scorers.items()}
+        same_auc["nbv"] = float(roc_auc(s, y))
+    return {"file": _rel(replay), "steps": len(rows), "failures": int(y.sum()), "auc_on_these_steps": same_auc,
+            "episodes": len(done), "episodes_held_out": len({r.episode_key for r in usable(records)}),
             "labels_agreeing_with_log": agree,
             "auc": float(roc_auc(s, y)) if y.any() and (~y).any() else None,
             "threshold": nbv.threshold, "confusion": confusion(s, y, nbv.threshold).to_dict()}

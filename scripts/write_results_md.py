@@ -444,9 +444,13 @@ def heldout_map_section(lines: list[str]) -> None:
         nb = d.get("nbv")
         if nb:
             cc = nb["confusion"]
-            lines += ["", f"NBV (replayed, {nb['steps']} steps, {nb['failures']} failures, {nb['episodes']} episodes): "
+            lines += ["", f"NBV (replayed so far: {nb['episodes']} of {nb.get('episodes_held_out', '?')} episodes, shortest "
+                      f"first, {nb['steps']} steps, {nb['failures']} failures; {nb['labels_agreeing_with_log']} replayed "
+                      "labels agree with the log; the other scorers above use every episode): "
                       f"AUC {f(nb['auc'], 3)}; at its shipped threshold {cc['fp_unsafe_accepted']}/{cc['n_unsafe']} "
-                      f"unsafe accepted, {cc['fn_safe_vetoed']}/{cc['n_safe']} safe vetoed."]
+                      f"unsafe accepted, {cc['fn_safe_vetoed']}/{cc['n_safe']} safe vetoed."
+                      + (" On the same replayed steps: " + ", ".join(f"{n} {f(v, 3)}" for n, v in nb["auc_on_these_steps"].items())
+                         + " (AUC)." if nb.get("auc_on_these_steps") else "")]
         else:
             lines += ["", "NBV: not evaluated here (it needs the perception state: a replay of the episodes, "
                       "`--replay-nbv MINUTES` at the collection's commit)."]
