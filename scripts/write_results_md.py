@@ -323,6 +323,21 @@ def learning_section(lines: list[str]) -> None:
     lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
 
 
+def band_rows(fa: dict, fb: dict, lines: list[str]) -> None:
+    """Failure-rate rows of two failure tables side by side (orbslam3_transfer / heldout_map_report JSON): per N3D
+    band, |dtheta| band and direction."""
+    for key, unit, label in (("by_n3d", "n3d", "N3D"), ("by_dtheta_deg", "dtheta_deg", "abs heading change (deg)"),
+                             ("by_direction", "direction", "")):
+        for a, b in zip(fa[key], fb[key]):
+            if unit == "direction":
+                name = a["direction"]
+            else:
+                lo, hi = a[unit]
+                name = f"{label} {lo:g}–{hi:g}" if hi is not None else f"{label} >= {lo:g}"
+            lines.append(f"| {name} | {a['steps']} | {a['failures']} | {f(a['rate'], 1, pct=True)} | {b['steps']} | "
+                         f"{b['failures']} | {f(b['rate'], 1, pct=True)} |")
+
+
 def orbslam3_transfer_section(lines: list[str]) -> None:
     d = load(REPO / "docs" / "results" / "orbslam3_transfer.json")
     if not d:
@@ -348,19 +363,7 @@ def orbslam3_transfer_section(lines: list[str]) -> None:
               f"[{f((dd.get('ci95') or [None, None])[0], 1, pct=True)}, {f((dd.get('ci95') or [None, None])[1], 1, pct=True)}].", "",
               "| | ORB-SLAM3 steps | failures | rate | own steps | failures | rate |", "|---|---|---|---|---|---|---|"]
 
-    def rows(key: str, unit: str, label: str) -> None:
-        for a, b in zip(fo[key], fw[key]):
-            if unit == "direction":
-                name = a["direction"]
-            else:
-                lo, hi = a[unit]
-                name = f"{label} {lo:g}–{hi:g}" if hi is not None else f"{label} >= {lo:g}"
-            lines.append(f"| {name} | {a['steps']} | {a['failures']} | {f(a['rate'], 1, pct=True)} | {b['steps']} | "
-                         f"{b['failures']} | {f(b['rate'], 1, pct=True)} |")
-
-    rows("by_n3d", "n3d", "N3D")
-    rows("by_dtheta_deg", "dtheta_deg", "abs heading change (deg)")
-    rows("by_direction", "direction", "")
+    band_rows(fo, fw, lines)
     lines += ["", "ROC AUC (95 % episode-bootstrap interval); `q` the shipped table, `prior` the reward prior, `svm` "
               "fitted on the table's own-SLAM train part; nothing is fitted on these steps:", "",
               "| scorer | ORB-SLAM3 | own SLAM (held out) |", "|---|---|---|"]
@@ -409,16 +412,7 @@ def heldout_map_section(lines: list[str]) -> None:
                   "calibration part, on which the thresholds were chosen, and the test part).",
                   "", f"| | `{m}` steps | failures | rate | `training` steps | failures | rate |",
                   "|---|---|---|---|---|---|---|"]
-        for key, unit, label in (("by_n3d", "n3d", "N3D"), ("by_dtheta_deg", "dtheta_deg", "abs heading change (deg)"),
-                                 ("by_direction", "direction", "")):
-            for a, b in zip(fh[key], ft[key]):
-                if unit == "direction":
-                    name = a["direction"]
-                else:
-                    lo, hi = a[unit]
-                    name = f"{label} {lo:g}–{hi:g}" if hi is not None else f"{label} >= {lo:g}"
-                lines.append(f"| {name} | {a['steps']} | {a['failures']} | {f(a['rate'], 1, pct=True)} | {b['steps']} | "
-                             f"{b['failures']} | {f(b['rate'], 1, pct=True)} |")
+        band_rows(fh, ft, lines)
         lines += ["", "ROC AUC (95 % episode-bootstrap interval) and, at each scorer's shipped threshold, the share of "
                   "unsafe steps accepted (FP) and of safe steps vetoed (FN):", "",
                   f"| scorer | AUC `{m}` | FP `{m}` | FN `{m}` | AUC `training` | FP `training` | FN `training` |",

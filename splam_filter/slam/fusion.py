@@ -53,7 +53,20 @@ def _compose(a: Pose2D, d: tuple[float, float, float]) -> Pose2D:
     return Pose2D(a.x + c * d[0] - s * d[1], a.y + s * d[0] + c * d[1], wrap_angle(a.yaw + d[2]))
 
 
-class OdometryBridge:
+class _WrappedSource:
+    """What a fusion passes through unchanged: the wrapped source's perception and tracking state."""
+
+    source: PerceptionSource
+
+    def perception(self) -> PerceptionState | None:
+        return self.source.perception()
+
+    @property
+    def tracking_state(self) -> TrackingState:
+        return self.source.tracking_state
+
+
+class OdometryBridge(_WrappedSource):
     """A perception source whose pose estimate is the wrapped source's, bridged by wheel odometry (module
     docstring).  ``source``: the wrapped source (exposed explicitly).  ``bridged_frames``: frames whose
     estimate came from odometry since the last fix."""
@@ -78,13 +91,6 @@ class OdometryBridge:
             self.bridged_frames += 1
             self.total_bridged_frames += 1
         return out
-
-    def perception(self) -> PerceptionState | None:
-        return self.source.perception()
-
-    @property
-    def tracking_state(self) -> TrackingState:
-        return self.source.tracking_state
 
     def pose_estimate(self) -> Pose2D | None:
         est = self.source.pose_estimate()
@@ -152,7 +158,7 @@ class FusionConfig:
             raise ConfigError(f"FusionConfig.consistency_window_m must be None (no check) or a number > 0, got {w!r}")
 
 
-class OdometryEkf:
+class OdometryEkf(_WrappedSource):
     """A perception source whose pose estimate is an EKF of wheel odometry and the wrapped source's pose
     (module docstring).  ``source``: the wrapped source.  ``rejected_frames`` / ``accepted_frames``: SLAM poses
     the gate rejected / used; ``bridged_frames``: frames since the last accepted SLAM pose (odometry only).
@@ -250,13 +256,6 @@ class OdometryEkf:
                 self.bridged_frames += 1
         self._odom = odom
         return out
-
-    def perception(self) -> PerceptionState | None:
-        return self.source.perception()
-
-    @property
-    def tracking_state(self) -> TrackingState:
-        return self.source.tracking_state
 
     def pose_estimate(self) -> Pose2D | None:
         if self._x is None:
