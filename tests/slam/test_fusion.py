@@ -133,7 +133,9 @@ def test_ekf_covariance_stays_symmetric_positive_definite_and_turns_are_composed
     assert est.x == pytest.approx(1.0) and est.y == pytest.approx(2.0)
     P = ekf.covariance
     assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0)
-    assert P[0, 0] > P[1, 1]  # along-track noise (now along y) larger... sideways in x is the lateral std
+    c = FusionConfig()
+    assert P[1, 1] == pytest.approx(c.initial_std_m ** 2 + c.odom_std_per_sqrt_m ** 2)  # along-track (now +y) noise
+    assert P[0, 0] > c.initial_std_m ** 2 + c.odom_lateral_std_per_sqrt_m ** 2  # + the heading error's lever arm
 
 
 @pytest.mark.parametrize("kw", [dict(slam_std_m=0.0), dict(gate_chi2=-1.0), dict(odom_std_per_sqrt_m=float("nan")),
