@@ -141,7 +141,9 @@ class PerceptionSource(Protocol):
 
     :meth:`feed` is called with every :class:`SensorFrame` the robot produces, in order.
     :meth:`perception` is what the planner and the filter get: the points and camera pose in the
-    odometry (metric world) frame, or None when the source cannot say (not tracking, no metric frame yet).
+    odometry (metric world) frame, or None when the source cannot say (not tracking, no metric frame it
+    trusts).  A source whose pose is not trusted should not serve points mapped through that pose either:
+    the SLAM session answers None from both exactly together.
     :attr:`tracking_state` is the state after the last frame.  :meth:`pose_estimate` is the source's
     estimate of the robot BASE pose in the odometry frame, or None when it has none it trusts (a
     navigator localising from the source then falls back to wheel odometry).

@@ -4,9 +4,9 @@ The paper's "+Reloc" runs: "when a failure occurs, the robot is given a goal fac
 scene, thus allowing relocalisation ... only 2 relocalisation attempts".  Like Nav2's rotation-shim
 controller, :class:`RelocalisationShim` wraps a generator and takes over only while its condition holds:
 
-* every request with a perception state (SLAM tracking, metric frame known) records its start pose as a
+* every request with a perception state (SLAM tracking, metric frame trustworthy: `SlamSession.usable`) records its start pose as a
   well-tracked pose, then the inner generator plans as usual (its plan passes unchanged);
-* a request WITHOUT a perception state after at least one with one (SLAM lost it) -- while attempts remain
+* a request WITHOUT a perception state after at least one with one (SLAM lost it, or its metric frame went bad) -- while attempts remain
   (``max_attempts``, 2 as in the paper) -- gets the shim's own plan instead: turn so the back points at the
   most recent well-tracked pose at least ``min_backtrack_m`` away, drive backwards to it, and turn to its
   heading, so the camera sees what it saw when SLAM last tracked.  The plan commits the robot to the whole

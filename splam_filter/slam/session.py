@@ -103,22 +103,35 @@ class SlamSession:
         """The current SLAM-to-odometry Sim(3) and its residual (None before the first fit)."""
         return self.tracker.estimate
 
+    def usable(self) -> bool:
+        """SLAM's output can be used in the odometry frame: the last frame was tracked and the metric frame is
+        trustworthy (:class:`~splam_filter.slam.metric_frame.MetricFrameConfig`).  :meth:`perception` and
+        :meth:`pose_estimate` both answer None exactly when this is False."""
+        m = self.metric
+        return self.tracking and m is not None and m.trustworthy
+
     def perception(self, camera: CameraModel | None = None) -> PerceptionState | None:
-        """The map points tracked in the last frame and its camera pose in the odometry frame; None when the
-        last frame was not tracked or the metric frame has no estimate yet."""
+        """The map points tracked in the last frame and its camera pose in the odometry frame; None unless
+        :meth:`usable` -- the same condition as :meth:`pose_estimate`.
+
+        Why the two agree: a metric frame whose fit has gone bad (residual above 0.1 m: SLAM's scale collapsing)
+        maps the points to the wrong places, so a filter scoring with them predicts N3D for a map that is not
+        there, and a consumer that reacts to "no perception" (the relocalisation shim) never reacted while the
+        pose was already unusable (Table 1 odom runs on map1: the fit stayed untrustworthy from ~34 s on while
+        the points were still served)."""
         cam = camera or self.camera
         if cam is None:
             raise InvalidInputError("SlamSession.perception needs a CameraModel (pass it here or to the session)")
-        if not self.tracking or self.metric is None:
+        if not self.usable():
             return None
         return perception_from_slam(self.last, self.metric, cam)  # type: ignore[arg-type]
 
     def pose_estimate(self) -> Pose2D | None:
         """The base pose SLAM implies, mapped into the odometry frame by the metric frame; None unless the last
         frame was tracked and the metric frame is trustworthy."""
-        m = self.metric
-        if m is None or not m.trustworthy or not self.tracking:
+        if not self.usable():
             return None
+        m = self.metric
         T = m.world_from_slam.transform_pose(self.last.slam_from_camera) @ np.linalg.inv(self.base_from_camera)  # type: ignore[union-attr]
         return Pose2D(float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
 

@@ -77,3 +77,34 @@ def test_session_needs_a_backend_and_a_camera_for_perception():
         SlamJudge(s).judge(object())  # nothing fed yet
     with pytest.raises(InvalidInputError, match="SlamSession"):
         SlamJudge(object())
+
+
+class FakeCollapsingSlam(FakeScriptedSlam):
+    """Tracks every frame, but from ``collapse_from`` on reports positions at a quarter of the scale before:
+    SLAM's scale collapsing while it still says OK."""
+
+    def __init__(self, frames, collapse_from):
+        super().__init__(frames, lost_from=len(frames) + 1)
+        self.collapse_from = collapse_from
+
+    def track(self, image, t):
+        out = super().track(image, t)
+        if self.i > self.collapse_from:
+            T = out.slam_from_camera.copy()
+            T[:3, 3] *= 0.25
+            out = SlamOutput(t, out.tracking, T, out.points_slam, 2, 0)
+        return out
+
+
+def test_perception_and_pose_estimate_agree_when_the_metric_frame_goes_bad():
+    frames = [FakeFrame(i, Pose2D(0.03 * i, 0.0, 0.0)) for i in range(120)]
+    s = SlamSession(FakeCollapsingSlam(frames, collapse_from=60), MOUNT, CAM, backend_name="fake")
+    seen = []
+    for fr in frames:
+        s.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+        m = s.metric
+        seen.append((s.tracking, m is not None and m.trustworthy, s.perception() is not None, s.pose_estimate() is not None))
+    assert all(t for t, *_ in seen)  # the backend tracked every frame
+    assert all(p == e == u for _, u, p, e in seen)  # perception exactly when pose_estimate, exactly when trustworthy
+    assert seen[59][1] and not seen[-1][1]  # trusted before the collapse, not after it
+    assert not s.usable() and s.perception() is None and s.pose_estimate() is None
