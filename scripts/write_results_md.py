@@ -143,6 +143,21 @@ def speed_section(lines: list[str]) -> None:
             lines.append(f"| {x['profile']} | {x['backend']} | {f(x['realtime_factor'], 2)} | {f(x['track_fps'], 0)} | "
                          f"{f(x['wall_fps'], 0)} | {f(x['tracked_fraction'], 1, True)} |")
         lines.append("")
+    tr = load(BENCH / "train.json")
+    if tr:
+        runs = {x["workers"]: x for x in tr.get("runs", [])}
+        ds = tr.get("default_schedule", {})
+        lines.append(f"**Online training** (`bench_train.py`: Algorithm 1 in StepEnv, training map, own SLAM, fast camera; a "
+                     f"SHORT schedule, {tr['schedule']['random_episodes']} random episodes then "
+                     f"{tr['schedule']['episodes_per_epsilon']} per epsilon level up to {tr['schedule']['epsilon_max']}, "
+                     f"episodes capped at {tr.get('episode_cap')} steps, resets included; target: the full schedule in <= "
+                     f"{f(ds.get('target_minutes_on_2_cores'), 0)} min on 2 cores) on {machine_line(tr.get('machine'))}: "
+                     + ", ".join(f"{w} worker{'s' if w > 1 else ''} {runs[w]['steps']} steps in {f(runs[w]['wall_s'], 0)} s "
+                                 f"({f(runs[w]['steps_per_s'], 3)} steps/s, load {f(runs[w]['load_before'][0], 1)} before)"
+                                 for w in sorted(runs))
+                     + f"; 2 / 1 workers x{f(tr.get('ratio_2_over_1'), 2)}. The default schedule ({ds.get('episodes')} "
+                     f"episodes) at the 2-worker rate: {f(ds.get('ESTIMATE_minutes_at_measured_2_worker_rate'), 0)} min -- "
+                     "an ESTIMATE from this benchmark's episode length, not a measurement.\n")
     ob = load(BENCH / "orbslam3.json")
     if ob:
         lines.append("**ORB-SLAM3** (`bench_orbslam3.py`, child process):\n")

@@ -201,6 +201,10 @@ def test_eval_quick_end_to_end(tmp_path):
         assert rec["map"] == "map1" and rec["planner"] == "bernstein" and rec["slam"] == "own"
         assert rec["sim_time_s"] > 0 and rec["path_length_m"] > 0 and rec["cycles"] >= 1
         assert rec["rrd"] and (out / "rrd" / rec["rrd"].split("/")[-1]).stat().st_size > 0
+        # a SLAM failure records where it happened (true pose) and what the camera faced there; none: neither
+        assert (rec["failure_reason"] is None) == (rec["failure_pose"] is None) == (rec["failure_view"] is None)
+        if rec["failure_view"] is not None:
+            assert len(rec["failure_pose"]) == 3 and "median_distance_m" in rec["failure_view"]
     from rerun.chunk import RrdReader
 
     paths = {str(c.entity_path) for c in RrdReader(recs["q"]["rrd"]).stream()}

@@ -107,6 +107,8 @@ class RunRecord:
     start_pose: list[float] | None = None  # x, y (m), yaw (deg) where the robot was placed (RunSpec.start_pose)
     start_adjustments: int | None = None  # cycles planned from a free cell next to a believed start in collision
     fusion: dict[str, int] | None = None  # odom variants: the EKF's frame counts (slam.fusion.OdometryEkf.stats)
+    failure_pose: list[float] | None = None  # x, y (m), yaw (deg): the TRUE pose at the first SLAM failure verdict
+    failure_view: dict[str, Any] | None = None  # what the camera faced there (sim.view.faced_surfaces: fractions)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -380,7 +382,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         gen, threshold, table = build_generator(spec, hub)
         start = spec.start_pose()
         robot = DiffDriveRobot(world, start=start, hub=hub)
-        backend = make_backend(spec.slam, world.camera_model(), seed=spec.seed, hub=hub)
+        cam_model = world.camera_model()
+        backend = make_backend(spec.slam, cam_model, seed=spec.seed, hub=hub)
         try:
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
             judge = _TrajectoryJudge(base.judge, base.source, shadows)
@@ -403,6 +406,11 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
                 logger.close()
     verdicts = Counter(d.verdict for d in res.decisions)
     ate, n_ate = judge.ate()
+    fp, view = res.failure_pose, None
+    if fp is not None:
+        from splam_filter.sim.view import faced_surfaces
+
+        view = faced_surfaces(map_spec, fp, 2.0 * math.atan(0.5 * cam_model.width_px / cam_model.fx)).to_dict()
     outcome = res.outcome.value
     # success by ground truth: the navigator ends REACHED only when the believed pose is in the goal disc
     success = outcome == "reached" and res.final_error_to_goal_m <= task.goal_tolerance_m + 1e-9
@@ -425,7 +433,9 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         load_avg=[round(x, 2) for x in os.getloadavg()],
         start_pose=[round(start.x, 4), round(start.y, 4), round(math.degrees(start.yaw), 3)],
         start_adjustments=len(res.start_adjustments),
-        fusion=source.stats() if hasattr(source, "stats") else None)
+        fusion=source.stats() if hasattr(source, "stats") else None,
+        failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
+        failure_view=view)
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -263,7 +263,7 @@ def render_steps_report(out_dir: str | os.PathLike, cfg: dict[str, Any], runs: l
     exp = cfg.get("experiment", {})
     summ = summarise(runs, cfg.get("planned"), exp.get("scorers"))
     m = cfg.get("machine") or {}
-    lines = [f"# Steps till SLAM failure ({len(runs)} episodes in {out_dir})", "",
+    lines = [f"# Steps till SLAM failure ({len(runs)} episodes in {Path(out_dir).name}/)", "",  # not the absolute path: the report is committed
              f"Map `{exp.get('map')}`, {exp.get('slam')} SLAM, {exp.get('camera')} camera, seed {exp.get('seed')}, "
              f"cap {exp.get('max_steps')} steps; each scorer filters a random walk from the same seeded starts.",
              f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs (load "

@@ -54,6 +54,8 @@ class StepOutcome:
     ``message``: why it ended (the failure, collision or limit, else ``"completed"``).  ``drive``: the
     robot's :class:`~splam_filter.sim.robot.DriveResult`.  ``true_xy``: (frames, 2) true base positions at
     the frames.  ``tracked``: the source reported OK/RELOCALIZED on at least one frame of the step.
+    ``failure_pose``: the true base pose at the frame of ``failure`` (None without one) -- where the robot was
+    and which way it faced when SLAM failed (the evaluation reports what it faced).
     """
 
     status: StepStatus
@@ -64,6 +66,7 @@ class StepOutcome:
     drive: DriveResult
     true_xy: np.ndarray
     tracked: bool
+    failure_pose: Pose2D | None = None
 
     @property
     def failed(self) -> bool:
@@ -105,6 +108,7 @@ def execute(robot: DiffDriveRobot, trajectory: Trajectory, rng: np.random.Genera
     drive = robot.drive(trajectory, rng)
     xy: list[tuple[float, float]] = []
     failure: FailureVerdict | None = None
+    failure_pose: Pose2D | None = None
     verdict: FailureVerdict | None = None
     tracked = False
     stopped = False
@@ -116,7 +120,7 @@ def execute(robot: DiffDriveRobot, trajectory: Trajectory, rng: np.random.Genera
             continue
         verdict = judge.judge(fr)
         if verdict.failed and failure is None:
-            failure = verdict
+            failure, failure_pose = verdict, fr.world_from_base
             if stop_on_failure:
                 drive.stop()
                 stopped = True
@@ -130,7 +134,7 @@ def execute(robot: DiffDriveRobot, trajectory: Trajectory, rng: np.random.Genera
                   DriveStatus.LIMIT_VIOLATION: StepStatus.LIMIT_VIOLATION}[res.status]
         message = res.message
     true_xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    return StepOutcome(status, len(xy), failure, verdict, message, res, true_xy, tracked)
+    return StepOutcome(status, len(xy), failure, verdict, message, res, true_xy, tracked, failure_pose)
 
 
 class InitRule(Enum):

@@ -158,6 +158,7 @@ class NavResult:
     initialisation: Any = None  # the loop.InitOutcome (attempts, look-around headings and texture, steps)
     goal_adjustments: tuple[dict, ...] = ()  # per cycle whose plan moved the goal (NavStack's goal tolerance)
     start_adjustments: tuple[dict, ...] = ()  # per cycle planned from a free cell next to a start in collision
+    failure_pose: Pose2D | None = None  # the TRUE base pose at the frame of ``failure`` (None without one)
 
     @property
     def success(self) -> bool:
@@ -245,7 +246,7 @@ class Navigator:
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
-                             tuple(st.start_adjustments))
+                             tuple(st.start_adjustments), st.failure_pose)
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -326,7 +327,7 @@ class Navigator:
             out = execute(robot, step, rng, perception, planned_from=req.start, stop_on_failure=cfg.stop_on_slam_failure)
             xy.append(out.true_xy)
             if st.failure is None:
-                st.failure = out.failure
+                st.failure, st.failure_pose = out.failure, out.failure_pose
             if out.status is StepStatus.COLLISION:
                 return finish(NavOutcome.COLLISION, out.message)
             if out.status is StepStatus.LIMIT_VIOLATION:
@@ -430,6 +431,7 @@ class _State:
     def __init__(self, source: PerceptionSource) -> None:
         self.source = source
         self.failure: FailureVerdict | None = None
+        self.failure_pose: Pose2D | None = None  # the true pose at the first failure verdict
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []

@@ -99,12 +99,15 @@ def test_the_first_failure_stops_the_drive_or_is_only_recorded(world):
                   Perception(FakeScriptedSource(world.camera_model()), FakeJudge(fail_at=5)), stop_on_failure=False)
     assert out.status is StepStatus.COMPLETED and out.failure.frame_index == 5 and out.frames > 6
     assert out.verdict.frame_index == out.frames - 1  # the last frame's verdict
+    # the true pose at the failure frame (the 6th frame), not where the drive ended
+    assert out.failure_pose is not None and out.failure_pose.x == pytest.approx(out.true_xy[5, 0])
+    assert out.failure_pose.y == pytest.approx(out.true_xy[5, 1]) and out.true_xy[-1, 0] > out.failure_pose.x + 0.05
 
 
 def test_without_a_judge_nothing_stops_the_loop(world):
     robot = _robot(world)
     out = execute(robot, straight(START, 0.3), np.random.default_rng(0), Perception(FakeScriptedSource(world.camera_model())))
-    assert out.status is StepStatus.COMPLETED and out.failure is None and out.verdict is None
+    assert out.status is StepStatus.COMPLETED and out.failure is None and out.verdict is None and out.failure_pose is None
 
 
 def test_a_prefix_planned_in_the_believed_frame_is_executed_relative_to_the_true_pose(world):

@@ -146,6 +146,9 @@ def test_slam_loss_ends_the_run_as_slam_failure(world):
     assert res.outcome is NavOutcome.SLAM_FAILED
     assert res.failure is not None and res.failure.reason.name == "LOST"
     assert res.sim_time_s == pytest.approx(8.0, abs=0.2)
+    # the true pose at the failure frame (here the run stopped there: where the robot ended)
+    assert res.failure_pose is not None
+    assert math.hypot(res.failure_pose.x - res.final_pose.x, res.failure_pose.y - res.final_pose.y) < 0.02
 
 
 def test_collision_ends_the_run(world):
