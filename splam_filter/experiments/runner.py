@@ -21,14 +21,18 @@ Failures are recorded, not fatal:
   recorded as ``error`` ("worker process died ...") and the others are unharmed (on Ray: the task is
   retried once, then recorded so);
 * Ctrl-C (``KeyboardInterrupt``) stops the workers and re-raises; every finished run is already on disk and
-  the unfinished ones are not recorded, so the same command resumes.
+  the unfinished ones are not recorded, so the same command resumes.  SIGTERM to a pooled eval is handled the
+  same way, and on Linux a worker whose parent dies (even by SIGKILL) is sent SIGTERM by the kernel.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
+import sys
+import threading
 import time
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -44,10 +48,28 @@ from splam_filter.experiments.store import ResultsStore
 RunFn = Callable[[RunSpec], Any]
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the worker
+    """Linux: the kernel sends this worker SIGTERM when its parent dies, however it died (``kill -9`` too).
+    Without it a worker outlived a killed ``eval`` and started the next queued run (found with ORB-SLAM3:
+    an orphaned worker and its SLAM child kept a core busy).  Elsewhere: nothing (the parent's handlers only)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before the call: the signal would never come
+        os._exit(1)
+
+
 def _worker_init() -> None:  # pragma: no cover - runs in the worker
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
+    _die_with_parent()
     try:  # one OpenCV thread per worker: the workers already fill the cores, and results do not depend on threads
         import cv2
 
@@ -64,6 +86,25 @@ def _call(run_fn: RunFn, spec: RunSpec) -> dict[str, Any]:
         return rec.to_dict() if hasattr(rec, "to_dict") else dict(rec)
     except Exception as e:  # noqa: BLE001 - any failure of one run is that run's record, the eval carries on
         return error_record(spec, f"{type(e).__name__}: {e}", time.perf_counter() - t0).to_dict()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While the pool runs, SIGTERM (``kill PID``, a scheduler's stop) is handled as Ctrl-C: the workers are
+    stopped, finished runs stay on disk, KeyboardInterrupt propagates.  Without it the default action killed the
+    parent alone and left its workers running.  Only from the main thread (where Python allows handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum} (SIGTERM)")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -130,7 +171,10 @@ class ProcessPool:
         os.environ.setdefault("MUJOCO_GL", "egl")
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         ctx = multiprocessing.get_context("spawn")
-        queue = deque(todo)
+        with _sigterm_as_interrupt():
+            self._run(ctx, deque(todo), run_fn, keep)
+
+    def _run(self, ctx, queue: deque, run_fn: RunFn, keep: Callable[[dict[str, Any]], None]) -> None:
         isolate: deque[RunSpec] = deque()  # runs in flight when a worker died: re-run one at a time
 
         while queue or isolate:

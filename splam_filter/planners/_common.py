@@ -10,6 +10,8 @@ Nothing here plans; these are the small geometric pieces every planner needs:
   (signed: negative inside obstacles), bilinear and vectorised, built with
   ``cv2.distanceTransform``.  Its ``xs_m``/``ys_m``/``values_m`` arrays feed a
   casadi ``interpolant`` directly (see :meth:`DistanceField.casadi_data`).
+* :func:`smoothstep_fractions` / :func:`spin_in_place` - a rest-to-rest smoothstep move within a rate and an
+  acceleration limit, and the turn on the spot built from it (Nav2's ``Spin`` behaviour).
 * Path helpers for (N, 3) pose arrays ``[x_m, y_m, yaw_rad]`` and (N,) int
   directions (+1 forward, -1 backward; entry i is the direction of the motion
   from sample i to i+1, the last entry repeats the previous one - the
@@ -37,6 +39,8 @@ from splam_filter.core.errors import (
 from splam_filter.core.types import OccupancyGrid, Trajectory, wrap_angle
 
 __all__ = [
+    "smoothstep_fractions",
+    "spin_in_place",
     "obstacle_mask",
     "check_pose_valid",
     "nearest_free_goal",
@@ -433,3 +437,25 @@ def timed_by_constant_speed(
     d = d.copy()
     d[-1] = d[-2]
     return Trajectory(t, P, d)
+
+
+def smoothstep_fractions(total: float, rate_max: float, accel_max: float, dt: float) -> tuple[np.ndarray, float]:
+    """``(fractions, T)``: samples in [0, 1] of a rest-to-rest smoothstep move of ``total`` (a distance or an angle)
+    taking ``T`` seconds, with peak rate 1.5 total / T <= ``rate_max`` and peak acceleration 6 total / T^2 <=
+    ``accel_max``; samples at most ``dt`` apart."""
+    T = max(1.5 * total / rate_max, math.sqrt(6.0 * total / accel_max), dt)
+    n = max(2, int(math.ceil(T / dt)) + 1)
+    u = np.linspace(0.0, 1.0, n)
+    return u * u * (3.0 - 2.0 * u), T
+
+
+def spin_in_place(x: float, y: float, yaw_from: float, yaw_to: float, *, rate_max: float, accel_max: float,
+                  dt: float = 0.05, t0: float = 0.0) -> Trajectory:
+    """Turn on the spot at (x, y) from ``yaw_from`` to ``yaw_to`` (the shorter way), rest to rest within the limits."""
+    d = float(wrap_angle(yaw_to - yaw_from))
+    if abs(d) < 1e-9:
+        raise InvalidInputError("spin_in_place: the start already faces yaw_to; nothing to turn")
+    f, T = smoothstep_fractions(abs(d), rate_max, accel_max, dt)
+    yaw = (yaw_from + d * f + math.pi) % (2.0 * math.pi) - math.pi
+    P = np.column_stack([np.full(len(f), x), np.full(len(f), y), yaw])
+    return Trajectory(t0 + np.linspace(0.0, T, len(f)), P, np.ones(len(f), dtype=np.int8))

@@ -22,7 +22,14 @@ of a backward recovery arc facing away from the path), the plan is one collision
 (1 m forward or backward, up to 30 deg) whose end faces the first waypoint best, recorded in
 ``Plan.info["fallback"]`` -- as Nav2's recovery behaviours back up or spin -- and the next request plans from
 there (``fallback_arcs=None``: the error instead; a request with ``start_direction`` set, a filter's replan
-after its own recovery arc, always gets the error: the filter decides).  No free arc: the error.
+after its own recovery arc, always gets the error: the filter decides).  No free arc (the robot boxed in, or
+believed to be: a drifting localisation puts it next to a wall): a turn on the spot to face the first waypoint
+(``spin=True``, Nav2's ``Spin``; a disc robot's turn sweeps no new cell, so it is free whenever the start is;
+rest to rest within ``spin_rate_radps`` / ``spin_accel_radps2``; ``info["fallback"]["kind"] == "spin"``).  Why:
+Table 1 reloc-odom runs on map3 ended PLANNING_FAILED ("IPOPT did not converge") after a relocalisation drive
+left the robot where no arc was free.  A spin is a poor motion for monocular SLAM, and the filter scores it like
+any plan (a turn on the spot is outside the 0-30 deg per metre action set: vetoed or let through by the filter's
+rules).  Already facing the waypoint (within 10 deg), or ``spin=False``: the error.
 
 No waypoint (a straight run to the goal) is the plain Bernstein plan.  Wrap it as usual:
 ``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein(degree=7)>>>``.
@@ -316,7 +323,8 @@ class GlobalBernstein:
     """
 
     def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None, *,
-                 fallback_arcs: "RecoveryConfig | None | str" = "default") -> None:
+                 fallback_arcs: "RecoveryConfig | None | str" = "default", spin: bool = True,
+                 spin_rate_radps: float = 0.4, spin_accel_radps2: float = 1.5) -> None:
         from splam_filter.bernstein import BernsteinPlanner
         from splam_filter.core.recovery import RecoveryConfig
 
@@ -326,6 +334,10 @@ class GlobalBernstein:
             raise TypeError(f"GlobalBernstein fallback_arcs must be a RecoveryConfig or None, got "
                             f"{type(fallback_arcs).__name__}")
         self.fallback_arcs = fallback_arcs
+        for name, v in (("spin_rate_radps", spin_rate_radps), ("spin_accel_radps2", spin_accel_radps2)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"GlobalBernstein {name} must be a finite number > 0, got {v!r}")
+        self.spin, self.spin_rate_radps, self.spin_accel_radps2 = bool(spin), float(spin_rate_radps), float(spin_accel_radps2)
 
         bernstein = bernstein if bernstein is not None else BernsteinPlanner()
         if not isinstance(bernstein, BernsteinPlanner):
@@ -373,7 +385,7 @@ class GlobalBernstein:
 
         cands = recovery_set(request.start, self.fallback_arcs, grid=request.world).candidates
         if not cands:
-            raise error
+            return self._spin(request, aim, error)
         best, best_cost = None, math.inf
         for c in cands:
             e = c.trajectory.end
@@ -387,3 +399,18 @@ class GlobalBernstein:
                              "error": f"{type(error).__name__}: {error}"},
                 "waypoints": [], "horizon_target": None}
         return Plan(best.trajectory, repr(self), (), None, info)
+
+    def _spin(self, request: PlanningRequest, aim: np.ndarray, error: Exception) -> Plan:
+        """No arc is free: turn on the spot to face ``aim`` (class docstring), or re-raise ``error``."""
+        from splam_filter.planners._common import check_pose_valid, spin_in_place
+
+        st = request.start
+        want = math.atan2(aim[1] - st.y, aim[0] - st.x)
+        if not self.spin or abs(math.atan2(math.sin(want - st.yaw), math.cos(want - st.yaw))) < math.radians(10.0):
+            raise error
+        check_pose_valid(request.world, (st.x, st.y), self.global_planner.config.robot_radius_m, "start")
+        traj = spin_in_place(st.x, st.y, st.yaw, want, rate_max=self.spin_rate_radps, accel_max=self.spin_accel_radps2)
+        info = {"fallback": {"kind": "spin", "from_yaw_deg": math.degrees(st.yaw), "to_yaw_deg": math.degrees(want),
+                             "aim": aim.tolist(), "error": f"{type(error).__name__}: {error}"},
+                "waypoints": [], "horizon_target": None}
+        return Plan(traj, repr(self), (), None, info)

@@ -31,6 +31,7 @@ from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Commitment, OccupancyGrid, Plan, PlanningRequest, Pose2D, Trajectory, wrap_angle
 from splam_filter.core.wrapper import GeneratorWrapper
+from splam_filter.planners._common import smoothstep_fractions
 
 __all__ = ["RelocalisationConfig", "RelocalisationShim"]
 
@@ -59,14 +60,6 @@ class RelocalisationConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or \
                     (v == 0 and name != "min_backtrack_m"):
                 raise ConfigError(f"RelocalisationConfig.{name} must be a finite number > 0, got {v!r}")
-
-
-def _smooth(total: float, v_max: float, a_max: float, dt: float) -> np.ndarray:
-    """Fractions in [0, 1] of a rest-to-rest smoothstep move of ``total`` (peak rate 1.5 total/T, accel 6 total/T^2)."""
-    T = max(1.5 * total / v_max, math.sqrt(6.0 * total / a_max), dt)
-    n = max(2, int(math.ceil(T / dt)) + 1)
-    u = np.linspace(0.0, 1.0, n)
-    return u * u * (3.0 - 2.0 * u), T
 
 
 class RelocalisationShim(GeneratorWrapper):
@@ -123,7 +116,7 @@ class RelocalisationShim(GeneratorWrapper):
             d = wrap_angle(to - yaw)
             if abs(d) < 1e-6:
                 return
-            f, T = _smooth(abs(d), c.max_turn_rate_radps, c.max_angular_accel_radps2, c.sample_dt_s)
+            f, T = smoothstep_fractions(abs(d), c.max_turn_rate_radps, c.max_angular_accel_radps2, c.sample_dt_s)
             ts.append(t + np.linspace(0.0, T, len(f))[1:])
             poses.append(np.column_stack([np.full(len(f) - 1, x), np.full(len(f) - 1, y), yaw + d * f[1:]]))
             dirs.extend([-1] * (len(f) - 1))
@@ -131,7 +124,7 @@ class RelocalisationShim(GeneratorWrapper):
 
         turn(yaw_back)
         if dist > 1e-6:
-            f, T = _smooth(dist, c.max_speed_mps, c.max_accel_mps2, c.sample_dt_s)
+            f, T = smoothstep_fractions(dist, c.max_speed_mps, c.max_accel_mps2, c.sample_dt_s)
             ts.append(t + np.linspace(0.0, T, len(f))[1:])
             poses.append(np.column_stack([x + dx * f[1:], y + dy * f[1:], np.full(len(f) - 1, yaw)]))
             dirs.extend([-1] * (len(f) - 1))

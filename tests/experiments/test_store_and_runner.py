@@ -155,6 +155,67 @@ def test_sigint_to_a_pooled_eval_stops_it_and_leaves_a_resumable_file(tmp_path):
     assert len(new) == 8 - len(first) and sorted(r["seed"] for r in read_runs(tmp_path)) == list(range(8))
 
 
+def _children(pid: int) -> set[int]:
+    import glob
+
+    out = set()
+    for st in glob.glob("/proc/[0-9]*/stat"):
+        try:
+            f = open(st).read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(f[1]) == pid:
+            out.add(int(st.split("/")[2]))
+    return out
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_killed_pooled_eval_leaves_no_worker_running(tmp_path, sig):
+    """SIGTERM is handled as Ctrl-C (the workers are stopped, finished runs stay); SIGKILL cannot be handled,
+    and the kernel's parent-death signal stops the workers (Linux).  Before, both left the workers running the
+    queue on their own."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("parent-death signals and /proc are Linux's")
+    code = ("import sys; from splam_filter.experiments.spec import RunSpec; "
+            "from splam_filter.experiments.store import ResultsStore; from splam_filter.experiments.runner import run_specs; "
+            "from splam_filter.testing.fake_runs import fake_run_slow; "
+            "specs = [RunSpec(map='map1', seed=i, max_time_s=10.0) for i in range(8)]; "
+            f"run_specs(specs, ResultsStore({str(tmp_path)!r}, {{'e': 1}}), workers=2, run_fn=fake_run_slow)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_runs(tmp_path)) < 1:
+        time.sleep(0.2)
+    workers = _children(p.pid)  # the spawned workers (and the resource tracker)
+    assert workers, "the eval started no worker process"
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=60)
+    if sig == "SIGTERM":
+        assert "KeyboardInterrupt" in err and "SIGTERM" in err
+    deadline = time.time() + 20
+    while time.time() < deadline:
+        alive = set()
+        for w in workers:
+            try:
+                stat = open(f"/proc/{w}/stat").read().rsplit(")", 1)[1].split()
+                if stat[0] != "Z":
+                    alive.add(w)
+            except OSError:
+                pass
+        if not alive:
+            break
+        time.sleep(0.2)
+    assert not alive, f"worker processes {sorted(alive)} outlived the killed eval"
+    n = len(read_runs(tmp_path))
+    time.sleep(5)  # nothing more is written once it is stopped
+    assert len(read_runs(tmp_path)) == n < 8
+
+
 def test_a_folder_from_before_placement_jitter_is_refused_not_mixed(tmp_path):
     from splam_filter.experiments.runner import experiment_config
 

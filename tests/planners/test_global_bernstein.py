@@ -101,11 +101,34 @@ def test_when_every_solve_fails_the_plan_is_the_free_arc_that_turns_towards_the_
         GlobalBernstein(FakeFailingBernstein()).plan(dataclasses.replace(req, start_direction=Direction.FORWARD))
 
 
-def test_a_boxed_in_start_keeps_the_planning_error(training_grid):
-    """training:walk_sw's start, 0.95 m from the west wall, facing the box at (2, 3): no 1 m arc is free."""
-    req = PlanningRequest(start=Pose2D(0.956, 2.56, -0.005), goal=Goal(5.8, 8.5, 0.3), world=training_grid, seed=0)
+def test_a_boxed_in_start_turns_on_the_spot_towards_the_path_or_keeps_the_error(training_grid):
+    """training:walk_sw's start, 0.95 m from the west wall, facing the box at (2, 3): no 1 m arc is free, so the
+    plan is a spin to face the first waypoint -- a rest-to-rest turn within the robot's limits, on the spot."""
+    from splam_filter.planners.ruckig_param import RuckigTimeParametrizer
+    from splam_filter.sim.robot import RobotConfig, check_feasibility
+
+    start = Pose2D(0.956, 2.56, -0.005)
+    req = PlanningRequest(start=start, goal=Goal(5.8, 8.5, 0.3), world=training_grid, seed=0)
+    plan = GlobalBernstein(FakeFailingBernstein()).plan(req)
+    fb = plan.info["fallback"]
+    assert fb["kind"] == "spin" and "fake: every solved curve" in fb["error"]
+    P = plan.trajectory.poses
+    assert np.allclose(P[:, :2], [start.x, start.y]) and P[0, 2] == pytest.approx(start.yaw)
+    aim = np.asarray(fb["aim"])
+    assert P[-1, 2] == pytest.approx(math.atan2(aim[1] - start.y, aim[0] - start.x), abs=1e-9)
+    assert abs(math.degrees(start.yaw) - fb["to_yaw_deg"]) > 10
+    assert check_feasibility(plan.trajectory, RobotConfig()) == ()
+    timed = RuckigTimeParametrizer(GlobalBernstein(FakeFailingBernstein())).plan(req)  # as eval stacks it
+    assert timed.trajectory.poses[-1, 2] == pytest.approx(P[-1, 2], abs=1e-6)
+    assert check_feasibility(timed.trajectory, RobotConfig()) == ()
     with pytest.raises(NoPathError, match="fake"):
-        GlobalBernstein(FakeFailingBernstein()).plan(req)
+        GlobalBernstein(FakeFailingBernstein(), spin=False).plan(req)
+    facing = dataclasses.replace(req, start=Pose2D(start.x, start.y, P[-1, 2]))  # already facing the waypoint
+    err = NoPathError("fake: the solve's error")
+    with pytest.raises(NoPathError, match="fake: the solve"):  # nothing to turn: the error
+        GlobalBernstein(FakeFailingBernstein())._spin(facing, aim, err)
+    with pytest.raises(ConfigError, match="spin_rate_radps"):
+        GlobalBernstein(spin_rate_radps=0.0)
 
 
 def test_the_grid_path_routes_around_vetoed_step_ends_and_shortcuts_do_not_cross_them(training_grid):
