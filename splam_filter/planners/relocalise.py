@@ -12,7 +12,9 @@ controller, :class:`RelocalisationShim` wraps a generator and takes over only wh
   heading, so the camera sees what it saw when SLAM last tracked.  The plan commits the robot to the whole
   manoeuvre (``Plan.commit``); its ``info["relocalisation"]`` and a ``text`` event say what was done;
 * a manoeuvre whose straight segment would touch an obstacle of the request's grid is not tried (the
-  inner generator plans instead; the skipped attempt is counted in :attr:`skipped`).
+  inner generator plans instead; the skipped attempt is counted in :attr:`skipped`), nor one that would end
+  where the robot already is: every well-tracked pose closer than ``min_backtrack_m`` and the heading within
+  10 deg (a Table 1 run spent its second attempt on a 0.03 m "drive").
 
 The start poses are the navigator's believed poses (SLAM bridged by odometry in the ``reloc-odom``
 variant), so the robot drives back by odometry while SLAM is lost.  Motion profile: rest-to-rest smoothstep
@@ -151,6 +153,10 @@ class RelocalisationShim(GeneratorWrapper):
     def _relocalise(self, request: PlanningRequest) -> Plan | None:
         start = request.start
         target = self._target(start)
+        if (math.hypot(target.x - start.x, target.y - start.y) < self.config.min_backtrack_m
+                and abs(wrap_angle(target.yaw - start.yaw)) < math.radians(10.0)):
+            self.skipped += 1  # already where SLAM last tracked, facing the same way: nothing to drive back to
+            return None
         if not self._clear(request.world, start, target):
             self.skipped += 1
             return None

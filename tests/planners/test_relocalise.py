@@ -67,6 +67,15 @@ def test_a_drive_back_through_an_obstacle_is_not_tried():
     assert plan.commit is None and shim.attempts == 0 and shim.skipped == 1
 
 
+def test_no_attempt_is_spent_on_a_drive_to_where_the_robot_already_is():
+    shim = RelocalisationShim(FakeStraightLineGenerator())
+    shim.plan(req(Pose2D(2.0, 3.0, 0.0), True))
+    plan = shim.plan(req(Pose2D(2.03, 3.0, 0.05), False))  # 3 cm on, 3 deg turned: nothing to drive back to
+    assert plan.commit is None and shim.attempts == 0 and shim.skipped == 1
+    turned = shim.plan(req(Pose2D(2.03, 3.0, 1.0), False))  # facing elsewhere: the turn back is worth an attempt
+    assert turned.commit is not None and shim.attempts == 1
+
+
 def test_config_is_validated():
     with pytest.raises(ConfigError):
         RelocalisationConfig(max_attempts=-1)
