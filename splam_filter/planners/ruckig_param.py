@@ -79,6 +79,13 @@ class RuckigConfig:
     * ``sample_dt_s``: spacing of the output samples (piece ends are added).
     * ``lateral_accel_max_mps2``: cap ``v^2 |kappa|`` (None: no cap).
     * ``yaw_rate_max_radps``: cap ``v |kappa|`` (None: no cap).
+    * ``yaw_accel_max_radps2``: cap the yaw acceleration ``d(v kappa)/dt`` where the curvature changes (2.5,
+      below the simulated robot's 3.0 rad/s^2; None: no cap).  A G1 chain of Bezier curves (``GlobalBernstein``) has curvature jumps at its joints: at constant
+      speed the yaw rate jumps there, and the robot's limit check (finite differences at the output samples)
+      refused such a plan (Table 1 odom runs on map1: 3.2-4.2 rad/s^2 against 3.15, the run ended
+      PLANNING_FAILED).  Each path step next to a curvature change ``dk`` gets ``v <= min(a dt / |dk|,
+      sqrt(a ds / |dk|))`` with ``a`` this limit and ``dt`` = ``sample_dt_s``: the first bounds a jump seen
+      within one output interval, the second a change spread over the path steps.
     * ``curvature_mode``: ``"pieces"`` or ``"global"`` (see the module doc).
     * ``cap_ratio``: ratio between consecutive cap levels in ``"pieces"`` mode.
     * ``min_piece_m``: pieces shorter than this merge into the slower neighbour.
@@ -93,6 +100,7 @@ class RuckigConfig:
     sample_dt_s: float = 0.05
     lateral_accel_max_mps2: float | None = None
     yaw_rate_max_radps: float | None = None
+    yaw_accel_max_radps2: float | None = 2.5
     curvature_mode: str = "pieces"
     cap_ratio: float = 0.8
     min_piece_m: float = 0.1
@@ -112,7 +120,7 @@ class RuckigConfig:
                      "rotate_yaw_rate_radps", "rotate_yaw_accel_radps2", "rotate_yaw_jerk_radps3"):
             if not getattr(self, name) > 0:
                 bad(name, "must be > 0")
-        for name in ("lateral_accel_max_mps2", "yaw_rate_max_radps"):
+        for name in ("lateral_accel_max_mps2", "yaw_rate_max_radps", "yaw_accel_max_radps2"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "must be None or a finite number > 0")
@@ -295,15 +303,22 @@ class RuckigTimeParametrizer(GeneratorWrapper):
         cfg = self.config
         v_max = cfg.v_max_forward_mps if piece.direction > 0 else cfg.v_max_backward_mps
         caps = np.full(seg_ds.size, v_max)
-        if cfg.lateral_accel_max_mps2 is None and cfg.yaw_rate_max_radps is None:
+        if cfg.lateral_accel_max_mps2 is None and cfg.yaw_rate_max_radps is None and cfg.yaw_accel_max_radps2 is None:
             return caps
-        dyaw = np.abs(wrap_angle(np.diff(P[piece.i0 : piece.i1 + 1, 2])))
-        kappa = dyaw / np.maximum(seg_ds, 1e-12)
+        signed = wrap_angle(np.diff(P[piece.i0 : piece.i1 + 1, 2])) / np.maximum(seg_ds, 1e-12)  # signed curvature
+        kappa = np.abs(signed)
         with np.errstate(divide="ignore"):
             if cfg.lateral_accel_max_mps2 is not None:
                 caps = np.minimum(caps, np.sqrt(cfg.lateral_accel_max_mps2 / np.maximum(kappa, 1e-12)))
             if cfg.yaw_rate_max_radps is not None:
                 caps = np.minimum(caps, cfg.yaw_rate_max_radps / np.maximum(kappa, 1e-12))
+            if cfg.yaw_accel_max_radps2 is not None and signed.size >= 2:
+                a = cfg.yaw_accel_max_radps2
+                dk = np.maximum(np.abs(np.diff(signed)), 1e-12)  # between path steps i and i + 1
+                ds = 0.5 * (seg_ds[:-1] + seg_ds[1:])
+                c = np.minimum(a * cfg.sample_dt_s / dk, np.sqrt(a * ds / dk))
+                caps[:-1] = np.minimum(caps[:-1], c)
+                caps[1:] = np.minimum(caps[1:], c)
         return caps
 
     def _calc(self, dist: float, v0: float, v1: float, v_lim: float, a_max: float, j_max: float):

@@ -118,8 +118,24 @@ def test_pieces_mode_is_faster_than_global_and_uncapped_is_fastest():
     for mode in ("pieces", "global"):
         cfg = RuckigConfig(lateral_accel_max_mps2=0.02, curvature_mode=mode)
         dur[mode] = RuckigTimeParametrizer(config=cfg).parametrize(P, d).duration_s
-    free = RuckigTimeParametrizer().parametrize(P, d).duration_s
+    free = RuckigTimeParametrizer(config=RuckigConfig(yaw_accel_max_radps2=None)).parametrize(P, d).duration_s
     assert free < dur["pieces"] < dur["global"]
+
+
+def test_the_default_yaw_acceleration_cap_keeps_a_curvature_jump_within_the_robots_limit():
+    """Line -> 0.5 m arc: the curvature jumps from 0 to 2 /m.  Uncapped, the yaw rate jumps there by v * 2 within
+    one sample and the robot refuses the plan; with the default cap (2.5 rad/s^2) it is feasible."""
+    from splam_filter.sim.robot import RobotConfig, check_feasibility
+
+    P = _arc_path()
+    d = np.ones(len(P), int)
+    free = RuckigTimeParametrizer(config=RuckigConfig(yaw_accel_max_radps2=None)).parametrize(P, d)
+    assert any(v.quantity == "angular_accel" for v in check_feasibility(free, RobotConfig()))
+    capped = RuckigTimeParametrizer().parametrize(P, d)
+    assert check_feasibility(capped, RobotConfig()) == ()
+    assert capped.duration_s > free.duration_s
+    with pytest.raises(ConfigError, match="yaw_accel_max_radps2"):
+        RuckigConfig(yaw_accel_max_radps2=0.0)
 
 
 def test_yaw_rate_cap():
