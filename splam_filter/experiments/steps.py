@@ -254,6 +254,38 @@ def summarise(records: Sequence[dict[str, Any]], planned: dict[str, int] | None 
     return out
 
 
+def paired_vs(records: Sequence[dict[str, Any]], base: str = "naive", scorers: Sequence[str] | None = None, *,
+              resamples: int = 10000, seed: int = 0) -> dict[str, dict[str, Any]]:
+    """Each scorer against ``base`` on the episodes both ran (the same seeded start: episode i's reset seed
+    depends on (seed, i) only): per episode ``d = steps(scorer) - steps(base)``; its mean with a seeded bootstrap
+    95 % interval (``resamples`` resamples of the episodes), wins / ties / losses, and the exact two-sided sign
+    test p value over the non-tied episodes.  A capped episode counts its cap, so a difference involving one is a
+    bound, not a value (``capped_pairs`` says how many)."""
+    import numpy as np
+
+    by = {(r["scorer"], int(r["episode"])): r for r in records}
+    names = [n for n in (scorers if scorers is not None else sorted({r["scorer"] for r in records})) if n != base]
+    out: dict[str, dict[str, Any]] = {}
+    for name in names:
+        eps = sorted(e for (n, e) in by if n == name and (base, e) in by)
+        if not eps:
+            continue
+        d = np.array([by[(name, e)]["steps"] - by[(base, e)]["steps"] for e in eps], dtype=float)
+        rng = np.random.default_rng(seed)
+        boot = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(axis=1)
+        wins, losses = int((d > 0).sum()), int((d < 0).sum())
+        n = wins + losses
+        k = min(wins, losses)
+        p = min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n) if n else 1.0
+        capped = sum(by[(name, e)].get("truncation") == "max_steps" or by[(base, e)].get("truncation") == "max_steps"
+                     for e in eps)
+        out[name] = {"episodes": len(eps), "mean_difference": float(d.mean()),
+                     "ci95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+                     "wins": wins, "ties": int((d == 0).sum()), "losses": losses, "sign_test_p": float(p),
+                     "capped_pairs": int(capped)}
+    return out
+
+
 def _fmt(x, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
@@ -279,6 +311,17 @@ def render_steps_report(out_dir: str | os.PathLike, cfg: dict[str, Any], runs: l
                      f"{_fmt(s['steps_std'], '.1f')} | {_fmt(s['steps_min'], 'd')} | {_fmt(s['steps_max'], 'd')} | "
                      f"{s['slam_failures']} | {s['capped']} | {s['collisions']} | {s['distance_m']:.1f} | "
                      f"{_fmt(s['distance_per_failure_m'], '.1f')} | {s['no_safe_steps']} |")
+    pv = paired_vs(runs, "naive", exp.get("scorers"))
+    if pv:
+        lines += ["", "Paired with the bare random walk (`naive`) on the same episodes (same seeded start): steps(scorer) "
+                  "- steps(naive) per episode; mean with a bootstrap 95 % interval (10,000 resamples, seed 0), "
+                  "episodes where the scorer went further / the same / less far, and the exact sign test:", "",
+                  "| scorer | episodes | mean difference [95 % CI] | further / same / less | sign test p | pairs with a capped episode |",
+                  "|---|---|---|---|---|---|"]
+        for name, v in pv.items():
+            lines.append(f"| {name} | {v['episodes']} | {v['mean_difference']:+.1f} [{v['ci95'][0]:+.1f}, "
+                         f"{v['ci95'][1]:+.1f}] | {v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.3f} | "
+                         f"{v['capped_pairs']} |")
     lines += ["", "Scorers: " + "; ".join(f"{n}: {s['table']}" for n, s in summ.items() if s.get("table")),
               "", "std: sample standard deviation over episodes; a capped episode counts its cap (the mean is then a "
               "lower bound).  m per failure: distance driven (odometry chord per step) over all episodes / SLAM "
@@ -333,4 +376,4 @@ def draw_steps_png(summary: dict[str, dict[str, Any]], path: Path, *, title: str
 
 
 __all__ = ["KIND", "PNG_FILE", "StepsConfig", "check_available", "draw_steps_png", "experiment_config",
-           "render_steps_report", "run_steps", "steps_config", "summarise"]
+           "paired_vs", "render_steps_report", "run_steps", "steps_config", "summarise"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from splam_filter.core.errors import ConfigError, ResultsMismatchError, UnknownNameError
-from splam_filter.experiments.steps import StepsConfig, render_steps_report, run_steps, summarise
+from splam_filter.experiments.steps import StepsConfig, paired_vs, render_steps_report, run_steps, summarise
 from splam_filter.testing.fake_env import FakeStepEnv
 
 
@@ -16,6 +16,20 @@ def _rec(scorer, episode, steps, termination=None, truncation=None, distance=Non
     return {"scorer": scorer, "episode": episode, "steps": steps, "termination": termination, "truncation": truncation,
             "distance_m": float(steps if distance is None else distance), "no_safe_steps": no_safe,
             "failure_reason": reason, "threshold": 1.5, "table": "t"}
+
+
+def test_paired_differences_with_the_bare_walk_by_hand():
+    base = [_rec("naive", e, n) for e, n in enumerate((2, 5, 7, 3, 4, 6))]
+    q = [_rec("q", e, n, truncation="max_steps" if n == 30 else None) for e, n in enumerate((12, 5, 30, 8, 9))]
+    v = paired_vs(base + q + [_rec("svm", 9, 1)], "naive", ("naive", "q", "svm"))
+    assert list(v) == ["q"]  # svm has no episode in common with naive
+    d = [10, 0, 23, 5, 5]
+    assert v["q"]["episodes"] == 5 and v["q"]["mean_difference"] == pytest.approx(np.mean(d))
+    assert (v["q"]["wins"], v["q"]["ties"], v["q"]["losses"]) == (4, 1, 0)
+    assert v["q"]["sign_test_p"] == pytest.approx(2 / 16)  # 4 of 4 non-tied: 2 * 0.5^4
+    lo, hi = v["q"]["ci95"]
+    assert 0 <= lo < np.mean(d) < hi <= 23 and v["q"]["capped_pairs"] == 1
+    assert paired_vs(base + q, "naive", ("q",), seed=0) == paired_vs(base + q, "naive", ("q",), seed=0)  # seeded
 
 
 def test_summary_counts_and_statistics_by_hand():
