@@ -641,6 +641,30 @@ def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> N
     lines.append("")
 
 
+def route_view_section(lines: list[str]) -> None:
+    """docs/results/route_view.json (scripts/route_view.py): what a forward-looking camera faces along each route."""
+    d = load(REPO / "docs" / "results" / "route_view.json")
+    if not d:
+        return
+    lines += ["### What the camera faces along each route (the map files, no SLAM)", "",
+              f"Produced by `scripts/route_view.py` ({machine_line(d.get('machine'))}): the global grid path of each "
+              f"map's default task sampled every {d['routes'][0]['step_m']} m, the camera looking along the path's "
+              f"tangent (a robot driving forward), its {d['hfov_deg']} deg horizontal field of view cast on the map's "
+              "walls and boxes (`splam_filter.sim.view.faced_surfaces`). A stretch where plain surfaces fill most of the "
+              "view is one where a forward motion leaves monocular SLAM nothing to track; the filter can veto it, but "
+              "the planner offers the same route again.", "",
+              "| map | route m | plain >= 50 % of the view: share of the route | longest stretch (m, from x, y, heading) | "
+              "plain >= 80 %: share | longest (m) |", "|---|---|---|---|---|---|"]
+    for r in d["routes"]:
+        h, e = r["plain_at_least_half"], r["plain_at_least_80pct"]
+        at = h["longest_starts_at"]
+        lines.append(f"| {r['map']} | {r['path_length_m']:.1f} | {100 * h['fraction_of_path']:.0f} % | {h['longest_m']:.2f} "
+                     f"({at[0]:.1f}, {at[1]:.1f}, {at[2]:.0f} deg) | {100 * e['fraction_of_path']:.0f} % | "
+                     f"{e['longest_m']:.2f} |" if at else
+                     f"| {r['map']} | {r['path_length_m']:.1f} | 0 % | - | 0 % | - |")
+    lines.append("")
+
+
 def navigation_section(lines: list[str]) -> None:
     """The navigation evaluations in docs/results/eval/*/ and docs/results/nav_probe/ (written by `splam-filter
     eval`), and the failure-rule study of docs/results/failure_rule_shadow/."""
@@ -656,6 +680,7 @@ def navigation_section(lines: list[str]) -> None:
               "Each folder below was written by `splam-filter eval` (one JSON line per finished run, resumable) and is "
               "rendered here by `splam_filter.experiments.report.render_report`. A partial table shows its counts "
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
+    route_view_section(lines)
     for d in folders:
         cfg = load(d / "config.json") or {}
         runs = read_runs(d)
