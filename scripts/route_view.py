@@ -1,6 +1,7 @@
 """What the camera faces along each evaluation route: the map-file answer to "could any filter get through here?".
 
-    python scripts/route_view.py [--maps map1,map2,map3,map5,map6,map7] [--step 0.25] [--out docs/results/route_view.json]
+    python scripts/route_view.py [--maps map1,map2,map3,map5,map6,map7] [--step 0.25] [--clearance 0.25]
+        [--out docs/results/route_view.json]
 
 For each map's default task, the global grid path the Bernstein stack follows (``GridPathPlanner.path`` on the
 known grid: shortest, keeping off the walls) is sampled every ``--step`` metres; at each sample the camera is
@@ -8,6 +9,9 @@ taken to look along the path's tangent (what a forward-driving robot sees), and
 :func:`splam_filter.sim.view.faced_surfaces` says which texture classes its horizontal field of view (the fast
 camera profile, 320x240, 45 deg vertical) falls on.  Reported per route: its length, the fraction of the path
 where plain surfaces fill at least half / 80 % of the view, and the longest such stretch with where it starts.
+``--clearance``: the grid path's preferred clearance (``GridPathConfig.clearance_m``, 0.25 m as the eval's
+planner): a larger one keeps the route further off the walls, as a Nav2 inflation layer with a wide cost
+scaling would.
 
 Nothing here runs SLAM or the robot: it reads the map files.  A route with long stretches facing plain walls
 is one where every forward motion loses the features monocular SLAM tracks -- an action filter can veto them,
@@ -32,7 +36,7 @@ import numpy as np  # noqa: E402
 
 from splam_filter.core.types import Pose2D  # noqa: E402
 from splam_filter.demo import machine_info  # noqa: E402
-from splam_filter.planners.global_bernstein import GridPathPlanner  # noqa: E402
+from splam_filter.planners.global_bernstein import GridPathConfig, GridPathPlanner  # noqa: E402
 from splam_filter.sim.grid import map_to_grid  # noqa: E402
 from splam_filter.sim.maps import get_task, load_map  # noqa: E402
 from splam_filter.sim.view import faced_surfaces  # noqa: E402
@@ -41,11 +45,12 @@ from splam_filter.sim.view import faced_surfaces  # noqa: E402
 HFOV_FAST = 2.0 * math.atan(math.tan(math.radians(45.0) / 2.0) * 320.0 / 240.0)
 
 
-def route_profile(map_name: str, task: str = "default", step_m: float = 0.25) -> dict:
+def route_profile(map_name: str, task: str = "default", step_m: float = 0.25, clearance_m: float | None = None) -> dict:
     spec = load_map(map_name)
     t = get_task(spec, task)
     grid = map_to_grid(spec)
-    path = GridPathPlanner().path(grid, (t.start_x, t.start_y), (t.goal_x, t.goal_y))
+    planner = GridPathPlanner() if clearance_m is None else GridPathPlanner(GridPathConfig(clearance_m=clearance_m))
+    path = planner.path(grid, (t.start_x, t.start_y), (t.goal_x, t.goal_y))
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     length = float(s[-1])
@@ -78,6 +83,7 @@ def route_profile(map_name: str, task: str = "default", step_m: float = 0.25) ->
 
     return {"map": map_name, "task": task, "start": [t.start_x, t.start_y, math.degrees(t.start_yaw_rad)],
             "goal": [t.goal_x, t.goal_y], "path_length_m": round(length, 2), "step_m": step_m,
+            "clearance_m": planner.config.clearance_m,
             "plain_at_least_half": stretch(0.5), "plain_at_least_80pct": stretch(0.8), "samples": samples}
 
 
@@ -85,9 +91,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--maps", default="map1,map2,map3,map5,map6,map7")
     ap.add_argument("--step", type=float, default=0.25)
+    ap.add_argument("--clearance", type=float, default=None, help="GridPathConfig.clearance_m (default: the planner's)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "route_view.json"))
     a = ap.parse_args()
-    routes = [route_profile(m.strip(), step_m=a.step) for m in a.maps.split(",") if m.strip()]
+    routes = [route_profile(m.strip(), step_m=a.step, clearance_m=a.clearance) for m in a.maps.split(",") if m.strip()]
     out = {"script": "scripts/route_view.py", "machine": machine_info(), "hfov_deg": round(math.degrees(HFOV_FAST), 2),
            "routes": routes}
     Path(a.out).write_text(json.dumps(out, indent=1))
