@@ -1,23 +1,12 @@
 """scripts/route_view.py: the route's view profile from the map file (real grid path and ray casts, no SLAM)."""
 
-import importlib.util
 import math
-from pathlib import Path
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "route_view.py"
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location("route_view", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_map1_route_ends_facing_its_plain_west_wall():
+def test_map1_route_ends_facing_its_plain_west_wall(load_script):
     """map1's goal (1.5, 6) lies in front of the plain west wall of the north room: the route's last metres, driven
     west, look at it; the run east along the south strip (past the divider's start) does not."""
-    r = _load().route_profile("map1", step_m=0.5)
+    r = load_script("route_view").route_profile("map1", step_m=0.5)
     s = r["samples"]
     assert r["path_length_m"] > 10 and len(s) == math.ceil(r["path_length_m"] / 0.5)
     assert all(0.0 <= x["plain"] <= 1.0 for x in s)
