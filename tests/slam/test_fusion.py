@@ -77,11 +77,17 @@ def _drive(ekf, src, n, step_m, slam_of):
     return x
 
 
-def test_ekf_follows_consistent_slam_and_odometry_and_bridges_loss_with_odometry():
+def _started():
+    """A fake source and its EKF after one frame at the origin, SLAM and odometry agreeing."""
     src = FakeSource()
     ekf = OdometryEkf(src)
     src.pose = Pose2D(0.0, 0.0, 0.0)
     ekf.feed(FakeFrame(Pose2D(0.0, 0.0, 0.0)))
+    return src, ekf
+
+
+def test_ekf_follows_consistent_slam_and_odometry_and_bridges_loss_with_odometry():
+    src, ekf = _started()
     _drive(ekf, src, 60, 0.01, lambda x: Pose2D(x, 0.0, 0.0))
     est = ekf.pose_estimate()
     assert est.x == pytest.approx(0.6, abs=1e-6) and ekf.accepted_frames == 61 and ekf.rejected_frames == 0
@@ -91,10 +97,7 @@ def test_ekf_follows_consistent_slam_and_odometry_and_bridges_loss_with_odometry
 
 
 def test_ekf_rejects_a_slam_jump_and_keeps_to_odometry():
-    src = FakeSource()
-    ekf = OdometryEkf(src)
-    src.pose = Pose2D(0.0, 0.0, 0.0)
-    ekf.feed(FakeFrame(Pose2D(0.0, 0.0, 0.0)))
+    src, ekf = _started()
     _drive(ekf, src, 30, 0.01, lambda x: Pose2D(x, 0.0, 0.0))
     # a re-initialised map placed 1 m off: every later SLAM pose is rejected, the estimate follows odometry
     _drive(ekf, src, 10, 0.01, lambda x: Pose2D(x, 1.0, 0.0))
