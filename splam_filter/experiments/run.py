@@ -109,6 +109,7 @@ class RunRecord:
     fusion: dict[str, int] | None = None  # odom variants: the EKF's frame counts (slam.fusion.OdometryEkf.stats)
     failure_pose: list[float] | None = None  # x, y (m), yaw (deg): the TRUE pose at the first SLAM failure verdict
     failure_view: dict[str, Any] | None = None  # what the camera faced there (sim.view.faced_surfaces: fractions)
+    costmap_clears: int | None = None  # planning failures answered by clearing the online costmap (navstack)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -432,7 +433,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         shadow_failures=judge.shadow_report(), stuck_passes=int(verdicts.get(Verdict.PASSED_STUCK, 0)),
         load_avg=[round(x, 2) for x in os.getloadavg()],
         start_pose=[round(start.x, 4), round(start.y, 4), round(math.degrees(start.yaw), 3)],
-        start_adjustments=len(res.start_adjustments),
+        start_adjustments=len(res.start_adjustments), costmap_clears=len(res.costmap_clears),
         fusion=source.stats() if hasattr(source, "stats") else None,
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view)

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError, PlanningError, StartInvalidError
+from splam_filter.core.errors import ConfigError, NoSafeActionError, PlanningError, StartInvalidError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import PerceptionSource, SlamBackend, TrajectoryGenerator
 from splam_filter.core.filter import Verdict
@@ -103,7 +103,14 @@ class NavigatorConfig:
     ``start_tolerance_m``: when the believed start is in collision (a drifting belief next to a wall; the planner
     raises :class:`~splam_filter.core.errors.StartInvalidError`), plan once more from the nearest free cell within
     this distance, as a Nav2 planner's start tolerance does, and record it (``NavResult.start_adjustments``); the
-    robot executes the plan's relative motion from where it truly is.  0: fail the run instead."""
+    robot executes the plan's relative motion from where it truly is.  0: fail the run instead.
+    ``max_costmap_clears``: with an online costmap (the navigation stack), a cycle whose planning fails (the
+    global planner finds no path, or every recovery arc collides in the costmap) clears the costmap to the current
+    scan and plans once more -- Nav2's ``ClearCostmap`` recovery: scans integrated at a drifting believed pose
+    smear walls across doors and leave stale cells, and a later scan does not undo them in time (Table 2 odom
+    runs on map5: 4 of 4 ended "no exact solution" from Informed RRT*).  At most this many clears per run,
+    recorded in ``NavResult.costmap_clears``; 0: fail the run at once.  A filter's veto of a scored step is
+    never retried this way (no costmap makes an unsafe motion safe)."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -118,8 +125,12 @@ class NavigatorConfig:
     stuck_radius_m: float = 0.3
     stuck_yaw_rad: float = math.radians(20.0)
     start_tolerance_m: float = 0.1
+    max_costmap_clears: int = 3
 
     def __post_init__(self) -> None:
+        if isinstance(self.max_costmap_clears, bool) or not isinstance(self.max_costmap_clears, int) \
+                or self.max_costmap_clears < 0:
+            raise ConfigError(f"NavigatorConfig.max_costmap_clears must be an integer >= 0, got {self.max_costmap_clears!r}")
         for name in ("stuck_radius_m", "stuck_yaw_rad", "start_tolerance_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -159,6 +170,7 @@ class NavResult:
     goal_adjustments: tuple[dict, ...] = ()  # per cycle whose plan moved the goal (NavStack's goal tolerance)
     start_adjustments: tuple[dict, ...] = ()  # per cycle planned from a free cell next to a start in collision
     failure_pose: Pose2D | None = None  # the TRUE base pose at the frame of ``failure`` (None without one)
+    costmap_clears: tuple[dict, ...] = ()  # per planning failure answered by clearing the costmap (max_costmap_clears)
 
     @property
     def success(self) -> bool:
@@ -246,7 +258,7 @@ class Navigator:
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
-                             tuple(st.start_adjustments), st.failure_pose)
+                             tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears))
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -305,7 +317,9 @@ class Navigator:
                 except PlanningError as e2:
                     return finish(NavOutcome.PLANNING_FAILED, str(e2), e2.status)
             except PlanningError as e:
-                return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
+                plan = self._clear_costmap_and_replan(req, e, st, robot, rng, belief)
+                if plan is None:
+                    return finish(NavOutcome.PLANNING_FAILED, str(e), e.status)
             st.cycles += 1
             new = [d for d in plan.interventions if d.vetoed]
             st.vetoes += len(new)
@@ -337,6 +351,36 @@ class Navigator:
                 return finish(NavOutcome.SLAM_FAILED, out.message if out.status is StepStatus.FAILED else
                               f"SLAM failure: {st.failure.reason.name}")
 
+
+    def _clear_costmap_and_replan(self, req: PlanningRequest, error: PlanningError, st: "_State", robot, rng,
+                                  belief: Pose2D):
+        """Nav2's ClearCostmap recovery (``NavigatorConfig.max_costmap_clears``): the plan of the cleared costmap,
+        or None (no costmap, no clears left, a veto of a scored step, or the replan fails too)."""
+        if self.costmap is None or len(st.costmap_clears) >= self.config.max_costmap_clears:
+            return None
+        if isinstance(error, NoSafeActionError):
+            d = error.decision
+            if d is None or len(d.candidates) or not len(d.rejected):
+                return None  # the filter judged the scored motions unsafe for SLAM: clearing obstacles changes nothing
+        scan = self.range_sensor.scan(robot.pose, rng)
+        self.costmap.reset()
+        self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
+        req = replace(req, world=self.costmap.grid())
+        entry = {"cycle": st.cycles + 1, "sim_time_s": robot.clock_s, "error": f"{type(error).__name__}: {error}"}
+        try:
+            plan = self._plan(req)
+        except PlanningError as e2:
+            entry["replanned"] = False
+            st.costmap_clears.append(entry)
+            emit(self.hub, Kinds.TEXT, robot.clock_s, level="warn",
+                 text=f"cycle {st.cycles + 1}: planning failed, costmap cleared to the current scan; failed again: {e2}")
+            return None
+        entry["replanned"] = True
+        st.costmap_clears.append(entry)
+        emit(self.hub, Kinds.TEXT, robot.clock_s, level="warn",
+             text=f"cycle {st.cycles + 1}: planning failed ({type(error).__name__}); costmap cleared to the current "
+                  "scan and replanned")
+        return plan
 
     def _plan(self, req: PlanningRequest):
         with (self.hub.inner_planning() if self.hub is not None else contextlib.nullcontext()):
@@ -437,6 +481,7 @@ class _State:
         self.decisions: list[Any] = []
         self.goal_adjustments: list[dict] = []
         self.start_adjustments: list[dict] = []
+        self.costmap_clears: list[dict] = []  # NavigatorConfig.max_costmap_clears
         self.veto_places: list[list[float]] = []  # [x, y, yaw, vetoed cycles] (PlanningRequest.vetoes_here)
         self.avoid_xy: list[tuple[float, float]] = []  # vetoed steps' end points (PlanningRequest.avoid_xy)
 

@@ -183,6 +183,59 @@ def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
     assert g.unknown[g.world_to_cell([[7.9, 10.9]])].all()
 
 
+def test_a_planning_failure_on_a_stale_costmap_clears_it_and_replans_once_and_says_so(world):
+    """Nav2's ClearCostmap recovery: a blob of stale cells (a scan integrated at a wrong pose) makes the planner
+    fail; the navigator clears the costmap to the current scan, replans, and records it.  With no clears
+    allowed, the same run ends PLANNING_FAILED at once."""
+    from splam_filter.core.errors import NoPathError
+    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+    from splam_filter.sim.sensors import RangeSensor
+
+    stale = (3.5, 7.5)  # beyond the range sensor's 5 m from START: no scan of the first cycle reaches it
+
+    class FakeBlockedByStaleCells:
+        def __init__(self):
+            self.inner, self.calls = line(), 0
+
+        def plan(self, request):
+            self.calls += 1
+            if request.world.is_occupied([stale])[0]:
+                raise NoPathError("fake: the stale cells block every path")
+            return self.inner.plan(request)
+
+    class FakeStaleCostmap(OnlineCostmap):
+        """Its first reset (the navigator's, at the start of the run) leaves a wall where there is none, as a scan
+        integrated at a wrong believed pose would; later resets (the recovery's) clear everything."""
+
+        stale_pending = True
+
+        def reset(self):
+            super().reset()
+            if self.stale_pending:
+                self.stale_pending = False
+                for _ in range(5):
+                    self.integrate(Pose2D(stale[0], stale[1] - 1.0, math.pi / 2), np.array([0.0]), np.array([1.0]))
+                assert self.grid().is_occupied([stale])[0]
+
+    def run(clears):
+        costmap = FakeStaleCostmap(CostmapConfig(origin_xy=(-1.0, -1.0), width_m=9.0, height_m=12.0))
+        gen = FakeBlockedByStaleCells()
+        robot = DiffDriveRobot(world)
+        nav = Navigator(robot, gen, FakeGroundTruthSlam(robot, _wall_points(world.spec)),
+                        NavigatorConfig(max_cycles=2, max_costmap_clears=clears), range_sensor=RangeSensor(world),
+                        costmap=costmap)
+        return nav.run(START, GOAL, np.random.default_rng(0)), gen
+
+    res, gen = run(3)
+    assert len(res.costmap_clears) == 1 and res.costmap_clears[0]["replanned"] and res.costmap_clears[0]["cycle"] == 1
+    assert "stale cells" in res.costmap_clears[0]["error"] and res.cycles == 2 and gen.calls == 3
+    assert res.outcome is not NavOutcome.PLANNING_FAILED
+    res0, _ = run(0)
+    assert res0.outcome is NavOutcome.PLANNING_FAILED and res0.costmap_clears == () and "stale cells" in res0.message
+    with pytest.raises(ConfigError, match="max_costmap_clears"):
+        NavigatorConfig(max_costmap_clears=-1)
+
+
 def test_time_limit(world):
     res = _run(world, line(), max_cycles=2)
     assert res.outcome is NavOutcome.TIME_LIMIT and res.cycles == 2
