@@ -584,6 +584,19 @@ def steps_section(lines: list[str]) -> None:
         lines += ["", "![steps till failure](results/steps_till_failure/steps.png)", ""]
         _steps_rows(summ, lines)
         lines.append("")
+        from splam_filter.experiments.steps import paired_vs
+
+        pv = paired_vs(runs, "naive", exp["scorers"])
+        if pv:
+            lines += ["Paired with the bare random walk on the same episodes (same seeded start; "
+                      "`splam_filter.experiments.steps.paired_vs`): steps(scorer) - steps(naive), mean with a bootstrap "
+                      "95 % interval (10,000 resamples, seed 0), and the exact sign test. Capped episodes count their "
+                      "cap, so these are lower bounds where one is capped.", "",
+                      "| scorer | episodes | mean difference [95 % CI] | further / same / less | sign test p |",
+                      "|---|---|---|---|---|"]
+            lines += [f"| {k} | {v['episodes']} | {v['mean_difference']:+.1f} [{v['ci95'][0]:+.1f}, {v['ci95'][1]:+.1f}] | "
+                      f"{v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.3f} |" for k, v in pv.items()]
+            lines.append("")
     if prev.exists():
         rows = [json.loads(x) for x in prev.read_text().splitlines() if x.strip()]
         meta = load(d / "previous" / "summary.json") or {}
