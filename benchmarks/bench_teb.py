@@ -52,7 +52,7 @@ def main() -> None:
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "teb.json"))
     args = ap.parse_args()
     name, grid, start, goal = scenario()
-    gplan = InformedRRTPlanner(InformedRRTConfig(max_iterations=6000, stop_at_first_solution=True, isolation="in_process")).plan(
+    gplan = InformedRRTPlanner(InformedRRTConfig(max_iterations=40000, stop_at_first_solution=True, isolation="in_process")).plan(
         PlanningRequest(start, goal, world=grid, seed=0))
     G = np.asarray(gplan.trajectory.poses)
     s = gplan.trajectory.arc_length_m()
