@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np  # noqa: E402
 
 from splam_filter.core.types import Goal, OccupancyGrid, Pose2D, PlanningRequest  # noqa: E402
 from splam_filter.planners.informed_rrt import InformedRRTConfig, InformedRRTPlanner  # noqa: E402
+from splam_filter.demo import machine_info  # noqa: E402
 from splam_filter.teb import TebConfig, TebOptimizer  # noqa: E402
 
 
@@ -113,7 +113,7 @@ def main() -> None:
         print(f"{key:10s} {st['mean_ms']:9.1f} {st['median_ms']:11.1f} {st['p90_ms']:9.1f} {st['max_ms']:9.1f} {it:10.1f}")
     print(f"warm target (< 30 ms median) met: {summary['warm_target_met']}; statuses {summary['statuses']}")
     out = {"summary": summary, "cold": cold, "warm": warm, "config": asdict(cfg), "scenario": name,
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
+           "machine": machine_info()}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
