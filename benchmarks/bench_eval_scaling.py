@@ -36,7 +36,9 @@ OUT = Path(__file__).resolve().parent / "results" / "eval_scaling.json"
 
 
 def _strip(recs):
-    return sorted(json.dumps({k: v for k, v in r.items() if k != "wall_time_s"}, sort_keys=True) for r in recs)
+    """The records without what describes the machine rather than the run (wall time, load average)."""
+    return sorted(json.dumps({k: v for k, v in r.items() if k not in ("wall_time_s", "load_avg")}, sort_keys=True)
+                  for r in recs)
 
 
 def main() -> int:
