@@ -61,14 +61,16 @@ def route_profile(map_name: str, task: str = "default", step_m: float = 0.25, cl
         x, y = path[i] + (si - s[i]) / max(seg[i], 1e-9) * (path[i + 1] - path[i])
         yaw = math.atan2(path[j][1] - path[i][1], path[j][0] - path[i][0])
         v = faced_surfaces(spec, Pose2D(float(x), float(y), yaw), HFOV_FAST)
+        vb = faced_surfaces(spec, Pose2D(float(x), float(y), yaw + math.pi), HFOV_FAST)
         samples.append({"s_m": round(float(si), 2), "x": round(float(x), 2), "y": round(float(y), 2),
                         "yaw_deg": round(math.degrees(yaw), 1), "plain": round(v.plain_fraction, 3),
+                        "plain_backward": round(vb.plain_fraction, 3),
                         "median_distance_m": None if v.median_distance_m is None else round(v.median_distance_m, 2)})
 
-    def stretch(at_least: float) -> dict:
+    def stretch(at_least: float, key=lambda smp: smp["plain"]) -> dict:
         best, cur, start, best_start = 0.0, 0.0, None, None
         for smp in samples:
-            if smp["plain"] >= at_least:
+            if key(smp) >= at_least:
                 if cur == 0.0:
                     start = smp
                 cur += step_m
@@ -76,7 +78,7 @@ def route_profile(map_name: str, task: str = "default", step_m: float = 0.25, cl
                     best, best_start = cur, start
             else:
                 cur = 0.0
-        frac = sum(smp["plain"] >= at_least for smp in samples) / max(1, len(samples))
+        frac = sum(key(smp) >= at_least for smp in samples) / max(1, len(samples))
         return {"fraction_of_path": round(frac, 3), "longest_m": round(best, 2),
                 "longest_starts_at": None if best_start is None else [best_start["x"], best_start["y"],
                                                                        best_start["yaw_deg"]]}
@@ -84,7 +86,24 @@ def route_profile(map_name: str, task: str = "default", step_m: float = 0.25, cl
     return {"map": map_name, "task": task, "start": [t.start_x, t.start_y, math.degrees(t.start_yaw_rad)],
             "goal": [t.goal_x, t.goal_y], "path_length_m": round(length, 2), "step_m": step_m,
             "clearance_m": planner.config.clearance_m,
-            "plain_at_least_half": stretch(0.5), "plain_at_least_80pct": stretch(0.8), "samples": samples}
+            "plain_at_least_half": stretch(0.5), "plain_at_least_80pct": stretch(0.8),
+            "backward": {"plain_at_least_half": stretch(0.5, lambda smp: smp["plain_backward"]),
+                         "plain_at_least_80pct": stretch(0.8, lambda smp: smp["plain_backward"])},
+            "better_direction": {"plain_at_least_half": stretch(0.5, lambda smp: min(smp["plain"], smp["plain_backward"])),
+                                 "plain_at_least_80pct": stretch(0.8, lambda smp: min(smp["plain"], smp["plain_backward"])),
+                                 "switches": _switches(samples)},
+            "samples": samples}
+
+
+def _switches(samples: list[dict], margin: float = 0.2) -> int:
+    """Driving-direction changes of a rule that drives forward unless the backward view is plainer by less than
+    ``margin`` (hysteresis: switch only when the other direction's plain fraction is lower by ``margin``)."""
+    forward, n = True, 0
+    for smp in samples:
+        here, other = (smp["plain"], smp["plain_backward"]) if forward else (smp["plain_backward"], smp["plain"])
+        if other < here - margin:
+            forward, n = not forward, n + 1
+    return n
 
 
 def main() -> int:
@@ -102,7 +121,10 @@ def main() -> int:
         h, e = r["plain_at_least_half"], r["plain_at_least_80pct"]
         print(f"{r['map']}: {r['path_length_m']:.1f} m; plain >= 50% of the view on {100 * h['fraction_of_path']:.0f}% "
               f"of the path (longest {h['longest_m']:.2f} m from {h['longest_starts_at']}), >= 80% on "
-              f"{100 * e['fraction_of_path']:.0f}% (longest {e['longest_m']:.2f} m)")
+              f"{100 * e['fraction_of_path']:.0f}% (longest {e['longest_m']:.2f} m); backward "
+              f"{100 * r['backward']['plain_at_least_half']['fraction_of_path']:.0f}%, the better direction per sample "
+              f"{100 * r['better_direction']['plain_at_least_half']['fraction_of_path']:.0f}% "
+              f"({r['better_direction']['switches']} switches)")
     print(f"wrote {a.out}")
     return 0
 

@@ -219,12 +219,13 @@ class BernsteinPlanner:
         """One Bezier curve from ``request.start`` to ``request.goal`` in ``request.world``.
 
         ``request.seed`` is unused (IPOPT is deterministic given its inputs);
-        ``request.start_direction`` is ignored (the direction comes from the
-        config and the goal's position).
+        ``request.start_direction`` is ignored; ``request.direction``, when set,
+        is the driving direction (else the config's and the goal's position decide).
         """
         if not isinstance(request, PlanningRequest):
             raise InvalidInputError(f"plan needs a PlanningRequest, got {type(request).__name__}")
-        return self.plan_through(request.start, (), request.goal, request.world, time_budget_s=request.time_budget_s)
+        return self.plan_through(request.start, (), request.goal, request.world, time_budget_s=request.time_budget_s,
+                                 direction=request.direction)
 
     def plan_through(
         self,
@@ -234,6 +235,7 @@ class BernsteinPlanner:
         grid: OccupancyGrid | None = None,
         *,
         time_budget_s: float | None = None,
+        direction: int | None = None,
     ) -> Plan:
         """A G1 chain of Bezier curves through ``waypoints`` ((k, 2) world metres) to ``goal``.
 
@@ -247,8 +249,13 @@ class BernsteinPlanner:
         spent; if nothing was accepted by then, :class:`PlannerTimeoutError`.
         A single IPOPT solve is bounded by ``max_iter`` only, so results stay
         deterministic unless the budget runs out.
+
+        ``direction``: +1 / -1 drive forward / backward (the robot's heading is the
+        tangent, reversed when backward); None: ``BernsteinConfig.direction`` decides.
         """
         t_wall = time.perf_counter()
+        if direction is not None and (isinstance(direction, bool) or direction not in (1, -1)):
+            raise InvalidInputError(f"plan_through direction must be +1, -1 or None, got {direction!r}")
         cfg = self.config
         me = repr(self)
         if not isinstance(start, Pose2D) or not isinstance(goal, Goal):
@@ -270,7 +277,7 @@ class BernsteinPlanner:
                 "drop repeated waypoints)",
                 generator=me,
             )
-        direction = self._choose_direction(start, goal, W)
+        direction = int(direction) if direction is not None else self._choose_direction(start, goal, W)
         h_s = direction * np.array([math.cos(start.yaw), math.sin(start.yaw)])
         goal_fixed = bool(cfg.use_goal_yaw and goal.yaw is not None)
         h_g = (

@@ -418,6 +418,11 @@ class PlanningRequest:
     ``vetoes_here``: how many earlier planning cycles of the caller's closed loop, planned from about this
     pose, ended in a filter's veto (the navigator counts; 0 by default): how a stateless filter knows it is in
     a limit cycle (``FilterConfig.max_vetoes_at_pose``).
+    ``direction``: the driving direction the plan should have (``Direction.FORWARD`` / ``BACKWARD``; None: the
+    generator's own choice).  A generator that can drive both ways honours it (the Bernstein planners do) or
+    raises a :class:`~splam_filter.core.errors.PlanningError`; one that cannot may ignore it.  Set by a
+    perception-aware layer (:class:`~splam_filter.core.direction.SlamAwareDirection`) that compares the
+    directions; ``start_direction`` is different: how the robot arrives at the start.
     ``avoid_xy``: positions ((x, y) pairs, world frame) where steps were vetoed earlier in this run -- the end
     points of the vetoed steps (the navigator collects them; a filter adds its own vetoed step's end to its
     replan): a global planner may route around them (``GridPathConfig.avoid_radius_m``); others ignore them.
@@ -432,10 +437,16 @@ class PlanningRequest:
     start_direction: Direction | None = None
     vetoes_here: int = 0
     avoid_xy: tuple[tuple[float, float], ...] = ()
+    direction: Direction | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.start, Pose2D):
             raise InvalidInputError(f"PlanningRequest.start must be a Pose2D, got {type(self.start).__name__}")
+        if self.direction is not None:
+            if isinstance(self.direction, bool) or self.direction not in (1, -1):
+                raise InvalidInputError(f"PlanningRequest.direction must be Direction.FORWARD, Direction.BACKWARD or "
+                                        f"None, got {self.direction!r}")
+            object.__setattr__(self, "direction", Direction(int(self.direction)))
         if isinstance(self.vetoes_here, bool) or not isinstance(self.vetoes_here, (int, np.integer)) or self.vetoes_here < 0:
             raise InvalidInputError(f"PlanningRequest.vetoes_here must be an integer >= 0, got {self.vetoes_here!r}")
         try:

@@ -6,6 +6,9 @@ The stacks (outermost first):
 
 * ``bernstein``: ``SlamSafetyFilter<Ruckig<GlobalBernstein<GridPath, Bernstein>>>`` on the known grid of
   the map (:mod:`splam_filter.planners.global_bernstein`);
+* ``bernstein-dir``: ``SlamSafetyFilter<SlamDirection<Ruckig<GlobalBernstein<...>>>>``: the same planner, driving
+  forward or backward as the SLAM map in view decides (:mod:`splam_filter.core.direction`); with scorer ``naive``
+  the direction choice alone, no filter;
 * ``navstack``: ``SlamSafetyFilter<NavStack<InformedRRT*, TEB>>`` on the online costmap built from the
   range sensor (as ``examples/05_closed_loop_navigation.py``);
 * scorer ``naive``: no filter at all (the bare planner);
@@ -221,11 +224,15 @@ def build_generator(spec: RunSpec, hub=None):
     """The generator stack of ``spec`` (module docstring) and its threshold / table description."""
     from splam_filter.core.filter import FilterConfig, NoSafePolicy, SlamSafetyFilter
 
-    if spec.planner == "bernstein":
+    if spec.planner in ("bernstein", "bernstein-dir"):
         from splam_filter.planners.global_bernstein import GlobalBernstein
         from splam_filter.planners.ruckig_param import RuckigTimeParametrizer
 
         inner = RuckigTimeParametrizer(GlobalBernstein())
+        if spec.planner == "bernstein-dir":
+            from splam_filter.core.direction import DirectionConfig, SlamAwareDirection
+
+            inner = SlamAwareDirection(inner, DirectionConfig(n3d=FilterConfig().n3d), hub=hub)
     else:
         from splam_filter.planners.informed_rrt import InformedRRTConfig, InformedRRTPlanner
         from splam_filter.planners.nav_stack import NavStack
@@ -388,7 +395,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         try:
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
             judge = _TrajectoryJudge(base.judge, base.source, shadows)
-            kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner == "bernstein")
+            kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner != "navstack")
             source = base.source
             if spec.variant in ("odom", "reloc-odom"):
                 from splam_filter.slam.fusion import OdometryEkf

@@ -18,7 +18,7 @@ from splam_filter.core.errors import ConfigError, UnknownNameError
 
 #: trajectory generators: ``bernstein`` = Ruckig<GlobalBernstein> on the known grid (Table 1);
 #: ``navstack`` = NavStack<InformedRRT*, TEB> on the online costmap from the range sensor (Table 2)
-PLANNERS = ("bernstein", "navstack")
+PLANNERS = ("bernstein", "bernstein-dir", "navstack")
 #: step scorers: ``naive`` = no filter (the bare planner); the others wrap it in a SlamSafetyFilter
 SCORERS = ("naive", "n3d", "svm", "nbv", "q")
 #: localisation variants (see :mod:`splam_filter.experiments`)

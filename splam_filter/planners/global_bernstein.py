@@ -22,7 +22,8 @@ of a backward recovery arc facing away from the path), the plan is one collision
 (1 m forward or backward, up to 30 deg) whose end faces the first waypoint best, recorded in
 ``Plan.info["fallback"]`` -- as Nav2's recovery behaviours back up or spin -- and the next request plans from
 there (``fallback_arcs=None``: the error instead; a request with ``start_direction`` set, a filter's replan
-after its own recovery arc, always gets the error: the filter decides).  No free arc (the robot boxed in, or
+after its own recovery arc, or one with ``direction`` set, always gets the error: the caller decides).
+``request.direction`` is the curve's driving direction (backward: the camera looks back along the path).  No free arc (the robot boxed in, or
 believed to be: a drifting localisation puts it next to a wall): a turn on the spot to face the first waypoint
 (``spin=True``, Nav2's ``Spin``; a disc robot's turn sweeps no new cell, so it is free whenever the start is;
 rest to rest within ``spin_rate_radps`` / ``spin_accel_radps2``; ``info["fallback"]["kind"] == "spin"``).  Why:
@@ -364,9 +365,10 @@ class GlobalBernstein:
                                                          tuple(tuple(map(float, p)) for p in request.avoid_xy))
         local = g if target is None else Goal(float(target[0]), float(target[1]), g.tolerance_m)
         try:
-            plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s)
+            plan = self.local_optimizer.plan_through(s, wps, local, request.world, time_budget_s=request.time_budget_s,
+                                                     direction=request.direction)
         except PlanningError as e:
-            if self.fallback_arcs is None or request.start_direction is not None:
+            if self.fallback_arcs is None or request.start_direction is not None or request.direction is not None:
                 raise
             aim = wps[0] if len(wps) else np.array([local.x, local.y])
             return self._fallback_arc(request, np.asarray(aim, dtype=float), e)

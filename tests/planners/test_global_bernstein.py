@@ -99,6 +99,24 @@ def test_when_every_solve_fails_the_plan_is_the_free_arc_that_turns_towards_the_
         GlobalBernstein(FakeFailingBernstein(), fallback_arcs=None).plan(req)
     with pytest.raises(NoPathError, match="fake"):  # a filter's replan after its recovery: the filter decides
         GlobalBernstein(FakeFailingBernstein()).plan(dataclasses.replace(req, start_direction=Direction.FORWARD))
+    with pytest.raises(NoPathError, match="fake"):  # a requested direction: its caller (SlamDirection) decides
+        GlobalBernstein(FakeFailingBernstein()).plan(dataclasses.replace(req, direction=Direction.BACKWARD))
+
+
+def test_a_requested_direction_is_the_curves_driving_direction(training_grid):
+    """The same request planned forward and backward: the backward curve is driven with the camera facing away
+    from the path (heading = tangent + pi), every sample backward; both reach the same target."""
+    req = PlanningRequest(start=Pose2D(3.5, 2.0, math.pi), goal=Goal(1.5, 2.0, 0.3), world=training_grid, seed=0,
+                          time_budget_s=30.0)
+    gb = GlobalBernstein()
+    fwd = gb.plan(dataclasses.replace(req, direction=Direction.FORWARD))
+    assert set(fwd.trajectory.direction.tolist()) == {1}
+    back = gb.plan(dataclasses.replace(req, start=Pose2D(3.5, 2.0, 0.0), direction=Direction.BACKWARD))
+    tr = back.trajectory
+    assert set(tr.direction.tolist()) == {-1} and back.info["direction"] == -1
+    assert np.allclose(tr.poses[-1, :2], [1.5, 2.0], atol=0.3)
+    yaw = tr.poses[:, 2]
+    assert np.max(np.abs(np.arctan2(np.sin(yaw), np.cos(yaw)))) < math.radians(20)  # faces east all the way west
 
 
 def test_a_boxed_in_start_turns_on_the_spot_towards_the_path_or_keeps_the_error(training_grid):
