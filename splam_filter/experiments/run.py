@@ -113,6 +113,8 @@ class RunRecord:
     failure_pose: list[float] | None = None  # x, y (m), yaw (deg): the TRUE pose at the first SLAM failure verdict
     failure_view: dict[str, Any] | None = None  # what the camera faced there (sim.view.faced_surfaces: fractions)
     costmap_clears: int | None = None  # planning failures answered by clearing the online costmap (navstack)
+    verdicts: dict[str, int] | None = None  # filter decisions per verdict (``unscored``: no usable SLAM perception)
+    direction_switches: int | None = None  # bernstein-dir: driving-direction changes of SlamDirection
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -334,7 +336,7 @@ def _navigator_config(spec: RunSpec):
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
 
 
-def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRecord:
+def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_window_path_m="default") -> RunRecord:
     """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``.
 
     ``failure``: a :class:`~splam_filter.slam.failure.FailureConfig` that judges the run instead of the
@@ -342,7 +344,9 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
     ``shadows``: ``{name: FailureConfig}`` judged on the same frames without ending the run; what each would
     have judged is in ``RunRecord.shadow_failures``.
     ``listeners``: callables subscribed to the run's :class:`~splam_filter.core.events.EventHub` (every event of
-    the world, SLAM, filter and navigator; ``scripts/trace_run.py`` prints each filter decision this way)."""
+    the world, SLAM, filter and navigator; ``scripts/trace_run.py`` prints each filter decision this way).
+    ``metric_window_path_m``: the SLAM session's metric-frame path window
+    (:data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M` by default; ``scripts/metric_window_study.py``)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from collections import Counter
 
@@ -393,7 +397,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         cam_model = world.camera_model()
         backend = make_backend(spec.slam, cam_model, seed=spec.seed, hub=hub)
         try:
-            base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam)
+            pkw = {} if metric_window_path_m == "default" else {"metric_window_path_m": metric_window_path_m}
+            base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam, **pkw)
             judge = _TrajectoryJudge(base.judge, base.source, shadows)
             kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner != "navstack")
             source = base.source
@@ -443,7 +448,17 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=()) -> RunRe
         start_adjustments=len(res.start_adjustments), costmap_clears=len(res.costmap_clears),
         fusion=source.stats() if hasattr(source, "stats") else None,
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
-        failure_view=view)
+        failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
+        direction_switches=_direction_switches(gen))
+
+
+def _direction_switches(gen) -> int | None:
+    from splam_filter.core.direction import SlamAwareDirection
+    from splam_filter.core.wrapper import GeneratorWrapper
+
+    layers = gen.layers() if isinstance(gen, GeneratorWrapper) else (gen,)
+    found = [g.switches for g in layers if isinstance(g, SlamAwareDirection)]
+    return int(sum(found)) if found else None
 
 
 def error_record(spec: RunSpec, message: str, wall_time_s: float = 0.0) -> RunRecord:

@@ -14,7 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 from splam_filter.core.events import EventHub
 from splam_filter.core.protocols import PerceptionSource, SlamBackend
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
-from splam_filter.slam.session import METRIC_WINDOW, SlamJudge, SlamSession
+from splam_filter.slam.session import METRIC_WINDOW, METRIC_WINDOW_PATH_M, SlamJudge, SlamSession
 
 
 @runtime_checkable
@@ -48,11 +48,12 @@ class Perception:
 
 def slam_perception(backend: SlamBackend, world: Any, *, failure: FailureConfig | None = None,
                     hub: EventHub | None = None, backend_name: str = "slam",
-                    metric_window: int | None = METRIC_WINDOW) -> Perception:
+                    metric_window: int | None = METRIC_WINDOW,
+                    metric_window_path_m: float | None = METRIC_WINDOW_PATH_M) -> Perception:
     """``backend`` in ``world`` (a :class:`~splam_filter.sim.world.World`: its camera mount and model) as a
     :class:`SlamSession` source judged by a :class:`SlamJudge` with ``failure``.  The backend stays the caller's."""
     session = SlamSession(backend, world.camera.base_from_camera(), world.camera_model(), metric_window=metric_window,
-                          hub=hub, backend_name=backend_name)
+                          metric_window_path_m=metric_window_path_m, hub=hub, backend_name=backend_name)
     return Perception(session, SlamJudge(session, failure))
 
 

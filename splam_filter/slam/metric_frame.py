@@ -195,41 +195,61 @@ class MetricFrameTracker:
     Each tracked frame's SLAM pose is paired with the wheel-odometry pose of the
     same frame (current map only: a new SLAM map starts the pairing over).  Once
     ``config.min_poses`` pairs are in, the Sim(3) is fitted, then refitted every
-    ``refit_every`` pairs over the last ``window`` pairs (None: all of them).
+    ``refit_every`` pairs over the last ``window`` pairs (None: all of them) and, with ``window_path_m``, only
+    those within the last ``window_path_m`` metres of odometry path: monocular scale drifts along the path, so
+    one Sim(3) over a long stretch fits none of it well (:meth:`first_fitted`).
     A degenerate fit (no motion yet) keeps the previous estimate.
     """
 
     def __init__(self, base_from_camera, config: MetricFrameConfig | None = None, *, refit_every: int = 15,
-                 window: int | None = None) -> None:
+                 window: int | None = None, window_path_m: float | None = None) -> None:
         self.base_from_camera = np.asarray(base_from_camera, dtype=float)
         self.config = config or MetricFrameConfig()
         self.refit_every = int(refit_every)
         self.window = window
+        if window_path_m is not None and (isinstance(window_path_m, bool) or not isinstance(window_path_m, (int, float))
+                                          or not math.isfinite(window_path_m) or window_path_m < self.config.min_path_m):
+            raise ConfigError(f"MetricFrameTracker window_path_m must be None or a finite number >= the config's "
+                              f"min_path_m ({self.config.min_path_m} m), got {window_path_m!r}")
+        self.window_path_m = None if window_path_m is None else float(window_path_m)
         self.map_id: int | None = None
         self.estimate: MetricFrameEstimate | None = None
         self._slam: list[np.ndarray] = []
         self._odom: list = []
+        self._path: list[float] = []  # odometry path length of the base up to each pair (current map)
         self._since_fit = 0
 
     @property
     def n_poses(self) -> int:
         return len(self._slam)
 
+    def first_fitted(self) -> int:
+        """Index of the oldest pair the next fit uses: the last ``window`` pairs, and of those only the ones within
+        the last ``window_path_m`` of odometry path (but at least ``config.min_poses`` pairs)."""
+        n = len(self._slam)
+        first = max(0, n - self.window) if self.window else 0
+        if self.window_path_m is not None and n:
+            k = int(np.searchsorted(np.asarray(self._path), self._path[-1] - self.window_path_m, side="left"))
+            first = max(first, min(k, n - self.config.min_poses))
+        return max(0, first)
+
     def observe(self, output: SlamOutput, odom_world_from_base) -> None:
         if output.tracking not in (TrackingState.OK, TrackingState.RELOCALIZED) or output.slam_from_camera is None:
             return
         if output.map_id != self.map_id:
             self.map_id = output.map_id
-            self._slam, self._odom, self.estimate = [], [], None
+            self._slam, self._odom, self._path, self.estimate = [], [], [], None
         self._slam.append(np.asarray(output.slam_from_camera))
-        self._odom.append(_world_from_base(odom_world_from_base))
+        T = _world_from_base(odom_world_from_base)
+        self._path.append(0.0 if not self._odom else
+                          self._path[-1] + float(np.hypot(*(T[:2, 3] - self._odom[-1][:2, 3]))))
+        self._odom.append(T)
         self._since_fit += 1
         if len(self._slam) >= self.config.min_poses and (self.estimate is None or self._since_fit >= self.refit_every):
             self._since_fit = 0
-            w = self.window
+            first = self.first_fitted()
             try:
-                self.estimate = estimate_world_from_slam(self._slam[-w:] if w else self._slam,
-                                                         np.asarray(self._odom[-w:] if w else self._odom),
+                self.estimate = estimate_world_from_slam(self._slam[first:], np.asarray(self._odom[first:]),
                                                          self.base_from_camera, self.config)
             except InvalidInputError:
                 pass

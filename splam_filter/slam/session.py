@@ -38,6 +38,8 @@ TRACKED = (TrackingState.OK, TrackingState.RELOCALIZED)
 
 #: pairs (SLAM pose, wheel odometry) the closed loop fits the metric frame over (the last 20 s at 30 Hz)
 METRIC_WINDOW = 600
+#: ... and of those only the ones within the last metres of odometry path (None: no limit); see SlamSession
+METRIC_WINDOW_PATH_M: float | None = None
 
 
 class SlamSession:
@@ -47,19 +49,20 @@ class SlamSession:
     a :class:`~splam_filter.core.protocols.SensorFrame`, or anything carrying those (it reads nothing else).
     ``base_from_camera``: the camera mount (4x4).  ``camera``: the camera model the perception states
     carry (default: none, then :meth:`perception` needs one passed).  ``metric_window``: pairs the metric
-    frame is fitted over (None: all of the current map).  ``hub`` / ``backend_name``: where ``slam.frame``
+    frame is fitted over (None: all of the current map); ``metric_window_path_m``: of those, only the pairs within
+    the last metres of odometry path (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`).  ``hub`` / ``backend_name``: where ``slam.frame``
     events go and the backend's name in them.  The session does not own the backend: close it yourself.
     """
 
     def __init__(self, backend: SlamBackend, base_from_camera, camera: CameraModel | None = None, *,
-                 metric_window: int | None = METRIC_WINDOW, hub: EventHub | None = None,
-                 backend_name: str = "slam") -> None:
+                 metric_window: int | None = METRIC_WINDOW, metric_window_path_m: float | None = METRIC_WINDOW_PATH_M,
+                 hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not hasattr(backend, "track"):
             raise InvalidInputError(f"SlamSession needs a SlamBackend (with track()), got {type(backend).__name__}")
         self.backend = backend
         self.camera = camera
         self.base_from_camera = np.asarray(base_from_camera, dtype=float)
-        self.tracker = MetricFrameTracker(base_from_camera, window=metric_window)
+        self.tracker = MetricFrameTracker(base_from_camera, window=metric_window, window_path_m=metric_window_path_m)
         self.hub = hub
         self.backend_name = backend_name
         self.last: SlamOutput | None = None
@@ -171,4 +174,4 @@ class SlamJudge:
         return f"SlamJudge({self.session.backend_name})"
 
 
-__all__ = ["METRIC_WINDOW", "SlamJudge", "SlamSession", "TRACKED"]
+__all__ = ["METRIC_WINDOW", "METRIC_WINDOW_PATH_M", "SlamJudge", "SlamSession", "TRACKED"]

@@ -157,3 +157,20 @@ def test_shadow_rules_judge_the_same_frames_and_steps_without_touching_the_run()
     assert rep["strict"]["failure_reason"] == "step_translation_error" and rep["strict"]["steps_flagged"] == 1
     assert rep["strict"]["failure_time_s"] > 80 / 30.0
     assert _TrajectoryJudge(inner, session).shadow_report() is None
+
+
+def test_bernstein_dir_stack_and_the_records_direction_switch_count():
+    """``bernstein-dir`` puts SlamDirection inside the filter (it chooses, the filter scores what it chose); the
+    record counts its switches (None for stacks without it)."""
+    from splam_filter.core.direction import SlamAwareDirection
+    from splam_filter.experiments.run import _direction_switches
+
+    gen, _, _ = build_generator(RunSpec(map="map1", planner="bernstein-dir", scorer="q"))
+    assert repr(gen).startswith("SlamSafetyFilter<SlamDirection<Ruckig<GlobalBernstein")
+    layer = next(g for g in gen.layers() if isinstance(g, SlamAwareDirection))
+    layer.switches = 3
+    assert _direction_switches(gen) == 3
+    naive, _, _ = build_generator(RunSpec(map="map1", planner="bernstein-dir", scorer="naive"))
+    assert repr(naive).startswith("SlamDirection<") and _direction_switches(naive) == 0
+    plain, _, _ = build_generator(RunSpec(map="map1", planner="bernstein", scorer="q"))
+    assert _direction_switches(plain) is None

@@ -115,3 +115,46 @@ def test_tracker_fits_after_min_poses_and_starts_over_on_a_new_map():
     assert tracker.n_poses == 10  # a frame without a pose is not paired
     tracker.observe(*frame(10, map_id=1))
     assert tracker.map_id == 1 and tracker.n_poses == 1 and tracker.estimate is None
+
+
+def test_a_path_window_keeps_the_fit_trustworthy_under_scale_drift():
+    """SLAM's scale drifts 6 % per metre (monocular drift) along 8 m of straight-ish driving: one Sim(3) over all
+    of it leaves a residual above 0.1 m (untrustworthy: the filter would go blind), the last 3 m fit it within
+    0.1 m and at the scale SLAM has now."""
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount = camera_mount(0.1, 0.0, 0.3)
+    full, windowed = MetricFrameTracker(mount, refit_every=1), MetricFrameTracker(mount, refit_every=1, window_path_m=3.0)
+    slam_pos = np.zeros(3)
+    prev = None
+    for i in range(400):  # 2 cm per frame: 8 m
+        odom = Pose2D(0.02 * i, 0.3 * math.sin(0.01 * i), 0.003 * math.cos(0.01 * i))
+        T = odom.world_from_base() @ mount
+        scale = 1.0 + 0.06 * (0.02 * i)  # SLAM units per metre
+        if prev is not None:
+            slam_pos = slam_pos + scale * (T[:3, 3] - prev[:3, 3])
+        prev = T
+        S = T.copy()
+        S[:3, 3] = slam_pos
+        out = SlamOutput(i / 30, TrackingState.OK, S, np.zeros((0, 3)))
+        full.observe(out, odom)
+        windowed.observe(out, odom)
+    assert not full.estimate.trustworthy and full.estimate.rms_residual_m > 0.1
+    w = windowed.estimate
+    assert w.trustworthy and w.rms_residual_m < 0.02 and 2.9 <= w.path_length_m <= 3.1
+    assert 1.0 / w.world_from_slam.scale == pytest.approx(1.0 + 0.06 * 6.5, rel=0.02)  # the scale of the last 3 m
+    assert 245 <= windowed.first_fitted() <= 255  # 3 m of ~2 cm frames before the last
+
+
+def test_path_window_is_validated_and_keeps_min_poses():
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount = camera_mount(0.1, 0.0, 0.3)
+    for bad in (0.1, -1.0, float("nan"), True, "3"):
+        with pytest.raises(ConfigError, match="window_path_m"):
+            MetricFrameTracker(mount, window_path_m=bad)
+    t = MetricFrameTracker(mount, window_path_m=0.5)
+    for i in range(30):  # 30 poses, 10 cm each: the last 0.5 m holds 6 pairs, fewer than min_poses (10)
+        odom = Pose2D(0.1 * i, 0.0, 0.0)
+        t.observe(SlamOutput(i / 30, TrackingState.OK, odom.world_from_base() @ mount, np.zeros((0, 3))), odom)
+    assert t.first_fitted() == 30 - 10
