@@ -665,16 +665,22 @@ def route_view_section(lines: list[str]) -> None:
               f"tangent (a robot driving forward), its {d['hfov_deg']} deg horizontal field of view cast on the map's "
               "walls and boxes (`splam_filter.sim.view.faced_surfaces`). A stretch where plain surfaces fill most of the "
               "view is one where a forward motion leaves monocular SLAM nothing to track; the filter can veto it, but "
-              "the planner offers the same route again.", "",
+              "the planner offers the same route again. The last two columns: the same path driven backwards (the camera "
+              "looking back along it), and the better of the two directions at each sample (with the number of "
+              "direction changes of a rule that switches when the other view is plainer by 0.2 less).", "",
               "| map | route m | plain >= 50 % of the view: share of the route | longest stretch (m, from x, y, heading) | "
-              "plain >= 80 %: share | longest (m) |", "|---|---|---|---|---|---|"]
+              "plain >= 80 %: share | longest (m) | backward: plain >= 50 % | better direction: plain >= 50 % (switches) |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in d["routes"]:
         h, e = r["plain_at_least_half"], r["plain_at_least_80pct"]
         at = h["longest_starts_at"]
-        lines.append(f"| {r['map']} | {r['path_length_m']:.1f} | {100 * h['fraction_of_path']:.0f} % | {h['longest_m']:.2f} "
-                     f"({at[0]:.1f}, {at[1]:.1f}, {at[2]:.0f} deg) | {100 * e['fraction_of_path']:.0f} % | "
-                     f"{e['longest_m']:.2f} |" if at else
-                     f"| {r['map']} | {r['path_length_m']:.1f} | 0 % | - | 0 % | - |")
+        b, bd = r.get("backward"), r.get("better_direction")
+        tail = (f" {100 * b['plain_at_least_half']['fraction_of_path']:.0f} % | "
+                f"{100 * bd['plain_at_least_half']['fraction_of_path']:.0f} % ({bd['switches']}) |" if b and bd else " - | - |")
+        lines.append((f"| {r['map']} | {r['path_length_m']:.1f} | {100 * h['fraction_of_path']:.0f} % | {h['longest_m']:.2f} "
+                      f"({at[0]:.1f}, {at[1]:.1f}, {at[2]:.0f} deg) | {100 * e['fraction_of_path']:.0f} % | "
+                      f"{e['longest_m']:.2f} |" if at else
+                      f"| {r['map']} | {r['path_length_m']:.1f} | 0 % | - | 0 % | - |") + tail)
     lines.append("")
 
 
