@@ -168,6 +168,7 @@ class InitOutcome:
     steps: tuple[StepOutcome, ...]
     message: str
     look_around: LookAround | None = None
+    settle_manoeuvres: int = 0  # manoeuvres repeated after initialising until the source offered a perception
 
     @property
     def initialized(self) -> bool:
@@ -327,7 +328,8 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
                attempts: int = 3, distance_m: float = 0.4, rule: InitRule = InitRule.TRACKED_ONCE,
                start: Pose2D | None = None, stop_on_failure: bool = True,
                texture_search: TextureSearch | None = None,
-               grid: OccupancyGrid | Callable[[], OccupancyGrid | None] | None = None) -> InitOutcome:
+               grid: OccupancyGrid | Callable[[], OccupancyGrid | None] | None = None,
+               settle: int = 0) -> InitOutcome:
     """Run up to ``attempts`` initialisation manoeuvres of ``distance_m`` until ``rule`` holds.
 
     ``perception``: one :class:`Perception` for every attempt, or a factory called before each attempt for a
@@ -340,7 +342,18 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
     occupancy grid (or a costmap's) for the headings' collision check, or a function returning it, called only
     when the robot looks around (e.g. one range scan into a costmap); None: no check (the drive itself still
     stops at a collision).  Without a texture search each manoeuvre starts at the robot's heading.
+
+    ``settle``: once initialised (either rule), while the source offers no perception state -- SLAM tracks, but
+    its metric frame needs more tracked motion than one manoeuvre gave (``MetricFrameConfig.min_path_m``, 0.5 m:
+    a 0.4 m manoeuvre that initialised half way leaves ~0.4 m) -- repeat the manoeuvre where the robot is, at the
+    same heading and with the same perception, up to ``settle`` times (``InitOutcome.settle_manoeuvres``; a
+    manoeuvre that would collide in ``grid`` is not run).  Why: the navigator's first plan was otherwise made
+    blind, so no filter could score it (the training map's ``default`` task lost SLAM in that first step, 7-13 s,
+    for every scorer).  Still none after them: initialised all the same (the rule holds).  A settle manoeuvre
+    with a failure verdict ends the settling (initialised; the failure is in its step, for the caller to judge).
     """
+    if isinstance(settle, bool) or not isinstance(settle, int) or settle < 0:
+        raise ConfigError(f"initialise: settle must be an integer >= 0, got {settle!r}")
     if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
         raise ConfigError(f"initialise: attempts must be an integer >= 1, got {attempts!r}")
     if not isinstance(rule, InitRule):
@@ -391,7 +404,25 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
             ok = (out.status is StepStatus.COMPLETED and out.failure is None
                   and current.source.perception() is not None)  # type: ignore[union-attr]
         if ok:
-            return InitOutcome(InitStatus.INITIALIZED, k + 1, current, tuple(steps), "initialised", seen)
+            n_settle, message = 0, "initialised"
+            known = None
+            while n_settle < settle and current.source.perception() is None:  # type: ignore[union-attr]
+                if known is None:
+                    known = grid() if callable(grid) else grid
+                if isinstance(known, OccupancyGrid) and not manoeuvre_free(known, robot.pose, distance_m,
+                                                                          robot.config.radius_m):
+                    message = "initialised; no free settle manoeuvre"
+                    break
+                out = execute(robot, init_manoeuvre(robot.pose, distance_m), rng, current,  # type: ignore[arg-type]
+                              stop_on_failure=stop_on_failure)
+                steps.append(out)
+                n_settle += 1
+                if out.status is StepStatus.COLLISION:
+                    return InitOutcome(InitStatus.COLLISION, k + 1, current, tuple(steps), out.message, seen, n_settle)
+                if out.failure is not None:  # the run's first failure: the caller judges it (the navigator stops)
+                    message = f"initialised; SLAM failed in settle manoeuvre {n_settle}: {out.message}"
+                    break
+            return InitOutcome(InitStatus.INITIALIZED, k + 1, current, tuple(steps), message, seen, n_settle)
     return InitOutcome(InitStatus.NOT_INITIALIZED, attempts, current, tuple(steps),
                        f"SLAM did not initialise in {attempts} manoeuvres", seen)
 

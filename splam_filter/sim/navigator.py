@@ -87,6 +87,9 @@ class NavigatorConfig:
     """``execute_m``: how much of each plan runs before replanning; None (default): the safety filter's
     ``step_length_m`` (1.0 m, the paper's step; 1.0 m without a filter); see :class:`Navigator`.
     ``max_time_s`` / ``max_cycles``: limits.  ``init_attempts``: initialisation manoeuvres tried.
+    ``init_settle``: once initialised, the manoeuvre is repeated (at most this many times, same heading) until the
+    perception source offers a perception state, so the first plan is not made blind (``loop.initialise``'s
+    ``settle``; recorded in ``InitOutcome.settle_manoeuvres``).
     ``init_texture_search``: when the first manoeuvre (at the start heading) does not initialise, look
     around and run the remaining attempts facing the most textured free headings
     (:class:`~splam_filter.loop.TextureSearch`: camera images and odometry only; the collision check uses the
@@ -126,8 +129,11 @@ class NavigatorConfig:
     stuck_yaw_rad: float = math.radians(20.0)
     start_tolerance_m: float = 0.1
     max_costmap_clears: int = 3
+    init_settle: int = 2
 
     def __post_init__(self) -> None:
+        if isinstance(self.init_settle, bool) or not isinstance(self.init_settle, int) or self.init_settle < 0:
+            raise ConfigError(f"NavigatorConfig.init_settle must be an integer >= 0, got {self.init_settle!r}")
         if isinstance(self.max_costmap_clears, bool) or not isinstance(self.max_costmap_clears, int) \
                 or self.max_costmap_clears < 0:
             raise ConfigError(f"NavigatorConfig.max_costmap_clears must be an integer >= 0, got {self.max_costmap_clears!r}")
@@ -270,7 +276,7 @@ class Navigator:
         init_grid = scanned_grid if self.costmap is not None else self.grid
         init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,
                           rule=InitRule.TRACKED_ONCE, stop_on_failure=cfg.stop_on_slam_failure,
-                          texture_search=cfg.init_texture_search, grid=init_grid)
+                          texture_search=cfg.init_texture_search, grid=init_grid, settle=cfg.init_settle)
         if init.look_around is not None:
             la = init.look_around
             emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
@@ -282,6 +288,15 @@ class Navigator:
             return finish(NavOutcome.COLLISION, init.message)
         if not init.initialized:
             return finish(NavOutcome.SLAM_NOT_INITIALIZED, init.message)
+        if init.settle_manoeuvres:
+            emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
+                 text=f"initialisation: {init.settle_manoeuvres} settle manoeuvre(s) until SLAM's metric frame was "
+                      f"usable ({init.message})")
+            bad = next((o for o in init.steps[-init.settle_manoeuvres:] if o.failure is not None), None)
+            if bad is not None:
+                st.failure, st.failure_pose = bad.failure, bad.failure_pose
+                if cfg.stop_on_slam_failure:
+                    return finish(NavOutcome.SLAM_FAILED, f"SLAM failure in a settle manoeuvre: {bad.message}")
 
         while True:
             belief = st.belief(robot.odometry, cfg.localization)

@@ -176,3 +176,49 @@ def test_initialise_stops_at_a_collision_and_validates(world):
         initialise(robot, np.random.default_rng(0), Perception(FakeScriptedSource(world.camera_model())), attempts=0)
     with pytest.raises(TypeError):
         Perception(object())
+
+
+class FakeLateMetricSource(FakeScriptedSource):
+    """Tracks after ``init_after`` frames, but offers a perception state only after ``usable_after`` frames (a
+    SLAM whose metric frame needs more tracked motion than one manoeuvre gave)."""
+
+    def __init__(self, camera, init_after=3, usable_after=10**9):
+        super().__init__(camera, init_after)
+        self.usable_after = usable_after
+
+    def perception(self):
+        return super().perception() if len(self.fed) > self.usable_after else None
+
+
+def test_initialise_settles_at_the_same_heading_until_the_source_offers_a_perception(world):
+    robot = _robot(world)
+    probe = FakeLateMetricSource(world.camera_model())
+    one = initialise(robot, np.random.default_rng(0), Perception(probe), attempts=1, distance_m=0.2)
+    frames_per_manoeuvre = len(probe.fed)
+    # usable after 1.5 manoeuvres' frames: one settle manoeuvre gives it
+    robot = _robot(world)
+    src = FakeLateMetricSource(world.camera_model(), usable_after=int(1.5 * frames_per_manoeuvre))
+    init = initialise(robot, np.random.default_rng(0), Perception(src), attempts=3, distance_m=0.2, settle=3)
+    assert one.initialized and one.settle_manoeuvres == 0
+    assert init.initialized and init.attempts == 1 and init.settle_manoeuvres == 1 and len(init.steps) == 2
+    assert src.perception() is not None
+    assert robot.pose.yaw == pytest.approx(START.yaw, abs=1e-6)  # same heading: no turn between them
+    # never usable: settle manoeuvres run out, initialised all the same; settle=0 is the old behaviour
+    robot = _robot(world)
+    never = initialise(robot, np.random.default_rng(0), Perception(FakeLateMetricSource(world.camera_model())),
+                       distance_m=0.2, settle=2)
+    assert never.initialized and never.settle_manoeuvres == 2 and len(never.steps) == 3
+    with pytest.raises(ConfigError, match="settle"):
+        initialise(robot, np.random.default_rng(0), Perception(src), settle=-1)
+
+
+def test_a_failure_in_a_settle_manoeuvre_ends_the_settling_and_is_in_its_step(world):
+    probe = FakeJudge(fail_at=None)
+    first = initialise(_robot(world), np.random.default_rng(0), Perception(FakeLateMetricSource(world.camera_model()),
+                                                                           probe), attempts=1, distance_m=0.2)
+    judge = FakeJudge(fail_at=probe.n + 2)  # the first manoeuvre passes, the first settle manoeuvre fails
+    init = initialise(_robot(world), np.random.default_rng(0), Perception(FakeLateMetricSource(world.camera_model()),
+                                                                          judge), attempts=1, distance_m=0.2, settle=3)
+    assert first.initialized and first.steps[-1].failure is None
+    assert init.initialized and init.settle_manoeuvres == 1 and init.steps[-1].failure is not None
+    assert "settle manoeuvre 1" in init.message

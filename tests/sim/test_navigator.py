@@ -38,16 +38,18 @@ WORLD_FROM_SLAM = Sim3(5.0, np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 
 class FakeGroundTruthSlam:
     """A fake SLAM for navigator tests: true pose and visible wall points in a scaled, rotated SLAM frame."""
 
-    def __init__(self, robot: DiffDriveRobot, points_world: np.ndarray, lose_after_s: float | None = None) -> None:
+    def __init__(self, robot: DiffDriveRobot, points_world: np.ndarray, lose_after_s: float | None = None,
+                 init_frames: int = 5) -> None:
         self.robot = robot
         self.points_world = points_world
         self.lose_after_s = lose_after_s
+        self.init_frames = init_frames
         self.slam_from_world = WORLD_FROM_SLAM.inverse()
         self.n = 0
 
     def track(self, image_rgb, timestamp_s):
         self.n += 1
-        if self.n < 5:
+        if self.n < self.init_frames:
             return SlamOutput(timestamp_s, TrackingState.NOT_INITIALIZED, None, np.zeros((0, 3)))
         if self.lose_after_s is not None and timestamp_s > self.lose_after_s:
             return SlamOutput(timestamp_s, TrackingState.LOST, None, np.zeros((0, 3)))
@@ -139,6 +141,30 @@ def test_one_plan_trajectory_per_cycle_on_a_shared_hub(world):
     res = _run(world, filt, max_cycles=1, start=Pose2D(3.5, 7.5, math.radians(60)), goal=Goal(3.5, 9.3, 0.2), hub=hub)
     assert res.cycles == 1 and res.n_vetoes == 1  # the filter replanned: its own plans are inner ones
     assert kinds.count(Kinds.PLAN) == 1 and Kinds.PLAN_INNER in kinds
+
+
+def test_a_late_initialisation_settles_before_the_first_plan_so_it_is_scored(world):
+    """SLAM initialises near the end of the 0.4 m forward-and-back manoeuvre (frame 150 of ~160): too little
+    tracked motion for the metric frame, so the navigator repeats the manoeuvre once (``init_settle``) and the
+    first plan is scored; with ``init_settle=0`` it was made blind (UNSCORED).  A loss of SLAM during the settle
+    manoeuvre is the run's SLAM failure."""
+    spec = world.spec
+
+    def run(lose_after_s=None, **cfg):
+        robot = DiffDriveRobot(world)
+        slam = FakeGroundTruthSlam(robot, _wall_points(spec), lose_after_s, init_frames=150)
+        filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0))
+        return Navigator(robot, filt, slam, NavigatorConfig(max_cycles=1, **cfg), grid=map_to_grid(spec)).run(
+            START, GOAL, np.random.default_rng(0))
+
+    settled, blind = run(), run(init_settle=0)
+    assert settled.initialisation.settle_manoeuvres == 1 and blind.initialisation.settle_manoeuvres == 0
+    assert settled.decisions[0].verdict is Verdict.SAFE and blind.decisions[0].verdict is Verdict.UNSCORED
+    lost = run(lose_after_s=7.0)  # the first manoeuvre ends at ~5.4 s
+    assert lost.outcome is NavOutcome.SLAM_FAILED and "settle manoeuvre" in lost.message
+    assert lost.failure is not None and lost.failure.reason.name == "LOST" and lost.cycles == 0
+    with pytest.raises(ConfigError, match="init_settle"):
+        NavigatorConfig(init_settle=-1)
 
 
 def test_slam_loss_ends_the_run_as_slam_failure(world):
