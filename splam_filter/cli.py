@@ -385,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="map1, naive and q, own SLAM, fast camera, 15 s: the end-to-end check")
     e.add_argument("--map", default=None, help="built-in map names or .toml map files, comma-separated")
     e.add_argument("--task", default=None, help="task names of the maps, comma-separated (default: default)")
-    e.add_argument("--planner", default=None, help="bernstein (known grid) or navstack (online costmap), comma-separated")
+    e.add_argument("--planner", default=None, help="bernstein (known grid), bernstein-dir (the same, driving forward or backward as the SLAM "
+                                                          "points in view decide) or navstack (online costmap), comma-separated")
     e.add_argument("--scorer", default=None, help="naive, n3d, svm, nbv, q (comma-separated); naive = no filter")
     e.add_argument("--table", default=None, help="Q table .npz for the q scorer, or 'prior' for the reward prior (default: the shipped, learned table)")
     e.add_argument("--svm-model", default=None, help="fitted SvmModel .npz for the svm scorer (default: the shipped one)")
