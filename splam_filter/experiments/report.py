@@ -62,8 +62,8 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
     lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
               "time s (succ.) | recoveries/run | path m (all) | SLAM alive s (all) | ATE m (succ.) | ATE m (all) | "
-              "final error m (all) | first SLAM failure | scale drift (all) | first failure facing plain |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "final error m (all) | first SLAM failure | scale drift (all) | first failure facing plain | decisions blind |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(rows):
         rs = rows[k]
         parts = k.split(" ")
@@ -83,7 +83,8 @@ def render_report(out_dir: str | os.PathLike) -> str:
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in ok]), '.3f')} | "
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in rs]), '.3f')} | "
                      f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} | "
-                     f"{_reasons(rs)} | {_fmt(_mean([r.get('scale_drift') for r in rs]), '.2f')} | {_facing_plain(rs)} |")
+                     f"{_reasons(rs)} | {_fmt(_mean([r.get('scale_drift') for r in rs]), '.2f')} | {_facing_plain(rs)} | "
+                     f"{_blind(rs)} |")
     not_run = cfg.get("not_run") or []
     if not_run:
         lines += ["", "Not run (not available yet):"]
@@ -103,7 +104,10 @@ def render_report(out_dir: str | os.PathLike) -> str:
               "with a large drift is the SLAM's scale collapsing, not lost tracking.  First failure facing plain: of the "
               "runs whose first failure recorded what the camera faced (`failure_view`, from the map file: "
               "`splam_filter.sim.view.faced_surfaces`), how many faced plain surfaces over at least half of the "
-              "horizontal field of view ('-': no run recorded it; records before it was added have none).", ""]
+              "horizontal field of view ('-': no run recorded it; records before it was added have none).  Decisions "
+              "blind: of the filter's decisions in the row (`RunRecord.verdicts`), those made without a usable SLAM "
+              "perception (`unscored`: SLAM not tracking, or its metric frame not trustworthy), so the step passed "
+              "unscored ('-': no filter, or records from before verdicts were recorded).", ""]
     return "\n".join(lines)
 
 
@@ -119,6 +123,15 @@ def _reasons(rs: list[dict[str, Any]]) -> str:
     """The first SLAM failure verdicts of a row's runs, counted by reason (``lost 3, step_translation_error 1``)."""
     c = Counter(r.get("failure_reason") for r in rs if r.get("failure_reason"))
     return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "-"
+
+
+def _blind(rs: list[dict[str, Any]]) -> str:
+    """``k/n``: of the row's n filter decisions, k were ``unscored`` (no usable perception); '-' without any."""
+    vs = [r["verdicts"] for r in rs if r.get("verdicts")]
+    n = sum(sum(v.values()) for v in vs)
+    if not n:
+        return "-"
+    return f"{sum(v.get('unscored', 0) for v in vs)}/{n}"
 
 
 def _facing_plain(rs: list[dict[str, Any]], at_least: float = 0.5) -> str:
