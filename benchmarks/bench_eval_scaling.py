@@ -10,6 +10,11 @@ a shared machine's load falls on each alike; the load average before and after e
 Ray's ``ray.init`` (a local instance, 2 CPUs, no dashboard; started for Ray's turn only and stopped after it)
 is timed apart, not counted in its runs per hour.
 Records must not depend on the backend (seeds are in the spec): ``records_identical`` checks that.
+``cores_used``: the CPU time of the pool's worker processes (user + system, ``getrusage(RUSAGE_CHILDREN)`` over
+the configuration; the workers have exited when ``run_specs`` returns) over its wall time.  One worker that already
+keeps more than one core busy (a run renders on its own thread, Mesa's llvmpipe rasterises on several) caps what a
+second worker can add on 2 cores at ``2 / cores_used(1 worker)``: that, not the pool, bounds the ratio.  Ray's
+workers are not this process's children: not measured (None).
 
     python benchmarks/bench_eval_scaling.py [--runs 4] [--max-time 1] [--rounds 1] [--no-ray]
 """
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -77,6 +83,7 @@ def main() -> int:
                     ray_init_s.append(time.perf_counter() - t0)
                     print(f"round {rnd} ray.init (local, 2 CPUs): {ray_init_s[-1]:.1f} s", flush=True)
                 load0 = os.getloadavg()
+                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t0 = time.perf_counter()
                 try:
                     recs = run_specs(specs, ResultsStore(Path(tmp) / f"{rnd}-{name}", {"bench": name}),
@@ -85,15 +92,21 @@ def main() -> int:
                     wall = time.perf_counter() - t0
                     if name == "ray 2 CPUs":
                         ray.shutdown()
+                ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
                 errors = [r["message"] for r in recs if r["outcome"] == "error"]
                 records.setdefault(name, _strip(recs))
                 row = {"config": name, "round": rnd, "runs": len(recs), "wall_s": wall,
                        "runs_per_hour": 3600.0 * len(recs) / wall,
                        "mean_run_wall_s": sum(r["wall_time_s"] for r in recs) / max(1, len(recs)),
+                       "cpu_s": None if name == "ray 2 CPUs" else cpu,
+                       "cores_used": None if name == "ray 2 CPUs" else cpu / wall,
                        "errors": errors, "load_avg_before": list(load0), "load_avg_after": list(os.getloadavg())}
                 rows.append(row)
                 print(f"round {rnd} {name:10s}: {len(recs)} runs in {wall:6.1f} s = {row['runs_per_hour']:6.0f} runs/h "
-                      f"(a run {row['mean_run_wall_s']:.1f} s wall; load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f})"
+                      f"(a run {row['mean_run_wall_s']:.1f} s wall; "
+                      + (f"{row['cores_used']:.2f} cores busy; " if row["cores_used"] is not None else "")
+                      + f"load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f})"
                       + (f"; {len(errors)} errors: {errors[0][:200]}" if errors else ""), flush=True)
     names = list(configs)
 
@@ -103,9 +116,18 @@ def main() -> int:
 
     summary = {name: per_hour(name) for name in names}
     ratio = summary["2 workers"] / summary["1 worker"]
+
+    def cores(name):
+        got = [r for r in rows if r["config"] == name and r["cpu_s"] is not None]
+        return sum(r["cpu_s"] for r in got) / sum(r["wall_s"] for r in got) if got else None
+
+    cores_used = {name: cores(name) for name in names}
+    one = cores_used.get("1 worker")
     result = {"benchmark": "eval_scaling", "machine": machine_info(), "runs": args.runs, "max_time_s": args.max_time,
               "rounds": args.rounds, "specs": [s.label() for s in specs], "ray_init_s": ray_init_s or None,
               "runs_per_hour": summary, "ratio_2_vs_1_workers": ratio, "target_ratio": 1.8,
+              "cores_used": cores_used,
+              "ratio_bound_on_2_cores": (min(2.0, os.cpu_count() or 2) / one) if one else None,
               "ratio_ray2_vs_pool2": (summary["ray 2 CPUs"] / summary["2 workers"]) if "ray 2 CPUs" in summary else None,
               "records_identical": len({json.dumps(v) for v in records.values()}) == 1,
               "note": (f"{os.cpu_count()} cores; 1-minute load average "
@@ -113,7 +135,8 @@ def main() -> int:
                        "around the measurements (this process's own workers included)"),
               "rows": rows}
     print("runs per hour: " + ", ".join(f"{k} {v:.0f}" for k, v in summary.items())
-          + f"; 2 vs 1 workers x{ratio:.2f} (target x1.8); records identical across backends: "
+          + f"; 2 vs 1 workers x{ratio:.2f} (target x1.8; one worker keeps {one:.2f} cores busy, so at most "
+          f"x{result['ratio_bound_on_2_cores']:.2f} on 2 cores); records identical across backends: "
           f"{result['records_identical']}", flush=True)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2))
