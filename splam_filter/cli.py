@@ -245,7 +245,8 @@ def _cmd_eval(args) -> int:
     cfg, explicit = compose(base, maps=args.map, tasks=args.task, planners=args.planner, scorers=args.scorer,
                             slams=args.slam, variants=args.variant, runs=args.runs, seed=args.seed,
                             camera=args.camera, max_time_s=args.max_time, tables=tables or None,
-                            thresholds=_thresholds(args.threshold, base_scorers), rrd=False if args.no_rrd else None)
+                            thresholds=_thresholds(args.threshold, base_scorers), rrd=False if args.no_rrd else None,
+                            no_safe=args.no_safe)
     out = args.out or os.path.join("runs", "eval", cfg.name)
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
     uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
@@ -277,7 +278,7 @@ def _cmd_eval_steps(args) -> int:
     from splam_filter.experiments.steps import StepsConfig, run_steps, steps_config
 
     for flag, value in (("--task", args.task), ("--planner", args.planner), ("--variant", args.variant),
-                        ("--max-time", args.max_time)):
+                        ("--max-time", args.max_time), ("--no-safe", args.no_safe)):
         if value is not None:
             raise ConfigError(f"{flag} is a navigation flag; eval steps is a filtered random walk (flags: --scorer, "
                               "--runs, --seed, --max-steps, --max-minutes, --map, --slam, --camera, --table, "
@@ -398,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
     e.add_argument("--camera", default=None, choices=["fast", "default"], help="camera profile (default fast)")
     e.add_argument("--max-time", type=float, default=None, help="simulated time limit per run, seconds")
+    e.add_argument("--no-safe", default=None, choices=["raise", "best_effort"],
+                   help="when no recovery candidate is safe: stop the run (raise) or run the best-scoring one "
+                        "(best_effort); default: plain runs stop, odom variants go on")
     e.add_argument("--max-steps", type=int, default=None, help="eval steps: step cap per episode (default 30)")
     e.add_argument("--max-minutes", type=float, default=None,
                    help="eval steps: stop after the episode running when this wall-clock budget is spent (resume later)")

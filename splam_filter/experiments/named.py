@@ -30,7 +30,7 @@ from typing import Any
 
 from splam_filter.core.errors import ConfigError, ScorerUnavailableError, UnknownNameError
 from splam_filter.experiments.run import unavailable_reason
-from splam_filter.experiments.spec import CAMERA_PROFILES, PLANNERS, SCORERS, VARIANTS, RunSpec
+from splam_filter.experiments.spec import CAMERA_PROFILES, NO_SAFE_POLICIES, PLANNERS, SCORERS, VARIANTS, RunSpec
 
 EXPERIMENTS = ("table1", "table2", "steps", "quick", "demo")
 
@@ -53,7 +53,7 @@ class ExperimentConfig:
 
     ``tables``: scorer -> artifact file (``q``: a Q table, ``svm``: an SvmModel); ``thresholds``: scorer ->
     threshold (absent: the scorer's calibrated default).  ``rrd``: write one ``.rrd`` per run under
-    ``OUT/rrd/``.
+    ``OUT/rrd/``.  ``no_safe``: every run's ``RunSpec.no_safe`` (None: the variant's default).
     """
 
     name: str
@@ -65,6 +65,7 @@ class ExperimentConfig:
     tables: tuple[tuple[str, str], ...] = ()
     thresholds: tuple[tuple[str, float], ...] = ()
     rrd: bool = True
+    no_safe: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -73,6 +74,8 @@ class ExperimentConfig:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.camera not in CAMERA_PROFILES:
             raise UnknownNameError("camera profile", self.camera, CAMERA_PROFILES)
+        if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
+            raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
         for s, _ in self.tables + self.thresholds:
             if s not in SCORERS:
                 raise UnknownNameError("scorer", s, SCORERS)
@@ -81,7 +84,10 @@ class ExperimentConfig:
                 raise ConfigError(f"only the q (Q table) and svm (SVM model) scorers take a file, not {s!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if d["no_safe"] is None:  # absent unless set: folders written before the field existed still resume
+            del d["no_safe"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -141,7 +147,7 @@ def _names(value, valid, what: str) -> tuple[str, ...]:
 
 def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=None, scorers=None, slams=None,
             variants=None, runs=None, seed=None, camera=None, max_time_s=None, tables=None, thresholds=None,
-            rrd=None) -> tuple[ExperimentConfig, set[str]]:
+            rrd=None, no_safe=None) -> tuple[ExperimentConfig, set[str]]:
     """``base`` with the given fields replaced (every group); without a base, one group from the flags
     (defaults: task default, planner bernstein, own SLAM, plain, scorers naive and q).  Returns the config
     and the set of fields given explicitly (an explicitly requested run that cannot run is an error)."""
@@ -168,7 +174,7 @@ def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=No
         over["variants"] = _names(variants, VARIANTS, "variant")
     groups = tuple(dict.fromkeys(replace(g, **over) for g in base.groups))
     kw: dict[str, Any] = {"groups": groups}
-    for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd).items():
+    for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd, no_safe=no_safe).items():
         if v is not None:
             kw[k] = v
     if tables is not None:
@@ -190,7 +196,8 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
             for i in range(cfg.runs):
                 seed = cfg.seed + i
                 base = RunSpec(map=m, task=t, planner=p, scorer=sc, table=tables.get(sc), threshold=thresholds.get(sc),
-                               slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s))
+                               slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s),
+                               no_safe=cfg.no_safe)
                 why = unavailable_reason(base)
                 if why is not None:
                     if "scorers" in explicit:

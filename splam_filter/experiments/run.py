@@ -247,6 +247,8 @@ def build_generator(spec: RunSpec, hub=None):
     # odom variants keep going through SLAM failures, so a step with no safe recovery does not stop the robot:
     # it runs the highest-scoring candidate (VETOED_NO_SAFE); plain runs stop there, as the paper's robot would
     no_safe = NoSafePolicy.BEST_EFFORT if spec.variant in ("odom", "reloc-odom") else NoSafePolicy.RAISE
+    if spec.no_safe is not None:  # RunSpec.no_safe overrides the variant's default
+        no_safe = NoSafePolicy(spec.no_safe)
     return (SlamSafetyFilter(inner, scorer, FilterConfig(threshold=threshold, no_safe_policy=no_safe), hub=hub),
             threshold, table)
 

@@ -23,6 +23,8 @@ PLANNERS = ("bernstein", "bernstein-dir", "navstack")
 SCORERS = ("naive", "n3d", "svm", "nbv", "q")
 #: localisation variants (see :mod:`splam_filter.experiments`)
 VARIANTS = ("plain", "odom", "reloc-odom")
+#: what a filter does when no recovery candidate is safe (RunSpec.no_safe; splam_filter.core.filter.NoSafePolicy)
+NO_SAFE_POLICIES = ("raise", "best_effort")
 CAMERA_PROFILES = ("fast", "default")
 #: a run's outcomes: the navigator's, plus ``error`` (the run raised or its worker process died)
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
@@ -46,6 +48,11 @@ class RunSpec:
     own random choices, and runs with different seeds were near copies of one run (own SLAM: the same failure to
     the frame on map1 for every seed).  0 places the robot exactly.  Records written before the field existed
     read back with 0 (they were placed exactly).
+
+    ``no_safe``: what a filtered run does when its step is vetoed and no recovery candidate is safe --
+    ``"raise"`` (stop: the run ends ``planning_failed``) or ``"best_effort"`` (run the best-scoring candidate);
+    None: the variant's default (plain runs raise, odom variants go on).  Left out of :meth:`key` when None, so
+    the records written before the field existed keep their keys.
     """
 
     map: str
@@ -62,11 +69,14 @@ class RunSpec:
     rrd: str | None = None
     start_jitter_m: float = 0.05
     start_jitter_deg: float = 3.0
+    no_safe: str | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
+        if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
+            raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
         for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
                             ("camera", CAMERA_PROFILES)):
             if getattr(self, name) not in valid:
@@ -98,6 +108,8 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
+        if d["no_safe"] is None:
+            del d["no_safe"]
         if d["threshold"] is not None:
             d["threshold"] = float(d["threshold"])
         d["max_time_s"] = float(d["max_time_s"])
@@ -135,4 +147,4 @@ class RunSpec:
                 f"seed {self.seed}")
 
 
-__all__ = ["CAMERA_PROFILES", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]
+__all__ = ["CAMERA_PROFILES", "NO_SAFE_POLICIES", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]

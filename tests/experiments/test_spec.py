@@ -85,3 +85,31 @@ def test_a_record_from_before_placement_jitter_reads_back_as_placed_exactly():
     del d["start_jitter_m"], d["start_jitter_deg"]
     old = RunSpec.from_dict(d)
     assert (old.start_jitter_m, old.start_jitter_deg) == (0.0, 0.0)
+
+
+def test_no_safe_overrides_the_variants_policy_and_stays_out_of_old_keys():
+    """``RunSpec.no_safe`` (``--no-safe``): None keeps the variant's policy and the key of records written before
+    the field existed; a value is part of the key and reaches the filter; an unknown one lists the valid ones."""
+    import json
+
+    from splam_filter.core.errors import UnknownNameError
+    from splam_filter.core.filter import NoSafePolicy
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose
+    from splam_filter.experiments.run import build_generator
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "no_safe" not in json.loads(plain.key())
+    best = RunSpec(map="map1", scorer="q", no_safe="best_effort")
+    assert json.loads(best.key())["no_safe"] == "best_effort" and best.key() != plain.key()
+    assert build_generator(plain)[0].config.no_safe_policy is NoSafePolicy.RAISE
+    assert build_generator(best)[0].config.no_safe_policy is NoSafePolicy.BEST_EFFORT
+    assert build_generator(RunSpec(map="map1", scorer="q", variant="odom", no_safe="raise"))[0].config.no_safe_policy \
+        is NoSafePolicy.RAISE
+    with pytest.raises(UnknownNameError, match="best_effort"):
+        RunSpec(map="map1", no_safe="go")
+    cfg, _ = compose(None, maps="map1", no_safe="best_effort")
+    assert cfg.to_dict()["no_safe"] == "best_effort"
+    from splam_filter.experiments.named import plan_experiment
+
+    assert {s.no_safe for s in plan_experiment(cfg, "/nonexistent-out").specs} == {"best_effort"}
+    assert "no_safe" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()  # old config.json files resume
