@@ -46,7 +46,9 @@ from splam_filter.sim.world import CameraConfig, World  # noqa: E402
 @dataclass(frozen=True)
 class Args:
     map: str = "training"
-    task: str = "default"
+    # walk_ne: the task where the filter kept SLAM alive to the goal (docs/results/eval/training_walk_ne); at the
+    # exact start of `default` own SLAM is lost in the initialisation's second manoeuvre, before any plan
+    task: str = "walk_ne"
     slam: str = "own"  # own | orbslam3
     stack: str = "navstack"  # navstack (online costmap) | bernstein (known map)
     profile: str = "fast"  # fast 320x240 | default 640x480

@@ -191,8 +191,9 @@ class TextureSearch:
 
     ``when``: ``"after_failure"`` (default): the first manoeuvre runs at the start heading as without a search,
     and the robot looks around only if it did not initialise (a start that works is left exactly as it was)
-    -- or at once when a known grid (an :class:`~splam_filter.core.types.OccupancyGrid`, not a function)
-    shows that the drive at the start heading would collide; ``"first"``: look around before the first
+    -- or at once when the grid (a known :class:`~splam_filter.core.types.OccupancyGrid`, or the one a
+    function returns: a costmap after one scan) shows that the drive at the start heading would collide;
+    ``"first"``: look around before the first
     manoeuvre.
     Uses camera images and wheel odometry only (no ground truth, no knowledge of the map's textures).
 
@@ -339,9 +340,11 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
     ``texture_search``: look around (before the first attempt, or after a first attempt at the start heading
     failed: ``TextureSearch.when``) and run the following attempts facing the best free headings in turn
     (:class:`TextureSearch`; cycling when there are more attempts than free headings); ``grid``: the known
-    occupancy grid (or a costmap's) for the headings' collision check, or a function returning it, called only
-    when the robot looks around (e.g. one range scan into a costmap); None: no check (the drive itself still
-    stops at a collision).  Without a texture search each manoeuvre starts at the robot's heading.
+    occupancy grid (or a costmap's) for the headings' collision check, or a function returning it (e.g. one range
+    scan into a costmap), called before the first manoeuvre -- a first drive that would collide makes the robot
+    look around at once, as with a known grid (the navigation stack drove its first manoeuvre into a box at the
+    training map's ``walk_ne`` start) -- and again when the robot looks around; None: no check (the drive itself
+    still stops at a collision).  Without a texture search each manoeuvre starts at the robot's heading.
 
     ``settle``: once initialised (either rule), while the source offers no perception state -- SLAM tracks, but
     its metric frame needs more tracked motion than one manoeuvre gave (``MetricFrameConfig.min_path_m``, 0.5 m:
@@ -374,10 +377,14 @@ def initialise(robot: DiffDriveRobot, rng: np.random.Generator, perception: Perc
         if start is not None:
             robot.reset(start)
             heading_now = 0.0
-        blocked = (k == 0 and texture_search is not None and isinstance(grid, OccupancyGrid)
-                   and not manoeuvre_free(grid, robot.pose, distance_m, robot.config.radius_m + texture_search.clearance_m))
+        known = None
+        if k == 0 and texture_search is not None and grid is not None:
+            known = grid() if callable(grid) else grid  # a costmap's: one scan before the first drive
+        blocked = (k == 0 and isinstance(known, OccupancyGrid)
+                   and not manoeuvre_free(known, robot.pose, distance_m, robot.config.radius_m + texture_search.clearance_m))
         if texture_search is not None and seen is None and (texture_search.when == "first" or k > 0 or blocked):
-            known = grid() if callable(grid) else grid
+            if known is None:
+                known = grid() if callable(grid) else grid
             seen = look_around(robot, rng, texture_search, distance_m=distance_m, grid=known)
             usable = [i for i in seen.order if seen.free[i]] or list(seen.order)
             if k > 0 and len(usable) > 1 and usable[0] == 0:  # the start heading was tried already: the others first

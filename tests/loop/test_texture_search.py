@@ -135,6 +135,18 @@ def test_a_start_heading_blocked_in_the_known_grid_looks_around_at_once():
         assert out.status is InitStatus.NOT_INITIALIZED  # no collision: it looked around and drove a free heading
         la = out.look_around
         assert la is not None and not la.free[0] and la.chosen == [la.order[0]] and la.free[la.chosen[0]]
+        # the navigation stack's grid is a function (one range scan into a costmap): called before the first
+        # drive too, so the box blocks it the same way (the closed-loop example drove into it before)
+        robot.reset(start)
+        calls = []
+
+        def scanned():
+            calls.append(1)
+            return grid
+
+        out = initialise(robot, np.random.default_rng(0), Perception(FakeNeverSource(world.camera_model())), attempts=1,
+                         texture_search=TextureSearch(), grid=scanned)
+        assert out.status is InitStatus.NOT_INITIALIZED and not out.look_around.free[0] and len(calls) == 1
 
 
 # --------------------------------------------------------- real SLAM on the built-in goal tasks (the tables')
