@@ -72,7 +72,7 @@ def _cmd_demo(args) -> int:
     ns = _ap.Namespace(experiment="demo", quick=False, map=args.map, task=args.task, planner=None, scorer=None,
                        table=None, svm_model=None, threshold=None, slam=None, variant=None, runs=None,
                        seed=args.seed, camera=None, max_time=args.max_time, out=args.out, workers=args.workers,
-                       ray=None, no_rrd=False, no_progress=args.no_progress)
+                       ray=None, no_rrd=False, no_progress=args.no_progress, no_safe=None)
     rc = _cmd_eval(ns)
     recs = [_json.loads(x) for x in open(os.path.join(args.out, "runs.jsonl")) if x.strip()]
     print("\ndemo: what each run did (ground truth; the filter's vetoes and recoveries)")

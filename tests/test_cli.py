@@ -238,3 +238,15 @@ def test_threshold_flag_names_its_scorer():
 def test_view_names_a_missing_file(tmp_path):
     r = _run("view", str(tmp_path / "nope.rrd"))
     assert r.returncode == 2 and "nope.rrd" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_demo_command_runs_end_to_end(tmp_path):
+    """The README's first command, cut short (1 simulated second per run, in-process): both runs recorded, the
+    summary printed.  (It once died on a flag only `eval` defines, before any run.)"""
+    out = tmp_path / "demo"
+    r = _run("demo", "--out", str(out), "--max-time", "1", "--workers", "0", "--no-progress")
+    assert r.returncode == 0, r.stderr[-2000:]
+    recs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines() if x.strip()]
+    assert sorted(x["scorer"] for x in recs) == ["naive", "q"] and (out / "report.md").exists()
+    assert "demo: what each run did" in r.stdout
