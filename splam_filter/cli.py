@@ -8,10 +8,10 @@
                        [--seed 0] [--resume QTABLE.npz] [--workers 2] [--round-episodes 2]
                        [--exploit filtered_random|argmax] [--gamma 0.5] [--terminal terminal|absorbing]
                        [--no-progress] [--no-rrd]
-    splam-filter eval [table1|table2|steps|demo] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|navstack]
+    splam-filter eval [table1|table2|steps|demo] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|bernstein-dir|navstack]
                       [--scorer naive,n3d,svm,nbv,q] [--table QTABLE.npz] [--svm-model SVM.npz]
                       [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
-                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--out DIR] [--workers N]
+                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--no-safe raise|best_effort] [--out DIR] [--workers N]
                       [--ray ADDRESS] [--no-rrd] [--no-progress]
     splam-filter eval steps [--scorer naive,n3d,svm,nbv,q] [--runs 10] [--seed 2] [--max-steps 30]
                       [--max-minutes M] [--map training] [--slam own] [--out DIR] (steps till SLAM failure)
