@@ -36,6 +36,7 @@ Imports numpy only.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -147,7 +148,7 @@ class SlamAwareDirection(GeneratorWrapper):
         if plan is not None and score >= cfg.enough_points:
             return self._out(plan, choice, cur)
         other = Direction(-int(cur))
-        plan_o, score_o, err_o = self._try(request, other)
+        plan_o, score_o, _ = self._try(request, other)
         choice["scores"][_name(other)] = score_o
         if plan is not None and plan_o is not None:
             switch = score_o >= cfg.switch_ratio * score and score_o - score >= cfg.min_gain_points
@@ -185,6 +186,4 @@ def _name(d: Direction) -> str:
 
 
 def _with_direction(request: PlanningRequest, d: Direction) -> PlanningRequest:
-    import dataclasses
-
     return dataclasses.replace(request, direction=d)
