@@ -735,6 +735,44 @@ def navigation_section(lines: list[str]) -> None:
         lines.append("")
 
 
+def scale_section(lines: list[str]) -> None:
+    """benchmarks/results/eval_scaling.json and table_wall_time.json: evaluation at scale (issue 9)."""
+    sc = load(REPO / "benchmarks" / "results" / "eval_scaling.json")
+    tw = load(REPO / "benchmarks" / "results" / "table_wall_time.json")
+    if not sc and not tw:
+        return
+    lines += ["## Evaluation at scale: runs per hour and the tables' wall times (issue 9)", ""]
+    if sc:
+        rph, cores = sc.get("runs_per_hour") or {}, sc.get("cores_used") or {}
+        lines.append(f"`benchmarks/bench_eval_scaling.py` ({machine_line(sc.get('machine'))}; {sc.get('runs')} short runs "
+                     "per configuration, the same specs, records identical across backends: "
+                     f"{sc.get('records_identical')}): " + ", ".join(
+                         f"{k} {v:.0f} runs/h" + (f" ({cores[k]:.2f} cores busy)" if cores.get(k) is not None else "")
+                         for k, v in rph.items() if v is not None)
+                     + f"; 2 vs 1 workers x{sc['ratio_2_vs_1_workers']:.2f} against the target x{sc['target_ratio']}."
+                     + (f" One worker already keeps {cores['1 worker']:.2f} cores busy (a run renders on its own thread "
+                        f"and Mesa's llvmpipe rasterises on several), which bounds the ratio on 2 cores at "
+                        f"x{sc['ratio_bound_on_2_cores']:.2f}: the pool is not what limits it."
+                        if cores.get("1 worker") and sc.get("ratio_bound_on_2_cores") else ""))
+        lines.append("")
+    if tw:
+        lines.append(f"`benchmarks/bench_table_wall_time.py` ({machine_line(tw.get('machine'))}), from the runs recorded in "
+                     f"`docs/results/eval` on a quiet machine (load at most {tw.get('quiet_load')}):")
+        lines.append("")
+        for k, st in sorted((tw.get("kinds") or {}).items()):
+            if st.get("quiet_runs"):
+                lines.append(f"* {k}: {st['quiet_runs']} quiet runs of {st['runs']}, {st['mean_wall_s']:.0f} s wall and "
+                             f"{st['mean_sim_s']:.0f} s simulated per run (x{st['sim_per_wall']:.2f} real time)")
+        for t, e in (tw.get("estimates") or {}).items():
+            h1, h2 = e.get("ESTIMATE_hours_1_worker"), e.get("ESTIMATE_hours_2_workers")
+            parts = "; ".join(f"{k} {v['runs']} runs {v['ESTIMATE_hours_1_worker']:.1f} h" for k, v in e.get("parts", {}).items())
+            lines.append(f"* {t} ({e['planned_runs']} runs): ESTIMATE "
+                         + (f"{h1:.1f} h with 1 worker" if h1 is not None else "incomplete")
+                         + (f", {h2:.1f} h with 2" if h2 is not None else "")
+                         + (f" (no quiet runs of {', '.join(e['no_quiet_runs_of'])} yet; {parts})" if e.get("no_quiet_runs_of") else ""))
+        lines.append("")
+
+
 def main() -> int:
     lines = ["# Results", "",
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
@@ -748,6 +786,7 @@ def main() -> int:
     baselines_section(lines)
     steps_section(lines)
     navigation_section(lines)
+    scale_section(lines)
     fuzz_section(lines)
     speed_section(lines)
     planning_section(lines)
