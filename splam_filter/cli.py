@@ -65,14 +65,13 @@ def _cmd_maps_validate(args) -> int:
 
 def _cmd_demo(args) -> int:
     """The navigation demo: ``eval demo`` (map1, naive and the shipped-table filter side by side, own SLAM)."""
-    import argparse as _ap
     import json as _json
     import os
 
-    ns = _ap.Namespace(experiment="demo", quick=False, map=args.map, task=args.task, planner=None, scorer=None,
-                       table=None, svm_model=None, threshold=None, slam=None, variant=None, runs=None,
-                       seed=args.seed, camera=None, max_time=args.max_time, out=args.out, workers=args.workers,
-                       ray=None, no_rrd=False, no_progress=args.no_progress, no_safe=None)
+    # eval's own parser gives every eval flag its default (a hand-built namespace missed a new flag once)
+    ns = build_parser().parse_args(["eval", "demo"])
+    for k in ("map", "task", "seed", "max_time", "out", "workers", "no_progress"):
+        setattr(ns, k, getattr(args, k))
     rc = _cmd_eval(ns)
     recs = [_json.loads(x) for x in open(os.path.join(args.out, "runs.jsonl")) if x.strip()]
     print("\ndemo: what each run did (ground truth; the filter's vetoes and recoveries)")
