@@ -62,8 +62,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
         lines.append(f"Started {cfg.get('started_utc', '?')} on {m.get('cpus', '?')} CPUs, commit {m.get('git_commit')}")
     lines += ["", "| map:task | planner | SLAM | variant | scorer | success | outcomes | path m (succ.) | "
               "time s (succ.) | recoveries/run | path m (all) | SLAM alive s (all) | ATE m (succ.) | ATE m (all) | "
-              "final error m (all) | first SLAM failure | scale drift (all) | first failure facing plain | decisions blind |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "final error m (all) | first SLAM failure | scale drift (all) | first failure facing plain | decisions blind | "
+              "failing motion judged |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(rows):
         rs = rows[k]
         parts = k.split(" ")
@@ -84,7 +85,7 @@ def render_report(out_dir: str | os.PathLike) -> str:
                      f"{_fmt(_mean([r.get('ate_rmse_m') for r in rs]), '.3f')} | "
                      f"{_fmt(_mean([r.get('final_error_m') for r in rs]), '.2f')} | "
                      f"{_reasons(rs)} | {_fmt(_mean([r.get('scale_drift') for r in rs]), '.2f')} | {_facing_plain(rs)} | "
-                     f"{_blind(rs)} |")
+                     f"{_blind(rs)} | {_failure_decisions(rs)} |")
     not_run = cfg.get("not_run") or []
     if not_run:
         lines += ["", "Not run (not available yet):"]
@@ -107,7 +108,11 @@ def render_report(out_dir: str | os.PathLike) -> str:
               "horizontal field of view ('-': no run recorded it; records before it was added have none).  Decisions "
               "blind: of the filter's decisions in the row (`RunRecord.verdicts`), those made without a usable SLAM "
               "perception (`unscored`: SLAM not tracking, or its metric frame not trustworthy), so the step passed "
-              "unscored ('-': no filter, or records from before verdicts were recorded).", ""]
+              "unscored ('-': no filter, or records from before verdicts were recorded).  Failing motion judged: for the runs "
+              "whose SLAM failed, how the motion it failed in was judged by the (outermost) filter (`RunRecord."
+              "failure_decision`: `safe` -- scored and passed, `unscored` -- passed blind, `vetoed_recovered` -- "
+              "in the recovery arc, `passed_stuck`, `no_filter`, `initialisation` -- before the first plan; '-': no "
+              "failure, or records from before it was recorded).", ""]
     return "\n".join(lines)
 
 
@@ -132,6 +137,12 @@ def _blind(rs: list[dict[str, Any]]) -> str:
     if not n:
         return "-"
     return f"{sum(v.get('unscored', 0) for v in vs)}/{n}"
+
+
+def _failure_decisions(rs: list[dict[str, Any]]) -> str:
+    """The row's failed runs counted by how their failing motion was judged (``safe 3, unscored 2``); '-' if none."""
+    c = Counter(r.get("failure_decision") for r in rs if r.get("failure_decision"))
+    return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "-"
 
 
 def _facing_plain(rs: list[dict[str, Any]], at_least: float = 0.5) -> str:

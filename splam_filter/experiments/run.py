@@ -115,6 +115,10 @@ class RunRecord:
     costmap_clears: int | None = None  # planning failures answered by clearing the online costmap (navstack)
     verdicts: dict[str, int] | None = None  # filter decisions per verdict (``unscored``: no usable SLAM perception)
     direction_switches: int | None = None  # bernstein-dir: driving-direction changes of SlamDirection
+    # how the motion that broke SLAM was judged (the first failure): the outermost filter's verdict of that cycle
+    # (``safe``, ``unscored``, ``vetoed_recovered``: the recovery arc, ``passed_stuck``, ...), ``no_filter``,
+    # ``initialisation`` (before the first plan); None without a SLAM failure
+    failure_decision: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -451,7 +455,16 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         fusion=source.stats() if hasattr(source, "stats") else None,
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
-        direction_switches=_direction_switches(gen))
+        direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res))
+
+
+def _failure_decision(res) -> str | None:
+    """``RunRecord.failure_decision`` from a :class:`~splam_filter.sim.navigator.NavResult`."""
+    if res.failure is None:
+        return None
+    if res.failure_in_init or res.failure_decisions is None:
+        return "initialisation"
+    return res.failure_decisions[-1] if res.failure_decisions else "no_filter"
 
 
 def _direction_switches(gen) -> int | None:

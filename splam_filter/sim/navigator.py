@@ -177,6 +177,11 @@ class NavResult:
     start_adjustments: tuple[dict, ...] = ()  # per cycle planned from a free cell next to a start in collision
     failure_pose: Pose2D | None = None  # the TRUE base pose at the frame of ``failure`` (None without one)
     costmap_clears: tuple[dict, ...] = ()  # per planning failure answered by clearing the costmap (max_costmap_clears)
+    # how the motion during which ``failure`` came was judged: the verdicts (``Verdict.value``) of that cycle's
+    # filter decisions, outermost last; () when no filter judged it (naive); None without a failure, or when it
+    # came before the first planning cycle (initialisation: ``failure_in_init``)
+    failure_decisions: tuple[str, ...] | None = None
+    failure_in_init: bool = False
 
     @property
     def success(self) -> bool:
@@ -264,7 +269,8 @@ class Navigator:
             return NavResult(outcome, msg, st.cycles, robot.clock_s, time.perf_counter() - t_wall, dist, pose,
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
-                             tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears))
+                             tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
+                             st.failure_decisions, st.failure_in_init)
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -295,6 +301,7 @@ class Navigator:
             bad = next((o for o in init.steps[-init.settle_manoeuvres:] if o.failure is not None), None)
             if bad is not None:
                 st.failure, st.failure_pose = bad.failure, bad.failure_pose
+                st.failure_in_init = True
                 if cfg.stop_on_slam_failure:
                     return finish(NavOutcome.SLAM_FAILED, f"SLAM failure in a settle manoeuvre: {bad.message}")
 
@@ -357,6 +364,8 @@ class Navigator:
             xy.append(out.true_xy)
             if st.failure is None:
                 st.failure, st.failure_pose = out.failure, out.failure_pose
+                if st.failure is not None:  # this cycle's motion broke SLAM: keep how the filter(s) judged it
+                    st.failure_decisions = tuple(d.verdict.value for d in plan.interventions)
             if out.status is StepStatus.COLLISION:
                 return finish(NavOutcome.COLLISION, out.message)
             if out.status is StepStatus.LIMIT_VIOLATION:
@@ -491,6 +500,8 @@ class _State:
         self.source = source
         self.failure: FailureVerdict | None = None
         self.failure_pose: Pose2D | None = None  # the true pose at the first failure verdict
+        self.failure_decisions: tuple[str, ...] | None = None  # the failing cycle's verdicts (NavResult)
+        self.failure_in_init = False
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []

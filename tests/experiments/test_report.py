@@ -42,3 +42,12 @@ def test_the_decisions_blind_column_counts_unscored_decisions(tmp_path):
     assert _cell(render_report(tmp_path), "decisions blind") == "3/8"
     _write(tmp_path, recs[2:])
     assert _cell(render_report(tmp_path), "decisions blind") == "-"
+
+
+def test_the_failing_motion_column_counts_how_the_failing_motions_were_judged(tmp_path):
+    recs = [dataclasses.replace(fake_run_record(RunSpec(map="map1", scorer="q", seed=seed)), failure_decision=fd)
+            for seed, fd in zip((1, 3, 5, 7), ("unscored", "safe", "unscored", None))]
+    _write(tmp_path, recs)
+    assert _cell(render_report(tmp_path), "failing motion judged") == "safe 1, unscored 2"
+    _write(tmp_path, recs[3:])
+    assert _cell(render_report(tmp_path), "failing motion judged") == "-"

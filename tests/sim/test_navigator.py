@@ -163,6 +163,8 @@ def test_a_late_initialisation_settles_before_the_first_plan_so_it_is_scored(wor
     lost = run(lose_after_s=7.0)  # the first manoeuvre ends at ~5.4 s
     assert lost.outcome is NavOutcome.SLAM_FAILED and "settle manoeuvre" in lost.message
     assert lost.failure is not None and lost.failure.reason.name == "LOST" and lost.cycles == 0
+    assert lost.failure_in_init and lost.failure_decisions is None
+    assert settled.failure is None and settled.failure_decisions is None and not settled.failure_in_init
     with pytest.raises(ConfigError, match="init_settle"):
         NavigatorConfig(init_settle=-1)
 
@@ -175,6 +177,15 @@ def test_slam_loss_ends_the_run_as_slam_failure(world):
     # the true pose at the failure frame (here the run stopped there: where the robot ended)
     assert res.failure_pose is not None
     assert math.hypot(res.failure_pose.x - res.final_pose.x, res.failure_pose.y - res.final_pose.y) < 0.02
+    assert res.failure_decisions == () and not res.failure_in_init  # no filter judged the failing motion
+
+
+def test_a_slam_failure_records_how_the_filter_judged_the_failing_motion(world):
+    filt = SlamSafetyFilter(line(), N3DScorer(), FilterConfig(threshold=1.0))
+    res = _run(world, filt, lose_after_s=12.0)
+    assert res.outcome is NavOutcome.SLAM_FAILED and res.cycles >= 1
+    # the fake SLAM tracks the (textured) walls until it is told to lose: the failing motion was scored and passed
+    assert res.failure_decisions == (res.decisions[-1].verdict.value,) == ("safe",)
 
 
 def test_collision_ends_the_run(world):
