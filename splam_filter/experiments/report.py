@@ -108,7 +108,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
               "horizontal field of view ('-': no run recorded it; records before it was added have none).  Decisions "
               "blind: of the filter's decisions in the row (`RunRecord.verdicts`), those made without a usable SLAM "
               "perception (`unscored`: SLAM not tracking, or its metric frame not trustworthy), so the step passed "
-              "unscored ('-': no filter, or records from before verdicts were recorded).  Failing motion judged: for the runs "
+              "unscored, and in brackets the planning cycles without one by why (`RunRecord.blind_cycles`: untrusted "
+              "-- the SLAM-to-odometry Sim(3) fits badly, SLAM's scale drifting; not tracking; unfitted -- no fit of "
+              "the current map yet) ('-': no filter, or records from before verdicts were recorded).  Failing motion judged: for the runs "
               "whose SLAM failed, how the motion it failed in was judged by the (outermost) filter (`RunRecord."
               "failure_decision`: `safe` -- scored and passed, `unscored` -- passed blind, `vetoed_recovered` -- "
               "in the recovery arc, `passed_stuck`, `no_filter`, `initialisation` -- before the first plan; '-': no "
@@ -136,7 +138,15 @@ def _blind(rs: list[dict[str, Any]]) -> str:
     n = sum(sum(v.values()) for v in vs)
     if not n:
         return "-"
-    return f"{sum(v.get('unscored', 0) for v in vs)}/{n}"
+    text = f"{sum(v.get('unscored', 0) for v in vs)}/{n}"
+    why = Counter()
+    for r in rs:
+        if r.get("verdicts"):
+            why.update(r.get("blind_cycles") or {})
+    if why:  # the planning cycles without a perception, by why (RunRecord.blind_cycles)
+        short = {"metric_frame_untrusted": "untrusted", "not_tracking": "not tracking", "no_metric_frame": "unfitted"}
+        text += " (" + ", ".join(f"{short.get(k, k)} {c}" for k, c in sorted(why.items())) + ")"
+    return text
 
 
 def _failure_decisions(rs: list[dict[str, Any]]) -> str:

@@ -119,6 +119,9 @@ class RunRecord:
     # (``safe``, ``unscored``, ``vetoed_recovered``: the recovery arc, ``passed_stuck``, ...), ``no_filter``,
     # ``initialisation`` (before the first plan); None without a SLAM failure
     failure_decision: str | None = None
+    # planning cycles without a usable SLAM perception, by why (not_tracking / no_metric_frame /
+    # metric_frame_untrusted: NavResult.blind_cycles)
+    blind_cycles: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -455,7 +458,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         fusion=source.stats() if hasattr(source, "stats") else None,
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
-        direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res))
+        direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
+        blind_cycles=dict(res.blind_cycles))
 
 
 def _failure_decision(res) -> str | None:

@@ -182,6 +182,9 @@ class NavResult:
     # came before the first planning cycle (initialisation: ``failure_in_init``)
     failure_decisions: tuple[str, ...] | None = None
     failure_in_init: bool = False
+    # the planning cycles whose request had no perception, by the source's ``unusable_reason()`` (``SlamSession``:
+    # not_tracking / no_metric_frame / metric_frame_untrusted; ``unknown`` for a source that cannot say)
+    blind_cycles: dict[str, int] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -270,7 +273,7 @@ class Navigator:
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
                              tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
-                             st.failure_decisions, st.failure_in_init)
+                             st.failure_decisions, st.failure_in_init, dict(st.blind_cycles))
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -317,7 +320,12 @@ class Navigator:
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
             place = st.veto_place(belief, cfg)  # the loop's count of vetoed cycles from here (limit cycles)
-            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=st.source.perception(),
+            perceived = st.source.perception()
+            if perceived is None:
+                why = getattr(st.source, "unusable_reason", None)
+                why = (why() if callable(why) else None) or "unknown"
+                st.blind_cycles[why] = st.blind_cycles.get(why, 0) + 1
+            req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=perceived,
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s,
                                   vetoes_here=int(place[3]) if place is not None else 0,
                                   avoid_xy=tuple(st.avoid_xy))
@@ -502,6 +510,7 @@ class _State:
         self.failure_pose: Pose2D | None = None  # the true pose at the first failure verdict
         self.failure_decisions: tuple[str, ...] | None = None  # the failing cycle's verdicts (NavResult)
         self.failure_in_init = False
+        self.blind_cycles: dict[str, int] = {}  # cycles planned without a perception, by reason (NavResult)
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []

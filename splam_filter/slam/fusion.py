@@ -61,6 +61,11 @@ class _WrappedSource:
     def perception(self) -> PerceptionState | None:
         return self.source.perception()
 
+    def unusable_reason(self) -> str | None:
+        """The wrapped source's reason for serving no perception (``SlamSession.unusable_reason``), if it has one."""
+        why = getattr(self.source, "unusable_reason", None)
+        return why() if callable(why) else None
+
     @property
     def tracking_state(self) -> TrackingState:
         return self.source.tracking_state

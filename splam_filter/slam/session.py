@@ -113,6 +113,19 @@ class SlamSession:
         m = self.metric
         return self.tracking and m is not None and m.trustworthy
 
+    def unusable_reason(self) -> str | None:
+        """Why :meth:`usable` is False, as one of ``"not_tracking"`` (the last frame was not tracked),
+        ``"no_metric_frame"`` (no fit of the current map yet), ``"metric_frame_untrusted"`` (fitted, but the fit
+        fails :class:`~splam_filter.slam.metric_frame.MetricFrameConfig`: too few poses or path, or a residual
+        above the bound -- SLAM's scale drifting); None when usable.  For reports: a filter decision made
+        without a perception says which."""
+        if not self.tracking:
+            return "not_tracking"
+        m = self.metric
+        if m is None or self.tracker.map_id != self.last.map_id:  # type: ignore[union-attr]
+            return "no_metric_frame"
+        return None if m.trustworthy else "metric_frame_untrusted"
+
     def perception(self, camera: CameraModel | None = None) -> PerceptionState | None:
         """The map points tracked in the last frame and its camera pose in the odometry frame; None unless
         :meth:`usable` -- the same condition as :meth:`pose_estimate`.

@@ -51,3 +51,12 @@ def test_the_failing_motion_column_counts_how_the_failing_motions_were_judged(tm
     assert _cell(render_report(tmp_path), "failing motion judged") == "safe 1, unscored 2"
     _write(tmp_path, recs[3:])
     assert _cell(render_report(tmp_path), "failing motion judged") == "-"
+
+
+def test_the_decisions_blind_column_says_why_the_cycles_were_blind(tmp_path):
+    recs = [dataclasses.replace(fake_run_record(RunSpec(map="map1", scorer="q", seed=seed)), verdicts=verdicts,
+                                blind_cycles=why)
+            for seed, verdicts, why in zip((0, 1), ({"safe": 3, "unscored": 1}, {"unscored": 2}),
+                                           ({"not_tracking": 1}, {"metric_frame_untrusted": 2}))]
+    _write(tmp_path, recs)
+    assert _cell(render_report(tmp_path), "decisions blind") == "3/6 (untrusted 2, not tracking 1)"

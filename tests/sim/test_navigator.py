@@ -160,6 +160,8 @@ def test_a_late_initialisation_settles_before_the_first_plan_so_it_is_scored(wor
     settled, blind = run(), run(init_settle=0)
     assert settled.initialisation.settle_manoeuvres == 1 and blind.initialisation.settle_manoeuvres == 0
     assert settled.decisions[0].verdict is Verdict.SAFE and blind.decisions[0].verdict is Verdict.UNSCORED
+    # the blind cycle says why: the metric frame was fitted on too little path to be trusted
+    assert settled.blind_cycles == {} and blind.blind_cycles == {"metric_frame_untrusted": 1}
     lost = run(lose_after_s=7.0)  # the first manoeuvre ends at ~5.4 s
     assert lost.outcome is NavOutcome.SLAM_FAILED and "settle manoeuvre" in lost.message
     assert lost.failure is not None and lost.failure.reason.name == "LOST" and lost.cycles == 0

@@ -108,3 +108,18 @@ def test_perception_and_pose_estimate_agree_when_the_metric_frame_goes_bad():
     assert all(p == e == u for _, u, p, e in seen)  # perception exactly when pose_estimate, exactly when trustworthy
     assert seen[59][1] and not seen[-1][1]  # trusted before the collapse, not after it
     assert not s.usable() and s.perception() is None and s.pose_estimate() is None
+
+
+def test_unusable_reason_says_why_no_perception_is_served():
+    frames = [FakeFrame(i, Pose2D(0.03 * i, 0.0, 0.0)) for i in range(120)]
+    s = SlamSession(FakeCollapsingSlam(frames, collapse_from=60), MOUNT, CAM, backend_name="fake")
+    reasons = []
+    for fr in frames:
+        s.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+        reasons.append(s.unusable_reason())
+        assert (reasons[-1] is None) == s.usable()
+    assert reasons[0] == "no_metric_frame" and reasons[59] is None and reasons[-1] == "metric_frame_untrusted"
+    lost = SlamSession(FakeScriptedSlam(frames, lost_from=5), MOUNT, CAM, backend_name="fake")
+    for fr in frames[:6]:
+        lost.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+    assert lost.unusable_reason() == "not_tracking"
