@@ -30,7 +30,8 @@ from typing import Any
 
 from splam_filter.core.errors import ConfigError, ScorerUnavailableError, UnknownNameError
 from splam_filter.experiments.run import unavailable_reason
-from splam_filter.experiments.spec import CAMERA_PROFILES, NO_SAFE_POLICIES, PLANNERS, SCORERS, VARIANTS, RunSpec
+from splam_filter.experiments.spec import (CAMERA_PROFILES, NO_SAFE_POLICIES, PLANNERS, SCORERS, VARIANTS, RunSpec,
+                                         _check_metric_window)
 
 EXPERIMENTS = ("table1", "table2", "steps", "quick", "demo")
 
@@ -53,7 +54,8 @@ class ExperimentConfig:
 
     ``tables``: scorer -> artifact file (``q``: a Q table, ``svm``: an SvmModel); ``thresholds``: scorer ->
     threshold (absent: the scorer's calibrated default).  ``rrd``: write one ``.rrd`` per run under
-    ``OUT/rrd/``.  ``no_safe``: every run's ``RunSpec.no_safe`` (None: the variant's default).
+    ``OUT/rrd/``.  ``no_safe``: every run's ``RunSpec.no_safe`` (None: the variant's default); ``metric_window_m``: every
+    run's ``RunSpec.metric_window_m``.
     """
 
     name: str
@@ -66,6 +68,7 @@ class ExperimentConfig:
     thresholds: tuple[tuple[str, float], ...] = ()
     rrd: bool = True
     no_safe: str | None = None
+    metric_window_m: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -76,6 +79,7 @@ class ExperimentConfig:
             raise UnknownNameError("camera profile", self.camera, CAMERA_PROFILES)
         if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
             raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
+        _check_metric_window(self.metric_window_m, "metric_window_m")
         for s, _ in self.tables + self.thresholds:
             if s not in SCORERS:
                 raise UnknownNameError("scorer", s, SCORERS)
@@ -85,8 +89,9 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        if d["no_safe"] is None:  # absent unless set: folders written before the field existed still resume
-            del d["no_safe"]
+        for name in ("no_safe", "metric_window_m"):  # absent unless set: older folders still resume
+            if d[name] is None:
+                del d[name]
         return d
 
 
@@ -147,7 +152,7 @@ def _names(value, valid, what: str) -> tuple[str, ...]:
 
 def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=None, scorers=None, slams=None,
             variants=None, runs=None, seed=None, camera=None, max_time_s=None, tables=None, thresholds=None,
-            rrd=None, no_safe=None) -> tuple[ExperimentConfig, set[str]]:
+            rrd=None, no_safe=None, metric_window_m=None) -> tuple[ExperimentConfig, set[str]]:
     """``base`` with the given fields replaced (every group); without a base, one group from the flags
     (defaults: task default, planner bernstein, own SLAM, plain, scorers naive and q).  Returns the config
     and the set of fields given explicitly (an explicitly requested run that cannot run is an error)."""
@@ -174,7 +179,8 @@ def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=No
         over["variants"] = _names(variants, VARIANTS, "variant")
     groups = tuple(dict.fromkeys(replace(g, **over) for g in base.groups))
     kw: dict[str, Any] = {"groups": groups}
-    for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd, no_safe=no_safe).items():
+    for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd, no_safe=no_safe,
+                 metric_window_m=metric_window_m).items():
         if v is not None:
             kw[k] = v
     if tables is not None:
@@ -197,7 +203,7 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
                 seed = cfg.seed + i
                 base = RunSpec(map=m, task=t, planner=p, scorer=sc, table=tables.get(sc), threshold=thresholds.get(sc),
                                slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s),
-                               no_safe=cfg.no_safe)
+                               no_safe=cfg.no_safe, metric_window_m=cfg.metric_window_m)
                 why = unavailable_reason(base)
                 if why is not None:
                     if "scorers" in explicit:

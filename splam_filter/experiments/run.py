@@ -406,7 +406,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         cam_model = world.camera_model()
         backend = make_backend(spec.slam, cam_model, seed=spec.seed, hub=hub)
         try:
-            pkw = {} if metric_window_path_m == "default" else {"metric_window_path_m": metric_window_path_m}
+            pkw = session_metric_window(spec, metric_window_path_m)
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam, **pkw)
             judge = _TrajectoryJudge(base.judge, base.source, shadows)
             kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner != "navstack")
@@ -469,6 +469,16 @@ def _failure_decision(res) -> str | None:
     if res.failure_in_init or res.failure_decisions is None:
         return "initialisation"
     return res.failure_decisions[-1] if res.failure_decisions else "no_filter"
+
+
+def session_metric_window(spec: RunSpec, override: Any = "default") -> dict[str, Any]:
+    """The SLAM session's metric-frame keyword for ``spec``: ``run_one``'s ``metric_window_path_m`` when given,
+    else ``RunSpec.metric_window_m`` when set, else nothing (the session default)."""
+    if override != "default":
+        return {"metric_window_path_m": override}
+    if spec.metric_window_m is not None:
+        return {"metric_window_path_m": float(spec.metric_window_m)}
+    return {}
 
 
 def _direction_switches(gen) -> int | None:

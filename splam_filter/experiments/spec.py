@@ -30,6 +30,12 @@ CAMERA_PROFILES = ("fast", "default")
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
 
 
+def _check_metric_window(v, what: str) -> None:
+    """A metric-frame path window: None or a finite number of metres >= 0.5 (the metric frame's ``min_path_m``)."""
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.5):
+        raise ConfigError(f"{what} must be None (the session default) or metres of odometry path >= 0.5, got {v!r}")
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run.  ``map``: a built-in name or a map file path; ``task``: one of the map's tasks.
@@ -53,6 +59,10 @@ class RunSpec:
     ``"raise"`` (stop: the run ends ``planning_failed``) or ``"best_effort"`` (run the best-scoring candidate);
     None: the variant's default (plain runs raise, odom variants go on).  Left out of :meth:`key` when None, so
     the records written before the field existed keep their keys.
+
+    ``metric_window_m``: fit SLAM's metric frame over only the last this many metres of odometry path
+    (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker` ``window_path_m``; None: the session default,
+    :data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M`).  Left out of :meth:`key` when None, as ``no_safe``.
     """
 
     map: str
@@ -70,6 +80,7 @@ class RunSpec:
     start_jitter_m: float = 0.05
     start_jitter_deg: float = 3.0
     no_safe: str | None = None
+    metric_window_m: float | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
@@ -77,6 +88,7 @@ class RunSpec:
 
         if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
             raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
+        _check_metric_window(self.metric_window_m, "RunSpec.metric_window_m")
         for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
                             ("camera", CAMERA_PROFILES)):
             if getattr(self, name) not in valid:
@@ -108,8 +120,11 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
-        if d["no_safe"] is None:
-            del d["no_safe"]
+        for name in ("no_safe", "metric_window_m"):  # absent unless set: older folders keep their keys
+            if d[name] is None:
+                del d[name]
+        if d.get("metric_window_m") is not None:
+            d["metric_window_m"] = float(d["metric_window_m"])
         if d["threshold"] is not None:
             d["threshold"] = float(d["threshold"])
         d["max_time_s"] = float(d["max_time_s"])

@@ -113,3 +113,27 @@ def test_no_safe_overrides_the_variants_policy_and_stays_out_of_old_keys():
 
     assert {s.no_safe for s in plan_experiment(cfg, "/nonexistent-out").specs} == {"best_effort"}
     assert "no_safe" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()  # old config.json files resume
+
+
+def test_metric_window_reaches_the_session_and_stays_out_of_old_keys():
+    """``RunSpec.metric_window_m`` (``--metric-window``): None keeps the session default and old keys; a value is
+    in the key and in the session's keywords (``run_one``'s explicit argument wins); a bad one is refused."""
+    import json
+
+    from splam_filter.core.errors import ConfigError
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose, plan_experiment
+    from splam_filter.experiments.run import session_metric_window
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "metric_window_m" not in json.loads(plain.key()) and session_metric_window(plain) == {}
+    w3 = RunSpec(map="map1", scorer="q", metric_window_m=3)
+    assert json.loads(w3.key())["metric_window_m"] == 3.0 and w3.key() != plain.key()
+    assert session_metric_window(w3) == {"metric_window_path_m": 3.0}
+    assert session_metric_window(w3, None) == {"metric_window_path_m": None}
+    for bad in (0.2, float("nan"), "3", True):
+        with pytest.raises(ConfigError, match="metric_window_m"):
+            RunSpec(map="map1", metric_window_m=bad)
+    cfg, _ = compose(None, maps="map1", metric_window_m=3.0)
+    assert cfg.to_dict()["metric_window_m"] == 3.0
+    assert {s.metric_window_m for s in plan_experiment(cfg, "/nonexistent-out").specs} == {3.0}
+    assert "metric_window_m" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
