@@ -684,6 +684,29 @@ def route_view_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def metric_window_section(lines: list[str]) -> None:
+    """docs/results/metric_window_study_*.json (scripts/metric_window_study.py): the metric frame's path window,
+    paired navigation runs on the training map."""
+    studies = sorted((REPO / "docs" / "results").glob("metric_window_study_*.json"))
+    if not studies:
+        return
+    lines += ["### The metric frame's path window, on the training map (paired runs)", "",
+              "Produced by `scripts/metric_window_study.py`: the same (task, seed) runs once per window "
+              "(`MetricFrameTracker(window_path_m=)`, `eval --metric-window`; `none` = the last 600 frames whatever "
+              "the path), q scorer, own SLAM, Bernstein planner, everything else equal. Chosen on the training map, "
+              "not on the evaluation maps.", "",
+              "| study file | commit | window | runs | successes | outcomes | SLAM alive s (mean) | decisions blind | vetoes |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for path in studies:
+        d = load(path) or {}
+        commit = (d.get("machine") or {}).get("git_commit", "?")
+        for w, sm in sorted((d.get("summary") or {}).items()):
+            outs = ", ".join(f"{k} {v}" for k, v in sorted(sm["outcomes"].items()))
+            lines.append(f"| {path.name} | {commit} | {w} | {sm['runs']} | {sm['successes']} | {outs} | "
+                         f"{sm['mean_alive_s']} | {sm['unscored']}/{sm['decisions']} | {sm['vetoes']} |")
+    lines.append("")
+
+
 def navigation_section(lines: list[str]) -> None:
     """The navigation evaluations in docs/results/eval/*/ and docs/results/nav_probe/ (written by `splam-filter
     eval`), and the failure-rule study of docs/results/failure_rule_shadow/."""
@@ -700,6 +723,7 @@ def navigation_section(lines: list[str]) -> None:
               "rendered here by `splam_filter.experiments.report.render_report`. A partial table shows its counts "
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
     route_view_section(lines)
+    metric_window_section(lines)
     for d in folders:
         cfg = load(d / "config.json") or {}
         runs = read_runs(d)
