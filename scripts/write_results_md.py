@@ -707,6 +707,69 @@ def metric_window_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def per_step_risk_section(lines: list[str]) -> None:
+    """docs/results/per_step_risk.json (scripts/per_step_risk.py): the risk a filter leaves per step and per metre."""
+    d = load(REPO / "docs" / "results" / "per_step_risk.json")
+    if not d:
+        return
+    maps = list(d["route_length_m"])
+    lines += ["### The risk a filter leaves: per accepted step, and per metre driven", "",
+              f"Produced by `scripts/per_step_risk.py` ({machine_line(d.get('machine'))}) from files already in the "
+              "repository. Random walks: the steps each shipped scorer accepts at its threshold, and how many of "
+              "them still broke SLAM (Wilson 95 % interval); the last columns are a MODEL, not a measurement: the "
+              "survival of a Table 1 route if every metre were such an accepted step, independently, "
+              f"{d['model']}.", "",
+              "| data | scorer | accepted steps | failed | rate [95 %] | " + " | ".join(
+                  f"model: {m} route ({d['route_length_m'][m]:.1f} m) survives" for m in maps) + " |",
+              "|---|---|---|---|---|" + "---|" * len(maps)]
+    for r in d["random_walks"]:
+        ci = r.get("wilson95") or [None, None]
+        lines.append(f"| {r['data']} | {r['scorer']} | {r['accepted_steps']} | {r['accepted_failures']} | "
+                     f"{100 * r['failure_rate_accepted']:.1f} % [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] | "
+                     + " | ".join(f"{100 * r['implied_route_survival'][m]:.0f} %" for m in maps) + " |")
+    for nav in d.get("navigation", []):
+        lines += ["", f"Navigation, `{nav['folder']}`: each run stops at its first SLAM failure, so the distance "
+                  "driven per failure is the mean distance to failure (path includes recoveries and initialisation).",
+                  "", "| row | runs | successes | path per run m | SLAM failures | failures per metre | "
+                  "cycles per run | recoveries per run | failing motion |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in nav["rows"]:
+            fm = ", ".join(f"{k} {v}" for k, v in r["failing_motion"].items()) or "-"
+            lines.append(f"| {r['row']} | {r['runs']} | {r['successes']} | {r['path_m_per_run']} | "
+                         f"{r['slam_failures']} | {r['failures_per_metre']} | {r['cycles_per_run']} | "
+                         f"{r['recoveries_per_run']} | {fm} |")
+    lines.append("")
+
+
+def metric_residual_section(lines: list[str]) -> None:
+    """docs/results/metric_residual_check*.json (scripts/metric_residual_check.py): whose fault the residual is."""
+    files = sorted((REPO / "docs" / "results").glob("metric_residual_check*.json"))
+    if not files:
+        return
+    lines += ["### The metric frame's residual: SLAM's or the odometry's?", "",
+              "Produced by `scripts/metric_residual_check.py`: at every refit of the metric frame during eval runs, "
+              "the same fit is repeated against the TRUE base poses of the same frames. Residual vs odometry is what "
+              "the trust test sees (bound 0.1 m); residual vs truth is SLAM's own inconsistency. Healthy: vs truth "
+              "<= 0.05 m; inconsistent: > 0.1 m.", "",
+              "| file | commit | map | runs | fits | residual vs odometry p50 / p95 / p99 m | vs truth p50 / p95 / p99 m | "
+              "largest difference m | healthy fits rejected at 0.1 m | inconsistent fits accepted at 0.1 / 0.15 m |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for path in files:
+        d = load(path) or {}
+        sm = d.get("summary") or {}
+        if not sm.get("fits"):
+            continue
+        smp = [x for r in d["runs"] for x in r["samples"]]
+        diff = max(abs(x["residual_odom_m"] - x["residual_truth_m"]) for x in smp)
+        po, pt = sm["residual_odom_pct"], sm["residual_truth_pct"]
+        bb = {b["bound_m"]: b for b in sm["by_bound"]}
+        f = lambda v: "-" if v is None else f"{100 * v:.0f} %"  # noqa: E731
+        lines.append(f"| {path.name} | {(d.get('machine') or {}).get('git_commit')} | {d['args']['map']} | "
+                     f"{len(d['runs'])} | {sm['fits']} | {po['50']:.3f} / {po['95']:.3f} / {po['99']:.3f} | "
+                     f"{pt['50']:.3f} / {pt['95']:.3f} / {pt['99']:.3f} | {diff:.3f} | {f(bb[0.1]['healthy_rejected'])} | "
+                     f"{f(bb[0.1]['inconsistent_accepted'])} / {f(bb[0.15]['inconsistent_accepted'])} |")
+    lines.append("")
+
+
 def navigation_section(lines: list[str]) -> None:
     """The navigation evaluations in docs/results/eval/*/ and docs/results/nav_probe/ (written by `splam-filter
     eval`), and the failure-rule study of docs/results/failure_rule_shadow/."""
@@ -723,6 +786,8 @@ def navigation_section(lines: list[str]) -> None:
               "rendered here by `splam_filter.experiments.report.render_report`. A partial table shows its counts "
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
     route_view_section(lines)
+    per_step_risk_section(lines)
+    metric_residual_section(lines)
     metric_window_section(lines)
     for d in folders:
         cfg = load(d / "config.json") or {}
