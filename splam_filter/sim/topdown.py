@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.robot import ROBOT_RADIUS_M
@@ -40,13 +42,26 @@ def _colour(t: Texture) -> tuple[int, int, int]:
     return TEXTURE_COLOURS.get(t.kind, TEXTURE_COLOURS["image"])
 
 
-def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40) -> Path:
+@dataclass(frozen=True)
+class PathOverlay:
+    """A trajectory drawn over a map: ``xy`` (N, 2) metres, its legend ``label``, an RGB ``colour``, and an optional
+    ``mark`` (x, y) drawn as a cross (e.g. where SLAM failed)."""
+
+    label: str
+    xy: Any
+    colour: tuple[int, int, int] = (200, 30, 30)
+    mark: tuple[float, float] | None = None
+
+
+def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40,
+                 paths: Sequence[PathOverlay] = (), title: str | None = None) -> Path:
     """Draw ``spec`` top-down into a PNG at ``path`` (folders are created); returns the path.
 
     North (+y) is up.  Walls are filled rectangles coloured by texture class,
     boxes lighter tints, each task's start an arrow along its yaw (with the
     robot disc) and its goal a circle of the goal tolerance; ticks every metre
-    (labelled every 1 m, or 2 m on maps over 12 m).
+    (labelled every 1 m, or 2 m on maps over 12 m).  ``paths``: trajectories drawn
+    on top, listed in the legend; ``title`` replaces the map's description line.
     """
     from PIL import Image, ImageDraw
 
@@ -116,10 +131,23 @@ def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40) -
         dr.text((sx + rr + 2, sy + rr + 2), f"S:{t.name}", fill=col, font=f_small, anchor="la")
         dr.text((gx + rt + 2, gy - rt - 2), f"G:{t.name}", fill=col, font=f_small, anchor="ld")
 
+    import numpy as np
+
+    for ov in paths:
+        xy = np.asarray(ov.xy, dtype=float).reshape(-1, 2)
+        if not np.all(np.isfinite(xy)):
+            raise InvalidInputError(f"path {ov.label!r}: the points must be finite")
+        if len(xy) >= 2:
+            dr.line([px(float(x), float(y)) for x, y in xy], fill=ov.colour, width=2)
+        if ov.mark is not None:
+            mx, my = px(*ov.mark)
+            for d in ((-6, -6, 6, 6), (-6, 6, 6, -6)):
+                dr.line([(mx + d[0], my + d[1]), (mx + d[2], my + d[3])], fill=ov.colour, width=3)
+
     # title and legend
     dr.text((margin_l, 10), f"{spec.name}  ({spec.size_x_m:g} m x {spec.size_y_m:g} m)", fill=(0, 0, 0), font=f_big)
-    if spec.description:
-        dr.text((margin_l, 32), spec.description[:110], fill=(60, 60, 60), font=f_small)
+    if title or spec.description:
+        dr.text((margin_l, 32), (title or spec.description)[:110], fill=(60, 60, 60), font=f_small)
     lx = margin_l + spec.size_x_m * s + 20
     ly = margin_t
     dr.text((lx, ly), "walls (texture)", fill=(0, 0, 0), font=f_mid)
@@ -142,6 +170,14 @@ def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40) -
         col = _TASK_COLOURS[k % len(_TASK_COLOURS)]
         dr.text((lx, ly), f"{t.name}", fill=col, font=f_small)
         ly += 15
+    if paths:
+        ly += 10
+        dr.text((lx, ly), "trajectories (x: SLAM failed)", fill=(0, 0, 0), font=f_mid)
+        ly += 20
+        for ov in paths:
+            dr.line([(lx, ly + 5), (lx + 26, ly + 5)], fill=ov.colour, width=3)
+            dr.text((lx + 34, ly + 5), ov.label[:30], fill=(0, 0, 0), font=f_small, anchor="lm")
+            ly += 18
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     img.save(out)

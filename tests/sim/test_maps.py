@@ -366,6 +366,23 @@ def test_draw_map_png_colours_walls_by_texture_class(tmp_path):
         assert TEXTURE_COLOURS[kind] in colours
 
 
+def test_draw_map_png_draws_trajectories_over_the_map(tmp_path):
+    from PIL import Image
+
+    from splam_filter.core.errors import InvalidInputError
+    from splam_filter.sim.topdown import PathOverlay, draw_map_png
+
+    spec = load_map(write(tmp_path, GOOD))
+    magenta = (255, 0, 255)  # a colour nothing else on the picture uses
+    plain = np.asarray(Image.open(draw_map_png(spec, tmp_path / "a.png")).convert("RGB"))
+    assert magenta not in {tuple(c) for c in plain.reshape(-1, 3)}
+    ov = PathOverlay("naive seed 0", [[1.0, 1.0], [3.0, 2.0]], magenta, mark=(3.0, 2.0))
+    img = np.asarray(Image.open(draw_map_png(spec, tmp_path / "b.png", paths=[ov], title="t")).convert("RGB"))
+    assert img.shape == plain.shape and (img == np.array(magenta)).all(axis=2).sum() > 40
+    with pytest.raises(InvalidInputError, match="finite"):
+        draw_map_png(spec, tmp_path / "c.png", paths=[PathOverlay("bad", [[0.0, float("nan")]])])
+
+
 def test_the_example_in_docs_maps_md_is_a_valid_map(tmp_path):
     import re
 
