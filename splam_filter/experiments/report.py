@@ -164,10 +164,79 @@ def _facing_plain(rs: list[dict[str, Any]], at_least: float = 0.5) -> str:
 
 
 def write_report(out_dir: str | os.PathLike) -> tuple[Path, str]:
+    """``OUT/report.md`` (:func:`render_report`) and, for a navigation folder with runs, ``OUT/navigation.png``
+    (:func:`draw_navigation_png`), linked from the report."""
     text = render_report(out_dir)
-    p = Path(out_dir) / REPORT_FILE
+    d = Path(out_dir)
+    cfg = json.loads((d / CONFIG_FILE).read_text()) if (d / CONFIG_FILE).exists() else {}
+    runs = read_runs(d)
+    if runs and cfg.get("experiment", {}).get("name") != "steps":
+        png = draw_navigation_png(runs, d / NAV_PNG)
+        head, sep, rest = text.partition("\n\n")
+        text = f"{head}{sep}![successes and path driven per row]({png.name})\n\n{rest}"
+    p = d / REPORT_FILE
     p.write_text(text)
     return p, text
 
 
-__all__ = ["REPORT_FILE", "render_report", "write_report"]
+NAV_PNG = "navigation.png"
+
+
+def draw_navigation_png(runs: list[dict[str, Any]], path: str | os.PathLike) -> Path:
+    """Bars per map and row: successes out of the row's runs (upper panel) and the mean path driven per run, m
+    (lower panel; a run stops at its first SLAM failure, so on plain rows this is the distance to failure).
+    A row's label is its scorer, plus planner / SLAM / variant where the folder holds more than one."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        if r.get("outcome") != "error":
+            rows[row_key(r)].append(r)
+    parts = {k: k.split(" ") for k in rows}
+    vary = [i for i in (1, 2, 3) if len({p[i] for p in parts.values()}) > 1]
+    maps = sorted({p[0] for p in parts.values()})
+    label = {k: "/".join([parts[k][4]] + [parts[k][i] for i in vary]) for k in rows}
+    font = ImageFont.load_default()
+    colours = [(120, 120, 120), (0, 120, 200), (200, 120, 0), (120, 0, 160), (0, 150, 90), (200, 0, 0)]
+    names = sorted({label[k] for k in rows})
+    bw, gap = 34, 30
+    W = 70 + sum(len([k for k in rows if parts[k][0] == m]) * bw + gap for m in maps) + 20
+    W = max(W, 420)
+    H, panel = 532, 180
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    d.text((10, 8), "successes (of the row's runs) and mean path driven per run", fill="black", font=font)
+    vmax = max([1.0, *[_mean([r.get("path_length_m") for r in rs]) or 0.0 for rs in rows.values()]])
+    tops = (52, 52 + panel + 70)
+    for t, (title, ymax) in zip(tops, (("successes / runs", 1.0), ("path m per run", vmax))):
+        y0 = t + panel
+        d.text((10, t - 14), title, fill="black", font=font)
+        d.line([60, y0, W - 10, y0], fill="black")
+        d.line([60, t, 60, y0], fill="black")
+        for frac in (0.0, 0.5, 1.0):
+            y = y0 - frac * panel
+            d.line([56, y, 60, y], fill="black")
+            d.text((8, y - 6), f"{frac * ymax:.3g}", fill="black", font=font)
+    x = 70
+    for m in maps:
+        ks = sorted([k for k in rows if parts[k][0] == m], key=lambda k: label[k])
+        for k in ks:
+            rs, col = rows[k], colours[names.index(label[k]) % len(colours)]
+            succ = sum(bool(r.get("success")) for r in rs) / len(rs)
+            path_m = _mean([r.get("path_length_m") for r in rs]) or 0.0
+            for t, v, ymax, text in ((tops[0], succ, 1.0, f"{sum(bool(r.get('success')) for r in rs)}/{len(rs)}"),
+                                     (tops[1], path_m, vmax, f"{path_m:.1f}")):
+                y0 = t + panel
+                d.rectangle([x, y0 - v / ymax * panel, x + bw - 6, y0], fill=col)
+                d.text((x, y0 - v / ymax * panel - 12), text, fill="black", font=font)
+            d.text((x, tops[1] + panel + 4), label[k][:6], fill="black", font=font)
+            x += bw
+        d.text((x - bw * len(ks), tops[0] + panel + 8), m, fill="black", font=font)
+        x += gap
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out
+
+
+__all__ = ["NAV_PNG", "REPORT_FILE", "draw_navigation_png", "render_report", "write_report"]

@@ -60,3 +60,17 @@ def test_the_decisions_blind_column_says_why_the_cycles_were_blind(tmp_path):
                                            ({"not_tracking": 1}, {"metric_frame_untrusted": 2}))]
     _write(tmp_path, recs)
     assert _cell(render_report(tmp_path), "decisions blind") == "3/6 (untrusted 2, not tracking 1)"
+
+
+def test_write_report_draws_the_navigation_bars_and_links_them(tmp_path):
+    from PIL import Image
+
+    from splam_filter.experiments.report import NAV_PNG, write_report
+
+    recs = [fake_run_record(RunSpec(map=m, scorer=sc, seed=seed)) for m in ("map1", "map2") for sc in ("naive", "q")
+            for seed in (0, 1)]
+    _write(tmp_path, recs)
+    p, text = write_report(tmp_path)
+    assert f"![successes and path driven per row]({NAV_PNG})" in text and p.read_text() == text
+    img = Image.open(tmp_path / NAV_PNG)
+    assert img.size[0] >= 420 and img.size[1] > 400
