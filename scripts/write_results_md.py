@@ -740,6 +740,22 @@ def per_step_risk_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def trajectories_section(lines: list[str]) -> None:
+    """docs/results/trajectories_*.png (scripts/draw_trajectories.py): one naive and one filtered run, true paths."""
+    pics = sorted((REPO / "docs" / "results").glob("trajectories_*.png"))
+    if not pics:
+        return
+    lines += ["### Trajectories over the map: one naive and one filtered run", ""]
+    for png in pics:
+        d = load(png.with_suffix(".json")) or {}
+        runs = "; ".join(f"{r['scorer']}: {r['record']['outcome']} after {r['record']['path_length_m']:.1f} m "
+                         f"({r['record']['message']})" for r in d.get("runs", []))
+        lines += [f"Produced by `scripts/draw_trajectories.py` ({machine_line(d.get('machine'))}): "
+                  f"{d.get('args', {}).get('map')} task {d.get('args', {}).get('task')}, seed {d.get('args', {}).get('seed')}, "
+                  f"true paths, a cross where SLAM first failed. {runs}.", "",
+                  f"![trajectories]({png.relative_to(REPO / 'docs').as_posix()})", ""]
+
+
 def metric_residual_section(lines: list[str]) -> None:
     """docs/results/metric_residual_check*.json (scripts/metric_residual_check.py): whose fault the residual is."""
     files = sorted((REPO / "docs" / "results").glob("metric_residual_check*.json"))
@@ -787,6 +803,7 @@ def navigation_section(lines: list[str]) -> None:
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
     route_view_section(lines)
     per_step_risk_section(lines)
+    trajectories_section(lines)
     metric_residual_section(lines)
     metric_window_section(lines)
     for d in folders:
