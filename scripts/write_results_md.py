@@ -818,6 +818,8 @@ def navigation_section(lines: list[str]) -> None:
         if exp.get("name") == "table1" and runs:
             lines += ["Successes beside the paper's Table 1 (PTAM there; RL = the q scorer):", ""]
             _table1_beside_paper(runs, cfg.get("planned", {}), lines)
+        if (d / "navigation.png").exists():  # written by `splam-filter report` (write_report)
+            lines += [f"![successes and path driven per row]({(d / 'navigation.png').relative_to(REPO / 'docs').as_posix()})", ""]
         body = render_report(d).split("\n")
         lines += [("#" + x if x.startswith("# ") else x) for x in body[1:]]
         lines.append("")
