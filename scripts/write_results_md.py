@@ -654,6 +654,36 @@ def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> N
     lines.append("")
 
 
+def table1_combined_section(lines: list[str]) -> None:
+    """Table 1's rows run in several folders of seeds (``docs/results/eval/table1_orbslam3_s*``), beside the paper's."""
+    from splam_filter.experiments.store import read_runs
+
+    folders = sorted((REPO / "docs" / "results" / "eval").glob("table1_orbslam3_s*/config.json"))
+    if not folders:
+        return
+    runs = [r for f in folders for r in read_runs(f.parent)]
+    seeds = sorted({r["seed"] for r in runs})
+    commits = sorted({str(r.get("git_commit")) for r in runs})
+    lines += ["### Table 1 with ORB-SLAM3 (naive and q), the seed folders together", "",
+              f"{', '.join('`' + str(f.parent.relative_to(REPO)) + '`' for f in folders)}: seeds {seeds[0]}-{seeds[-1]} "
+              f"({len(runs)} runs, commit(s) {', '.join(commits)}). Successes beside the paper's Table 1 (PTAM there; "
+              "RL = the q scorer), out of the 10 runs per row the paper had; then SLAM alive (mean s) and runs "
+              "without any SLAM failure.", ""]
+    _table1_beside_paper(runs, {"row": 10}, lines)
+    lines += ["| map | scorer | runs | SLAM alive s (mean) | runs without a SLAM failure | path m per run |",
+              "|---|---|---|---|---|---|"]
+    for m in sorted({r["map"] for r in runs}):
+        for sc in ("naive", "q"):
+            rs = [r for r in runs if r["map"] == m and r["scorer"] == sc and r.get("outcome") != "error"]
+            if not rs:
+                continue
+            alive = [r["failure_time_s"] if r.get("failure_time_s") is not None else r["sim_time_s"] for r in rs]
+            lines.append(f"| {m} | {sc} | {len(rs)} | {sum(alive) / len(alive):.0f} | "
+                         f"{sum(1 for r in rs if not r.get('failure_reason'))} | "
+                         f"{sum(r['path_length_m'] for r in rs) / len(rs):.1f} |")
+    lines.append("")
+
+
 def route_view_section(lines: list[str]) -> None:
     """docs/results/route_view.json (scripts/route_view.py): what a forward-looking camera faces along each route."""
     d = load(REPO / "docs" / "results" / "route_view.json")
@@ -802,6 +832,7 @@ def navigation_section(lines: list[str]) -> None:
               "rendered here by `splam_filter.experiments.report.render_report`. A partial table shows its counts "
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
     route_view_section(lines)
+    table1_combined_section(lines)
     per_step_risk_section(lines)
     trajectories_section(lines)
     metric_residual_section(lines)
