@@ -30,8 +30,7 @@ from typing import Any
 
 from splam_filter.core.errors import ConfigError, ScorerUnavailableError, UnknownNameError
 from splam_filter.experiments.run import unavailable_reason
-from splam_filter.experiments.spec import (CAMERA_PROFILES, NO_SAFE_POLICIES, PLANNERS, SCORERS, VARIANTS, RunSpec,
-                                         _check_metric_window)
+from splam_filter.experiments.spec import CAMERA_PROFILES, PLANNERS, SCORERS, VARIANTS, RunSpec, check_run_overrides
 
 EXPERIMENTS = ("table1", "table2", "steps", "quick", "demo")
 
@@ -77,9 +76,7 @@ class ExperimentConfig:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.camera not in CAMERA_PROFILES:
             raise UnknownNameError("camera profile", self.camera, CAMERA_PROFILES)
-        if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
-            raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
-        _check_metric_window(self.metric_window_m, "metric_window_m")
+        check_run_overrides(self.no_safe, self.metric_window_m, "")
         for s, _ in self.tables + self.thresholds:
             if s not in SCORERS:
                 raise UnknownNameError("scorer", s, SCORERS)

@@ -30,10 +30,19 @@ CAMERA_PROFILES = ("fast", "default")
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
 
 
-def _check_metric_window(v, what: str) -> None:
-    """A metric-frame path window: None or a finite number of metres >= 0.5 (the metric frame's ``min_path_m``)."""
-    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.5):
-        raise ConfigError(f"{what} must be None (the session default) or metres of odometry path >= 0.5, got {v!r}")
+def check_run_overrides(no_safe, metric_window_m, owner: str) -> None:
+    """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
+    :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
+    ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts)."""
+    from splam_filter.slam.metric_frame import MetricFrameConfig
+
+    if no_safe is not None and no_safe not in NO_SAFE_POLICIES:
+        raise UnknownNameError("no-safe policy", no_safe, NO_SAFE_POLICIES)
+    lo = MetricFrameConfig().min_path_m
+    v = metric_window_m
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < lo):
+        raise ConfigError(f"{owner}metric_window_m must be None (the session default) or metres of odometry path "
+                          f">= {lo:g}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -86,9 +95,7 @@ class RunSpec:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
-        if self.no_safe is not None and self.no_safe not in NO_SAFE_POLICIES:
-            raise UnknownNameError("no-safe policy", self.no_safe, NO_SAFE_POLICIES)
-        _check_metric_window(self.metric_window_m, "RunSpec.metric_window_m")
+        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.")
         for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
                             ("camera", CAMERA_PROFILES)):
             if getattr(self, name) not in valid:
@@ -162,4 +169,4 @@ class RunSpec:
                 f"seed {self.seed}")
 
 
-__all__ = ["CAMERA_PROFILES", "NO_SAFE_POLICIES", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]
+__all__ = ["CAMERA_PROFILES", "NO_SAFE_POLICIES", "check_run_overrides", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.sim.mapspec import MapSpec, Texture
@@ -130,8 +132,6 @@ def draw_map_png(spec: MapSpec, path: str | os.PathLike, px_per_m: float = 40,
             dr.line([(ex, ey), (ex + head * math.cos(a + da), ey + head * math.sin(a + da))], fill=col, width=3)
         dr.text((sx + rr + 2, sy + rr + 2), f"S:{t.name}", fill=col, font=f_small, anchor="la")
         dr.text((gx + rt + 2, gy - rt - 2), f"G:{t.name}", fill=col, font=f_small, anchor="ld")
-
-    import numpy as np
 
     for ov in paths:
         xy = np.asarray(ov.xy, dtype=float).reshape(-1, 2)

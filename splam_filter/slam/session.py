@@ -121,8 +121,8 @@ class SlamSession:
         without a perception says which."""
         if not self.tracking:
             return "not_tracking"
-        m = self.metric
-        if m is None or self.tracker.map_id != self.last.map_id:  # type: ignore[union-attr]
+        m = self.metric  # a tracked frame of a new map resets the tracker's estimate: None until its first fit
+        if m is None:
             return "no_metric_frame"
         return None if m.trustworthy else "metric_frame_untrusted"
 
