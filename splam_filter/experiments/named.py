@@ -54,7 +54,7 @@ class ExperimentConfig:
     ``tables``: scorer -> artifact file (``q``: a Q table, ``svm``: an SvmModel); ``thresholds``: scorer ->
     threshold (absent: the scorer's calibrated default).  ``rrd``: write one ``.rrd`` per run under
     ``OUT/rrd/``.  ``no_safe``: every run's ``RunSpec.no_safe`` (None: the variant's default); ``metric_window_m``: every
-    run's ``RunSpec.metric_window_m``.
+    run's ``RunSpec.metric_window_m``; ``start_facing``: every run's ``RunSpec.start_facing``.
     """
 
     name: str
@@ -68,6 +68,7 @@ class ExperimentConfig:
     rrd: bool = True
     no_safe: str | None = None
     metric_window_m: float | None = None
+    start_facing: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -76,7 +77,7 @@ class ExperimentConfig:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.camera not in CAMERA_PROFILES:
             raise UnknownNameError("camera profile", self.camera, CAMERA_PROFILES)
-        check_run_overrides(self.no_safe, self.metric_window_m, "")
+        check_run_overrides(self.no_safe, self.metric_window_m, "", self.start_facing)
         for s, _ in self.tables + self.thresholds:
             if s not in SCORERS:
                 raise UnknownNameError("scorer", s, SCORERS)
@@ -86,7 +87,7 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        for name in ("no_safe", "metric_window_m"):  # absent unless set: older folders still resume
+        for name in ("no_safe", "metric_window_m", "start_facing"):  # absent unless set: older folders still resume
             if d[name] is None:
                 del d[name]
         return d
@@ -149,7 +150,7 @@ def _names(value, valid, what: str) -> tuple[str, ...]:
 
 def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=None, scorers=None, slams=None,
             variants=None, runs=None, seed=None, camera=None, max_time_s=None, tables=None, thresholds=None,
-            rrd=None, no_safe=None, metric_window_m=None) -> tuple[ExperimentConfig, set[str]]:
+            rrd=None, no_safe=None, metric_window_m=None, start_facing=None) -> tuple[ExperimentConfig, set[str]]:
     """``base`` with the given fields replaced (every group); without a base, one group from the flags
     (defaults: task default, planner bernstein, own SLAM, plain, scorers naive and q).  Returns the config
     and the set of fields given explicitly (an explicitly requested run that cannot run is an error)."""
@@ -177,7 +178,7 @@ def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=No
     groups = tuple(dict.fromkeys(replace(g, **over) for g in base.groups))
     kw: dict[str, Any] = {"groups": groups}
     for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd, no_safe=no_safe,
-                 metric_window_m=metric_window_m).items():
+                 metric_window_m=metric_window_m, start_facing=start_facing).items():
         if v is not None:
             kw[k] = v
     if tables is not None:
@@ -200,7 +201,8 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
                 seed = cfg.seed + i
                 base = RunSpec(map=m, task=t, planner=p, scorer=sc, table=tables.get(sc), threshold=thresholds.get(sc),
                                slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s),
-                               no_safe=cfg.no_safe, metric_window_m=cfg.metric_window_m)
+                               no_safe=cfg.no_safe, metric_window_m=cfg.metric_window_m,
+                               start_facing=cfg.start_facing)
                 why = unavailable_reason(base)
                 if why is not None:
                     if "scorers" in explicit:

@@ -122,6 +122,7 @@ class RunRecord:
     # planning cycles without a usable SLAM perception, by why (not_tracking / no_metric_frame /
     # metric_frame_untrusted: NavResult.blind_cycles)
     blind_cycles: dict[str, int] | None = None
+    start_turn_deg: float | None = None  # RunSpec.start_facing: the in-place turn before SLAM started
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -341,8 +342,14 @@ def _navigator_config(spec: RunSpec):
     from splam_filter.sim.navigator import NavigatorConfig
 
     odom = spec.variant in ("odom", "reloc-odom")  # SLAM fused with wheel odometry (slam.fusion.OdometryEkf)
+    facing = None
+    if spec.start_facing == "away_from_route":
+        from splam_filter.planners.global_bernstein import FaceAwayFromRoute
+
+        facing = FaceAwayFromRoute()
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
-                           stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S)
+                           stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S,
+                           start_facing=facing)
 
 
 def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_window_path_m="default") -> RunRecord:
@@ -459,7 +466,7 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
         direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
-        blind_cycles=dict(res.blind_cycles))
+        blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg)
 
 
 def _failure_decision(res) -> str | None:

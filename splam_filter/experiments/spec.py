@@ -25,17 +25,21 @@ SCORERS = ("naive", "n3d", "svm", "nbv", "q")
 VARIANTS = ("plain", "odom", "reloc-odom")
 #: what a filter does when no recovery candidate is safe (RunSpec.no_safe; splam_filter.core.filter.NoSafePolicy)
 NO_SAFE_POLICIES = ("raise", "best_effort")
+START_FACINGS = ("task", "away_from_route")  # RunSpec.start_facing
 CAMERA_PROFILES = ("fast", "default")
 #: a run's outcomes: the navigator's, plus ``error`` (the run raised or its worker process died)
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
 
 
-def check_run_overrides(no_safe, metric_window_m, owner: str) -> None:
+def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None) -> None:
     """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
     :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
-    ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts)."""
+    ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts); ``start_facing`` None or one of
+    :data:`START_FACINGS`."""
     from splam_filter.slam.metric_frame import MetricFrameConfig
 
+    if start_facing is not None and start_facing not in START_FACINGS:
+        raise UnknownNameError("start facing", start_facing, START_FACINGS)
     if no_safe is not None and no_safe not in NO_SAFE_POLICIES:
         raise UnknownNameError("no-safe policy", no_safe, NO_SAFE_POLICIES)
     lo = MetricFrameConfig().min_path_m
@@ -69,6 +73,10 @@ class RunSpec:
     None: the variant's default (plain runs raise, odom variants go on).  Left out of :meth:`key` when None, so
     the records written before the field existed keep their keys.
 
+    ``start_facing``: ``"away_from_route"`` turns the robot in place before SLAM starts to face away from the
+    route's first leg (:class:`~splam_filter.planners.global_bernstein.FaceAwayFromRoute`; with ``bernstein-dir``
+    the robot then drives it backwards, the camera on what it initialised on); ``"task"`` or None: the task's
+    start heading.  Left out of :meth:`key` when None.
     ``metric_window_m``: fit SLAM's metric frame over only the last this many metres of odometry path
     (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker` ``window_path_m``; None: the session default,
     :data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M`).  Left out of :meth:`key` when None, as ``no_safe``.
@@ -90,12 +98,13 @@ class RunSpec:
     start_jitter_deg: float = 3.0
     no_safe: str | None = None
     metric_window_m: float | None = None
+    start_facing: str | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
-        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.")
+        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing)
         for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
                             ("camera", CAMERA_PROFILES)):
             if getattr(self, name) not in valid:
@@ -127,7 +136,7 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
-        for name in ("no_safe", "metric_window_m"):  # absent unless set: older folders keep their keys
+        for name in ("no_safe", "metric_window_m", "start_facing"):  # absent unless set: older folders keep their keys
             if d[name] is None:
                 del d[name]
         if d.get("metric_window_m") is not None:
@@ -169,4 +178,4 @@ class RunSpec:
                 f"seed {self.seed}")
 
 
-__all__ = ["CAMERA_PROFILES", "NO_SAFE_POLICIES", "check_run_overrides", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]
+__all__ = ["CAMERA_PROFILES", "NO_SAFE_POLICIES", "START_FACINGS", "check_run_overrides", "OUTCOMES", "PLANNERS", "RunSpec", "SCORERS", "VARIANTS"]

@@ -9,7 +9,8 @@ return a typed :class:`StepOutcome`.
 
 * :mod:`splam_filter.loop.step`: :func:`execute`, :func:`initialise`, :func:`relative_motion`,
   :class:`StepStatus` / :class:`StepOutcome`, :class:`InitRule` / :class:`InitStatus` / :class:`InitOutcome`,
-  :class:`TextureSearch` (look around and face texture before initialising) / :func:`look_around`.
+  :class:`TextureSearch` (look around and face texture before initialising) / :func:`look_around`,
+  :func:`turn_to` (turn in place to a believed heading, unseen by SLAM).
 * :mod:`splam_filter.loop.perception`: :class:`Perception` (a source and its judge),
   :func:`slam_perception` (a SLAM backend as both), the :class:`Judge` protocol.
 
@@ -32,8 +33,9 @@ from splam_filter.loop.step import (
     manoeuvre_free,
     relative_motion,
     texture_score,
+    turn_to,
 )
 
 __all__ = ["InitOutcome", "InitRule", "InitStatus", "Judge", "LookAround", "Perception", "StepOutcome", "StepStatus",
            "TextureSearch", "execute", "initialise", "look_around", "manoeuvre_free", "relative_motion",
-           "slam_perception", "texture_score"]
+           "slam_perception", "texture_score", "turn_to"]

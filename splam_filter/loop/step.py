@@ -298,6 +298,19 @@ def _turn(robot: DiffDriveRobot, dtheta_rad: float, rate_radps: float, rng: np.r
     return last, n, drive.result
 
 
+def turn_to(robot: DiffDriveRobot, yaw_rad: float, rng: np.random.Generator, *, rate_radps: float = 0.5) -> int:
+    """Turn in place to heading ``yaw_rad`` (rad) as the robot believes it (its wheel odometry), the shorter way
+    round, at ``rate_radps``; returns the frames driven (0: already facing it).  Nothing is fed to a perception
+    source or judged: a turn before SLAM starts (``NavigatorConfig.start_facing``)."""
+    if not (isinstance(yaw_rad, (int, float)) and math.isfinite(yaw_rad)):
+        raise InvalidInputError(f"turn_to: yaw_rad must be a finite number, got {yaw_rad!r}")
+    if not (isinstance(rate_radps, (int, float)) and math.isfinite(rate_radps) and rate_radps > 0):
+        raise ConfigError(f"turn_to: rate_radps must be a number > 0, got {rate_radps!r}")
+    d = math.atan2(math.sin(yaw_rad - robot.odometry.yaw), math.cos(yaw_rad - robot.odometry.yaw))
+    _fr, n, _res = _turn(robot, d, rate_radps, rng)
+    return n
+
+
 def look_around(robot: DiffDriveRobot, rng: np.random.Generator, search: TextureSearch, *, distance_m: float,
                 grid: OccupancyGrid | None = None) -> LookAround:
     """Turn a full circle in ``search.headings`` steps, score each heading's image, end at the start heading.

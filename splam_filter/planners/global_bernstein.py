@@ -54,7 +54,7 @@ from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Goal, OccupancyGrid, Plan, PlanningRequest
 from splam_filter.planners._common import DistanceField
 
-__all__ = ["GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
+__all__ = ["FaceAwayFromRoute", "GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
 
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
@@ -416,3 +416,39 @@ class GlobalBernstein:
                              "aim": aim.tolist(), "error": f"{type(error).__name__}: {error}"},
                 "waypoints": [], "horizon_target": None}
         return Plan(traj, repr(self), (), None, info)
+
+
+@dataclass(frozen=True)
+class FaceAwayFromRoute:
+    """A start strategy for :class:`~splam_filter.sim.navigator.NavigatorConfig` ``start_facing``: face away from
+    the route's first leg, so the robot can drive it backwards with the camera on what it has just seen.
+
+    The route is the :class:`GridPathPlanner`'s path on the known grid, shortened by line of sight; its first leg
+    runs from the start to the first corner (the goal when there is none).  Returns that leg's heading plus pi,
+    or None -- keep the start heading -- when nothing is known (no grid: the navigation stack's online costmap)
+    or the grid has no path from the start (the run's own planning reports that).
+
+    Why: a forward-looking monocular camera on a route that faces plain walls or an unmapped room has nothing to
+    track; looking back along the route it sees the surfaces it initialised on.  ``scripts/route_view.py``
+    measures it from the map files (the share of the route with plain surfaces over half the view: forward /
+    backward 48 / 2 % on map1, 42 / 33 % on map2, 30 / 5 % on map3), and a perception-aware direction layer
+    (:class:`~splam_filter.core.direction.SlamAwareDirection`, the eval's ``bernstein-dir``) drives backward
+    only when the camera already looks back: from a start facing along the route a backward plan must first
+    turn the robot round, which its N3D score rightly rates 0.  The turn happens before SLAM starts, so it
+    costs SLAM nothing.
+    """
+
+    grid_path: GridPathConfig = GridPathConfig()
+
+    def __call__(self, start, goal, grid: OccupancyGrid | None) -> float | None:
+        if grid is None:
+            return None
+        try:
+            W = GridPathPlanner(self.grid_path).waypoints(grid, (start.x, start.y), (goal.x, goal.y))
+        except PlanningError:
+            return None
+        aim = W[0] if len(W) else np.array([goal.x, goal.y])
+        dx, dy = float(aim[0] - start.x), float(aim[1] - start.y)
+        if math.hypot(dx, dy) < 1e-9:
+            return None
+        return math.atan2(-dy, -dx)

@@ -64,6 +64,7 @@ from splam_filter.loop import (
     execute,
     initialise,
     slam_perception,
+    turn_to,
 )
 from splam_filter.sim.robot import DiffDriveRobot
 from splam_filter.slam.failure import FailureConfig, FailureVerdict
@@ -113,7 +114,12 @@ class NavigatorConfig:
     smear walls across doors and leave stale cells, and a later scan does not undo them in time (Table 2 odom
     runs on map5: 4 of 4 ended "no exact solution" from Informed RRT*).  At most this many clears per run,
     recorded in ``NavResult.costmap_clears``; 0: fail the run at once.  A filter's veto of a scored step is
-    never retried this way (no costmap makes an unsafe motion safe)."""
+    never retried this way (no costmap makes an unsafe motion safe).
+    ``start_facing``: a function ``(believed start Pose2D, Goal, known OccupancyGrid or None) -> yaw (rad) or None``
+    the robot turns in place to face before SLAM starts (the turn is not fed to SLAM; None: keep the start
+    heading), e.g. :class:`~splam_filter.planners.global_bernstein.FaceAwayFromRoute`, which turns the camera
+    away from the route's first metre so the robot can drive it backwards looking at what it has mapped;
+    recorded in ``NavResult.start_turn_deg``.  None (default): the task's start heading."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -130,6 +136,7 @@ class NavigatorConfig:
     start_tolerance_m: float = 0.1
     max_costmap_clears: int = 3
     init_settle: int = 2
+    start_facing: Any = None
 
     def __post_init__(self) -> None:
         if isinstance(self.init_settle, bool) or not isinstance(self.init_settle, int) or self.init_settle < 0:
@@ -148,6 +155,9 @@ class NavigatorConfig:
         if self.init_texture_search is not None and not isinstance(self.init_texture_search, TextureSearch):
             raise ConfigError(f"NavigatorConfig.init_texture_search must be a TextureSearch or None, "
                               f"got {self.init_texture_search!r}")
+        if self.start_facing is not None and not callable(self.start_facing):
+            raise ConfigError(f"NavigatorConfig.start_facing must be None or a function (start, goal, grid) -> yaw, "
+                              f"got {self.start_facing!r}")
         if self.localization not in ("odometry", "slam"):
             raise ConfigError(f"NavigatorConfig.localization must be 'odometry' or 'slam', got {self.localization!r}")
 
@@ -185,6 +195,7 @@ class NavResult:
     # the planning cycles whose request had no perception, by the source's ``unusable_reason()`` (``SlamSession``:
     # not_tracking / no_metric_frame / metric_frame_untrusted; ``unknown`` for a source that cannot say)
     blind_cycles: dict[str, int] = field(default_factory=dict)
+    start_turn_deg: float | None = None  # NavigatorConfig.start_facing: the in-place turn before SLAM started
 
     @property
     def success(self) -> bool:
@@ -273,7 +284,7 @@ class Navigator:
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
                              tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
-                             st.failure_decisions, st.failure_in_init, dict(st.blind_cycles))
+                             st.failure_decisions, st.failure_in_init, dict(st.blind_cycles), start_turn)
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -281,6 +292,20 @@ class Navigator:
             scan = self.range_sensor.scan(robot.pose, rng)
             self.costmap.integrate(robot.odometry, scan.angles_rad, scan.ranges_m)
             return self.costmap.grid()
+
+        start_turn = None
+        if cfg.start_facing is not None:  # face where the start strategy says, before SLAM sees anything
+            yaw0 = robot.odometry.yaw
+            target = cfg.start_facing(robot.odometry, goal, self.grid)
+            if target is not None:
+                if not (isinstance(target, (int, float)) and math.isfinite(target)):
+                    raise ConfigError(f"NavigatorConfig.start_facing returned {target!r}; it must return a finite "
+                                      f"yaw in radians or None")
+                turn_to(robot, float(target), rng)
+                start_turn = math.degrees(math.atan2(math.sin(target - yaw0), math.cos(target - yaw0)))
+                emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
+                     text=f"start: turned {start_turn:.0f} deg in place to face {math.degrees(target):.0f} deg "
+                          f"({type(cfg.start_facing).__name__}) before initialising")
 
         init_grid = scanned_grid if self.costmap is not None else self.grid
         init = initialise(robot, rng, perception, attempts=cfg.init_attempts, distance_m=cfg.init_distance_m,

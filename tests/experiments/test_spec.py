@@ -137,3 +137,28 @@ def test_metric_window_reaches_the_session_and_stays_out_of_old_keys():
     assert cfg.to_dict()["metric_window_m"] == 3.0
     assert {s.metric_window_m for s in plan_experiment(cfg, "/nonexistent-out").specs} == {3.0}
     assert "metric_window_m" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
+
+
+def test_start_facing_reaches_the_navigator_and_stays_out_of_old_keys():
+    """``RunSpec.start_facing`` (``--start-facing``): None keeps old keys and the task's heading; away_from_route
+    gives the navigator the FaceAwayFromRoute strategy and is in the key; an unknown name lists the valid ones."""
+    import json
+
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose, plan_experiment
+    from splam_filter.experiments.run import _navigator_config
+    from splam_filter.planners.global_bernstein import FaceAwayFromRoute
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "start_facing" not in json.loads(plain.key()) and _navigator_config(plain).start_facing is None
+    away = RunSpec(map="map1", scorer="q", start_facing="away_from_route")
+    assert json.loads(away.key())["start_facing"] == "away_from_route" and away.key() != plain.key()
+    assert isinstance(_navigator_config(away).start_facing, FaceAwayFromRoute)
+    assert _navigator_config(RunSpec(map="map1", start_facing="task")).start_facing is None
+    with pytest.raises(UnknownNameError, match="away_from_route"):
+        RunSpec(map="map1", start_facing="backwards")
+    cfg, _ = compose(None, maps="map1", start_facing="away_from_route")
+    assert cfg.to_dict()["start_facing"] == "away_from_route"
+    assert {s.start_facing for s in plan_experiment(cfg, "/nonexistent-out").specs} == {"away_from_route"}
+    assert "start_facing" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
+    with pytest.raises(UnknownNameError):
+        ExperimentConfig("x", (Group(("map1",)),), start_facing="north")

@@ -192,3 +192,25 @@ def test_with_avoidance_off_the_cost_field_is_reused_whatever_avoid_xy_says(trai
     field = gp._cache[3]
     gp.path(training_grid, (1.6, 2.0), (5.5, 2.0), avoid=((3.5, 2.0),))
     assert gp._cache[3] is field  # no new Dijkstra for an avoid list that is not used
+
+
+def test_face_away_from_route_faces_back_along_the_first_leg(training_grid):
+    """The first leg runs from the start to the grid path's first corner (or the goal): the strategy's heading is
+    that leg's, reversed, so a backward drive along it has the camera looking back; nothing known, or no path:
+    None (keep the task's heading)."""
+    from splam_filter.planners.global_bernstein import FaceAwayFromRoute
+
+    start, goal = Pose2D(1.2, 1.5, 0.0), Goal(5.8, 8.5, 0.3)
+    W = GridPathPlanner().waypoints(training_grid, (start.x, start.y), (goal.x, goal.y))
+    aim = W[0] if len(W) else np.array([goal.x, goal.y])
+    leg = math.atan2(aim[1] - start.y, aim[0] - start.x)
+    yaw = FaceAwayFromRoute()(start, goal, training_grid)
+    assert abs(math.atan2(math.sin(yaw - leg - math.pi), math.cos(yaw - leg - math.pi))) < 1e-9
+    # an open straight run with no corner: exactly away from the goal
+    straight = FaceAwayFromRoute()(Pose2D(1.5, 1.0, 1.0), Goal(5.5, 1.0, 0.3), training_grid)
+    assert abs(straight) == pytest.approx(math.pi)
+    assert FaceAwayFromRoute()(start, goal, None) is None
+    occ = np.array(training_grid.occupied, copy=True)
+    occ[:, occ.shape[1] // 2] = True  # a wall from south to north: no path east
+    boxed = dataclasses.replace(training_grid, occupied=occ)
+    assert FaceAwayFromRoute()(Pose2D(1.2, 1.5, 0.0), Goal(6.0, 1.5, 0.3), boxed) is None

@@ -49,6 +49,8 @@ class FakeGroundTruthSlam:
 
     def track(self, image_rgb, timestamp_s):
         self.n += 1
+        if self.n == 1:
+            self.first_t_s = timestamp_s
         if self.n < self.init_frames:
             return SlamOutput(timestamp_s, TrackingState.NOT_INITIALIZED, None, np.zeros((0, 3)))
         if self.lose_after_s is not None and timestamp_s > self.lose_after_s:
@@ -462,3 +464,37 @@ def test_a_believed_start_in_collision_is_planned_from_the_nearest_free_cell_and
     assert a["cycle"] == 1 and 0 < a["distance_m"] <= 0.1 and a["adjusted"][0] > a["believed"][0]
     strict = _run(world, StartCheckingLine(), start=start, goal=goal, start_tolerance_m=0.0)
     assert strict.outcome is NavOutcome.PLANNING_FAILED and "in collision" in strict.message
+
+
+def test_start_facing_turns_in_place_before_slam_starts(world):
+    """``NavigatorConfig.start_facing`` turns the robot to the heading it returns before the initialisation
+    manoeuvre (none of the turn's frames reach SLAM: the fake counts them); None keeps the start heading; a
+    non-callable or a NaN heading is a ConfigError naming the option."""
+    from splam_filter.planners.global_bernstein import FaceAwayFromRoute
+
+    asked = []
+
+    def face(start, goal, grid):
+        asked.append((start, goal, grid is not None))
+        return math.radians(-100.0)
+
+    spec = world.spec
+    robot = DiffDriveRobot(world)
+    slam = FakeGroundTruthSlam(robot, _wall_points(spec))
+    nav = Navigator(robot, line(), slam, NavigatorConfig(max_cycles=1, start_facing=face), grid=map_to_grid(spec))
+    res = nav.run(START, GOAL, np.random.default_rng(0))
+    assert len(asked) == 1 and asked[0][1] == GOAL and asked[0][2]
+    assert res.start_turn_deg == pytest.approx(-180.0, abs=1.0)  # 80 deg -> -100 deg, the shorter way (either)
+    xy = res.initialisation.steps[0].true_xy  # the manoeuvre drives along the new heading
+    d = xy[len(xy) // 4] - xy[0]
+    assert abs(math.degrees(math.atan2(d[1], d[0])) + 100.0) < 5.0
+    assert slam.first_t_s > 6.0  # SLAM's first frame comes after the 180 deg turn at 0.5 rad/s (6.3 s)
+    plain = _run(world, line(), max_cycles=1, start_facing=lambda s, g, grid: None)
+    assert plain.start_turn_deg is None and _run(world, line(), max_cycles=1).start_turn_deg is None
+    # the eval's strategy on a straight open run: the robot ends up facing away from the goal
+    away = _run(world, line(), max_cycles=1, start_facing=FaceAwayFromRoute())
+    assert abs(abs(away.start_turn_deg) - 180.0) < 15.0
+    with pytest.raises(ConfigError, match="start_facing"):
+        NavigatorConfig(start_facing=3.0)
+    with pytest.raises(ConfigError, match="start_facing returned nan"):
+        _run(world, line(), max_cycles=1, start_facing=lambda s, g, grid: float("nan"))
