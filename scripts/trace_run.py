@@ -1,7 +1,8 @@
 """Trace one navigation run: every filter decision with the robot's true pose, the step, its score and the recovery.
 
     python scripts/trace_run.py --map map3 --scorer q --seed 0 [--task default] [--slam own] [--planner bernstein]
-        [--variant plain] [--max-time 300] [--near-unsafe aligned_margin|best_score] [--jsonl OUT.jsonl]
+        [--variant plain] [--max-time 300] [--near-unsafe aligned_margin|best_score] [--start-facing away_from_route]
+        [--metric-window M] [--jsonl OUT.jsonl]
 
 The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.run_one` on a
 :class:`~splam_filter.experiments.spec.RunSpec`); this script only listens to its event hub
@@ -11,6 +12,7 @@ The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.
   score) and, after a veto, the chosen recovery arc, how many candidates were safe, the choice rule, the unsafe
   candidates (direction, deviation in deg) and the best-aligned safe candidate (and whether it bordered an unsafe
   one);
+* where the plan started (the robot's belief) and how far that was from the true pose;
 * SLAM / navigator messages, and the run's record at the end.
 
 It is how the Table 1 limit cycle of the paper's best-score recovery choice was found
@@ -51,6 +53,13 @@ class Tracer:
             self.pose = e.payload.get("gt_pose")
         elif e.kind == Kinds.FILTER_DECISION:
             self._decision(e)
+        elif e.kind == Kinds.PLAN and self.pose is not None:  # the plan starts at the believed pose
+            b, p = e.payload["trajectory"].poses[0], self.pose
+            off = math.hypot(b[0] - p.x, b[1] - p.y)
+            if self.rows:
+                self.rows[-1]["belief"] = [float(b[0]), float(b[1]), math.degrees(float(b[2]))]
+            print(f"      belief ({b[0]:5.2f},{b[1]:5.2f},{math.degrees(b[2]):4.0f}): {off:.2f} m from the true pose",
+                  file=self.out, flush=True)
         elif e.kind == Kinds.TEXT:
             print(f"t={e.time_s:7.2f} {e.payload.get('text')}", file=self.out, flush=True)
 
@@ -96,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-time", type=float, default=300.0)
     ap.add_argument("--near-unsafe", default=None, choices=["aligned_margin", "best_score"],
                     help="the filter's NearUnsafeChoice (default: FilterConfig's)")
+    ap.add_argument("--start-facing", default=None, choices=["task", "away_from_route"],
+                    help="RunSpec.start_facing (eval --start-facing)")
+    ap.add_argument("--metric-window", type=float, default=None, metavar="M",
+                    help="RunSpec.metric_window_m (eval --metric-window)")
     ap.add_argument("--jsonl", default=None, help="also write the decision rows and the record here")
     args = ap.parse_args(argv)
 
@@ -105,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     from splam_filter.experiments.spec import RunSpec
 
     spec = RunSpec(map=args.map, task=args.task, planner=args.planner, scorer=args.scorer, slam=args.slam,
-                   variant=args.variant, seed=args.seed, max_time_s=args.max_time)
+                   variant=args.variant, seed=args.seed, max_time_s=args.max_time, start_facing=args.start_facing,
+                   metric_window_m=args.metric_window)
     if args.near_unsafe is not None:  # the same stack, its filter with the other recovery-choice rule
         from dataclasses import replace
 
