@@ -47,13 +47,15 @@ class Tracer:
         self.pose = None
         self.rows: list[dict] = []
         self.out = out
+        self._await_plan = False
 
     def __call__(self, e) -> None:
         if e.kind == Kinds.SIM_FRAME:
             self.pose = e.payload.get("gt_pose")
         elif e.kind == Kinds.FILTER_DECISION:
             self._decision(e)
-        elif e.kind == Kinds.PLAN and self.pose is not None:  # the plan starts at the believed pose
+        elif e.kind == Kinds.PLAN and self.pose is not None and self._await_plan:  # starts at the belief
+            self._await_plan = False  # once per decision (a vetoing filter publishes its spliced plan too)
             b, p = e.payload["trajectory"].poses[0], self.pose
             off = math.hypot(b[0] - p.x, b[1] - p.y)
             if self.rows:
@@ -78,6 +80,7 @@ class Tracer:
                 "direction": int(C.direction[al]), "deviation_deg": round(math.degrees(C.deviation_rad[al])),
                 "near_unsafe": bool(C.near_unsafe[al]), "score": float(C.score[al])}
         self.rows.append(row)
+        self._await_plan = True
         pose = "(?)" if p is None else f"({p.x:5.2f},{p.y:5.2f},{math.degrees(p.yaw):4.0f})"
         st, ch = s["step"], s["chosen"]
         line = f"true {pose} {s['verdict']:16s}"

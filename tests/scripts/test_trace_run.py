@@ -45,7 +45,10 @@ def test_tracer_prints_and_keeps_every_decision_with_the_true_pose():
     assert vetoed["choice_rule"] == "aligned_margin" and abs(vetoed["chosen"]["deviation_deg"]) == pytest.approx(8)
     text = out.getvalue().splitlines()
     assert text[0].startswith("true ( 1.00, 2.00,") and "vetoed_recovered" in text[0] and "rule aligned_margin" in text[0]
-    assert text[1].lstrip().startswith("unsafe") and "safe" in text[2] and "->" not in text[2]
+    assert text[1].lstrip().startswith("unsafe") and "safe" in text[3] and "->" not in text[3]
+    # each decision's plan starts at the belief: printed once, with its distance from the true pose
+    assert text[2].lstrip().startswith("belief ( 0.00, 0.00,   0): 2.24 m from the true pose")
+    assert vetoed["belief"] == pytest.approx([0.0, 0.0, 0.0]) and sum(t.lstrip().startswith("belief") for t in text) == 2
 
 
 def test_run_one_refuses_a_listener_that_is_not_callable():
