@@ -1,0 +1,40 @@
+"""scripts/localisation_study.py: the offline replay of metric-frame fit strategies on recorded frames."""
+
+import math
+
+import numpy as np
+
+from splam_filter.core.alignment import Sim3
+from splam_filter.core.types import Pose2D, camera_mount
+
+
+def _frames(n=900, drift_rad_per_m=0.03):
+    """A robot driving a 0.01 m/frame circle arc; SLAM = an exact Sim(3) of the truth (scale 0.3); odometry's heading
+    drifts by ``drift_rad_per_m`` so its position error grows with the path."""
+    bfc = camera_mount(0.1, 0.0, 0.3)
+    rot = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]).T
+    slam_from_world = Sim3(0.3, rot, np.array([0.5, -0.2, 1.0]))
+    frames, odo = [], np.zeros(3)
+    for i in range(n):
+        s = 0.01 * i
+        truth = Pose2D(2.0 * math.sin(s / 2.0), 2.0 * (1 - math.cos(s / 2.0)), s / 2.0)
+        if i:
+            odo = odo + np.array([0.01 * math.cos(odo[2]), 0.01 * math.sin(odo[2]), 0.005 + 0.01 * drift_rad_per_m])
+        Tg = truth.world_from_base() @ bfc
+        S = slam_from_world.transform_pose(Tg)
+        frames.append({"slam": S, "odom": Pose2D(*odo).world_from_base(), "truth": truth.world_from_base()})
+    return frames, bfc
+
+
+def test_replay_measures_each_strategy_against_the_truth(load_script):
+    mod = load_script("localisation_study")
+    frames, bfc = _frames()
+    out = mod.replay(frames, bfc)
+    assert out["frames"] == 900 and abs(out["path_m"] - 8.99) < 0.02
+    odo = out["odometry_error_m"]
+    assert odo["last"] > 0.3  # the drifting odometry ends well off the truth
+    for name in ("frames600", "path3", "all", "all_weighted"):
+        assert out[name]["error_m"]["n"] > 0 and 0 < out[name]["trusted_share"] <= 1
+    # a recent window follows the drifting odometry; weighting the early, accurate odometry anchors the fit
+    assert out["all_weighted"]["error_m"]["last"] < 0.5 * out["path3"]["error_m"]["last"]
+    assert out["path3"]["error_m"]["last"] > 0.5 * odo["last"]
