@@ -816,6 +816,43 @@ def metric_residual_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def localisation_section(lines: list[str]) -> None:
+    """docs/results/localisation_study*.json (scripts/localisation_study.py): the belief's error per fit strategy."""
+    files = sorted((REPO / "docs" / "results").glob("localisation_study*.json"))
+    if not files:
+        return
+    names = ("frames600", "path3", "all", "all_weighted")
+    lines += ["### Where the robot believes it is: the metric frame's fit strategies replayed", "",
+              "Produced by `scripts/localisation_study.py`: eval runs recorded frame by frame (SLAM, odometry and true "
+              "poses of SLAM's first map), then each fit strategy of the metric frame replayed on the same frames "
+              "(refit every 15 frames from what was known then): the believed camera position's error against the "
+              "truth over the frames the fit was trusted (median / at the run's end, m) and the share trusted. "
+              "frames600 is the session default, path3 the `--metric-window 3` the runs used; all / all_weighted fit "
+              "every frame of the map (weighted: by the inverse of a generic odometry variance growing with the path).",
+              ""]
+    for path in files:
+        d = load(path) or {}
+        sp = d.get("spec") or {}
+        lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {sp.get('map')} {sp.get('task')}, "
+                  f"{sp.get('planner')} / {sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window "
+                  f"{sp.get('metric_window')} m):", "",
+                  "| seed | outcome (success) | path m | odometry error median / end | "
+                  + " | ".join(f"{n}: trusted, median / end" for n in names) + " |",
+                  "|---|---|---|---|" + "---|" * len(names)]
+        for r in d.get("runs", []):
+            if "odometry_error_m" not in r:
+                lines.append(f"| {r['seed']} | {r['outcome']} ({r['success']}) | - | too few frames |" + " - |" * len(names))
+                continue
+            o = r["odometry_error_m"]
+            cells = []
+            for n in names:
+                e = r[n]["error_m"]
+                cells.append(f"{100 * r[n]['trusted_share']:.0f} %, {e['median']:.2f} / {e['last']:.2f}" if e.get("n") else "never trusted")
+            lines.append(f"| {r['seed']} | {r['outcome']} ({r['success']}) | {r['path_m']:.1f} | {o['median']:.2f} / "
+                         f"{o['last']:.2f} | " + " | ".join(cells) + " |")
+        lines.append("")
+
+
 def navigation_section(lines: list[str]) -> None:
     """The navigation evaluations in docs/results/eval/*/ and docs/results/nav_probe/ (written by `splam-filter
     eval`), and the failure-rule study of docs/results/failure_rule_shadow/."""
@@ -837,6 +874,7 @@ def navigation_section(lines: list[str]) -> None:
     trajectories_section(lines)
     metric_residual_section(lines)
     metric_window_section(lines)
+    localisation_section(lines)
     for d in folders:
         cfg = load(d / "config.json") or {}
         runs = read_runs(d)
