@@ -64,7 +64,8 @@ def _cmd_maps_validate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    """The navigation demo: ``eval demo`` (map1, naive and the shipped-table filter side by side, own SLAM)."""
+    """The navigation demo: ``eval demo`` (the training map driven backwards, naive and the shipped-table filter
+    side by side, own SLAM)."""
     import json as _json
     import os
 
@@ -72,6 +73,11 @@ def _cmd_demo(args) -> int:
     ns = build_parser().parse_args(["eval", "demo"])
     for k in ("map", "task", "seed", "max_time", "out", "workers", "no_progress"):
         setattr(ns, k, getattr(args, k))
+    if args.map is None:
+        print("demo: the training map, where the shipped table was learned (not an evaluation map: `splam-filter "
+              "eval table1` runs those); the robot first turns to face away from its route and drives it backwards, "
+              "the camera on what SLAM initialised on (--start-facing away_from_route, --planner bernstein-dir)",
+              flush=True)
     rc = _cmd_eval(ns)
     recs = [_json.loads(x) for x in open(os.path.join(args.out, "runs.jsonl")) if x.strip()]
     print("\ndemo: what each run did (ground truth; the filter's vetoes and recoveries)")
@@ -332,10 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
 
-    g = sub.add_parser("demo", help="navigation demo: naive and filtered (shipped Q table) side by side on map1 with "
-                                    "own SLAM; one JSON line and one .rrd per run, and a report")
+    g = sub.add_parser("demo", help="navigation demo: naive and filtered (shipped Q table) side by side on the "
+                                    "training map with own SLAM, the route driven backwards; one JSON line and one "
+                                    ".rrd per run, and a report")
     g.add_argument("--out", default="runs/demo", help="output folder (runs.jsonl, report.md, rrd/); resumes")
-    g.add_argument("--map", default=None, help="a built-in map or a .toml map file (default map1)")
+    g.add_argument("--map", default=None, help="a built-in map or a .toml map file (default training)")
     g.add_argument("--task", default=None, help="the map's task (default: default)")
     g.add_argument("--max-time", type=float, default=None, help="simulated seconds per run (default 120)")
     g.add_argument("--seed", type=int, default=None)

@@ -139,7 +139,8 @@ def test_named_experiments_run_every_scorer_with_the_shipped_artifacts():
     assert {s.slam for s in p2.specs} == {"orbslam3"} and p2.not_run == ()
     assert {s.variant for s in p2.specs} == {"plain", "odom", "reloc-odom"}
     demo = plan_experiment(named_experiment("demo"), "/tmp/x")  # the README's first command
-    assert sorted(s.scorer for s in demo.specs) == ["naive", "q"] and {s.map for s in demo.specs} == {"map1"}
+    assert sorted(s.scorer for s in demo.specs) == ["naive", "q"] and {s.map for s in demo.specs} == {"training"}
+    assert {(s.planner, s.start_facing, s.metric_window_m) for s in demo.specs} == {("bernstein-dir", "away_from_route", 3.0)}
     assert {s.slam for s in demo.specs} == {"own"} and {s.table for s in demo.specs} == {None}  # the shipped table
 
 

@@ -129,7 +129,11 @@ def named_experiment(name: str) -> ExperimentConfig:
     if name == "quick":
         return ExperimentConfig("quick", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=45.0)
     if name == "demo":  # `splam-filter demo`, the README's first command: naive and filtered side by side
-        return ExperimentConfig("demo", (Group(("map1",), scorers=("naive", "q")),), runs=1, max_time_s=120.0)
+        # on the training map (where the table was learned: not an evaluation map), driving the route backwards
+        # (start facing away from it, SlamDirection), where the filter measurably gets the robot to the goal
+        # (docs/results/eval/training_dir_away_w3_1085afc); the Table 1 maps are `eval table1`
+        return ExperimentConfig("demo", (Group(("training",), planners=("bernstein-dir",), scorers=("naive", "q")),),
+                                runs=1, max_time_s=120.0, start_facing="away_from_route", metric_window_m=3.0)
     if name == "steps":
         raise ConfigError("steps is the steps-till-failure experiment (filtered random walks, not navigation runs): "
                           "build it with splam_filter.experiments.steps.StepsConfig / run_steps, or run "
