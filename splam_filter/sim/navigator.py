@@ -118,7 +118,7 @@ class NavigatorConfig:
     ``start_facing``: a function ``(believed start Pose2D, Goal, known OccupancyGrid or None) -> yaw (rad) or None``
     the robot turns in place to face before SLAM starts (the turn is not fed to SLAM; None: keep the start
     heading), e.g. :class:`~splam_filter.planners.global_bernstein.FaceAwayFromRoute`, which turns the camera
-    away from the route's first metre so the robot can drive it backwards looking at what it has mapped;
+    away from the route's first leg so the robot can drive it backwards looking at what it has mapped;
     recorded in ``NavResult.start_turn_deg``.  None (default): the task's start heading."""
 
     execute_m: float | None = None

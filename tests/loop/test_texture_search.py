@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from splam_filter.core.errors import ConfigError
+from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.types import OccupancyGrid, Pose2D, TrackingState, wrap_angle
 from splam_filter.loop import (
     InitRule,
@@ -18,6 +18,7 @@ from splam_filter.loop import (
     manoeuvre_free,
     slam_perception,
     texture_score,
+    turn_to,
 )
 from splam_filter.sim.maps import get_task, load_map
 from splam_filter.sim.robot import DiffDriveRobot, RobotConfig
@@ -197,3 +198,18 @@ def test_goal_tasks_initialise_own_slam_with_the_navigators_default(map_name, ta
             assert out.attempts >= 2  # the start heading's manoeuvre shows too little parallax to initialise from
         else:
             assert out.attempts == 1 and out.look_around is None  # unchanged: initialised at the start heading
+
+
+def test_turn_to_turns_the_shorter_way_to_a_believed_heading(map2):
+    """``turn_to`` (the navigator's ``start_facing`` turn): in place, the shorter way, to the heading the robot's
+    odometry reads; already facing it: no frame; a NaN heading or a non-positive rate is refused."""
+    start = Pose2D(2.0, 1.5, math.radians(170.0))
+    robot = DiffDriveRobot(map2, RobotConfig().noiseless(), start=start)
+    n = turn_to(robot, math.radians(-170.0), np.random.default_rng(0))  # 20 deg through 180, not 340 back
+    assert 0 < n < 60 and abs(math.degrees(wrap_angle(robot.pose.yaw - math.radians(-170.0)))) < 1.0
+    assert (robot.pose.x, robot.pose.y) == pytest.approx((start.x, start.y), abs=1e-9)
+    assert turn_to(robot, robot.odometry.yaw, np.random.default_rng(0)) == 0
+    with pytest.raises(InvalidInputError, match="yaw_rad"):
+        turn_to(robot, float("nan"), np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="rate_radps"):
+        turn_to(robot, 0.0, np.random.default_rng(0), rate_radps=0.0)
