@@ -484,7 +484,7 @@ def test_start_facing_turns_in_place_before_slam_starts(world):
     nav = Navigator(robot, line(), slam, NavigatorConfig(max_cycles=1, start_facing=face), grid=map_to_grid(spec))
     res = nav.run(START, GOAL, np.random.default_rng(0))
     assert len(asked) == 1 and asked[0][1] == GOAL and asked[0][2]
-    assert res.start_turn_deg == pytest.approx(-180.0, abs=1.0)  # 80 deg -> -100 deg, the shorter way (either)
+    assert res.start_turn_deg == pytest.approx(-180.0, abs=1.0)  # 80 deg -> -100 deg: exactly half a turn, taken clockwise here
     xy = res.initialisation.steps[0].true_xy  # the manoeuvre drives along the new heading
     d = xy[len(xy) // 4] - xy[0]
     assert abs(math.degrees(math.atan2(d[1], d[0])) + 100.0) < 5.0
