@@ -112,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="RunSpec.start_facing (eval --start-facing)")
     ap.add_argument("--metric-window", type=float, default=None, metavar="M",
                     help="RunSpec.metric_window_m (eval --metric-window)")
+    ap.add_argument("--obstacle-layer", action="store_true", help="RunSpec.obstacle_layer (eval --obstacle-layer)")
     ap.add_argument("--jsonl", default=None, help="also write the decision rows and the record here")
     args = ap.parse_args(argv)
 
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 
     spec = RunSpec(map=args.map, task=args.task, planner=args.planner, scorer=args.scorer, slam=args.slam,
                    variant=args.variant, seed=args.seed, max_time_s=args.max_time, start_facing=args.start_facing,
-                   metric_window_m=args.metric_window)
+                   metric_window_m=args.metric_window, obstacle_layer=True if args.obstacle_layer else None)
     if args.near_unsafe is not None:  # the same stack, its filter with the other recovery-choice rule
         from dataclasses import replace
 

@@ -416,7 +416,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
             pkw = session_metric_window(spec, metric_window_path_m)
             base = slam_perception(backend, world, failure=nav_cfg.failure, hub=hub, backend_name=spec.slam, **pkw)
             judge = _TrajectoryJudge(base.judge, base.source, shadows)
-            kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner != "navstack")
+            kw: dict[str, Any] = map_knowledge(map_spec, world, known_map=spec.planner != "navstack",
+                                               obstacle_layer=bool(spec.obstacle_layer))
             source = base.source
             if spec.variant in ("odom", "reloc-odom"):
                 from splam_filter.slam.fusion import OdometryEkf

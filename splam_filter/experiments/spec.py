@@ -31,13 +31,15 @@ CAMERA_PROFILES = ("fast", "default")
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
 
 
-def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None) -> None:
+def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None, obstacle_layer=None) -> None:
     """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
     :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
     ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts); ``start_facing`` None or one of
-    :data:`START_FACINGS`."""
+    :data:`START_FACINGS`; ``obstacle_layer`` None or a bool."""
     from splam_filter.slam.metric_frame import MetricFrameConfig
 
+    if obstacle_layer is not None and not isinstance(obstacle_layer, bool):
+        raise ConfigError(f"{owner}obstacle_layer must be None (off) or a bool, got {obstacle_layer!r}")
     if start_facing is not None and start_facing not in START_FACINGS:
         raise UnknownNameError("start facing", start_facing, START_FACINGS)
     if no_safe is not None and no_safe not in NO_SAFE_POLICIES:
@@ -77,6 +79,9 @@ class RunSpec:
     route's first leg (:class:`~splam_filter.planners.global_bernstein.FaceAwayFromRoute`; with ``bernstein-dir``
     the robot then drives it backwards, the camera on what it initialised on); ``"task"`` or None: the task's
     start heading.  Left out of :meth:`key` when None.
+    ``obstacle_layer``: True lays the robot's current planar range scan over the known grid at the believed pose
+    before every plan (:class:`~splam_filter.planners.costmap.ObstacleLayer`; planners on the known grid only --
+    the navigation stack builds its costmap from the same scans).  Left out of :meth:`key` when None or False.
     ``metric_window_m``: fit SLAM's metric frame over only the last this many metres of odometry path
     (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker` ``window_path_m``; None: the session default,
     :data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M`).  Left out of :meth:`key` when None, as ``no_safe``.
@@ -99,12 +104,16 @@ class RunSpec:
     no_safe: str | None = None
     metric_window_m: float | None = None
     start_facing: str | None = None
+    obstacle_layer: bool | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
-        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing)
+        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing, self.obstacle_layer)
+        if self.obstacle_layer and self.planner == "navstack":
+            raise ConfigError("RunSpec.obstacle_layer lays a scan over the known grid; the navstack planner knows no "
+                              "grid (its online costmap is built from the same scans): drop --obstacle-layer")
         for name, valid in (("planner", PLANNERS), ("scorer", SCORERS), ("variant", VARIANTS),
                             ("camera", CAMERA_PROFILES)):
             if getattr(self, name) not in valid:
@@ -136,8 +145,8 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
-        for name in ("no_safe", "metric_window_m", "start_facing"):  # absent unless set: older folders keep their keys
-            if d[name] is None:
+        for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer"):  # absent unless set: older
+            if d[name] is None or d[name] is False:                                   # folders keep their keys
                 del d[name]
         if d.get("metric_window_m") is not None:
             d["metric_window_m"] = float(d["metric_window_m"])

@@ -36,7 +36,7 @@ from splam_filter.core.errors import (
     InvalidInputError,
     StartInvalidError,
 )
-from splam_filter.core.types import OccupancyGrid, Trajectory, wrap_angle
+from splam_filter.core.types import Goal, OccupancyGrid, Trajectory, wrap_angle
 
 __all__ = [
     "smoothstep_fractions",
@@ -172,6 +172,35 @@ def nearest_free_goal(grid: OccupancyGrid, xy, radius_m: float, search_radius_m:
             continue
         return float(cand[k, 0]), float(cand[k, 1])
     return None
+
+
+def resolve_goal(grid: OccupancyGrid | None, goal: Goal, radius_m: float, min_remaining_tolerance_m: float,
+                 policy: str, generator: str = "") -> tuple[Goal, dict | None]:
+    """A goal whose robot disc is not free in ``grid`` moved to the nearest free cell centre within
+    ``goal.tolerance_m - min_remaining_tolerance_m``, with the remaining tolerance (reaching it still reaches
+    the original goal), and the record of what was done (None: unchanged).  ``policy`` ``"strict"`` (or no
+    grid): the goal unchanged.  No free cell within the tolerance: :class:`GoalInvalidError` saying so.
+    What Nav2 users expect of a planner's ``tolerance`` when a live scan marks cells next to the goal."""
+    if policy not in ("nearest_free", "strict"):
+        raise InvalidInputError(f"goal policy must be 'nearest_free' or 'strict', got {policy!r}")
+    if policy == "strict" or grid is None:
+        return goal, None
+    try:
+        check_pose_valid(grid, (goal.x, goal.y), radius_m, "goal")
+        return goal, None
+    except GoalInvalidError as e:
+        why = str(e)
+    search = goal.tolerance_m - min_remaining_tolerance_m
+    xy = nearest_free_goal(grid, (goal.x, goal.y), radius_m, search) if search > 0 else None
+    if xy is None:
+        raise GoalInvalidError(f"{why}; and no free position within the goal tolerance ({goal.tolerance_m:.2f} m "
+                               f"- {min_remaining_tolerance_m:.2f} m): clear the costmap or move the goal",
+                               generator=generator)
+    d = math.hypot(xy[0] - goal.x, xy[1] - goal.y)
+    adjusted = Goal(xy[0], xy[1], goal.tolerance_m - d, goal.yaw)
+    return adjusted, {"original": (goal.x, goal.y, goal.tolerance_m),
+                      "adjusted": (adjusted.x, adjusted.y, adjusted.tolerance_m),
+                      "distance_m": d, "policy": policy, "reason": why}
 
 
 # ------------------------------------------------------------ distance field

@@ -14,6 +14,17 @@ free, as the paper's navigation stack does).
 
 It consumes plain arrays, not a sensor object: any planar range sensor
 (simulated MuJoCo rays, a real laser) fits.
+
+:class:`ObstacleLayer` is the other use of a scan: a robot that knows the map in advance (the Table 1
+setting, ``GlobalBernstein`` on the known grid) still carries a range sensor, and Nav2 combines its static
+layer with an obstacle layer from that sensor.  Our robot localises with monocular SLAM, so the known grid,
+drawn in the believed frame, is off by the belief's error (0.2-0.6 m at a run's end on the training map,
+``scripts/localisation_study.py``), while a scan taken now and laid down at the believed pose puts every
+obstacle it sees where it is *relative to the robot*.  :meth:`ObstacleLayer.over` returns the known grid with
+the current scan laid over it: cells the scan hits are occupied, cells its beams pass through are free
+(``clear_static``; False keeps every known obstacle too, Nav2's maximum of the layers), every cell the scan
+did not observe keeps the known grid's value.  One scan only, nothing accumulated: scans at a drifting belief
+would smear (the online costmap's ClearCostmap).
 """
 
 from __future__ import annotations
@@ -26,7 +37,7 @@ import numpy as np
 from splam_filter.core.errors import ConfigError, InvalidInputError
 from splam_filter.core.types import OccupancyGrid, Pose2D
 
-__all__ = ["CostmapConfig", "OnlineCostmap"]
+__all__ = ["CostmapConfig", "ObstacleLayer", "OnlineCostmap"]
 
 
 @dataclass(frozen=True)
@@ -182,3 +193,38 @@ class OnlineCostmap:
         out = self._logodds.copy()
         out.setflags(write=False)
         return out
+
+
+@dataclass(frozen=True)
+class ObstacleLayer:
+    """The current range scan laid over a known grid at the believed pose (module docstring).
+
+    ``clear_static``: cells the scan's beams pass through are free even where the known grid has an obstacle
+    (True: the known grid is drawn in the believed frame and off by its error; the scan sees what is there).
+    False: only add the scan's hits (Nav2's maximum of the static and obstacle layers).
+    """
+
+    clear_static: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.clear_static, bool):
+            raise ConfigError(f"ObstacleLayer.clear_static must be True or False, got {self.clear_static!r}")
+
+    def over(self, grid: OccupancyGrid, sensor_pose, angles_rad, ranges_m, max_range_m: float) -> OccupancyGrid:
+        """``grid`` with one scan (taken at ``sensor_pose``, the believed pose) laid over it, same geometry."""
+        if not isinstance(grid, OccupancyGrid):
+            raise InvalidInputError(f"ObstacleLayer.over needs the known OccupancyGrid, got {type(grid).__name__}")
+        h, w = grid.shape
+        res = grid.resolution_m
+        layer = OnlineCostmap(CostmapConfig(resolution_m=res, origin_xy=grid.origin_xy, width_m=w * res,
+                                            height_m=h * res, max_range_m=float(max_range_m)))
+        if layer._logodds.shape != (h, w):  # ceil of w*res/res must give w back
+            raise InvalidInputError(f"ObstacleLayer: the layer's shape {layer._logodds.shape} differs from the grid's "
+                                    f"{(h, w)}")
+        layer.integrate(sensor_pose, angles_rad, ranges_m)
+        hits = layer._logodds > layer.config.occupied_threshold
+        seen = layer._seen
+        keep = np.asarray(grid.occupied) & ~seen if self.clear_static else np.asarray(grid.occupied)
+        occ = hits | keep
+        unknown = None if grid.unknown is None else (np.asarray(grid.unknown) & ~seen & ~occ)
+        return OccupancyGrid(occ, res, tuple(grid.origin_xy), unknown=unknown)

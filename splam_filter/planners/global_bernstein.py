@@ -42,6 +42,7 @@ Bernstein planner.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 from dataclasses import dataclass
@@ -52,7 +53,7 @@ from splam_filter.core.errors import (ConfigError, GoalInvalidError, InvalidInpu
                                       StartInvalidError)
 from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Goal, OccupancyGrid, Plan, PlanningRequest
-from splam_filter.planners._common import DistanceField
+from splam_filter.planners._common import DistanceField, resolve_goal
 
 __all__ = ["FaceAwayFromRoute", "GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
 
@@ -325,7 +326,8 @@ class GlobalBernstein:
 
     def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None, *,
                  fallback_arcs: "RecoveryConfig | None | str" = "default", spin: bool = True,
-                 spin_rate_radps: float = 0.4, spin_accel_radps2: float = 1.5) -> None:
+                 spin_rate_radps: float = 0.4, spin_accel_radps2: float = 1.5, goal_policy: str = "nearest_free",
+                 min_remaining_tolerance_m: float = 0.05) -> None:
         from splam_filter.bernstein import BernsteinPlanner
         from splam_filter.core.recovery import RecoveryConfig
 
@@ -339,6 +341,12 @@ class GlobalBernstein:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ConfigError(f"GlobalBernstein {name} must be a finite number > 0, got {v!r}")
         self.spin, self.spin_rate_radps, self.spin_accel_radps2 = bool(spin), float(spin_rate_radps), float(spin_accel_radps2)
+        if goal_policy not in ("nearest_free", "strict"):
+            raise ConfigError(f"GlobalBernstein goal_policy must be 'nearest_free' or 'strict', got {goal_policy!r}")
+        v = min_remaining_tolerance_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ConfigError(f"GlobalBernstein min_remaining_tolerance_m must be a finite number > 0, got {v!r}")
+        self.goal_policy, self.min_remaining_tolerance_m = goal_policy, float(v)
 
         bernstein = bernstein if bernstein is not None else BernsteinPlanner()
         if not isinstance(bernstein, BernsteinPlanner):
@@ -359,7 +367,13 @@ class GlobalBernstein:
         if not isinstance(request.world, OccupancyGrid):
             raise InvalidInputError(f"{self!r} plans on the known grid: the request's world must be an OccupancyGrid, "
                                     f"got {type(request.world).__name__}")
-        s, g = request.start, request.goal
+        s = request.start
+        # a goal the request's grid marks as taken (a scan laid over the known grid: ObstacleLayer) is moved to
+        # the nearest free cell within its tolerance, as NavStack does (Nav2's planner tolerance)
+        g, goal_adjustment = resolve_goal(request.world, request.goal, self.global_planner.config.robot_radius_m,
+                                          self.min_remaining_tolerance_m, self.goal_policy, generator=repr(self))
+        if goal_adjustment is not None:
+            request = dataclasses.replace(request, goal=g)
         wps, target = self.global_planner.within_horizon(request.world, (s.x, s.y), (g.x, g.y),
                                                          self.global_planner.config.horizon_m,
                                                          tuple(tuple(map(float, p)) for p in request.avoid_xy))
@@ -371,11 +385,14 @@ class GlobalBernstein:
             if self.fallback_arcs is None or request.start_direction is not None or request.direction is not None:
                 raise
             aim = wps[0] if len(wps) else np.array([local.x, local.y])
-            return self._fallback_arc(request, np.asarray(aim, dtype=float), e)
+            fb = self._fallback_arc(request, np.asarray(aim, dtype=float), e)
+            return Plan(fb.trajectory, fb.generator, fb.interventions, fb.commit,
+                        {**fb.info, "goal_adjustment": goal_adjustment})
         info = dict(plan.info)
         info["waypoints"] = wps.tolist()
         info["horizon_target"] = None if target is None else target.tolist()
         info["fallback"] = None
+        info["goal_adjustment"] = goal_adjustment
         return Plan(plan.trajectory, repr(self), plan.interventions, plan.commit, info)
 
     def _fallback_arc(self, request: PlanningRequest, aim: np.ndarray, error: Exception) -> Plan:

@@ -43,12 +43,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from splam_filter.core.errors import ConfigError, GoalInvalidError
+from splam_filter.core.errors import ConfigError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import TrajectoryGenerator
 from splam_filter.core.robot import ROBOT_RADIUS_M
-from splam_filter.core.types import Commitment, Goal, Plan, PlanningRequest, Trajectory
-from splam_filter.planners._common import check_pose_valid, nearest_free_goal
+from splam_filter.core.types import Commitment, Plan, PlanningRequest, Trajectory
+from splam_filter.planners._common import resolve_goal
 from splam_filter.core.wrapper import GeneratorWrapper
 from splam_filter.teb.optimizer import TebOptimizer
 
@@ -133,27 +133,13 @@ class NavStack(GeneratorWrapper):
         """The request with its goal moved to the nearest free cell when it is in collision (module docstring),
         and the record of what was done (None: unchanged)."""
         cfg = self.config
-        grid, goal = request.world, request.goal
-        if cfg.goal_policy == "strict" or grid is None:
+        goal, record = resolve_goal(request.world, request.goal, cfg.robot_radius_m, cfg.min_remaining_tolerance_m,
+                                    cfg.goal_policy, generator=repr(self))
+        if record is None:
             return request, None
-        try:
-            check_pose_valid(grid, (goal.x, goal.y), cfg.robot_radius_m, "goal")
-            return request, None
-        except GoalInvalidError as e:
-            why = str(e)
-        search = goal.tolerance_m - cfg.min_remaining_tolerance_m
-        xy = nearest_free_goal(grid, (goal.x, goal.y), cfg.robot_radius_m, search) if search > 0 else None
-        if xy is None:
-            raise GoalInvalidError(f"{why}; and no free position within the goal tolerance ({goal.tolerance_m:.2f} m "
-                                   f"- {cfg.min_remaining_tolerance_m:.2f} m): clear the costmap or move the goal",
-                                   generator=repr(self))
-        d = math.hypot(xy[0] - goal.x, xy[1] - goal.y)
-        adjusted = Goal(xy[0], xy[1], goal.tolerance_m - d, goal.yaw)
-        record = {"original": (goal.x, goal.y, goal.tolerance_m), "adjusted": (adjusted.x, adjusted.y,
-                  adjusted.tolerance_m), "distance_m": d, "policy": cfg.goal_policy, "reason": why}
-        emit(self.hub, Kinds.PLAN_GOAL_ADJUSTED, 0.0, generator=repr(self), original=goal, adjusted=adjusted,
-             distance_m=d, reason=why)
-        return dataclasses.replace(request, goal=adjusted), record
+        emit(self.hub, Kinds.PLAN_GOAL_ADJUSTED, 0.0, generator=repr(self), original=request.goal, adjusted=goal,
+             distance_m=record["distance_m"], reason=record["reason"])
+        return dataclasses.replace(request, goal=goal), record
 
     def plan(self, request: PlanningRequest) -> Plan:
         cfg = self.config

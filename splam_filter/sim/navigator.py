@@ -214,7 +214,10 @@ class Navigator:
     ``range_sensor`` + ``costmap``: the navigation-stack setting: before every
     plan the robot scans with its planar range sensor and the scan is
     integrated into the online costmap at the believed pose; the planner gets
-    that costmap (unknown space free), never the map.  ``hub``: receives
+    that costmap (unknown space free), never the map.  ``grid`` + ``range_sensor`` + ``obstacle_layer`` (a
+    :class:`~splam_filter.planners.costmap.ObstacleLayer`): the known map with the robot's current scan laid
+    over it at the believed pose before every plan (the scan puts what it sees where it is relative to the
+    robot; the known grid, in the believed frame, is off by the belief's error).  ``hub``: receives
     ``plan.trajectory`` and ``filter.decision`` events (and the robot's and
     SLAM's if they share it).
 
@@ -228,7 +231,7 @@ class Navigator:
     def __init__(self, robot: DiffDriveRobot, generator: TrajectoryGenerator,
                  slam: SlamBackend | PerceptionSource | Perception,
                  config: NavigatorConfig | None = None, *, grid: OccupancyGrid | None = None,
-                 range_sensor=None, costmap=None,
+                 range_sensor=None, costmap=None, obstacle_layer=None,
                  hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not isinstance(generator, TrajectoryGenerator):
             raise TypeError(f"Navigator needs a TrajectoryGenerator, got {type(generator).__name__}")
@@ -237,15 +240,25 @@ class Navigator:
                 raise TypeError(f"Navigator needs a SlamBackend, a PerceptionSource or a loop.Perception (a source "
                                 f"and its judge), got {type(slam).__name__}")
             slam = Perception(slam)  # a source alone: deployment, nothing judges it
-        if (range_sensor is None) != (costmap is None):
-            raise ConfigError("Navigator: pass both range_sensor and costmap (online costmap) or neither")
+        if costmap is not None and obstacle_layer is not None:
+            raise ConfigError("Navigator: an online costmap and an obstacle layer exclude each other: the costmap is "
+                              "built from scans alone, the obstacle layer lays a scan over the known grid; choose one")
+        if (range_sensor is None) != (costmap is None and obstacle_layer is None):
+            raise ConfigError("Navigator: pass range_sensor with an online costmap or an obstacle layer, and neither "
+                              "without one")
         if grid is not None and costmap is not None:
             raise ConfigError("Navigator: a known grid and an online costmap exclude each other; choose one")
+        if obstacle_layer is not None and grid is None:
+            raise ConfigError("Navigator: an obstacle layer is laid over the known grid: pass grid= too (or use an "
+                              "online costmap when nothing is known in advance)")
+        if obstacle_layer is not None and not hasattr(obstacle_layer, "over"):
+            raise TypeError(f"Navigator: obstacle_layer must be an ObstacleLayer, got {type(obstacle_layer).__name__}")
         config = config or NavigatorConfig()
         if not isinstance(config, NavigatorConfig):
             raise TypeError(f"Navigator needs a NavigatorConfig, got {type(config).__name__}")
         self.range_sensor = range_sensor
         self.costmap = costmap
+        self.obstacle_layer = obstacle_layer
         self.robot = robot
         self.generator = generator
         self.slam = slam
@@ -344,6 +357,10 @@ class Navigator:
                 scan = self.range_sensor.scan(robot.pose, rng)
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
+            elif self.obstacle_layer is not None:  # the known grid with the scan taken now laid over it
+                scan = self.range_sensor.scan(robot.pose, rng)
+                world_grid = self.obstacle_layer.over(self.grid, belief, scan.angles_rad, scan.ranges_m,
+                                                      scan.max_range_m)
             place = st.veto_place(belief, cfg)  # the loop's count of vetoed cycles from here (limit cycles)
             perceived = st.source.perception()
             if perceived is None:
@@ -459,16 +476,26 @@ class Navigator:
         return None
 
 
-def map_knowledge(spec: Any, world: Any, *, known_map: bool) -> dict[str, Any]:
+def map_knowledge(spec: Any, world: Any, *, known_map: bool, obstacle_layer: bool = False) -> dict[str, Any]:
     """:class:`Navigator` keyword arguments for what the planner knows of the map ``spec`` in ``world``:
-    ``known_map`` -- the ground-truth occupancy grid (``grid``); otherwise nothing in advance: a planar range
-    sensor and an empty online costmap covering the map with a 0.5 m margin (``range_sensor``, ``costmap``)."""
+    ``known_map`` -- the ground-truth occupancy grid (``grid``; with ``obstacle_layer`` also a planar range
+    sensor whose current scan is laid over it, ``range_sensor`` + ``obstacle_layer``); otherwise nothing in
+    advance: a planar range sensor and an empty online costmap covering the map with a 0.5 m margin
+    (``range_sensor``, ``costmap``)."""
+    from splam_filter.sim.sensors import RangeSensor
+
     if known_map:
         from splam_filter.sim.grid import map_to_grid
 
-        return {"grid": map_to_grid(spec)}
+        if not obstacle_layer:
+            return {"grid": map_to_grid(spec)}
+        from splam_filter.planners.costmap import ObstacleLayer
+
+        return {"grid": map_to_grid(spec), "range_sensor": RangeSensor(world), "obstacle_layer": ObstacleLayer()}
+    if obstacle_layer:
+        raise ConfigError("map_knowledge: an obstacle layer needs the known map (known_map=True); without it the "
+                          "online costmap is built from the same scans")
     from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
-    from splam_filter.sim.sensors import RangeSensor
 
     return {"range_sensor": RangeSensor(world),
             "costmap": OnlineCostmap(CostmapConfig(origin_xy=(-0.5, -0.5), width_m=spec.size_x_m + 1.0,
