@@ -211,20 +211,62 @@ class ObstacleLayer:
             raise ConfigError(f"ObstacleLayer.clear_static must be True or False, got {self.clear_static!r}")
 
     def over(self, grid: OccupancyGrid, sensor_pose, angles_rad, ranges_m, max_range_m: float) -> OccupancyGrid:
-        """``grid`` with one scan (taken at ``sensor_pose``, the believed pose) laid over it, same geometry."""
+        """``grid`` with one scan (taken at ``sensor_pose``, the believed pose) laid over it, same geometry.
+
+        Observed: the polygon of the beams' ends (each pulled back half a cell; the sensor is a vertex when the
+        beams do not close a full circle), filled -- one beam per degree leaves cells unvisited between beams
+        beyond ~3 m at 5 cm cells, and a known wall drawn there would survive as a dotted line the planner's
+        inflation closes -- plus the cells of the hits, which are occupied.  Beams at or beyond ``max_range_m``
+        (inf/NaN) observe free space up to it."""
+        import cv2
+
         if not isinstance(grid, OccupancyGrid):
             raise InvalidInputError(f"ObstacleLayer.over needs the known OccupancyGrid, got {type(grid).__name__}")
+        pose = sensor_pose.as_array() if isinstance(sensor_pose, Pose2D) else np.asarray(sensor_pose, dtype=float).reshape(-1)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise InvalidInputError(f"sensor_pose must be a finite Pose2D or (x, y, yaw), got {pose!r}")
+        a = np.asarray(angles_rad, dtype=float).reshape(-1)
+        r = np.asarray(ranges_m, dtype=float).reshape(-1)
+        if a.shape != r.shape or a.size == 0:
+            raise InvalidInputError(f"angles_rad {a.shape} and ranges_m {r.shape} must have the same, non-zero length")
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError("angles_rad must be finite")
+        rmax = float(max_range_m)
+        if not (math.isfinite(rmax) and rmax > 0):
+            raise InvalidInputError(f"max_range_m must be > 0, got {max_range_m}")
+        if np.any(r[np.isfinite(r)] < 0):
+            raise InvalidInputError("ranges_m must be >= 0")
         h, w = grid.shape
         res = grid.resolution_m
-        layer = OnlineCostmap(CostmapConfig(resolution_m=res, origin_xy=grid.origin_xy, width_m=w * res,
-                                            height_m=h * res, max_range_m=float(max_range_m)))
-        if layer._logodds.shape != (h, w):  # ceil of w*res/res must give w back
-            raise InvalidInputError(f"ObstacleLayer: the layer's shape {layer._logodds.shape} differs from the grid's "
-                                    f"{(h, w)}")
-        layer.integrate(sensor_pose, angles_rad, ranges_m)
-        hits = layer._logodds > layer.config.occupied_threshold
-        seen = layer._seen
-        keep = np.asarray(grid.occupied) & ~seen if self.clear_static else np.asarray(grid.occupied)
-        occ = hits | keep
+        x0, y0 = grid.origin_xy
+        order = np.argsort(a, kind="stable")  # a scan's beams in angle order (a fan stays one piece)
+        a, r = a[order], r[order]
+        hit = np.isfinite(r) & (r < rmax)
+        reach = np.maximum(np.where(hit, r, rmax) - 0.5 * res, 0.0)
+        ang = pose[2] + a
+        # cell coordinates with cv2's convention (integer = cell centre)
+        u = (pose[0] + reach * np.cos(ang) - x0) / res - 0.5
+        v = (pose[1] + reach * np.sin(ang) - y0) / res - 0.5
+        gaps = np.diff(np.concatenate([a, [a[0] + 2.0 * math.pi]]))
+        closed = a.size >= 3 and gaps.max() <= 2.5 * float(np.median(gaps))  # the beams go all the way round
+        poly = np.column_stack([u, v])
+        if not closed:
+            poly = np.vstack([[(pose[0] - x0) / res - 0.5, (pose[1] - y0) / res - 0.5], poly])
+        shift = 4
+        pts = np.round(np.clip(poly, -1e5, 1e5) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2)
+        seen = np.zeros((h, w), dtype=np.uint8)
+        cv2.fillPoly(seen, [pts], 1, lineType=cv2.LINE_8, shift=shift)
+        seen = seen.astype(bool)
+        hits = np.zeros((h, w), dtype=bool)
+        if hit.any():
+            hx = pose[0] + r[hit] * np.cos(ang[hit])
+            hy = pose[1] + r[hit] * np.sin(ang[hit])
+            cols = np.floor((hx - x0) / res).astype(np.int64)
+            rows = np.floor((hy - y0) / res).astype(np.int64)
+            inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+            hits[rows[inside], cols[inside]] = True
+        seen |= hits
+        known = np.asarray(grid.occupied)
+        occ = hits | (known & ~seen if self.clear_static else known)
         unknown = None if grid.unknown is None else (np.asarray(grid.unknown) & ~seen & ~occ)
         return OccupancyGrid(occ, res, tuple(grid.origin_xy), unknown=unknown)

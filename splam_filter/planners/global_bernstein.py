@@ -53,7 +53,7 @@ from splam_filter.core.errors import (ConfigError, GoalInvalidError, InvalidInpu
                                       StartInvalidError)
 from splam_filter.core.robot import ROBOT_RADIUS_M
 from splam_filter.core.types import Goal, OccupancyGrid, Plan, PlanningRequest
-from splam_filter.planners._common import DistanceField, resolve_goal
+from splam_filter.planners._common import DistanceField, check_pose_valid, resolve_goal
 
 __all__ = ["FaceAwayFromRoute", "GlobalBernstein", "GridPathConfig", "GridPathPlanner"]
 
@@ -370,8 +370,24 @@ class GlobalBernstein:
         s = request.start
         # a goal the request's grid marks as taken (a scan laid over the known grid: ObstacleLayer) is moved to
         # the nearest free cell within its tolerance, as NavStack does (Nav2's planner tolerance)
-        g, goal_adjustment = resolve_goal(request.world, request.goal, self.global_planner.config.robot_radius_m,
-                                          self.min_remaining_tolerance_m, self.goal_policy, generator=repr(self))
+        # only a goal the grid rule refuses (bare radius) moves; it moves to a cell with the curve's own clearance
+        # (radius + clearance margin, 0.28 m: the NLP keeps it along the whole curve) if there is one in reach,
+        # else to one free by the grid rule
+        bcfg = self.local_optimizer.config
+        r0 = self.global_planner.config.robot_radius_m
+        g, goal_adjustment = request.goal, None
+        try:
+            check_pose_valid(request.world, (g.x, g.y), r0, "goal")
+        except GoalInvalidError:
+            for radius in (max(r0, bcfg.robot_radius_m) + bcfg.clearance_margin_m, r0):
+                try:
+                    g, goal_adjustment = resolve_goal(request.world, request.goal, radius,
+                                                      self.min_remaining_tolerance_m, self.goal_policy,
+                                                      generator=repr(self))
+                    break
+                except GoalInvalidError:
+                    if radius == r0:
+                        raise
         if goal_adjustment is not None:
             request = dataclasses.replace(request, goal=g)
         wps, target = self.global_planner.within_horizon(request.world, (s.x, s.y), (g.x, g.y),

@@ -162,3 +162,35 @@ def test_start_facing_reaches_the_navigator_and_stays_out_of_old_keys():
     assert "start_facing" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
     with pytest.raises(UnknownNameError):
         ExperimentConfig("x", (Group(("map1",)),), start_facing="north")
+
+
+def test_obstacle_layer_reaches_the_navigator_and_stays_out_of_old_keys():
+    """``RunSpec.obstacle_layer`` (``--obstacle-layer``): None / False keep old keys and give the navigator the known
+    grid alone; True adds the range sensor and the layer and is in the key; the navstack (no known grid) refuses it."""
+    import json
+
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose, plan_experiment
+    from splam_filter.planners.costmap import ObstacleLayer
+    from splam_filter.sim.maps import load_map
+    from splam_filter.sim.navigator import map_knowledge
+    from splam_filter.sim.world import CameraConfig, World
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "obstacle_layer" not in json.loads(plain.key())
+    assert RunSpec(map="map1", scorer="q", obstacle_layer=False).key() == plain.key()
+    on = RunSpec(map="map1", scorer="q", obstacle_layer=True)
+    assert json.loads(on.key())["obstacle_layer"] is True and RunSpec.from_dict(on.to_dict()) == on
+    with pytest.raises(ConfigError, match="navstack"):
+        RunSpec(map="map5", planner="navstack", obstacle_layer=True)
+    with pytest.raises(ConfigError, match="bool"):
+        RunSpec(map="map1", obstacle_layer="yes")
+    cfg, _ = compose(None, maps="map1", obstacle_layer=True)
+    assert cfg.to_dict()["obstacle_layer"] is True
+    assert {s.obstacle_layer for s in plan_experiment(cfg, "/nonexistent-out").specs} == {True}
+    assert "obstacle_layer" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
+    spec = load_map("map1")
+    with World.from_spec(spec, camera=CameraConfig(width_px=64, height_px=48)) as world:
+        kw = map_knowledge(spec, world, known_map=True, obstacle_layer=True)
+        assert set(kw) == {"grid", "range_sensor", "obstacle_layer"} and isinstance(kw["obstacle_layer"], ObstacleLayer)
+        with pytest.raises(ConfigError, match="known map"):
+            map_knowledge(spec, world, known_map=False, obstacle_layer=True)

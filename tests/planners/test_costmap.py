@@ -109,3 +109,70 @@ def test_bad_inputs_are_rejected():
         cm.integrate((0.0, 0.0, 0.0), np.zeros(3), np.zeros(2))
     with pytest.raises(InvalidInputError):
         cm.integrate((0.0, np.nan, 0.0), np.zeros(1), np.ones(1))
+
+
+# ------------------------------------------------------------ ObstacleLayer: a scan laid over the known grid
+def _known_wall(x_wall: float):
+    """A known 10 m x 10 m grid (0.1 m cells) with a wall column at x = x_wall and a free rest."""
+    from splam_filter.core.types import OccupancyGrid
+
+    occ = np.zeros((100, 100), dtype=bool)
+    occ[:, int((x_wall + 5.0) / 0.1)] = True
+    return OccupancyGrid(occ, 0.1, (-5.0, -5.0))
+
+
+def test_obstacle_layer_puts_what_the_scan_sees_where_it_is_relative_to_the_believed_pose():
+    from splam_filter.planners.costmap import ObstacleLayer
+
+    known = _known_wall(2.05)  # the known wall, drawn in the believed frame: 0.3 m off
+    a, r = wall_scan(2.35, n=121)  # what is there: the sensor sees the wall 2.35 m ahead of the believed pose
+    g = ObstacleLayer().over(known, Pose2D(0.0, 0.0, 0.0), a, r, 4.0)
+    assert g.shape == known.shape and g.resolution_m == known.resolution_m and g.origin_xy == known.origin_xy
+    assert g.is_occupied([[2.38, 0.0]])[0]  # the hit
+    assert not g.is_occupied([[2.05, 0.0]])[0]  # seen through: the known cell is cleared
+    assert g.is_occupied([[2.05, 4.5]])[0]  # outside the 60 deg field of view: the known grid's value
+    kept = ObstacleLayer(clear_static=False).over(known, Pose2D(0.0, 0.0, 0.0), a, r, 4.0)
+    assert kept.is_occupied([[2.05, 0.0]])[0] and kept.is_occupied([[2.38, 0.0]])[0]  # Nav2's max of the layers
+    # nothing within range: the beams clear up to max range, nothing is marked
+    empty = ObstacleLayer().over(known, Pose2D(0.0, 0.0, 0.0), a, np.full_like(a, np.inf), 4.0)
+    assert not empty.is_occupied([[2.05, 0.0], [2.38, 0.0]]).any()
+
+
+def test_obstacle_layer_keeps_unknown_only_where_the_scan_did_not_look_and_refuses_bad_input():
+    from splam_filter.core.types import OccupancyGrid
+    from splam_filter.planners.costmap import ObstacleLayer
+
+    known = _known_wall(2.05)
+    unknown = OccupancyGrid(known.occupied, 0.1, known.origin_xy, unknown=np.ones(known.shape, dtype=bool) & ~known.occupied)
+    a, r = wall_scan(2.35)
+    g = ObstacleLayer().over(unknown, Pose2D(0.0, 0.0, 0.0), a, r, 4.0)
+    assert not g.unknown[g.world_to_cell([[1.0, 0.0]])].any() and g.unknown[g.world_to_cell([[-3.0, -3.0]])].all()
+    with pytest.raises(InvalidInputError, match="OccupancyGrid"):
+        ObstacleLayer().over(np.zeros((10, 10)), Pose2D(0.0, 0.0, 0.0), a, r, 4.0)
+    with pytest.raises(InvalidInputError, match="finite"):
+        ObstacleLayer().over(known, (0.0, float("nan"), 0.0), a, r, 4.0)
+    with pytest.raises(ConfigError, match="clear_static"):
+        ObstacleLayer(clear_static=1)
+
+
+def test_obstacle_layer_observes_the_whole_fan_between_beams_not_only_the_beams():
+    """One beam per degree is 7 cm apart 4 m out, more than a 5 cm cell: the polygon of the beam ends is
+    observed, so a known ring drawn 4 m out in the believed frame is cleared in every cell, not left dotted."""
+    from splam_filter.core.types import OccupancyGrid
+    from splam_filter.planners.costmap import ObstacleLayer
+
+    res = 0.05
+    n = int(12.0 / res)
+    xs = -6.0 + (np.arange(n) + 0.5) * res
+    X, Y = np.meshgrid(xs, xs)
+    ring = np.abs(np.hypot(X, Y) - 4.0) < 0.03
+    known = OccupancyGrid(ring, res, (-6.0, -6.0))
+    a = np.arange(360) * (2.0 * math.pi / 360)
+    g = ObstacleLayer().over(known, Pose2D(0.0, 0.0, 0.3), a, np.full(360, 5.0), 6.0)
+    assert ring.sum() > 100 and not (g.occupied & ring).any()
+    assert g.occupied[np.abs(np.hypot(X, Y) - 5.0) < 0.03].mean() > 0.3  # the hits, one cell per beam
+    # a 90 deg field of view: the fan from the sensor, the ring outside it kept
+    a90 = np.linspace(-math.pi / 4, math.pi / 4, 91)
+    g90 = ObstacleLayer().over(known, Pose2D(0.0, 0.0, 0.0), a90, np.full(91, np.inf), 6.0)
+    ahead = ring & (X > 0) & (np.abs(Y) < 0.9 * X)
+    assert ahead.any() and not (g90.occupied & ahead).any() and g90.occupied[ring & (X < 0)].all()

@@ -214,3 +214,35 @@ def test_face_away_from_route_faces_back_along_the_first_leg(training_grid):
     occ[:, occ.shape[1] // 2] = True  # a wall from south to north: no path east
     boxed = dataclasses.replace(training_grid, occupied=occ)
     assert FaceAwayFromRoute()(Pose2D(1.2, 1.5, 0.0), Goal(6.0, 1.5, 0.3), boxed) is None
+
+
+def test_a_goal_the_grid_marks_taken_is_moved_to_the_nearest_free_cell_within_its_tolerance(training_grid):
+    """A scan laid over the known grid (ObstacleLayer) can put a real obstacle next to the believed goal: as
+    NavStack does (Nav2's planner tolerance), the plan goes to the nearest free cell within the goal's tolerance,
+    keeps the remaining tolerance, and says so; ``strict`` keeps the error; none free within it: the error."""
+    from splam_filter.core.errors import GoalInvalidError
+    from splam_filter.core.types import OccupancyGrid
+
+    goal = Goal(3.5, 6.0, 0.3)
+    occ = np.array(training_grid.occupied)
+    r, c = training_grid.world_to_cell(np.array([3.5, 6.12]))
+    occ[r, c] = True  # one obstacle cell 0.12 m north of the goal: the goal's robot disc is not free
+    grid = OccupancyGrid(occ, training_grid.resolution_m, training_grid.origin_xy)
+    req = PlanningRequest(start=Pose2D(3.5, 4.0, math.pi / 2), goal=goal, world=grid, seed=0)
+    plan = GlobalBernstein().plan(req)
+    adj = plan.info["goal_adjustment"]
+    assert adj is not None and 0.05 < adj["distance_m"] <= 0.25 and "goal" in adj["reason"]
+    end = plan.trajectory.end
+    assert math.hypot(end.x - adj["adjusted"][0], end.y - adj["adjusted"][1]) <= adj["adjusted"][2] + 1e-6
+    assert math.hypot(end.x - goal.x, end.y - goal.y) <= goal.tolerance_m  # still reaches the original goal
+    assert GlobalBernstein().plan(dataclasses.replace(req, world=training_grid)).info["goal_adjustment"] is None
+    strict = GlobalBernstein(goal_policy="strict").plan(req)  # the curve refuses the goal: the fallback arc
+    assert strict.info["goal_adjustment"] is None and "GoalInvalidError" in strict.info["fallback"]["error"]
+    with pytest.raises(GoalInvalidError):
+        GlobalBernstein(goal_policy="strict", fallback_arcs=None).plan(req)
+    with pytest.raises(GoalInvalidError, match="tolerance"):
+        GlobalBernstein().plan(dataclasses.replace(req, goal=Goal(3.5, 6.0, 0.06)))
+    with pytest.raises(ConfigError, match="goal_policy"):
+        GlobalBernstein(goal_policy="nearest")
+    with pytest.raises(ConfigError, match="min_remaining"):
+        GlobalBernstein(min_remaining_tolerance_m=0.0)

@@ -224,6 +224,52 @@ def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
     assert g.unknown[g.world_to_cell([[7.9, 10.9]])].all()
 
 
+def test_an_obstacle_layer_lays_the_current_scan_over_the_known_grid_at_the_believed_pose(world):
+    """``obstacle_layer``: before every plan the scan taken now is laid over the known grid -- a wall the known grid
+    has but the world has not is cleared where the scan sees through it, the real walls the scan hits are marked,
+    cells the scan never looked at keep the known grid's value; the robot still knows the map elsewhere."""
+    from splam_filter.core.types import OccupancyGrid
+    from splam_filter.planners.costmap import ObstacleLayer
+    from splam_filter.sim.sensors import RangeSensor
+
+    seen = []
+
+    class Spy:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def plan(self, request):
+            seen.append(request.world)
+            return self.inner.plan(request)
+
+    spec = world.spec
+    truth = map_to_grid(spec)
+    occ = np.array(truth.occupied)
+    occ[truth.world_to_cell(np.array([[x, 5.0] for x in np.arange(2.5, 4.6, 0.05)]))] = True  # a phantom wall
+    known = OccupancyGrid(occ, truth.resolution_m, truth.origin_xy)
+    robot = DiffDriveRobot(world)
+    nav = Navigator(robot, Spy(line()), FakeGroundTruthSlam(robot, _wall_points(spec)), NavigatorConfig(max_cycles=1),
+                    grid=known, range_sensor=RangeSensor(world), obstacle_layer=ObstacleLayer())
+    nav.run(START, GOAL, np.random.default_rng(0))
+    assert len(seen) == 1
+    g = seen[0]
+    assert g.shape == known.shape and g.origin_xy == known.origin_xy
+    phantom = np.array([[x, 5.0] for x in np.arange(2.5, 4.0, 0.05)])  # 2.8 m ahead: 1 beam per 5 cm
+    assert not g.is_occupied(phantom).any()  # the phantom wall, seen through, every cell of it
+    assert g.is_occupied([[4.3, 5.0]])[0]  # behind the face of box 4 the scan hit: not observed, kept
+    assert g.is_occupied([[3.5, 0.0]])[0]  # the south wall the scan hits
+    assert known.is_occupied([[3.5, 5.0]])[0]  # the known grid itself is not changed
+    with pytest.raises(ConfigError, match="grid"):
+        Navigator(robot, line(), FakeGroundTruthSlam(robot, _wall_points(spec)), range_sensor=RangeSensor(world),
+                  obstacle_layer=ObstacleLayer())
+    with pytest.raises(ConfigError, match="range_sensor"):
+        Navigator(robot, line(), FakeGroundTruthSlam(robot, _wall_points(spec)), grid=known,
+                  obstacle_layer=ObstacleLayer())
+    with pytest.raises(TypeError, match="ObstacleLayer"):
+        Navigator(robot, line(), FakeGroundTruthSlam(robot, _wall_points(spec)), grid=known,
+                  range_sensor=RangeSensor(world), obstacle_layer="on")
+
+
 def test_a_planning_failure_on_a_stale_costmap_clears_it_and_replans_once_and_says_so(world):
     """Nav2's ClearCostmap recovery: a blob of stale cells (a scan integrated at a wrong pose) makes the planner
     fail; the navigator clears the costmap to the current scan, replans, and records it.  With no clears
