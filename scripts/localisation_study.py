@@ -19,7 +19,8 @@ fit was trusted, the share trusted, and the raw odometry's error beside them.  S
 session default: the last 600 frames), ``path3`` (the last 3 m of path), ``all`` (every frame of the map), and
 ``all_weighted`` (every frame, each weighted -- rotation, scale and translation -- by the inverse of its odometry's
 expected variance, which grows with the path driven since the map began: the early, accurate odometry anchors the
-fit).  Run it on the TRAINING map: a
+fit), and ``increments`` (SLAM as visual odometry: rotation and start anchored by the first trusted fit, then
+SLAM's own displacements at the latest 3 m window's scale; :func:`_replay_increments`).  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """
@@ -150,7 +151,47 @@ def replay(frames: list[dict], bfc: np.ndarray) -> dict:
                 p = est.world_from_slam.apply(S[n - 1][:3, 3][None])[0]
                 errs.append(float(np.hypot(*(p[:2] - G[n - 1, :2]))))
         out[name] = {"trusted_share": round(trusted / len(frames), 3), "error_m": _stats(np.asarray(errs))}
+    out["increments"] = _replay_increments(S, W, G, path, bfc)
     return out
+
+
+def _replay_increments(S, W, G, path, bfc) -> dict:
+    """``increments``: SLAM as visual odometry.  The rotation and the start are anchored by the first trusted fit of
+    the whole map so far (early, while the odometry is still accurate); from then on the believed position moves
+    by SLAM's own camera displacement, rotated by the anchored rotation and scaled by the latest ``path3`` fit's
+    scale (refit every 15 frames).  The odometry then gives only the scale, not the heading: its heading drift is
+    what a window fit imports (module docstring)."""
+    C = np.asarray([s[:3, 3] for s in S])
+    anchor, scale, pos, errs, trusted = None, None, None, [], 0
+    for n in range(1, len(S) + 1):
+        if n >= MIN_POSES and (n - MIN_POSES) % REFIT_EVERY == 0:
+            if anchor is None:
+                try:
+                    est = _fit(S[:n], W[:n], bfc)
+                    if est.trustworthy:
+                        anchor = est.world_from_slam
+                        pos = anchor.apply(C[n - 1][None])[0]
+                        scale = anchor.scale
+                except Exception:  # noqa: BLE001 -- degenerate: no anchor yet
+                    pass
+            else:
+                k = int(np.searchsorted(path[:n], path[n - 1] - 3.0, side="left"))
+                k = max(0, min(k, n - MIN_POSES))
+                try:
+                    est = _fit(S[k:n], W[k:n], bfc)
+                    if est.trustworthy:
+                        scale = est.world_from_slam.scale
+                except Exception:  # noqa: BLE001
+                    pass
+        if anchor is None:
+            continue
+        if pos is None or n - 1 == 0:
+            continue
+        if errs or trusted:  # move by this frame's SLAM displacement
+            pos = pos + scale * (anchor.R @ (C[n - 1] - C[n - 2]))
+        trusted += 1
+        errs.append(float(np.hypot(*(pos[:2] - G[n - 1, :2]))))
+    return {"trusted_share": round(trusted / len(S), 3), "error_m": _stats(np.asarray(errs))}
 
 
 def _stats(e: np.ndarray) -> dict:

@@ -38,3 +38,18 @@ def test_replay_measures_each_strategy_against_the_truth(load_script):
     # a recent window follows the drifting odometry; weighting the early, accurate odometry anchors the fit
     assert out["all_weighted"]["error_m"]["last"] < 0.5 * out["path3"]["error_m"]["last"]
     assert out["path3"]["error_m"]["last"] > 0.5 * odo["last"]
+
+
+def test_increments_take_only_the_scale_from_the_drifting_odometry(load_script):
+    """``increments``: SLAM's own displacements, rotated by the first trusted fit and scaled by the recent window:
+    with SLAM an exact Sim(3) of the truth and the odometry's heading drifting, it ends far closer than the window
+    fit that follows the odometry (and trusted from the anchor on)."""
+    mod = load_script("localisation_study")
+    frames, bfc = _frames()
+    out = mod.replay(frames, bfc)
+    inc = out["increments"]
+    assert inc["trusted_share"] > 0.9 and inc["error_m"]["n"] > 800
+    assert inc["error_m"]["last"] < 0.3 * out["path3"]["error_m"]["last"]
+    # without drift the odometry is the truth and every strategy is near it
+    exact = mod.replay(_frames(drift_rad_per_m=0.0)[0], bfc)
+    assert exact["increments"]["error_m"]["max"] < 0.1
