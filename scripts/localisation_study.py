@@ -20,7 +20,10 @@ session default: the last 600 frames), ``path3`` (the last 3 m of path), ``all``
 ``all_weighted`` (every frame, each weighted -- rotation, scale and translation -- by the inverse of its odometry's
 expected variance, which grows with the path driven since the map began: the early, accurate odometry anchors the
 fit), and ``increments`` (SLAM as visual odometry: rotation and start anchored by the first trusted fit, then
-SLAM's own displacements at the latest 3 m window's scale; :func:`_replay_increments`).  Run it on the TRAINING map: a
+SLAM's own displacements at the latest 3 m window's scale; :func:`_replay_increments`).  Measured on the training
+map (``docs/results/localisation_study_training_c.json``, seeds 0-2, the runs of ``_a`` again, identical): increments
+is WORSE than every fit, median 0.29-0.58 m against 0.16-0.20 m for path3 -- own SLAM's local scale and rotation do
+not dead-reckon 12 m better than the wheel odometry; it stays a replayed strategy, not a mode of the tracker.  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """

@@ -821,17 +821,20 @@ def localisation_section(lines: list[str]) -> None:
     files = sorted((REPO / "docs" / "results").glob("localisation_study*.json"))
     if not files:
         return
-    names = ("frames600", "path3", "all", "all_weighted")
     lines += ["### Where the robot believes it is: the metric frame's fit strategies replayed", "",
               "Produced by `scripts/localisation_study.py`: eval runs recorded frame by frame (SLAM, odometry and true "
               "poses of SLAM's first map), then each fit strategy of the metric frame replayed on the same frames "
               "(refit every 15 frames from what was known then): the believed camera position's error against the "
               "truth over the frames the fit was trusted (median / at the run's end, m) and the share trusted. "
               "frames600 is the session default, path3 the `--metric-window 3` the runs used; all / all_weighted fit "
-              "every frame of the map (weighted: by the inverse of a generic odometry variance growing with the path).",
-              ""]
+              "every frame of the map (weighted: by the inverse of a generic odometry variance growing with the path); "
+              "increments (files that have it) integrates SLAM's own displacements, rotation anchored by the first "
+              "trusted fit, scale from the recent 3 m window: SLAM as visual odometry, the odometry giving the scale "
+              "only.", ""]
     for path in files:
         d = load(path) or {}
+        names = tuple(n for n in ("frames600", "path3", "all", "all_weighted", "increments")
+                      if any(n in r for r in d.get("runs", [])))
         sp = d.get("spec") or {}
         lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {sp.get('map')} {sp.get('task')}, "
                   f"{sp.get('planner')} / {sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window "
