@@ -123,7 +123,9 @@ def test_eval_not_built_options_say_so(tmp_path, capsys):
     for args, text in ((["--quick", "--ray", "no-address"], "is not a Ray address"),
                        (["--quick", "--scorer", "svm", "--camera", "default"], "--svm-model"),
                        (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),
-                       (["--quick", "--max-steps", "3"], "flags of eval steps")):
+                       (["--quick", "--max-steps", "3"], "flags of eval steps"),
+                       (["--map", "map5", "--planner", "navstack", "--obstacle-layer"], "drop --obstacle-layer"),
+                       (["steps", "--obstacle-layer"], "--obstacle-layer is a navigation flag")):
         assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
         assert text in capsys.readouterr().err
 
