@@ -197,11 +197,8 @@ def test_collision_ends_the_run(world):
     assert res.outcome is NavOutcome.COLLISION and "box_0" in res.message
 
 
-def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
-    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
-    from splam_filter.sim.sensors import RangeSensor
-
-    seen = []
+def _world_spy(seen: list):
+    """A generator class that records every request's ``world`` in ``seen`` and plans with its inner one."""
 
     class Spy:
         def __init__(self, inner):
@@ -210,6 +207,16 @@ def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
         def plan(self, request):
             seen.append(request.world)
             return self.inner.plan(request)
+
+    return Spy
+
+
+def test_online_costmap_from_the_range_sensor_is_what_the_planner_sees(world):
+    from splam_filter.planners.costmap import CostmapConfig, OnlineCostmap
+    from splam_filter.sim.sensors import RangeSensor
+
+    seen = []
+    Spy = _world_spy(seen)
 
     spec = world.spec
     robot = DiffDriveRobot(world)
@@ -233,14 +240,7 @@ def test_an_obstacle_layer_lays_the_current_scan_over_the_known_grid_at_the_beli
     from splam_filter.sim.sensors import RangeSensor
 
     seen = []
-
-    class Spy:
-        def __init__(self, inner):
-            self.inner = inner
-
-        def plan(self, request):
-            seen.append(request.world)
-            return self.inner.plan(request)
+    Spy = _world_spy(seen)
 
     spec = world.spec
     truth = map_to_grid(spec)
