@@ -206,7 +206,7 @@ def test_eval_quick_end_to_end(tmp_path):
         assert rec["rrd"] and (out / "rrd" / rec["rrd"].split("/")[-1]).stat().st_size > 0
         # a SLAM failure records where it happened (true pose) and what the camera faced there; none: neither
         assert (rec["failure_reason"] is None) == (rec["failure_pose"] is None) == (rec["failure_view"] is None)
-        assert (rec["failure_reason"] is None) == (rec["failure_decision"] is None)
+        assert (rec["failure_reason"] is None) == (rec["failure_decision"] is None) == (rec["failure_errors"] is None)
         if rec["failure_decision"] is not None and sc == "naive":
             assert rec["failure_decision"] in ("no_filter", "initialisation")
         if rec["failure_view"] is not None:

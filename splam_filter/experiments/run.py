@@ -123,6 +123,9 @@ class RunRecord:
     # metric_frame_untrusted: NavResult.blind_cycles)
     blind_cycles: dict[str, int] | None = None
     start_turn_deg: float | None = None  # RunSpec.start_facing: the in-place turn before SLAM started
+    # the first failure verdict's errors (step rule: step_translation_error_m, step_rotation_error_deg; absolute
+    # rule: position_error_m, angle_error_deg; None where not computed): how far over its bound a failure was
+    failure_errors: dict[str, float | None] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -467,7 +470,18 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
         direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
-        blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg)
+        blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg, failure_errors=_failure_errors(fail))
+
+
+def _failure_errors(fail) -> dict[str, float | None] | None:
+    """``RunRecord.failure_errors`` from the first :class:`~splam_filter.slam.failure.FailureVerdict` (None: none)."""
+    if fail is None:
+        return None
+    out: dict[str, float | None] = {}
+    for name in ("step_translation_error_m", "step_rotation_error_deg", "position_error_m", "angle_error_deg"):
+        v = getattr(fail, name, None)
+        out[name] = round(float(v), 4) if v is not None and math.isfinite(float(v)) else None
+    return out
 
 
 def _failure_decision(res) -> str | None:

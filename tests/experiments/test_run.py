@@ -174,3 +174,18 @@ def test_bernstein_dir_stack_and_the_records_direction_switch_count():
     assert repr(naive).startswith("SlamDirection<") and _direction_switches(naive) == 0
     plain, _, _ = build_generator(RunSpec(map="map1", planner="bernstein", scorer="q"))
     assert _direction_switches(plain) is None
+
+
+def test_failure_errors_keep_the_first_verdicts_errors_and_none_where_not_computed():
+    """``RunRecord.failure_errors``: the first failure verdict's step and absolute errors, NaN as None; no failure:
+    None (how far over its bound a failure was: the random walks' step translation errors sit at 0.25-0.27 m)."""
+    import math
+
+    from splam_filter.experiments.run import _failure_errors
+    from splam_filter.slam.failure import FailureReason, FailureVerdict
+
+    assert _failure_errors(None) is None
+    v = FailureVerdict(True, FailureReason.STEP_TRANSLATION_ERROR, math.nan, 2.5, 120, 4.0, True,
+                       step_translation_error_m=0.26123, step_rotation_error_deg=1.5)
+    assert _failure_errors(v) == {"step_translation_error_m": 0.2612, "step_rotation_error_deg": 1.5,
+                                  "position_error_m": None, "angle_error_deg": 2.5}
