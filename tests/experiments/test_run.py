@@ -21,13 +21,24 @@ from splam_filter.experiments.spec import RunSpec
 TABLE = Path(__file__).resolve().parents[2] / "docs" / "results" / "steps_till_failure" / "qtable.npz"
 
 
-def test_q_scores_with_the_shipped_table_at_its_threshold_the_prior_on_request_or_a_given_table():
-    from splam_filter.core.shipped import default_threshold
+def test_q_scores_with_the_shipped_table_at_its_threshold_the_prior_on_request_or_a_given_table(tmp_path):
+    from splam_filter.core.shipped import default_table, default_threshold
 
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q"))
     assert isinstance(scorer, QTableScorer) and table.startswith("shipped own_fast")
     assert th == pytest.approx(default_threshold("own")) and scorer.table.visits is not None
+    # ORB-SLAM3's own threshold, measured on ORB-SLAM3 transitions (scripts/orbslam3_transfer.py --record-table)
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", slam="orbslam3"))
+    assert th == pytest.approx(default_threshold("orbslam3")) and th != pytest.approx(default_threshold("own"))
+    assert "threshold measured for orbslam3" in table
+    # a table without one for the backend: own SLAM's, and the record says it is transferred
+    own_only = default_table()
+    meta = dict(own_only.metadata)
+    meta["thresholds"] = {"own": own_only.threshold("own")}
+    meta.pop("threshold_provenance", None)
+    path = type(own_only)(own_only.array, provenance=own_only.provenance, visits=own_only.visits, metadata=meta,
+                          n3d_max=own_only.n3d_max).save(tmp_path / "own_only.npz")
+    scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", slam="orbslam3", table=str(path)))
     assert th == pytest.approx(default_threshold("own")) and "transferred from own (not measured)" in table
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", table="prior"))
     assert isinstance(scorer, QTableScorer) and th == Q_THRESHOLD and table == PRIOR_TABLE == "reward prior"
