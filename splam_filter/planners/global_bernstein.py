@@ -321,7 +321,12 @@ class GlobalBernstein:
 
     A :class:`~splam_filter.core.protocols.TrajectoryGenerator` (module docstring).  ``global_planner`` /
     ``local_optimizer`` expose the two parts explicitly (the navigator checks their robot radius).
-    The request's ``world`` must be the known grid (an :class:`OccupancyGrid`).
+    The request's ``world`` must be the known grid (an :class:`OccupancyGrid`).  ``goal_policy``
+    ``"nearest_free"`` (default): a goal the grid rule refuses -- a scan laid over the grid
+    (:class:`~splam_filter.planners.costmap.ObstacleLayer`) can mark the cells next to the believed goal -- is moved
+    to the nearest free cell within ``Goal.tolerance_m - min_remaining_tolerance_m``, first one with the curve's own
+    clearance (radius + ``clearance_margin_m``), recorded in ``Plan.info["goal_adjustment"]`` as NavStack records
+    it; ``"strict"``: the curve planner refuses it (and the fallback arc runs).
     """
 
     def __init__(self, bernstein=None, global_planner: GridPathPlanner | None = None, *,
