@@ -89,6 +89,27 @@ class CostmapConfig:
             raise ConfigError("CostmapConfig: more than 4e7 cells; raise resolution_m or shrink the extent")
 
 
+def _check_scan(sensor_pose, angles_rad, ranges_m, max_range_m) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """One scan's inputs as arrays (pose (3,), angles (N,), ranges (N,), max range), or InvalidInputError naming
+    what is wrong: a non-finite pose, angles and ranges of different lengths, non-finite angles, negative ranges,
+    a max range that is not > 0."""
+    pose = sensor_pose.as_array() if isinstance(sensor_pose, Pose2D) else np.asarray(sensor_pose, dtype=float).reshape(-1)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise InvalidInputError(f"sensor_pose must be a finite Pose2D or (x, y, yaw), got {pose!r}")
+    a = np.asarray(angles_rad, dtype=float).reshape(-1)
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    if a.shape != r.shape:
+        raise InvalidInputError(f"angles_rad {a.shape} and ranges_m {r.shape} must have the same length")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError("angles_rad must be finite")
+    rmax = float(max_range_m)
+    if not (math.isfinite(rmax) and rmax > 0):
+        raise InvalidInputError(f"max_range_m must be > 0, got {max_range_m}")
+    if np.any(r[np.isfinite(r)] < 0):
+        raise InvalidInputError("ranges_m must be >= 0")
+    return pose, a, r, rmax
+
+
 class OnlineCostmap:
     """Integrates planar range scans into an occupancy grid (world frame)."""
 
@@ -121,20 +142,8 @@ class OnlineCostmap:
         (default: the config's) mean no hit within range.
         """
         c = self.config
-        pose = sensor_pose.as_array() if isinstance(sensor_pose, Pose2D) else np.asarray(sensor_pose, dtype=float).reshape(-1)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise InvalidInputError(f"sensor_pose must be a finite Pose2D or (x, y, yaw), got {pose!r}")
-        a = np.asarray(angles_rad, dtype=float).reshape(-1)
-        r = np.asarray(ranges_m, dtype=float).reshape(-1)
-        if a.shape != r.shape:
-            raise InvalidInputError(f"angles_rad {a.shape} and ranges_m {r.shape} must have the same length")
-        if not np.all(np.isfinite(a)):
-            raise InvalidInputError("angles_rad must be finite")
-        rmax = c.max_range_m if max_range_m is None else float(max_range_m)
-        if not (math.isfinite(rmax) and rmax > 0):
-            raise InvalidInputError(f"max_range_m must be > 0, got {max_range_m}")
-        if np.any(r[np.isfinite(r)] < 0):
-            raise InvalidInputError("ranges_m must be >= 0")
+        pose, a, r, rmax = _check_scan(sensor_pose, angles_rad, ranges_m,
+                                       c.max_range_m if max_range_m is None else max_range_m)
         hit = np.isfinite(r) & (r < rmax)
         r_free = np.where(hit, r, rmax)
         ang = pose[2] + a
@@ -222,20 +231,9 @@ class ObstacleLayer:
 
         if not isinstance(grid, OccupancyGrid):
             raise InvalidInputError(f"ObstacleLayer.over needs the known OccupancyGrid, got {type(grid).__name__}")
-        pose = sensor_pose.as_array() if isinstance(sensor_pose, Pose2D) else np.asarray(sensor_pose, dtype=float).reshape(-1)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise InvalidInputError(f"sensor_pose must be a finite Pose2D or (x, y, yaw), got {pose!r}")
-        a = np.asarray(angles_rad, dtype=float).reshape(-1)
-        r = np.asarray(ranges_m, dtype=float).reshape(-1)
-        if a.shape != r.shape or a.size == 0:
-            raise InvalidInputError(f"angles_rad {a.shape} and ranges_m {r.shape} must have the same, non-zero length")
-        if not np.all(np.isfinite(a)):
-            raise InvalidInputError("angles_rad must be finite")
-        rmax = float(max_range_m)
-        if not (math.isfinite(rmax) and rmax > 0):
-            raise InvalidInputError(f"max_range_m must be > 0, got {max_range_m}")
-        if np.any(r[np.isfinite(r)] < 0):
-            raise InvalidInputError("ranges_m must be >= 0")
+        pose, a, r, rmax = _check_scan(sensor_pose, angles_rad, ranges_m, max_range_m)
+        if a.size == 0:
+            raise InvalidInputError("ObstacleLayer.over needs at least one beam (angles_rad and ranges_m are empty)")
         h, w = grid.shape
         res = grid.resolution_m
         x0, y0 = grid.origin_xy
