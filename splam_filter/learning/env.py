@@ -90,8 +90,12 @@ class StepEnvConfig:
       :func:`splam_filter.slam.registry.register_backend`), used by the default factory;
     * ``failure``: the one failure rule's defaults (:class:`FailureConfig`);
     * ``max_steps_per_episode = 50``: the cap the paper suggests (its episodes end only at SLAM failure);
-    * ``init_attempts = 3`` manoeuvres (each with a fresh backend) per start pose, ``max_start_samples = 5``
-      start poses before :meth:`StepEnv.reset` gives up; ``init_distance_m = 0.4`` (the navigator's);
+    * ``init_attempts = 3`` manoeuvres (each with a fresh backend) per start pose, ``max_start_samples = 20``
+      start poses before :meth:`StepEnv.reset` gives up; ``init_distance_m = 0.4`` (the navigator's).  Measured
+      in ``training`` with own SLAM at the fast profile (2026-12-18, seeds 0-18): 15 of 34 random start poses
+      did not initialise (a uniform yaw often faces a plain wall or a near box), so 5 samples left about 1 reset
+      in 60 failing -- one in every unseeded ``check_env``, and in a long training run; with 20 the chance
+      is ~1e-7 and a failing sample costs ~3 s;
     * ``start_clearance_m = 0.4``: random starts are uniform over grid cells at least this far from any obstacle,
       with a uniform random yaw; ``grid_resolution_m = 0.05``;
     * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward;
@@ -108,7 +112,7 @@ class StepEnvConfig:
     failure: FailureConfig = field(default_factory=FailureConfig)
     max_steps_per_episode: int = 50
     init_attempts: int = 3
-    max_start_samples: int = 5
+    max_start_samples: int = 20
     init_distance_m: float = 0.4
     start_clearance_m: float = 0.4
     grid_resolution_m: float = 0.05

@@ -8,7 +8,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from splam_filter.core.errors import ConfigError  # noqa: E402
+from splam_filter.core.errors import ConfigError, SimulationError  # noqa: E402
 from splam_filter.core.qtable import PaperReward, n3d_bin  # noqa: E402
 from splam_filter.core.events import EventHub  # noqa: E402
 from splam_filter.learning.env import LEARNING_EPISODE, LEARNING_STEP, StepEnv, StepEnvConfig  # noqa: E402
@@ -142,5 +142,44 @@ def test_the_env_builds_on_a_map_whose_centre_is_inside_a_wall():
     try:
         p = env.robot.pose
         assert float(np.asarray(obstacle_distance_m(env.spec_map, np.array([[p.x, p.y]])))[0]) >= 0.3
+    finally:
+        env.close()
+
+
+class FakeNeverInitialises:
+    """A fake SLAM backend (unit test only): every frame NOT_INITIALIZED, as SLAM facing a plain wall."""
+
+    def __init__(self):
+        self.made = 0
+
+    def __call__(self, camera, seed):
+        from splam_filter.core.protocols import SlamOutput
+        from splam_filter.core.types import TrackingState
+
+        self.made += 1
+
+        class _B:
+            def track(self, image, t):
+                return SlamOutput(t, TrackingState.NOT_INITIALIZED, None, np.zeros((0, 3)))
+
+            def reset(self):
+                pass
+
+            def close(self):
+                pass
+
+        return _B()
+
+
+def test_reset_tries_every_start_sample_then_names_the_fix():
+    """A start that does not initialise is replaced by a new random one, ``max_start_samples`` times (the
+    default is 20: 15 of 34 random starts in ``training`` fail with own SLAM, so 5 left ~1 reset in 60 failing)."""
+    assert StepEnvConfig().max_start_samples == 20
+    fake = FakeNeverInitialises()
+    env = StepEnv(StepEnvConfig(max_start_samples=2, init_attempts=1, init_distance_m=0.1), backend_factory=fake)
+    try:
+        with pytest.raises(SimulationError, match="did not initialise at 2 random start poses.*raise init_attempts"):
+            env.reset(seed=0)
+        assert fake.made == 2  # one backend per manoeuvre, one manoeuvre per start
     finally:
         env.close()
