@@ -155,7 +155,49 @@ def replay(frames: list[dict], bfc: np.ndarray) -> dict:
                 errs.append(float(np.hypot(*(p[:2] - G[n - 1, :2]))))
         out[name] = {"trusted_share": round(trusted / len(frames), 3), "error_m": _stats(np.asarray(errs))}
     out["increments"] = _replay_increments(S, W, G, path, bfc)
+    out["compass"] = _replay_compass(S, W, G, bfc)
     return out
+
+
+def _yaw(R: np.ndarray) -> float:
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _replay_compass(S, W, G, bfc) -> dict:
+    """``compass``: wheel odometry's distance, SLAM's heading.  The wheel odometry's position error is mostly its
+    heading random walk integrated over the path; SLAM's rotation, mapped into the world by the first trusted fit's
+    rotation (fitted early, while the odometry's heading is still accurate), replaces it.  From the anchor on, the
+    believed base pose moves by each odometry increment's body-frame translation (dx, dy), turned by SLAM's heading
+    at the midpoint of the increment; the believed camera is the base through ``bfc``.  A standard visual-compass /
+    wheel-odometry dead reckoning: nothing fitted to a map."""
+    anchor, pos, errs, trusted = None, None, [], 0
+    bfc_R = bfc[:3, :3]
+    heading = [None] * len(S)
+    for n in range(1, len(S) + 1):
+        if anchor is None:
+            if n >= MIN_POSES and (n - MIN_POSES) % REFIT_EVERY == 0:
+                try:
+                    est = _fit(S[:n], W[:n], bfc)
+                    if est.trustworthy:
+                        anchor = est.world_from_slam
+                        pos = (anchor.apply(S[n - 1][:3, 3][None])[0] - (anchor.R @ S[n - 1][:3, :3] @ bfc_R.T)
+                               @ bfc[:3, 3])[:2]  # the base origin
+                except Exception:  # noqa: BLE001 -- degenerate: no anchor yet
+                    pass
+            if anchor is None:
+                continue
+        i = n - 1
+        heading[i] = _yaw(anchor.R @ S[i][:3, :3] @ bfc_R.T)
+        if heading[i - 1] is not None:
+            d = np.linalg.inv(W[i - 1]) @ W[i]  # the odometry's body-frame increment
+            mid = heading[i - 1] + 0.5 * float(np.angle(np.exp(1j * (heading[i] - heading[i - 1]))))
+            c, s_ = np.cos(mid), np.sin(mid)
+            pos = pos + np.array([c * d[0, 3] - s_ * d[1, 3], s_ * d[0, 3] + c * d[1, 3]])
+        Rb = np.array([[np.cos(heading[i]), -np.sin(heading[i])], [np.sin(heading[i]), np.cos(heading[i])]])
+        cam = pos + Rb @ bfc[:2, 3]
+        trusted += 1
+        errs.append(float(np.hypot(*(cam - G[i, :2]))))
+    return {"trusted_share": round(trusted / len(S), 3), "error_m": _stats(np.asarray(errs))}
 
 
 def _replay_increments(S, W, G, path, bfc) -> dict:
