@@ -23,7 +23,14 @@ fit), and ``increments`` (SLAM as visual odometry: rotation and start anchored b
 SLAM's own displacements at the latest 3 m window's scale; :func:`_replay_increments`).  Measured on the training
 map (``docs/results/localisation_study_training_c.json``, seeds 0-2, the runs of ``_a`` again, identical): increments
 is WORSE than every fit, median 0.29-0.58 m against 0.16-0.20 m for path3 -- own SLAM's local scale and rotation do
-not dead-reckon 12 m better than the wheel odometry; it stays a replayed strategy, not a mode of the tracker.  Run it on the TRAINING map: a
+not dead-reckon 12 m better than the wheel odometry; it stays a replayed strategy, not a mode of the tracker.  ``compass`` (odometry's distance, SLAM's heading
+anchored by the first trusted fit) and ``compass_avg`` (the anchor's yaw offset a weighted mean over every frame)
+measured on seeds 0, 2, 4 (``localisation_study_training_d024.json``, 2026-12-18): no better than the odometry
+(median 0.23 / 0.23 / 0.02 m vs path3 0.16 / 0.19 / 0.05 m; at the end 0.60 / 0.48 / 0.02 vs 0.25 / 0.44 / 0.27),
+because own SLAM's heading is not better than the wheels': its rotation relative to its first frame drifts
+4-7 deg in the first ~500 frames (about 3 m, nearly straight), then holds within ~1 deg (seeds 0 and 2, from the
+``--frames-dir`` recordings); the odometry's heading error is 1.5-4 deg.  ``scripts/own_scale_check.py`` now
+reports that drift per drive (``rotation_drift``).  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """
@@ -32,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -155,7 +163,8 @@ def replay(frames: list[dict], bfc: np.ndarray) -> dict:
                 errs.append(float(np.hypot(*(p[:2] - G[n - 1, :2]))))
         out[name] = {"trusted_share": round(trusted / len(frames), 3), "error_m": _stats(np.asarray(errs))}
     out["increments"] = _replay_increments(S, W, G, path, bfc)
-    out["compass"] = _replay_compass(S, W, G, bfc)
+    out["compass"] = _replay_compass(S, W, G, bfc, [f["truth"][:3, :3] for f in frames])
+    out["compass_avg"] = _replay_compass_avg(S, W, G, bfc, [f["truth"][:3, :3] for f in frames])
     return out
 
 
@@ -163,7 +172,7 @@ def _yaw(R: np.ndarray) -> float:
     return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
-def _replay_compass(S, W, G, bfc) -> dict:
+def _replay_compass(S, W, G, bfc, truth_R) -> dict:
     """``compass``: wheel odometry's distance, SLAM's heading.  The wheel odometry's position error is mostly its
     heading random walk integrated over the path; SLAM's rotation, mapped into the world by the first trusted fit's
     rotation (fitted early, while the odometry's heading is still accurate), replaces it.  From the anchor on, the
@@ -171,6 +180,7 @@ def _replay_compass(S, W, G, bfc) -> dict:
     at the midpoint of the increment; the believed camera is the base through ``bfc``.  A standard visual-compass /
     wheel-odometry dead reckoning: nothing fitted to a map."""
     anchor, pos, errs, trusted = None, None, [], 0
+    herr, oerr = [], []  # heading errors (deg) of SLAM's anchored heading and of the odometry, against the truth
     bfc_R = bfc[:3, :3]
     heading = [None] * len(S)
     for n in range(1, len(S) + 1):
@@ -193,11 +203,71 @@ def _replay_compass(S, W, G, bfc) -> dict:
             mid = heading[i - 1] + 0.5 * float(np.angle(np.exp(1j * (heading[i] - heading[i - 1]))))
             c, s_ = np.cos(mid), np.sin(mid)
             pos = pos + np.array([c * d[0, 3] - s_ * d[1, 3], s_ * d[0, 3] + c * d[1, 3]])
+        true_h = _yaw(truth_R[i])
+        herr.append(abs(float(np.degrees(np.angle(np.exp(1j * (heading[i] - true_h)))))))
+        oerr.append(abs(float(np.degrees(np.angle(np.exp(1j * (_yaw(W[i][:3, :3]) - true_h)))))))
         Rb = np.array([[np.cos(heading[i]), -np.sin(heading[i])], [np.sin(heading[i]), np.cos(heading[i])]])
         cam = pos + Rb @ bfc[:2, 3]
         trusted += 1
         errs.append(float(np.hypot(*(cam - G[i, :2]))))
-    return {"trusted_share": round(trusted / len(S), 3), "error_m": _stats(np.asarray(errs))}
+    return {"trusted_share": round(trusted / len(S), 3), "error_m": _stats(np.asarray(errs)),
+            "slam_heading_error_deg": _stats(np.asarray(herr)), "odometry_heading_error_deg": _stats(np.asarray(oerr))}
+
+
+# compass_avg: the odometry's expected heading variance (rad^2) at a frame, sigma0^2 + k_rad^2 |turned| + k_m^2 path
+# (the robot model's noise terms, RobotConfig's defaults: a designer knows roughly how its wheels drift)
+ODO_HEADING_SIGMA0_RAD = math.radians(0.5)
+ODO_HEADING_STD_PER_RAD = 0.02
+ODO_HEADING_STD_PER_M = 0.01
+
+
+def _replay_compass_avg(S, W, G, bfc, truth_R) -> dict:
+    """``compass_avg``: as ``compass``, but SLAM's heading is tied to the world by a constant yaw offset estimated
+    from EVERY frame of the map so far -- the weighted circular mean of (odometry yaw - SLAM yaw), each frame
+    weighted by the inverse of the odometry heading's expected variance (it grows with the angle turned and the
+    path since the map began) -- refitted every 15 frames, and the base position re-integrated from the map's first
+    frame (the odometry's pose there) with the corrected heading and the odometry's body-frame increments.  Measured
+    first with ``compass``: SLAM's yaw stays within ~1 deg of a constant offset over a run, while the first
+    trusted fit's rotation was off by 4-6 deg."""
+    n_all = len(S)
+    bfc_R = bfc[:3, :3]
+    # SLAM's frame is its first camera's (z forward, y down): levelled by the first pair (the camera's known mounting
+    # on the odometry's planar pose); what yaw error that leaves is the constant offset estimated below
+    R_fix = W[0][:3, :3] @ bfc_R @ S[0][:3, :3].T
+    slam_yaw = np.unwrap(np.asarray([_yaw(R_fix @ s[:3, :3] @ bfc_R.T) for s in S]))  # base yaw, levelled SLAM frame
+    odo_yaw = np.asarray([_yaw(w[:3, :3]) for w in W])
+    inc = np.asarray([(np.linalg.inv(W[i - 1]) @ W[i])[:2, 3] for i in range(1, n_all)])  # body-frame dx, dy
+    turned = np.concatenate([[0.0], np.cumsum(np.abs(np.angle(np.exp(1j * np.diff(np.unwrap(odo_yaw))))))])
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(inc, axis=1))])
+    var = ODO_HEADING_SIGMA0_RAD ** 2 + ODO_HEADING_STD_PER_RAD ** 2 * turned + ODO_HEADING_STD_PER_M ** 2 * path
+    wts = 1.0 / var
+    diff = np.exp(1j * (odo_yaw - slam_yaw))
+    p0 = W[0][:2, 3]
+    errs, herr, offset, pos = [], [], None, None
+    cum_w, cum_d = np.cumsum(wts), np.cumsum(wts * diff)
+    for n in range(MIN_POSES, n_all + 1):
+        if offset is None or (n - MIN_POSES) % REFIT_EVERY == 0:
+            offset = float(np.angle(cum_d[n - 1] / cum_w[n - 1]))
+            h = slam_yaw[:n] + offset
+            mid = 0.5 * (h[1:] + h[:-1])
+            d = inc[: n - 1]
+            steps = np.column_stack([np.cos(mid) * d[:, 0] - np.sin(mid) * d[:, 1],
+                                     np.sin(mid) * d[:, 0] + np.cos(mid) * d[:, 1]])
+            pos = p0 + np.concatenate([[np.zeros(2)], np.cumsum(steps, axis=0)])
+            upto = n
+        i = n - 1
+        if i >= upto:  # between refits: extend with the current offset
+            hi, hp = slam_yaw[i] + offset, slam_yaw[i - 1] + offset
+            m = 0.5 * (hi + hp)
+            dx, dy = inc[i - 1]
+            pos = np.vstack([pos, pos[-1] + [np.cos(m) * dx - np.sin(m) * dy, np.sin(m) * dx + np.cos(m) * dy]])
+            upto = i + 1
+        h = slam_yaw[i] + offset
+        cam = pos[i] + np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]]) @ bfc[:2, 3]
+        errs.append(float(np.hypot(*(cam - G[i, :2]))))
+        herr.append(abs(float(np.degrees(np.angle(np.exp(1j * (h - _yaw(truth_R[i]))))))))
+    return {"trusted_share": round(len(errs) / n_all, 3), "error_m": _stats(np.asarray(errs)),
+            "slam_heading_error_deg": _stats(np.asarray(herr))}
 
 
 def _replay_increments(S, W, G, path, bfc) -> dict:
@@ -256,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--metric-window", type=float, default=3.0)
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "localisation_study.json"))
+    ap.add_argument("--frames-dir", default=None,
+                    help="also save each run's recorded frames (SLAM, odometry, truth; npz) here, for offline replays")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     from splam_filter.experiments.run import run_one
@@ -272,6 +344,10 @@ def main(argv: list[str] | None = None) -> int:
                "final_error_m": round(record.final_error_m, 3), "path_length_m": round(record.path_length_m, 2)}
         if len(rec.frames) >= MIN_POSES:
             row.update(replay(rec.frames, rec.base_from_camera))
+        if args.frames_dir and rec.frames:
+            Path(args.frames_dir).mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(Path(args.frames_dir) / f"frames_seed{seed}.npz", base_from_camera=rec.base_from_camera,
+                                **{k: np.asarray([f[k] for f in rec.frames]) for k in ("slam", "odom", "truth")})
         runs.append(row)
         print(json.dumps(row), flush=True)
     doc = {"script": "scripts/localisation_study.py", "machine": machine_info(),

@@ -85,7 +85,8 @@ class _Recorder:
     def track(self, image_rgb, timestamp_s):
         out = self.backend.track(image_rgb, timestamp_s)
         self.outputs.append(out)
-        if self.init_pair is None and self.gts is not None and getattr(self.backend, "n_keyframes", 0) >= 2:
+        if self.init_pair is None and self.gts is not None and isinstance(self.backend, OwnSlam) and \
+                self.backend.n_keyframes >= 2:
             self.init_pair = _init_pair_error(self.backend, self.gts)  # after the initial bundle adjustment
         return out
 
@@ -232,10 +233,10 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
     return out
 
 
-def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool) -> dict:
+def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backend_name: str = "own") -> dict:
     cam = world.camera_model()
-    backend = make_backend("own", cam, seed=seed)
-    if cfg is not None:
+    backend = make_backend(backend_name, cam, seed=seed)
+    if cfg is not None and backend_name == "own":
         backend = OwnSlam(cam, replace(cfg, seed=backend.config.seed))  # same seeding as the registry's
     gts, bases = [], []
     rec = _Recorder(backend, gts)
@@ -250,29 +251,47 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool) -> di
 
     drv = robot.drive(drive.trajectory, np.random.default_rng(seed))
     try:
-        ev = evaluate_frames(frames(drv), rec, backend_name="own", drive_name=drive.name,
+        ev = evaluate_frames(frames(drv), rec, backend_name=backend_name, drive_name=drive.name,
                              base_from_camera=world.camera.base_from_camera())
     finally:
-        n_kf = backend.n_keyframes
+        n_kf = getattr(backend, "n_keyframes", None)
         rec.close()
     # first map's tracked frames (as evaluate_frames' ATE)
     first_map = next((o.map_id for o in rec.outputs if o.tracking in _TRACKED), None)
-    est, gt = [], []
+    est, gt, rot_err = [], [], []
     for o, g in zip(rec.outputs, gts):
         if o.tracking in _TRACKED and o.map_id == first_map:
             est.append(o.slam_from_camera[:3, 3])
             gt.append(np.asarray(g)[:3, 3])
+            rot_err.append((np.asarray(o.slam_from_camera)[:3, :3], np.asarray(g)[:3, :3]))
     ls = local_scales(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else np.zeros(0)
     d = {k: v for k, v in ev.as_dict().items() if k in (
         "n_frames", "init_frame", "tracked_fraction", "ate_rmse_m", "path_length_m", "ate_percent_of_path",
         "n_maps", "n_lost_frames", "first_failure_reason", "first_failure_time_s", "track_fps")}
     d["local_scales"] = [round(float(x), 3) for x in ls]
     d["scale_drift"] = scale_drift(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else None
+    d["rotation_drift"] = rotation_drift(rot_err, np.asarray(gt)) if len(rot_err) >= 2 else None
     d["n_keyframes"] = n_kf
     d["init_pair"] = rec.init_pair  # first map's two initial keyframes vs the truth (after the initial BA)
     if log is not None:
         d["triangulation"] = analyse(log, world, bases, gts, backend.config)
     return d
+
+
+def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
+    """SLAM's rotation drift over the first map: the angle of the rotation error between SLAM's camera rotation
+    relative to its first tracked frame and the true one (deg), after 1, 2, 3 and 5 m of true camera path, at the
+    end and at most.  Scale-free: a monocular SLAM's rotations need no metric frame."""
+    Rs0, Rg0 = pairs[0]
+    ang = []
+    for Rs, Rg in pairs:
+        E = (Rg0.T @ Rg).T @ (Rs0.T @ Rs)
+        ang.append(math.degrees(math.acos(float(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))))
+    ang = np.asarray(ang)
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gt_positions, axis=0), axis=1))])
+    out = {f"at_{m}m": (round(float(ang[int(np.searchsorted(path, m))]), 2) if path[-1] >= m else None) for m in (1, 2, 3, 5)}
+    out.update(end=round(float(ang[-1]), 2), max=round(float(ang.max()), 2), path_m=round(float(path[-1]), 2))
+    return out
 
 
 def _brief(xs: list) -> str:
@@ -296,6 +315,8 @@ def main() -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--drives", default="default_forward,centre_west,east_north,reference_loop")
     ap.add_argument("--diagnose", action="store_true")
+    ap.add_argument("--backend", default="own", help="own (the default) or orbslam3: the same drives with ORB-SLAM3 "
+                                                     "(no variants, no --diagnose), for the rotation drift beside own's")
     ap.add_argument("--variants", default="", help="name:key=value,key=value;name2:... (OwnSlamConfig overrides); "
                                                     "the default config is always run first as 'current'")
     ap.add_argument("--out", default=str(REPO / "docs" / "results" / "own_scale.json"))
@@ -317,7 +338,7 @@ def main() -> int:
             for vname, over in variants.items():
                 cfg = replace(OwnSlamConfig(), **over) if over else None
                 for seed in seeds:
-                    r = run_drive(world, drive, cfg, seed, args.diagnose)
+                    r = run_drive(world, drive, cfg, seed, args.diagnose, args.backend)
                     res["runs"].setdefault(dname, {}).setdefault(vname, []).append({"seed": seed, **r})
                     tri = r.get("triangulation")
                     extra = ""
@@ -334,7 +355,8 @@ def main() -> int:
                     print(f"{dname} {vname} seed {seed}: tracked {100 * r['tracked_fraction']:.1f}%, ATE "
                           f"{r['ate_percent_of_path']:.2f}% of {r['path_length_m']:.1f} m, maps {r['n_maps']}, drift "
                           f"{r['scale_drift'] if r['scale_drift'] is None else round(r['scale_drift'], 2)}, "
-                          f"scales {_brief(r['local_scales'])}, failure {r['first_failure_reason']}{extra}", flush=True)
+                          f"scales {_brief(r['local_scales'])}, rotation drift {r['rotation_drift']}, "
+                          f"failure {r['first_failure_reason']}{extra}", flush=True)
                     _save(res, args.out)
     res["wall_time_s"] = round(time.time() - t0, 1)
     res["machine"]["load_avg_end"] = list(os.getloadavg())
