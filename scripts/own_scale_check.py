@@ -283,14 +283,23 @@ def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
     relative to its first tracked frame and the true one (deg), after 1, 2, 3 and 5 m of true camera path, at the
     end and at most.  Scale-free: a monocular SLAM's rotations need no metric frame."""
     Rs0, Rg0 = pairs[0]
-    ang = []
+    ang, yaw_true, yaw_err = [], [], []
     for Rs, Rg in pairs:
-        E = (Rg0.T @ Rg).T @ (Rs0.T @ Rs)
+        rel_g, rel_s = Rg0.T @ Rg, Rs0.T @ Rs
+        E = rel_g.T @ rel_s
         ang.append(math.degrees(math.acos(float(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))))
+        # the turn about the camera's vertical axis (its y, the robot's z), true and SLAM's error in it
+        yg, ys = math.atan2(rel_g[0, 2], rel_g[2, 2]), math.atan2(rel_s[0, 2], rel_s[2, 2])
+        yaw_true.append(math.degrees(yg))
+        yaw_err.append(math.degrees(math.atan2(math.sin(ys - yg), math.cos(ys - yg))))
     ang = np.asarray(ang)
     path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gt_positions, axis=0), axis=1))])
     out = {f"at_{m}m": (round(float(ang[int(np.searchsorted(path, m))]), 2) if path[-1] >= m else None) for m in (1, 2, 3, 5)}
     out.update(end=round(float(ang[-1]), 2), max=round(float(ang.max()), 2), path_m=round(float(path[-1]), 2))
+    # every 0.5 m of path: (path m, true turn deg, SLAM's error in the turn deg, rotation error deg)
+    idx = np.unique(np.searchsorted(path, np.arange(0.0, path[-1], 0.5)))
+    out["series"] = [[round(float(path[i]), 2), round(yaw_true[i], 1), round(yaw_err[i], 2), round(float(ang[i]), 2)]
+                     for i in idx]
     return out
 
 
@@ -355,7 +364,8 @@ def main() -> int:
                     print(f"{dname} {vname} seed {seed}: tracked {100 * r['tracked_fraction']:.1f}%, ATE "
                           f"{r['ate_percent_of_path']:.2f}% of {r['path_length_m']:.1f} m, maps {r['n_maps']}, drift "
                           f"{r['scale_drift'] if r['scale_drift'] is None else round(r['scale_drift'], 2)}, "
-                          f"scales {_brief(r['local_scales'])}, rotation drift {r['rotation_drift']}, "
+                          f"scales {_brief(r['local_scales'])}, rotation drift "
+                          f"{ {k: v for k, v in (r['rotation_drift'] or {}).items() if k != 'series'} }, "
                           f"failure {r['first_failure_reason']}{extra}", flush=True)
                     _save(res, args.out)
     res["wall_time_s"] = round(time.time() - t0, 1)

@@ -245,6 +245,33 @@ def failure_rule_section(lines: list[str]) -> None:
         lines.append("")
 
 
+def rotation_drift_section(lines: list[str]) -> None:
+    """docs/results/*rotation_drift*.json (scripts/own_scale_check.py): SLAM's rotation drift on the training drives."""
+    files = sorted((REPO / "docs" / "results").glob("*rotation_drift*.json"))
+    if not files:
+        return
+    lines += ["### Rotation drift on the training drives", "",
+              "Produced by `scripts/own_scale_check.py` (the command is in each file): the initialisation manoeuvre and "
+              "a scripted drive in `training` (320x240), the angle between SLAM's camera rotation relative to its first "
+              "tracked frame and the true one (deg; scale-free, no metric frame) after 1, 2, 3 and 5 m of camera path, at "
+              "the end and at most; own SLAM's variants are OwnSlamConfig overrides run in the same invocation. One run "
+              "per cell: single runs of a chaotic system, read them as such.", "",
+              "| file | backend | variant | drive | seed | tracked | ATE % of path | at 1 / 2 / 3 / 5 m | end | max |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for path in files:
+        d = load(path) or {}
+        backend = "orbslam3" if "--backend orbslam3" in d.get("command", "") else "own"
+        for drive, by_variant in d.get("runs", {}).items():
+            for variant, runs in by_variant.items():
+                for r in runs:
+                    rd = r.get("rotation_drift") or {}
+                    at = " / ".join("-" if rd.get(f"at_{m}m") is None else f"{rd[f'at_{m}m']:.1f}" for m in (1, 2, 3, 5))
+                    lines.append(f"| `{path.name}` | {backend} | {variant} | {drive} | {r['seed']} | "
+                                 f"{100 * r['tracked_fraction']:.1f} % | {r['ate_percent_of_path']:.2f} | {at} | "
+                                 f"{rd.get('end', float('nan')):.1f} | {rd.get('max', float('nan')):.1f} |")
+    lines += ["Machines and dates: " + "; ".join(f"`{p.name}` {machine_line((load(p) or {}).get('machine'))}" for p in files), ""]
+
+
 def learning_section(lines: list[str]) -> None:
     d = load(REPO / "docs" / "results" / "learning_report.json")
     if not d:
@@ -830,10 +857,12 @@ def localisation_section(lines: list[str]) -> None:
               "every frame of the map (weighted: by the inverse of a generic odometry variance growing with the path); "
               "increments (files that have it) integrates SLAM's own displacements, rotation anchored by the first "
               "trusted fit, scale from the recent 3 m window: SLAM as visual odometry, the odometry giving the scale "
-              "only.", ""]
+              "only; compass / compass_avg (files that have them) keep the odometry's distance and take SLAM's heading, "
+              "anchored by the first trusted fit's rotation / by a yaw offset averaged over every frame (weighted by the "
+              "odometry heading's expected variance).", ""]
     for path in files:
         d = load(path) or {}
-        names = tuple(n for n in ("frames600", "path3", "all", "all_weighted", "increments")
+        names = tuple(n for n in ("frames600", "path3", "all", "all_weighted", "increments", "compass", "compass_avg")
                       if any(n in r for r in d.get("runs", [])))
         sp = d.get("spec") or {}
         lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {sp.get('map')} {sp.get('task')}, "
@@ -958,6 +987,7 @@ def main() -> int:
              "Every figure below is read from JSON written by a script in this repository (`scripts/write_results_md.py` "
              "renders this page; do not edit it by hand). Machine and date are given per section.", ""]
     slam_section(lines)
+    rotation_drift_section(lines)
     failure_rule_section(lines)
     learning_section(lines)
     orbslam3_transfer_section(lines)
