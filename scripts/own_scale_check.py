@@ -300,6 +300,20 @@ def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
     idx = np.unique(np.searchsorted(path, np.arange(0.0, path[-1], 0.5)))
     out["series"] = [[round(float(path[i]), 2), round(yaw_true[i], 1), round(yaw_err[i], 2), round(float(ang[i]), 2)]
                      for i in idx]
+    # turning windows of 30 tracked frames (1 s): the true turn and SLAM's, where the truth turned more than 5 deg;
+    # "onset" marks a window whose predecessor turned less than 5 deg (the start of a turn)
+    win, prev_turning = [], False
+    for a in range(0, len(yaw_true) - 30, 30):
+        dt = (yaw_true[a + 30] - yaw_true[a] + 180.0) % 360.0 - 180.0
+        if abs(dt) > 5.0:
+            ds = dt + yaw_err[a + 30] - yaw_err[a]
+            win.append({"tracked_frame": a, "true_deg": round(dt, 2), "slam_deg": round(ds, 2), "onset": not prev_turning})
+        prev_turning = abs(dt) > 5.0
+    out["turn_windows"] = win
+    onset = [w["slam_deg"] / w["true_deg"] for w in win if w["onset"]]
+    rest = [w["slam_deg"] / w["true_deg"] for w in win if not w["onset"]]
+    out["turn_ratio_onset_median"] = round(float(np.median(onset)), 3) if onset else None
+    out["turn_ratio_rest_median"] = round(float(np.median(rest)), 3) if rest else None
     return out
 
 
