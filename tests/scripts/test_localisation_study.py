@@ -53,3 +53,23 @@ def test_increments_take_only_the_scale_from_the_drifting_odometry(load_script):
     # without drift the odometry is the truth and every strategy is near it
     exact = mod.replay(_frames(drift_rad_per_m=0.0)[0], bfc)
     assert exact["increments"]["error_m"]["max"] < 0.1
+
+
+def test_compass_keeps_the_odometry_distance_and_takes_slams_heading(load_script):
+    """``compass``: with SLAM an exact Sim(3) of the truth and the odometry's heading drifting (15 deg after 9 m), the
+    heading is SLAM's (error < 1 deg) and the position ends far closer than the odometry.  ``compass_avg`` averages
+    the offset over every frame, weighted by the odometry MODEL's variance (0.01 rad/m): a drift three times the model
+    biases it (a few degrees), still well inside the odometry's error."""
+    mod = load_script("localisation_study")
+    frames, bfc = _frames()
+    out = mod.replay(frames, bfc)
+    odo = out["odometry_error_m"]["last"]
+    c, a = out["compass"], out["compass_avg"]
+    assert c["trusted_share"] > 0.9 and a["trusted_share"] > 0.9
+    assert c["odometry_heading_error_deg"]["last"] > 10.0
+    assert c["slam_heading_error_deg"]["max"] < 1.0 and c["error_m"]["last"] < 0.1 * odo
+    assert 1.0 < a["slam_heading_error_deg"]["max"] < 0.5 * c["odometry_heading_error_deg"]["last"]
+    assert a["error_m"]["last"] < 0.5 * odo
+    # without odometry drift both are exact
+    exact = mod.replay(_frames(drift_rad_per_m=0.0)[0], bfc)
+    assert exact["compass_avg"]["error_m"]["max"] < 0.05 and exact["compass"]["error_m"]["max"] < 0.1
