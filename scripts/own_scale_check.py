@@ -379,7 +379,7 @@ def main() -> int:
                           f"{r['ate_percent_of_path']:.2f}% of {r['path_length_m']:.1f} m, maps {r['n_maps']}, drift "
                           f"{r['scale_drift'] if r['scale_drift'] is None else round(r['scale_drift'], 2)}, "
                           f"scales {_brief(r['local_scales'])}, rotation drift "
-                          f"{ {k: v for k, v in (r['rotation_drift'] or {}).items() if k != 'series'} }, "
+                          f"{ {k: v for k, v in (r['rotation_drift'] or {}).items() if k not in ('series', 'turn_windows')} }, "
                           f"failure {r['first_failure_reason']}{extra}", flush=True)
                     _save(res, args.out)
     res["wall_time_s"] = round(time.time() - t0, 1)

@@ -256,8 +256,11 @@ def rotation_drift_section(lines: list[str]) -> None:
               "tracked frame and the true one (deg; scale-free, no metric frame) after 1, 2, 3 and 5 m of camera path, at "
               "the end and at most; own SLAM's variants are OwnSlamConfig overrides run in the same invocation. One run "
               "per cell: single runs of a chaotic system, read them as such.", "",
-              "| file | backend | variant | drive | seed | tracked | ATE % of path | at 1 / 2 / 3 / 5 m | end | max |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "The last column (files that have it): SLAM's turn over the true one in 1 s windows where the robot turned "
+              "more than 5 deg, median over the first window of each turn (onset) / over the others.", "",
+              "| file | backend | variant | drive | seed | tracked | ATE % of path | at 1 / 2 / 3 / 5 m | end | max | "
+              "turn ratio onset / rest |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for path in files:
         d = load(path) or {}
         backend = "orbslam3" if "--backend orbslam3" in d.get("command", "") else "own"
@@ -268,7 +271,9 @@ def rotation_drift_section(lines: list[str]) -> None:
                     at = " / ".join("-" if rd.get(f"at_{m}m") is None else f"{rd[f'at_{m}m']:.1f}" for m in (1, 2, 3, 5))
                     lines.append(f"| `{path.name}` | {backend} | {variant} | {drive} | {r['seed']} | "
                                  f"{100 * r['tracked_fraction']:.1f} % | {r['ate_percent_of_path']:.2f} | {at} | "
-                                 f"{rd.get('end', float('nan')):.1f} | {rd.get('max', float('nan')):.1f} |")
+                                 f"{rd.get('end', float('nan')):.1f} | {rd.get('max', float('nan')):.1f} | "
+                                 + (f"{rd['turn_ratio_onset_median']} / {rd['turn_ratio_rest_median']} |"
+                                    if rd.get("turn_ratio_onset_median") is not None else "- |"))
     lines += ["Machines and dates: " + "; ".join(f"`{p.name}` {machine_line((load(p) or {}).get('machine'))}" for p in files), ""]
 
 
