@@ -233,7 +233,8 @@ def analyse(log: _TriangulationLog, world: World, bases: list, gts: list, cfg: O
     return out
 
 
-def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backend_name: str = "own") -> dict:
+def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backend_name: str = "own",
+              oracle: bool = False) -> dict:
     cam = world.camera_model()
     backend = make_backend(backend_name, cam, seed=seed)
     if cfg is not None and backend_name == "own":
@@ -241,6 +242,7 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backe
     gts, bases = [], []
     rec = _Recorder(backend, gts)
     log = _TriangulationLog(backend) if diagnose else None
+    matches = _MatchLog(backend, rec) if oracle and isinstance(backend, OwnSlam) else None
     robot = DiffDriveRobot(world, start=drive.trajectory.start)
 
     def frames(it):
@@ -255,6 +257,7 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backe
                              base_from_camera=world.camera.base_from_camera())
     finally:
         n_kf = getattr(backend, "n_keyframes", None)
+        kfs = list(getattr(backend, "_kfs", []))
         rec.close()
     # first map's tracked frames (as evaluate_frames' ATE)
     first_map = next((o.map_id for o in rec.outputs if o.tracking in _TRACKED), None)
@@ -271,11 +274,97 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backe
     d["local_scales"] = [round(float(x), 3) for x in ls]
     d["scale_drift"] = scale_drift(np.asarray(est), np.asarray(gt), SEGMENT_M) if len(est) >= 2 else None
     d["rotation_drift"] = rotation_drift(rot_err, np.asarray(gt)) if len(rot_err) >= 2 else None
+    if matches is not None and len(rot_err) >= 2:
+        d["oracle"] = oracle_pnp(world, backend, matches, kfs, bases, gts, rec.outputs, first_map)
     d["n_keyframes"] = n_kf
     d["init_pair"] = rec.init_pair  # first map's two initial keyframes vs the truth (after the initial BA)
     if log is not None:
         d["triangulation"] = analyse(log, world, bases, gts, backend.config)
     return d
+
+
+class _MatchLog:
+    """Keeps, per frame own SLAM tracked, the map point ids and pixels of its final inliers (``_track_local``)."""
+
+    def __init__(self, slam: OwnSlam, rec: "_Recorder") -> None:
+        self.by_frame: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        orig = slam._track_local
+
+        def track_local(frame, preds, allow_fallback):
+            res = orig(frame, preds, allow_fallback)
+            if res is not None:
+                _, ids, ki = res
+                self.by_frame[len(rec.outputs)] = (np.asarray(ids).copy(), frame.uv[ki].copy())
+            return res
+
+        slam._track_local = track_local  # instance attribute: this run only
+
+
+def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list, gts: list, outputs: list,
+               first_map) -> dict:
+    """Own SLAM's matches with the TRUE map: every map point placed where its first keyframe's pixel truly is (the
+    rendered depth at that keyframe's true pose), then PnP (RANSAC, refined) of each tracked frame's inlier pixels
+    against those true points.  If that pose's rotation is right while SLAM's is not, the matches and pixels are
+    sound and SLAM's map is what turns the pose; if it is wrong too, the pixels or matches are.  Absolute camera
+    yaw error against the truth (deg), and the same turning windows as :func:`rotation_drift` (every 30th frame)."""
+    import cv2
+
+    K = slam.K
+    first: dict[int, tuple[int, np.ndarray]] = {}
+    for kf in kfs:
+        for j in np.flatnonzero(kf.pt >= 0):
+            first.setdefault(int(kf.pt[j]), (kf.frame_index, kf.uv[j]))
+    depth: dict[int, np.ndarray] = {}
+    Xtrue: dict[int, np.ndarray] = {}
+    for pid, (fi, uv) in first.items():
+        if fi not in depth:
+            depth[fi] = world.render_depth(bases[fi])
+        D = depth[fi]
+        r, c = int(round(uv[1])), int(round(uv[0]))
+        if not (0 <= r < D.shape[0] and 0 <= c < D.shape[1]) or not np.isfinite(D[r, c]) or D[r, c] <= 0:
+            continue
+        z = float(D[r, c])
+        Xc = np.array([(uv[0] - K[0, 2]) * z / K[0, 0], (uv[1] - K[1, 2]) * z / K[1, 1], z, 1.0])
+        Xtrue[pid] = (np.asarray(gts[fi]) @ Xc)[:3]
+    yaw = lambda R: math.atan2(R[0, 2], R[2, 2])  # noqa: E731 -- the turn about the camera's vertical
+    frames, errs, true_yaw, o_yaw, s_yaw = [], [], [], [], []
+    k0 = next(k for k, o in enumerate(outputs) if o.slam_from_camera is not None and o.map_id == first_map)
+    Rg0, Rs0 = np.asarray(gts[k0])[:3, :3], outputs[k0].slam_from_camera[:3, :3]
+    for k in sorted(matches.by_frame):
+        o = outputs[k] if k < len(outputs) else None
+        if o is None or o.slam_from_camera is None or o.map_id != first_map:
+            continue
+        ids, uv = matches.by_frame[k]
+        sel = [i for i, p in enumerate(ids) if int(p) in Xtrue]
+        if len(sel) < 12:
+            continue
+        X = np.asarray([Xtrue[int(ids[i])] for i in sel])
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(X, uv[sel].astype(np.float64), K, None, iterationsCount=200,
+                                                 reprojectionError=2.0, confidence=0.999, flags=cv2.SOLVEPNP_AP3P)
+        if not ok or inl is None or len(inl) < 10:
+            continue
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(X[inl], uv[sel][inl].astype(np.float64), K, None, rvec, tvec)
+        R_cw = cv2.Rodrigues(rvec)[0]
+        Rg = np.asarray(gts[k])[:3, :3]
+        E = Rg.T @ R_cw.T
+        errs.append(math.degrees(math.acos(float(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))))
+        frames.append(k)
+        true_yaw.append(math.degrees(yaw(Rg0.T @ Rg)))
+        o_yaw.append(math.degrees(yaw(Rg0.T @ R_cw.T)))
+        s_yaw.append(math.degrees(yaw(Rs0.T @ o.slam_from_camera[:3, :3])))
+    win = []
+    for a in range(0, len(frames) - 30, 30):
+        dt = (true_yaw[a + 30] - true_yaw[a] + 180.0) % 360.0 - 180.0
+        if abs(dt) > 5.0:
+            win.append({"frame": frames[a], "true_deg": round(dt, 2),
+                        "oracle_deg": round((o_yaw[a + 30] - o_yaw[a] + 180.0) % 360.0 - 180.0, 2),
+                        "slam_deg": round((s_yaw[a + 30] - s_yaw[a] + 180.0) % 360.0 - 180.0, 2)})
+    e = np.asarray(errs)
+    return {"frames": len(frames), "true_points": len(Xtrue), "of_points": len(first),
+            "rotation_error_deg": ({"median": round(float(np.median(e)), 3), "p90": round(float(np.percentile(e, 90)), 3),
+                                    "max": round(float(e.max()), 3)} if len(e) else None),
+            "turn_windows": win}
 
 
 def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
@@ -338,6 +427,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--drives", default="default_forward,centre_west,east_north,reference_loop")
     ap.add_argument("--diagnose", action="store_true")
+    ap.add_argument("--oracle", action="store_true", help="own SLAM's matches against the true map (oracle_pnp)")
     ap.add_argument("--backend", default="own", help="own (the default) or orbslam3: the same drives with ORB-SLAM3 "
                                                      "(no variants, no --diagnose), for the rotation drift beside own's")
     ap.add_argument("--variants", default="", help="name:key=value,key=value;name2:... (OwnSlamConfig overrides); "
@@ -361,7 +451,7 @@ def main() -> int:
             for vname, over in variants.items():
                 cfg = replace(OwnSlamConfig(), **over) if over else None
                 for seed in seeds:
-                    r = run_drive(world, drive, cfg, seed, args.diagnose, args.backend)
+                    r = run_drive(world, drive, cfg, seed, args.diagnose, args.backend, args.oracle)
                     res["runs"].setdefault(dname, {}).setdefault(vname, []).append({"seed": seed, **r})
                     tri = r.get("triangulation")
                     extra = ""
