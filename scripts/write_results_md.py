@@ -275,6 +275,33 @@ def rotation_drift_section(lines: list[str]) -> None:
                                  + (f"{rd['turn_ratio_onset_median']} / {rd['turn_ratio_rest_median']} |"
                                     if rd.get("turn_ratio_onset_median") is not None else "- |"))
     lines += ["Machines and dates: " + "; ".join(f"`{p.name}` {machine_line((load(p) or {}).get('machine'))}" for p in files), ""]
+    oracles = sorted((REPO / "docs" / "results").glob("own_rotation_oracle*.json"))
+    if not oracles:
+        return
+    lines += ["Own SLAM's matches against the TRUE map (`--oracle`): each map point placed where its first keyframe's "
+              "pixel truly is (rendered depth), then a PnP of every tracked frame's inlier pixels against those points. "
+              "Turning windows (1 s, true turn > 5 deg): the true turn, the oracle pose's and SLAM's, summed over all "
+              "windows and over the first three (the loop's first turn onset).", "",
+              "| file | drive | seed | frames | oracle rotation error median / p90 deg | all windows: true / oracle / SLAM deg "
+              "| first three windows: true / oracle / SLAM deg |", "|---|---|---|---|---|---|---|"]
+    for path in oracles:
+        d = load(path) or {}
+        for drive, by_variant in d.get("runs", {}).items():
+            for variant, runs in by_variant.items():
+                for r in runs:
+                    o = r.get("oracle")
+                    if not o or not o.get("rotation_error_deg"):
+                        continue
+                    w = o["turn_windows"]
+
+                    def sums(ws):
+                        return " / ".join(f"{sum(x[k] for x in ws):.1f}" for k in ("true_deg", "oracle_deg", "slam_deg"))
+
+                    e = o["rotation_error_deg"]
+                    lines.append(f"| `{path.name}` | {drive} | {r['seed']} | {o['frames']} | {e['median']:.2f} / "
+                                 f"{e['p90']:.2f} | {sums(w)} | {sums(w[:3])} |")
+    lines += ["", "Machines and dates: " + "; ".join(f"`{p.name}` {machine_line((load(p) or {}).get('machine'))}"
+                                                   for p in oracles), ""]
 
 
 def learning_section(lines: list[str]) -> None:
