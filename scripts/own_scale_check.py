@@ -328,6 +328,8 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
         Xtrue[pid] = (np.asarray(gts[fi]) @ Xc)[:3]
     yaw = lambda R: math.atan2(R[0, 2], R[2, 2])  # noqa: E731 -- the turn about the camera's vertical
     frames, errs, true_yaw, o_yaw, s_yaw = [], [], [], [], []
+    created = {pid: fi for pid, (fi, _) in first.items()}
+    old_yaw: dict[int, float] = {}  # frame -> yaw of a PnP on SLAM's own points created >= 2 s before the frame
     k0 = next(k for k, o in enumerate(outputs) if o.slam_from_camera is not None and o.map_id == first_map)
     Rg0, Rs0 = np.asarray(gts[k0])[:3, :3], outputs[k0].slam_from_camera[:3, :3]
     for k in sorted(matches.by_frame):
@@ -353,13 +355,28 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
         true_yaw.append(math.degrees(yaw(Rg0.T @ Rg)))
         o_yaw.append(math.degrees(yaw(Rg0.T @ R_cw.T)))
         s_yaw.append(math.degrees(yaw(Rs0.T @ o.slam_from_camera[:3, :3])))
+        if o.point_ids is not None and len(o.point_ids) == len(ids):
+            old = [i for i, p in enumerate(ids) if created.get(int(p), k) <= k - 60]
+            if len(old) >= 12:
+                Xs = np.asarray(o.points_slam)[old]
+                ok2, rv2, tv2, inl2 = cv2.solvePnPRansac(Xs, uv[old].astype(np.float64), K, None, iterationsCount=200,
+                                                         reprojectionError=2.0, confidence=0.999,
+                                                         flags=cv2.SOLVEPNP_AP3P)
+                if ok2 and inl2 is not None and len(inl2) >= 10:
+                    inl2 = inl2.ravel()
+                    rv2, tv2 = cv2.solvePnPRefineLM(Xs[inl2], uv[old][inl2].astype(np.float64), K, None, rv2, tv2)
+                    old_yaw[k] = math.degrees(yaw(Rs0.T @ cv2.Rodrigues(rv2)[0].T))
     win = []
     for a in range(0, len(frames) - 30, 30):
         dt = (true_yaw[a + 30] - true_yaw[a] + 180.0) % 360.0 - 180.0
         if abs(dt) > 5.0:
             win.append({"frame": frames[a], "true_deg": round(dt, 2),
                         "oracle_deg": round((o_yaw[a + 30] - o_yaw[a] + 180.0) % 360.0 - 180.0, 2),
-                        "slam_deg": round((s_yaw[a + 30] - s_yaw[a] + 180.0) % 360.0 - 180.0, 2)})
+                        "slam_deg": round((s_yaw[a + 30] - s_yaw[a] + 180.0) % 360.0 - 180.0, 2),
+                        # SLAM's own map, only the points at least 2 s old at each end (None: too few)
+                        "slam_old_points_deg": (round((old_yaw[frames[a + 30]] - old_yaw[frames[a]] + 180.0) % 360.0
+                                                      - 180.0, 2)
+                                                if frames[a] in old_yaw and frames[a + 30] in old_yaw else None)})
     e = np.asarray(errs)
     return {"frames": len(frames), "true_points": len(Xtrue), "of_points": len(first),
             "rotation_error_deg": ({"median": round(float(np.median(e)), 3), "p90": round(float(np.percentile(e, 90)), 3),
