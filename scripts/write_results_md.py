@@ -281,9 +281,10 @@ def rotation_drift_section(lines: list[str]) -> None:
     lines += ["Own SLAM's matches against the TRUE map (`--oracle`): each map point placed where its first keyframe's "
               "pixel truly is (rendered depth), then a PnP of every tracked frame's inlier pixels against those points. "
               "Turning windows (1 s, true turn > 5 deg): the true turn, the oracle pose's and SLAM's, summed over all "
-              "windows and over the first three (the loop's first turn onset).", "",
+              "windows and over the first three (the loop's first turn onset), there also the turn of a PnP on SLAM's OWN points "
+              "at least 2 s old (the map made before the turn).", "",
               "| file | drive | seed | frames | oracle rotation error median / p90 deg | all windows: true / oracle / SLAM deg "
-              "| first three windows: true / oracle / SLAM deg |", "|---|---|---|---|---|---|---|"]
+              "| first three windows: true / oracle / SLAM / SLAM's old points deg |", "|---|---|---|---|---|---|---|"]
     for path in oracles:
         d = load(path) or {}
         for drive, by_variant in d.get("runs", {}).items():
@@ -294,12 +295,14 @@ def rotation_drift_section(lines: list[str]) -> None:
                         continue
                     w = o["turn_windows"]
 
-                    def sums(ws):
-                        return " / ".join(f"{sum(x[k] for x in ws):.1f}" for k in ("true_deg", "oracle_deg", "slam_deg"))
+                    def sums(ws, keys=("true_deg", "oracle_deg", "slam_deg")):
+                        return " / ".join("-" if any(x.get(k) is None for x in ws) else f"{sum(x[k] for x in ws):.1f}"
+                                          for k in keys)
 
                     e = o["rotation_error_deg"]
                     lines.append(f"| `{path.name}` | {drive} | {r['seed']} | {o['frames']} | {e['median']:.2f} / "
-                                 f"{e['p90']:.2f} | {sums(w)} | {sums(w[:3])} |")
+                                 f"{e['p90']:.2f} | {sums(w)} | "
+                                 f"{sums(w[:3], ('true_deg', 'oracle_deg', 'slam_deg', 'slam_old_points_deg'))} |")
     lines += ["", "Machines and dates: " + "; ".join(f"`{p.name}` {machine_line((load(p) or {}).get('machine'))}"
                                                    for p in oracles), ""]
 
