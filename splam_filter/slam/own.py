@@ -148,7 +148,11 @@ class OwnSlamConfig:
     (on the training map's reference loop at 640x480, 2 neighbours and window 5 lost the
     track after the first arc, starved of new points; 6 neighbours, window 10 and the
     anchors cut the scale drift to 0.35 % ATE over the first map),
-    ``ba_max_iterations=5``, Huber ``ba_huber_px=2.0``.
+    ``ba_max_iterations=5``, Huber ``ba_huber_px=2.0``.  ``global_ba_keyframes=0`` (off): while the map has at most
+    this many keyframes, every new keyframe adjusts ALL of them (only the first fixed) instead of the window -- the
+    young map revisited, as PTAM's and ORB-SLAM's global adjustments do (an experiment: own SLAM's map made during the
+    initialisation and the first straight leg over-rotates the first turn by 8-9 %, ``scripts/own_scale_check.py
+    --oracle``, and the window holds the older keyframes fixed).
     Lost after ``lost_after_frames=2`` consecutive failures; relocalisation
     needs ``reloc_min_inliers=40`` inliers and gives up (new map) after
     ``reloc_give_up_frames=60`` frames.
@@ -188,6 +192,7 @@ class OwnSlamConfig:
     ba_fixed_keyframes: int = 2
     ba_anchor_keyframes: int = 10
     ba_max_iterations: int = 5
+    global_ba_keyframes: int = 0
     ba_huber_px: float = 2.0
     lost_after_frames: int = 2
     relocalization: bool = True
@@ -206,7 +211,8 @@ class OwnSlamConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 1, got {v!r}")
-        for name in ("ba_fixed_keyframes", "ba_anchor_keyframes", "ba_max_iterations", "fast_threshold", "seed"):
+        for name in ("ba_fixed_keyframes", "ba_anchor_keyframes", "ba_max_iterations", "fast_threshold", "seed",
+                     "global_ba_keyframes"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ConfigError(f"OwnSlamConfig.{name} must be an int >= 0, got {v!r}")
@@ -795,7 +801,7 @@ class OwnSlam:
         # stays free for the next, farther keyframe
         for nb in self._triangulation_partners(kf):
             n_new += self._triangulate_pair(kf, nb)
-        self._local_bundle_adjust(initial=False)
+        self._local_bundle_adjust(initial=False, full=len(self._kfs) <= c.global_ba_keyframes)
         self._cull_points()
         # median depth of the new keyframe's points (keyframe baseline criterion)
         p = kf.pt[kf.pt >= 0]
@@ -874,17 +880,17 @@ class OwnSlam:
         Xw = (Xc - T1[:3, 3]) @ T1[:3, :3]
         return parallax_deg(T1, T2, Xw)
 
-    def _local_bundle_adjust(self, initial: bool) -> None:
+    def _local_bundle_adjust(self, initial: bool, full: bool = False) -> None:
         c = self.config
-        window = self._kfs[-c.ba_window:]
-        if initial:
+        window = self._kfs if full else self._kfs[-c.ba_window:]
+        if initial or full:
             fixed = np.array([True] + [False] * (len(window) - 1))
         else:
             n_fix = min(c.ba_fixed_keyframes, len(window) - 1) if len(self._kfs) > len(window) else max(1, min(c.ba_fixed_keyframes, len(window) - 1))
             fixed = np.array([i < n_fix for i in range(len(window))])
         # older keyframes, held fixed: their observations of the window's points anchor pose and scale
         n_anchor = min(c.ba_anchor_keyframes, len(self._kfs) - len(window))
-        if n_anchor > 0 and not initial:
+        if n_anchor > 0 and not initial and not full:
             window = self._kfs[-c.ba_window - n_anchor:]
             fixed = np.r_[np.ones(n_anchor, bool), fixed]
         obs_k, obs_p, obs_uv, obs_kp = [], [], [], []

@@ -92,6 +92,8 @@ def test_config_is_validated():
         OwnSlamConfig(ba_window=2, ba_fixed_keyframes=2)
     with pytest.raises(ConfigError):
         OwnSlamConfig(match_ratio=1.5)
+    with pytest.raises(ConfigError, match="global_ba_keyframes"):
+        OwnSlamConfig(global_ba_keyframes=-1)
     with pytest.raises(InvalidInputError):
         OwnSlam("not a camera")  # type: ignore[arg-type]
 
@@ -188,6 +190,24 @@ def test_initialises_and_tracks_a_synthetic_sequence(synthetic):
             assert o.slam_from_camera.shape == (4, 4) and np.all(np.isfinite(o.points_slam))
         else:
             assert o.slam_from_camera is None
+
+
+def test_the_young_maps_full_adjustment_tracks_as_well(synthetic):
+    """``global_ba_keyframes`` (an experiment, off by default): every keyframe of a young map adjusted together, only
+    the first fixed.  It changes the keyframes (not a no-op) and still tracks the synthetic sequence."""
+    imgs, gts = synthetic
+    seen = []
+    slam = OwnSlam(CAM, OwnSlamConfig(global_ba_keyframes=50))
+    orig = slam._local_bundle_adjust
+    slam._local_bundle_adjust = lambda initial, full=False: (seen.append(full), orig(initial, full))[1]
+    outs = run(slam, imgs)
+    assert any(seen)  # the full adjustment ran
+    first = [o.tracking for o in outs].index(TrackingState.OK)
+    res, _ = tracked_ate(outs, gts)
+    assert res.rmse_m < 0.05 * np.linalg.norm(gts[-1][:3, 3] - gts[first][:3, 3])
+    default = run(OwnSlam(CAM), imgs)
+    assert any(x.slam_from_camera is not None and y.slam_from_camera is not None
+               and not np.array_equal(x.slam_from_camera, y.slam_from_camera) for x, y in zip(outs, default))
 
 
 def test_same_frames_same_poses(synthetic):
