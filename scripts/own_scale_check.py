@@ -330,6 +330,7 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
     frames, errs, true_yaw, o_yaw, s_yaw = [], [], [], [], []
     created = {pid: fi for pid, (fi, _) in first.items()}
     old_yaw: dict[int, float] = {}  # frame -> yaw of a PnP on SLAM's own points created >= 2 s before the frame
+    shape: list = []  # every 30th oracle frame: (frame, true turn deg, depth / lateral stretch of SLAM's local map)
     k0 = next(k for k, o in enumerate(outputs) if o.slam_from_camera is not None and o.map_id == first_map)
     Rg0, Rs0 = np.asarray(gts[k0])[:3, :3], outputs[k0].slam_from_camera[:3, :3]
     for k in sorted(matches.by_frame):
@@ -355,6 +356,24 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
         true_yaw.append(math.degrees(yaw(Rg0.T @ Rg)))
         o_yaw.append(math.degrees(yaw(Rg0.T @ R_cw.T)))
         s_yaw.append(math.degrees(yaw(Rs0.T @ o.slam_from_camera[:3, :3])))
+        if o.point_ids is not None and len(o.point_ids) == len(ids) and len(frames) % 30 == 1:
+            # the map's shape as this camera sees it, on the oracle PnP's inliers (points whose true position
+            # agrees with the pixels): SLAM's points in SLAM's camera frame against the true ones in the true camera
+            # frame, centred, robust slopes of lateral (x) and depth (z); depth/lateral != 1 is a map stretched or
+            # flattened along the view (a bas-relief-like distortion), which turns a pose that turns
+            idx = [sel[i] for i in inl]
+            Xs_c = (np.asarray(o.points_slam)[idx] - o.slam_from_camera[:3, 3]) @ o.slam_from_camera[:3, :3]
+            Xt_c = (X[inl] - np.asarray(gts[k])[:3, 3]) @ Rg
+            if len(idx) >= 20 and np.all(np.isfinite(Xs_c)):
+                ds, dt_ = Xs_c - np.median(Xs_c, axis=0), Xt_c - np.median(Xt_c, axis=0)
+
+                def slope(a_, b_):
+                    m = np.abs(b_) > 0.5 * np.std(b_)  # Theil-Sen-like: the median ratio of the spread-out points
+                    return float(np.median(a_[m] / b_[m])) if m.sum() >= 8 else float("nan")
+
+                sx, sz = slope(ds[:, 0], dt_[:, 0]), slope(ds[:, 2], dt_[:, 2])
+                if np.isfinite(sx) and np.isfinite(sz) and sx > 0:
+                    shape.append([k, round(math.degrees(yaw(Rg0.T @ Rg)), 1), round(sz / sx, 3)])
         if o.point_ids is not None and len(o.point_ids) == len(ids):
             old = [i for i, p in enumerate(ids) if created.get(int(p), k) <= k - 60]
             if len(old) >= 12:
@@ -381,7 +400,7 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
     return {"frames": len(frames), "true_points": len(Xtrue), "of_points": len(first),
             "rotation_error_deg": ({"median": round(float(np.median(e)), 3), "p90": round(float(np.percentile(e, 90)), 3),
                                     "max": round(float(e.max()), 3)} if len(e) else None),
-            "turn_windows": win}
+            "turn_windows": win, "map_depth_over_lateral": shape}
 
 
 def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
