@@ -152,7 +152,9 @@ class OwnSlamConfig:
     this many keyframes, every new keyframe adjusts ALL of them (only the first fixed) instead of the window -- the
     young map revisited, as PTAM's and ORB-SLAM's global adjustments do (an experiment: own SLAM's map made during the
     initialisation and the first straight leg over-rotates the first turn by 8-9 %, ``scripts/own_scale_check.py
-    --oracle``, and the window holds the older keyframes fixed).
+    --oracle``, and the window holds the older keyframes fixed).  Measured on the reference loop, seed 0: it does not
+    remove that drift (20 / 40 keyframes: 8.0 / 9.9 deg after the loop against 8.7, the 40 one lost track once;
+    ``docs/results/own_rotation_drift_gba.json``), so it stays off.
     Lost after ``lost_after_frames=2`` consecutive failures; relocalisation
     needs ``reloc_min_inliers=40`` inliers and gives up (new map) after
     ``reloc_give_up_frames=60`` frames.
@@ -890,7 +892,7 @@ class OwnSlam:
             fixed = np.array([i < n_fix for i in range(len(window))])
         # older keyframes, held fixed: their observations of the window's points anchor pose and scale
         n_anchor = min(c.ba_anchor_keyframes, len(self._kfs) - len(window))
-        if n_anchor > 0 and not initial and not full:
+        if n_anchor > 0 and not initial:  # (none when full: the window is every keyframe)
             window = self._kfs[-c.ba_window - n_anchor:]
             fixed = np.r_[np.ones(n_anchor, bool), fixed]
         obs_k, obs_p, obs_uv, obs_kp = [], [], [], []
