@@ -26,11 +26,11 @@ is WORSE than every fit, median 0.29-0.58 m against 0.16-0.20 m for path3 -- own
 not dead-reckon 12 m better than the wheel odometry; it stays a replayed strategy, not a mode of the tracker.  ``compass`` (odometry's distance, SLAM's heading
 anchored by the first trusted fit) and ``compass_avg`` (the anchor's yaw offset a weighted mean over every frame)
 measured on seeds 0, 2, 4 (``localisation_study_training_d024.json``, 2026-12-18): no better than the odometry
-(median 0.23 / 0.23 / 0.02 m vs path3 0.16 / 0.19 / 0.05 m; at the end 0.60 / 0.48 / 0.02 vs 0.25 / 0.44 / 0.27),
-because own SLAM's heading is not better than the wheels': its rotation relative to its first frame drifts
-4-7 deg in the first ~500 frames (about 3 m, nearly straight), then holds within ~1 deg (seeds 0 and 2, from the
-``--frames-dir`` recordings); the odometry's heading error is 1.5-4 deg.  ``scripts/own_scale_check.py`` now
-reports that drift per drive (``rotation_drift``).  Run it on the TRAINING map: a
+(compass_avg median 0.25 / 0.23 / 0.02 m vs path3 0.16 / 0.19 / 0.05 m; at the end 0.50 / 0.48 / 0.02 vs 0.20 /
+0.44 / 0.27; compass, anchored by the first fit, median 0.42 / 0.26 / 0.03),
+because own SLAM's heading is not better than the wheels': it over-rotates at turn onsets and ends 8.7 deg off
+after the training map's reference loop, ORB-SLAM3 0.4-0.7 (``scripts/own_scale_check.py`` reports that drift per
+drive, ``rotation_drift``).  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """
