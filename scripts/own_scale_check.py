@@ -283,6 +283,11 @@ def run_drive(world, drive, cfg: OwnSlamConfig, seed: int, diagnose: bool, backe
     return d
 
 
+def _camera_turn(R: np.ndarray) -> float:
+    """The turn (rad) of a camera rotation about the camera's vertical axis (its y; the robot's z)."""
+    return math.atan2(R[0, 2], R[2, 2])
+
+
 class _MatchLog:
     """Keeps, per frame own SLAM tracked, the map point ids and pixels of its final inliers (``_track_local``)."""
 
@@ -326,7 +331,7 @@ def oracle_pnp(world, slam: OwnSlam, matches: _MatchLog, kfs: list, bases: list,
         z = float(D[r, c])
         Xc = np.array([(uv[0] - K[0, 2]) * z / K[0, 0], (uv[1] - K[1, 2]) * z / K[1, 1], z, 1.0])
         Xtrue[pid] = (np.asarray(gts[fi]) @ Xc)[:3]
-    yaw = lambda R: math.atan2(R[0, 2], R[2, 2])  # noqa: E731 -- the turn about the camera's vertical
+    yaw = _camera_turn
     frames, errs, true_yaw, o_yaw, s_yaw = [], [], [], [], []
     created = {pid: fi for pid, (fi, _) in first.items()}
     old_yaw: dict[int, float] = {}  # frame -> yaw of a PnP on SLAM's own points created >= 2 s before the frame
@@ -414,7 +419,7 @@ def rotation_drift(pairs: list, gt_positions: np.ndarray) -> dict:
         E = rel_g.T @ rel_s
         ang.append(math.degrees(math.acos(float(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))))
         # the turn about the camera's vertical axis (its y, the robot's z), true and SLAM's error in it
-        yg, ys = math.atan2(rel_g[0, 2], rel_g[2, 2]), math.atan2(rel_s[0, 2], rel_s[2, 2])
+        yg, ys = _camera_turn(rel_g), _camera_turn(rel_s)
         yaw_true.append(math.degrees(yg))
         yaw_err.append(math.degrees(math.atan2(math.sin(ys - yg), math.cos(ys - yg))))
     ang = np.asarray(ang)
