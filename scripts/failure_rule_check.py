@@ -39,12 +39,21 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
     mon = FailureMonitor(config)
     first = {"step": None, "absolute": None}
     st, sr = [], []
+    trace = []  # per frame: (t, state, map_id, map_corrected, step index, step t err, step r err): the context of a jump
+    corrections = []
     n = 0
     t0 = time.perf_counter()
     try:
         for fr in robot.drive(drive.trajectory, np.random.default_rng(seed)):
-            v = mon.update(backend.track(fr.image, fr.timestamp_s), fr.world_from_camera)
+            out = backend.track(fr.image, fr.timestamp_s)
+            v = mon.update(out, fr.world_from_camera)
             n += 1
+            t_rel = v.timestamp_s - float(drive.trajectory.t_s[0])
+            if out.map_corrected:
+                corrections.append(round(t_rel, 3))
+            trace.append((round(t_rel, 3), out.tracking.value, int(out.map_id), bool(out.map_corrected), v.step_index,
+                          None if not v.step_scaled else round(v.step_translation_error_m, 4),
+                          None if math.isnan(v.step_rotation_error_deg) else round(v.step_rotation_error_deg, 3)))
             if v.step_scaled:
                 st.append(v.step_translation_error_m)
             if not math.isnan(v.step_rotation_error_deg):
@@ -67,7 +76,14 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
         x = np.asarray(a)
         return {"max": float(x.max()), "p99": float(np.percentile(x, 99)), "median": float(np.median(x)), "n": len(a)}
 
-    return {"seed": seed, "frames": n, "wall_s": time.perf_counter() - t0, "first_failure_step_rule": first["step"],
+    around = []
+    if first["step"] is not None:  # the frames of the failing step and the 30 after it
+        k = int(first["step"]["frame"])
+        step = trace[k][4] if k < len(trace) else None
+        lo = next((i for i, r in enumerate(trace) if r[4] == step), max(0, k - 60))
+        around = [dict(zip(("t_s", "state", "map_id", "map_corrected", "step", "step_t_err_m", "step_r_err_deg"), r))
+                  for r in trace[max(lo, k - 150):k + 31]]
+    return {"seed": seed, "frames": n, "map_corrections_s": corrections, "failing_step_frames": around, "wall_s": time.perf_counter() - t0, "first_failure_step_rule": first["step"],
             "first_failure_absolute_rule": first["absolute"], "step_translation_error_m": stats(st),
             "step_rotation_error_deg": stats(sr), "steps": mon.step_index}
 
