@@ -27,7 +27,13 @@ Then the pose error, judged one of two ways (``FailureConfig.rule``):
   rotation ``angle(R_gt^T R_slam)``.  A frame at which the backend reports a map
   correction (``SlamOutput.map_corrected``: ORB-SLAM3's loop closure, merge or
   global BA) re-anchors the step there and restarts the scale window: the pose
-  jump of a correction is SLAM improving, not motion.  More than ``max_step_translation_error_m``
+  jump of a correction is SLAM improving, not motion.  ORB-SLAM3 raises that flag a few frames AFTER the
+  corrected pose arrives (measured on the reference loop: the loop-closure jump at 65.93 s, the flag at
+  66.10 s, 5 frames later), so a step error that crosses a bound by a JUMP (one frame adding more than
+  ``correction_jump_m`` / ``correction_jump_deg``) is held for up to ``correction_wait_frames`` frames: a
+  correction reported meanwhile absorbs it, otherwise it fails on the last frame of the wait (a pose that
+  jumped with no correction behind it is a failure).  Errors that grow frame by frame fail at once.
+  More than ``max_step_translation_error_m``
   -> ``STEP_TRANSLATION_ERROR``; more than ``max_step_rotation_error_deg`` ->
   ``STEP_ROTATION_ERROR``.  Without a usable scale (the true centres of the
   window span less than ``min_scale_extent_m``) only the rotation is judged.
@@ -117,6 +123,13 @@ class FailureConfig:
       more than the 0.4 m initialisation manoeuvre, so the first step after initialisation is judged on
       tracking and rotation only (with 0.3 m, random walks in ``training`` flagged 3 of 11 first steps
       at 0.254-0.255 m: a scale fitted on the few tracked frames of the manoeuvre, not the step's fault).
+    * ``correction_wait_frames = 15`` (0.5 s at 30 Hz), ``correction_jump_m = 0.1``, ``correction_jump_deg = 1.0``:
+      how long a step error that crossed its bound by a jump waits for the backend's map-correction flag, and what
+      counts as a jump (per frame: 3 m/s or 30 deg/s of error, several times the robot's top speed, while harmless
+      tracking changes the step error by ~0.01 m / ~0.1 deg a frame).  Measured with ORB-SLAM3 on the reference loop
+      (``scripts/failure_rule_check.py``, trace of the failing step): its loop closure moved the pose by 1.59 m /
+      2.2 deg at 65.93 s and ``map_changed`` came 5 frames later; with no wait that was a failure on a harmless drive.
+      0 turns the wait off.
     * ``scale_window_m = None``: if set, the scale is fitted on only the most recent frames of the window
       whose true path covers this many metres (at least ``min_scale_extent_m``), so a scale change well
       before the step does not count against it.  Not the default yet: measured in navigation with
@@ -144,8 +157,15 @@ class FailureConfig:
     scale_window_frames: int = 300
     min_scale_extent_m: float = 0.5
     scale_window_m: float | None = None
+    correction_wait_frames: int = 15
+    correction_jump_m: float = 0.1
+    correction_jump_deg: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.correction_wait_frames, int) and not isinstance(self.correction_wait_frames, bool)
+                and self.correction_wait_frames >= 0):
+            raise ConfigError(f"FailureConfig.correction_wait_frames must be an int >= 0 (0: no wait), "
+                              f"got {self.correction_wait_frames!r}")
         if self.scale_window_m is not None and not (
                 isinstance(self.scale_window_m, (int, float)) and math.isfinite(self.scale_window_m)
                 and self.scale_window_m >= self.min_scale_extent_m):
@@ -157,7 +177,8 @@ class FailureConfig:
                 and self.scale_window_frames >= 3):
             raise ConfigError(f"FailureConfig.scale_window_frames must be an int >= 3, got {self.scale_window_frames!r}")
         for name in ("max_position_error_m", "max_angle_error_deg", "min_extent_m", "max_step_translation_error_m",
-                     "max_step_rotation_error_deg", "auto_step_m", "auto_step_deg", "min_scale_extent_m"):
+                     "max_step_rotation_error_deg", "auto_step_m", "auto_step_deg", "min_scale_extent_m",
+                     "correction_jump_m", "correction_jump_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"FailureConfig.{name} must be a finite number > 0, got {v!r}")
@@ -183,7 +204,9 @@ class FailureVerdict:
     alignment or scale not yet possible).  ``aligned`` says whether the absolute
     position check was active, ``step_scaled`` whether the step's translation
     was.  ``step_index``: the step this frame belongs to (0 before the first).
-    ``rule``: the rule that judged.
+    ``rule``: the rule that judged.  ``pending_correction``: the step error crossed its bound by a jump and
+    waits for a map correction (``FailureConfig.correction_wait_frames``); not failed (yet), and its errors count
+    nowhere until the wait ends.
     """
 
     failed: bool
@@ -199,6 +222,7 @@ class FailureVerdict:
     step_index: int = 0
     step_scaled: bool = False
     rule: FailureRule = FailureRule.STEP
+    pending_correction: bool = False
 
     def failed_under(self, config: "FailureConfig", rule: FailureRule) -> bool:
         """Would this frame fail under ``rule`` with ``config``'s bounds?  (Both rules' errors are in every
@@ -208,6 +232,8 @@ class FailureVerdict:
         if rule is FailureRule.ABSOLUTE:
             return bool((self.aligned and self.position_error_m > config.max_position_error_m)
                         or self.angle_error_deg > config.max_angle_error_deg)
+        if self.pending_correction:
+            return False
         return bool((self.step_scaled and self.step_translation_error_m > config.max_step_translation_error_m)
                     or self.step_rotation_error_deg > config.max_step_rotation_error_deg)
 
@@ -224,8 +250,10 @@ class StepSummary:
     failed_absolute_rule: bool = False
 
     def add(self, v: FailureVerdict, config: FailureConfig) -> "StepSummary":
-        t = v.step_translation_error_m if v.step_scaled and not math.isnan(v.step_translation_error_m) else 0.0
-        r = 0.0 if math.isnan(v.step_rotation_error_deg) else v.step_rotation_error_deg
+        pending = v.pending_correction  # its errors count once the wait ends (the confirming verdict carries them)
+        t = v.step_translation_error_m if v.step_scaled and not pending and not math.isnan(
+            v.step_translation_error_m) else 0.0
+        r = 0.0 if pending or math.isnan(v.step_rotation_error_deg) else v.step_rotation_error_deg
         return StepSummary(self.frames + 1, max(self.max_translation_error_m, t), max(self.max_rotation_error_deg, r),
                            self.failed_step_rule or v.failed_under(config, FailureRule.STEP),
                            self.failed_absolute_rule or v.failed_under(config, FailureRule.ABSOLUTE))
@@ -276,6 +304,9 @@ class FailureMonitor:
         self.last_step_scale: float | None = None
         self._step_summary = StepSummary()
         self.corrections = 0  # frames at which the backend reported a map correction (SlamOutput.map_corrected)
+        self.absorbed_jumps = 0  # step-error jumps a correction reported within the wait explained
+        self._pending: dict | None = None  # a jump across a bound waiting for a correction: reason, errors, frames
+        self._last_step_errors: tuple[float, float] | None = None  # (translation or nan, rotation) of the last frame
 
     @property
     def step_summary(self) -> "StepSummary":
@@ -287,6 +318,7 @@ class FailureMonitor:
         self.step_index += 1
         self._step_summary = StepSummary()
         self._explicit_steps = True
+        self._last_step_errors = None
         if self._last_tracked is not None:
             self._set_anchor(*self._last_tracked)
         else:
@@ -312,17 +344,50 @@ class FailureMonitor:
         self.last_step_scale = scale
 
     def _verdict(self, reason: FailureReason, t: float, pos=math.nan, ang=math.nan, aligned=False,
-                 step_t=math.nan, step_r=math.nan, scaled=False) -> FailureVerdict:
+                 step_t=math.nan, step_r=math.nan, scaled=False, pending=False) -> FailureVerdict:
+        if reason in (FailureReason.LOST, FailureReason.NOT_INITIALIZED):
+            self._pending = None  # tracking failed anyway: that is the verdict
         v = FailureVerdict(reason is not FailureReason.NONE, reason, float(pos), float(ang), self._frame, float(t),
                            self._initialized, aligned, float(step_t), float(step_r), self.step_index, scaled,
-                           self.config.rule)
+                           self.config.rule, pending)
         if v.failed and self.first_failure is None:
             self.first_failure = v
         self._step_summary = self._step_summary.add(v, self.config)
         return v
 
+    def _wait_for_correction(self, reason: FailureReason, prev: tuple[float, float] | None, step_t: float,
+                             step_r: float) -> tuple[FailureReason, bool, float, float]:
+        """Hold a step error that crossed its bound by a jump until a correction absorbs it or the wait ends
+        (module docstring).  Returns (reason, pending, translation error, rotation error) for this frame's verdict."""
+        cfg = self.config
+        p = self._pending
+        if p is not None:
+            p["frames"] += 1
+            if not math.isnan(step_t):
+                p["t"] = step_t if math.isnan(p["t"]) else max(p["t"], step_t)
+            p["r"] = max(p["r"], step_r)
+            if reason is not FailureReason.NONE and p["reason"] is FailureReason.NONE:
+                p["reason"] = reason
+            if p["frames"] >= cfg.correction_wait_frames:  # no correction came: the jump was a failure
+                self._pending = None
+                return p["reason"], False, p["t"], p["r"]
+            return FailureReason.NONE, True, step_t, step_r
+        if reason is FailureReason.NONE or prev is None:
+            return reason, False, step_t, step_r
+        jump_t = not math.isnan(step_t) and not math.isnan(prev[0]) and step_t - prev[0] > cfg.correction_jump_m
+        jump_r = step_r - prev[1] > cfg.correction_jump_deg
+        if not (jump_t or jump_r):
+            return reason, False, step_t, step_r
+        self._pending = {"reason": reason, "frames": 1, "t": step_t, "r": step_r}
+        if cfg.correction_wait_frames <= 1:
+            self._pending = None
+            return reason, False, step_t, step_r
+        return FailureReason.NONE, True, step_t, step_r
+
     def _new_map(self, map_id: int) -> None:
         self._map_id = map_id
+        self._pending = None
+        self._last_step_errors = None
         self._centres.reset()
         self._rotations.reset()
         self._c_gt0 = None
@@ -354,6 +419,7 @@ class FailureMonitor:
         if tracking is TrackingState.LOST:
             self._lost_run += 1
             self._last_tracked = None
+            self._last_step_errors = None
             if not self._initialized or self._lost_run > cfg.max_consecutive_lost_frames:
                 return self._verdict(FailureReason.LOST, t)
             return self._verdict(FailureReason.NONE, t)
@@ -391,8 +457,12 @@ class FailureMonitor:
         # ---- step rule: the relative pose error since the step's first tracked frame
         if output.map_corrected:  # a loop closure / merge / global BA moved the poses: not motion, re-anchor here
             self.corrections += 1
+            if self._pending is not None:  # the jump it was waiting for
+                self.absorbed_jumps += 1
+                self._pending = None
             self._window.clear()
             self._anchor = None
+            self._last_step_errors = None
         if self._anchor is None:  # first tracked frame of the map, begin_step while not tracking, or a correction
             self._set_anchor(T, gt)
         A_slam, A_gt, scale = self._anchor  # type: ignore[misc]
@@ -413,9 +483,14 @@ class FailureMonitor:
             reason = FailureReason.STEP_TRANSLATION_ERROR
         elif step_r > cfg.max_step_rotation_error_deg:
             reason = FailureReason.STEP_ROTATION_ERROR
-        v = self._verdict(reason, t, pos_err, ang_err, aligned, step_t, step_r, scaled)
+        prev, self._last_step_errors = self._last_step_errors, (step_t, step_r)
+        pending = False
+        if cfg.rule is FailureRule.STEP and cfg.correction_wait_frames > 0:
+            reason, pending, step_t, step_r = self._wait_for_correction(reason, prev, step_t, step_r)
+        v = self._verdict(reason, t, pos_err, ang_err, aligned, step_t, step_r, scaled, pending)
         if not self._explicit_steps and (float(np.linalg.norm(rel_gt[:3, 3])) >= cfg.auto_step_m
                                          or math.degrees(rotation_angle_rad(rel_gt[:3, :3])) >= cfg.auto_step_deg):
             self.step_index += 1  # a drive without explicit steps: this frame ends the step and starts the next
             self._set_anchor(T, gt)
+            self._last_step_errors = None
         return v

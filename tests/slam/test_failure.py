@@ -220,7 +220,9 @@ def test_errors_do_not_carry_over_from_one_step_to_the_next():
 
     assert run(jumps_at=(55, 85), steps_at=(50, 80)) is None
     f = run(jumps_at=(55, 65), steps_at=(50, 80))
-    assert f is not None and f.reason is FailureReason.STEP_TRANSLATION_ERROR and f.frame_index == 65
+    # the second 0.15 m is a jump across the bound: it waits 15 frames for a map correction that never comes
+    assert f is not None and f.reason is FailureReason.STEP_TRANSLATION_ERROR and f.frame_index == 65 + 14
+    assert f.step_translation_error_m > 0.25 and f.step_index == 1
 
 
 def test_an_under_estimated_turn_is_a_step_rotation_error():
@@ -349,3 +351,55 @@ def test_the_scale_window_length_is_validated():
         FailureConfig(scale_window_m=0.1)  # shorter than min_scale_extent_m
     with pytest.raises(ConfigError, match="scale_window_m"):
         FailureConfig(scale_window_m=float("nan"))
+
+
+def _jump_run(flag_at, n=100, jump_at=60, config=None):
+    """A 0.5 m pose jump at ``jump_at`` inside a step, the backend's correction flag at ``flag_at`` (None: never)."""
+    gts = gt_poses(n=n, speed=0.02)
+    mon = FailureMonitor(config)
+    verdicts = []
+    for i, T in enumerate(gts):
+        if i == 40:
+            mon.begin_step()
+        Ts = T.copy()
+        if i >= jump_at:
+            Ts[:3, 3] += 0.5 * T[:3, 0]
+        o = SlamOutput(i * 0.1, TrackingState.OK, to_slam(Ts), np.zeros((0, 3)), 2, 0, map_corrected=i == flag_at)
+        verdicts.append(mon.update(o, T))
+    return mon, verdicts
+
+
+def test_a_correction_reported_a_few_frames_after_its_jump_absorbs_it():
+    """ORB-SLAM3 raises map_changed a few frames after the corrected pose arrives (5 on the reference loop)."""
+    mon, vs = _jump_run(flag_at=65)
+    assert mon.first_failure is None and mon.corrections == 1 and mon.absorbed_jumps == 1
+    held = [v for v in vs if v.pending_correction]
+    assert [v.frame_index for v in held] == list(range(60, 65))
+    cfg = FailureConfig()
+    assert not any(v.failed or v.failed_under(cfg, FailureRule.STEP) for v in held)
+    assert held[0].step_translation_error_m > 0.25  # the jump's error is reported, just not judged yet
+
+
+def test_a_jump_with_no_correction_within_the_wait_fails_at_the_end_of_the_wait():
+    mon, vs = _jump_run(flag_at=None)
+    f = mon.first_failure
+    assert f is not None and f.reason is FailureReason.STEP_TRANSLATION_ERROR and f.frame_index == 60 + 14
+    assert 0.45 < f.step_translation_error_m < 0.55 and f.failed_under(FailureConfig(), FailureRule.STEP)
+    late, _ = _jump_run(flag_at=80)  # too late: the failure stands
+    assert late.first_failure is not None and late.first_failure.frame_index == 74 and late.absorbed_jumps == 0
+
+
+def test_the_wait_can_be_turned_off_and_pending_errors_stay_out_of_the_step_summary():
+    mon, _ = _jump_run(flag_at=65, config=FailureConfig(correction_wait_frames=0))
+    assert mon.first_failure is not None and mon.first_failure.frame_index == 60
+    mon, _ = _jump_run(flag_at=None, n=63)  # stops while waiting
+    sm = mon.step_summary
+    assert mon.first_failure is None and sm.frames == 23 and sm.max_translation_error_m < 0.01
+    assert not sm.failed_step_rule
+
+
+@pytest.mark.parametrize("bad", [{"correction_wait_frames": -1}, {"correction_wait_frames": 1.5},
+                                 {"correction_jump_m": 0.0}, {"correction_jump_deg": float("nan")}])
+def test_the_correction_wait_is_validated(bad):
+    with pytest.raises(ConfigError):
+        FailureConfig(**bad)
