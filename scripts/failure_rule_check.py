@@ -5,7 +5,9 @@ the whole reference loop, for both backends.  Writes docs/results/failure_rule.j
 
 Per backend, drive and run: the first failure under the step rule (the default) and under the absolute rule
 (both judged on the same frames: every verdict carries both rules' errors), and the largest step errors
-(translation, rotation) seen on frames that were tracked, with their 99th percentiles.
+(translation, rotation) seen on frames that were tracked, with their 99th percentiles; the times at which the
+backend reported a map correction, the step-error jumps such a correction absorbed and how many frames each
+waited for it (``FailureConfig.correction_wait_frames``), and the frames of the first failing step.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
     st, sr = [], []
     trace = []  # per frame: (t, state, map_id, map_corrected, step index, step t err, step r err): the context of a jump
     corrections = []
+    lags = []  # frames a step-error jump waited before the correction flag absorbed it (FailureConfig.correction_wait_frames)
+    pending_run = 0
     n = 0
     t0 = time.perf_counter()
     try:
@@ -51,6 +55,9 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
             t_rel = v.timestamp_s - float(drive.trajectory.t_s[0])
             if out.map_corrected:
                 corrections.append(round(t_rel, 3))
+                if pending_run:
+                    lags.append(pending_run)
+            pending_run = pending_run + 1 if v.pending_correction else 0
             trace.append((round(t_rel, 3), out.tracking.value, int(out.map_id), bool(out.map_corrected), v.step_index,
                           None if not v.step_scaled else round(v.step_translation_error_m, 4),
                           None if math.isnan(v.step_rotation_error_deg) else round(v.step_rotation_error_deg, 3)))
@@ -83,7 +90,8 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
         lo = next((i for i, r in enumerate(trace) if r[4] == step), max(0, k - 60))
         around = [dict(zip(("t_s", "state", "map_id", "map_corrected", "step", "step_t_err_m", "step_r_err_deg"), r))
                   for r in trace[max(lo, k - 150):k + 31]]
-    return {"seed": seed, "frames": n, "map_corrections_s": corrections, "failing_step_frames": around, "wall_s": time.perf_counter() - t0, "first_failure_step_rule": first["step"],
+    return {"seed": seed, "frames": n, "map_corrections_s": corrections, "absorbed_jumps": mon.absorbed_jumps,
+            "absorbed_jump_lags_frames": lags, "failing_step_frames": around, "wall_s": time.perf_counter() - t0, "first_failure_step_rule": first["step"],
             "first_failure_absolute_rule": first["absolute"], "step_translation_error_m": stats(st),
             "step_rotation_error_deg": stats(sr), "steps": mon.step_index}
 
@@ -118,7 +126,9 @@ def main() -> int:
                           f"absolute rule {r['first_failure_absolute_rule']}, step err max "
                           f"{r['step_translation_error_m']['max']} m / {r['step_rotation_error_deg']['max']} deg "
                           f"(p99 {r['step_translation_error_m']['p99']} / {r['step_rotation_error_deg']['p99']}), "
-                          f"{r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
+                          f"{r['steps']} steps, corrections at {r['map_corrections_s']} s, jumps absorbed "
+                          f"{r['absorbed_jumps']} (waited {r['absorbed_jump_lags_frames']} frames), "
+                          f"{r['wall_s']:.0f} s", flush=True)
                 entry["machine"] = machine_info()
                 out_path.parent.mkdir(parents=True, exist_ok=True)
                 out_path.write_text(json.dumps(res, indent=2, default=str))
