@@ -5,7 +5,8 @@ the whole reference loop, for both backends.  Writes docs/results/failure_rule.j
 
 Per backend, drive and run: the first failure under the step rule (the default) and under the absolute rule
 (both judged on the same frames: every verdict carries both rules' errors), and the largest step errors
-(translation, rotation) seen on frames that were tracked, with their 99th percentiles; the times at which the
+(translation, rotation) seen on frames that were tracked and judged (not waiting for a map correction), with
+their 99th percentiles; the times at which the
 backend reported a map correction, the step-error jumps such a correction absorbed and how many frames each
 waited for it (``FailureConfig.correction_wait_frames``), and the frames of the first failing step.
 """
@@ -61,9 +62,9 @@ def check_drive(world: World, drive, backend_name: str, seed: int, config: Failu
             trace.append((round(t_rel, 3), out.tracking.value, int(out.map_id), bool(out.map_corrected), v.step_index,
                           None if not v.step_scaled else round(v.step_translation_error_m, 4),
                           None if math.isnan(v.step_rotation_error_deg) else round(v.step_rotation_error_deg, 3)))
-            if v.step_scaled:
+            if v.step_scaled and not v.pending_correction:  # a pending jump counts once the wait ends
                 st.append(v.step_translation_error_m)
-            if not math.isnan(v.step_rotation_error_deg):
+            if not math.isnan(v.step_rotation_error_deg) and not v.pending_correction:
                 sr.append(v.step_rotation_error_deg)
             for rule, key in ((FailureRule.STEP, "step"), (FailureRule.ABSOLUTE, "absolute")):
                 if first[key] is None and v.failed_under(config, rule):

@@ -225,23 +225,32 @@ def failure_rule_section(lines: list[str]) -> None:
               "error accrued within the current step above the bounds below) and the absolute rule (Sim(3) fit of the "
               "whole trajectory, 0.3 m / 10 deg). Target: the step rule flags both backends on the plain-wall turn "
               "and neither anywhere on the reference loop. Step errors: largest over the tracked frames of the drive, "
-              "99th percentile in brackets.", ""]
+              "99th percentile in brackets. Map corrections: the times the backend reported one (ORB-SLAM3's "
+              "`map_changed`: loop closure, merge, global BA), and the step-error jumps such a report absorbed, with "
+              "the frames each waited for it (`FailureConfig.correction_wait_frames`; '-': not recorded by that run).", ""]
     for prof, e in sorted(d.get("profiles", {}).items()):
         cfg = e.get("config", {})
         cam = e.get("camera") or ["?", "?", "?"]
         lines += [f"**Camera {cam[0]}x{cam[1]}** ({machine_line(e.get('machine'))}); bounds "
                   f"{cfg.get('max_step_translation_error_m')} m / {cfg.get('max_step_rotation_error_deg')} deg per step.", "",
                   "| drive | backend | seed | step rule: first failure | absolute rule: first failure | "
-                  "step translation error (m) | step rotation error (deg) |", "|---|---|---|---|---|---|---|"]
+                  "step translation error (m) | step rotation error (deg) | map corrections (s); jumps absorbed "
+                  "(frames waited) |", "|---|---|---|---|---|---|---|---|"]
         for dname, de in e.get("drives", {}).items():
             for b, runs in de.get("backends", {}).items():
                 for r in runs:
                     def ff(x):
                         return "none" if not x else f"{x['reason']} at {x['time_s']:.2f} s"
                     t, rr = r["step_translation_error_m"], r["step_rotation_error_deg"]
+                    if "map_corrections_s" in r:
+                        corr = (", ".join(f"{x:.2f}" for x in r["map_corrections_s"]) or "none") + (
+                            f"; {r.get('absorbed_jumps', 0)} ({', '.join(str(k) for k in r.get('absorbed_jump_lags_frames', []))})"
+                            if r.get("absorbed_jumps") else "; 0")
+                    else:
+                        corr = "-"
                     lines.append(f"| {dname} | {b} | {r['seed']} | {ff(r['first_failure_step_rule'])} | "
                                  f"{ff(r['first_failure_absolute_rule'])} | {f(t['max'], 3)} ({f(t['p99'], 3)}) | "
-                                 f"{f(rr['max'], 2)} ({f(rr['p99'], 2)}) |")
+                                 f"{f(rr['max'], 2)} ({f(rr['p99'], 2)}) | {corr} |")
         lines.append("")
 
 
