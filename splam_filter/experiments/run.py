@@ -303,6 +303,13 @@ class _TrajectoryJudge:
         for monitor in self.shadows.values():
             monitor.begin_step()
 
+    def end_step(self):
+        for name, monitor in self.shadows.items():
+            v = monitor.end_step()
+            if v is not None and v.failed:
+                self._flagged[name].add(v.step_index)
+        return self.inner.end_step() if hasattr(self.inner, "end_step") else None
+
     def shadow_report(self) -> dict[str, Any] | None:
         """Per shadow rule: its first failure (sim time, reason, step errors) or None, and the steps it flagged."""
         if not self.shadows:

@@ -24,7 +24,8 @@ class Judge(Protocol):
     :meth:`judge` is called after the source was fed the frame, with the simulator's frame (which carries
     ``world_from_camera``, the true camera pose, and ``world_from_base``).  It returns the frame's
     :class:`~splam_filter.slam.failure.FailureVerdict`.  A judge may also offer ``begin_step()``: the loop
-    calls it at the start of every executed drive (one action, one committed prefix, one init manoeuvre).
+    calls it at the start of every executed drive (one action, one committed prefix, one init manoeuvre), and
+    ``end_step() -> FailureVerdict | None`` after its last frame (a verdict held back until then, or None).
     """
 
     def judge(self, frame: Any) -> FailureVerdict: ...

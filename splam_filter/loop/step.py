@@ -96,7 +96,9 @@ def execute(robot: DiffDriveRobot, trajectory: Trajectory, rng: np.random.Genera
     ``planned_from``: the (believed) pose the trajectory was planned from; the robot executes the motion
     relative to its true pose (:func:`relative_motion`).  None: the trajectory already starts at the robot's
     true pose.  ``stop_on_failure``: stop the drive at the first failed verdict (status FAILED); otherwise
-    drive on and only record it.  The judge's ``begin_step()`` (if it has one) is called first.
+    drive on and only record it.  The judge's ``begin_step()`` (if it has one) is called first, its ``end_step()``
+    (if it has one) after the last frame: a verdict the judge still held (a pose jump waiting for the backend's
+    map-correction flag, :class:`~splam_filter.slam.failure.FailureMonitor`) fails the step there.
     """
     if not isinstance(perception, Perception):
         raise InvalidInputError(f"execute needs a Perception (source + judge), got {type(perception).__name__}")
@@ -125,6 +127,11 @@ def execute(robot: DiffDriveRobot, trajectory: Trajectory, rng: np.random.Genera
                 drive.stop()
                 stopped = True
                 break
+    if not stopped and judge is not None and hasattr(judge, "end_step"):  # optional, like begin_step
+        late = judge.end_step()  # a verdict that was still waiting (a jump without its map correction yet)
+        if late is not None and late.failed and failure is None:
+            failure, failure_pose, verdict = late, robot.pose, late
+            stopped = stop_on_failure
     res = drive.result
     if stopped:
         status = StepStatus.FAILED

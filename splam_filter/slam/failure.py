@@ -32,7 +32,8 @@ Then the pose error, judged one of two ways (``FailureConfig.rule``):
   66.10 s, 5 frames later), so a step error that crosses a bound by a JUMP (one frame adding more than
   ``correction_jump_m`` / ``correction_jump_deg``) is held for up to ``correction_wait_frames`` frames: a
   correction reported meanwhile absorbs it, otherwise it fails on the last frame of the wait (a pose that
-  jumped with no correction behind it is a failure).  Errors that grow frame by frame fail at once.
+  jumped with no correction behind it is a failure; a wait still open when the executed step ends,
+  :meth:`FailureMonitor.end_step`, fails that step).  Errors that grow frame by frame fail at once.
   More than ``max_step_translation_error_m``
   -> ``STEP_TRANSLATION_ERROR``; more than ``max_step_rotation_error_deg`` ->
   ``STEP_ROTATION_ERROR``.  Without a usable scale (the true centres of the
@@ -306,6 +307,7 @@ class FailureMonitor:
         self.corrections = 0  # frames at which the backend reported a map correction (SlamOutput.map_corrected)
         self.absorbed_jumps = 0  # step-error jumps a correction reported within the wait explained
         self._pending: dict | None = None  # a jump across a bound waiting for a correction: reason, errors, frames
+        self._last_t = math.nan
         self._last_step_errors: tuple[float, float] | None = None  # (translation or nan, rotation) of the last frame
 
     @property
@@ -323,6 +325,15 @@ class FailureMonitor:
             self._set_anchor(*self._last_tracked)
         else:
             self._anchor = None
+
+    def end_step(self) -> FailureVerdict | None:
+        """The executed step's frames are over.  A jump still waiting for a map correction is judged now, as a
+        failure of this step (no later correction could be told from the next step's motion); returns that failed
+        verdict (also ``first_failure`` if it is the first), or None when nothing was waiting."""
+        p, self._pending = self._pending, None
+        if p is None:
+            return None
+        return self._verdict(p["reason"], self._last_t, step_t=p["t"], step_r=p["r"], scaled=not math.isnan(p["t"]))
 
     def _set_anchor(self, T_slam: np.ndarray, T_gt: np.ndarray) -> None:
         scale = None
@@ -401,7 +412,7 @@ class FailureMonitor:
         """Judge one frame: what the backend said and where the camera truly was."""
         cfg = self.config
         self._frame += 1
-        t = float(output.timestamp_s)
+        t = self._last_t = float(output.timestamp_s)
         gt = _check_pose("gt_world_from_camera", gt_world_from_camera)
         tracking = output.tracking
         if tracking in (TrackingState.OK, TrackingState.RELOCALIZED) and output.slam_from_camera is None:

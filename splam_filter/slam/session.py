@@ -179,6 +179,10 @@ class SlamJudge:
         """Mark where an executed step (one action / one committed prefix) begins."""
         self.monitor.begin_step()
 
+    def end_step(self) -> FailureVerdict | None:
+        """The executed step's frames are over: a verdict still pending is judged now (``FailureMonitor.end_step``)."""
+        return self.monitor.end_step()
+
     @property
     def first_failure(self) -> FailureVerdict | None:
         return self.monitor.first_failure

@@ -71,6 +71,27 @@ class FakeJudge:
                               self.n - 1, frame.timestamp_s, True)
 
 
+class FakeHoldingJudge(FakeJudge):
+    """Never fails a frame, but holds a verdict back until the step ends (a jump waiting for a map correction)."""
+
+    def end_step(self):
+        return FailureVerdict(True, FailureReason.STEP_TRANSLATION_ERROR, math.nan, math.nan, self.n - 1, 9.0, True,
+                              step_translation_error_m=1.5, step_scaled=True)
+
+
+def test_a_verdict_the_judge_held_until_the_step_ended_fails_the_step(world):
+    robot = _robot(world)
+    out = execute(robot, straight(START, 0.5), np.random.default_rng(0),
+                  Perception(FakeScriptedSource(world.camera_model()), FakeHoldingJudge()))
+    assert out.status is StepStatus.FAILED and out.failure.reason is FailureReason.STEP_TRANSLATION_ERROR
+    assert out.failure.frame_index == out.frames - 1 and out.drive.status.name == "COMPLETED"
+    assert out.failure_pose is not None and out.failure_pose.x == pytest.approx(robot.pose.x)
+    robot = _robot(world)
+    out = execute(robot, straight(START, 0.5), np.random.default_rng(0),
+                  Perception(FakeScriptedSource(world.camera_model()), FakeHoldingJudge()), stop_on_failure=False)
+    assert out.status is StepStatus.COMPLETED and out.failure is not None and out.failed
+
+
 def _robot(world, start=START):
     return DiffDriveRobot(world, RobotConfig().noiseless(), start=start)
 

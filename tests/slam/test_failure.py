@@ -403,3 +403,15 @@ def test_the_wait_can_be_turned_off_and_pending_errors_stay_out_of_the_step_summ
 def test_the_correction_wait_is_validated(bad):
     with pytest.raises(ConfigError):
         FailureConfig(**bad)
+
+
+def test_a_wait_still_open_when_the_step_ends_fails_that_step():
+    mon, _ = _jump_run(flag_at=None, n=63)  # the executed step ends 3 frames after the jump
+    assert mon.first_failure is None
+    v = mon.end_step()
+    assert v is not None and v.failed and v.reason is FailureReason.STEP_TRANSLATION_ERROR
+    assert v.step_index == 1 and v.frame_index == 62 and mon.first_failure is v
+    assert mon.step_summary.failed_step_rule and mon.step_summary.max_translation_error_m > 0.45
+    assert mon.end_step() is None  # judged once
+    quiet, _ = _jump_run(flag_at=61, n=63)
+    assert quiet.end_step() is None and quiet.first_failure is None
