@@ -98,6 +98,12 @@ class StepEnvConfig:
       is ~1e-7 and a failing sample costs ~3 s;
     * ``start_clearance_m = 0.4``: random starts are uniform over grid cells at least this far from any obstacle,
       with a uniform random yaw; ``grid_resolution_m = 0.05``;
+    * ``start_view_max_plain = 0.5``, ``start_view_min_distance_m = 1.0``, ``start_view_tries = 30``: a start is
+      redrawn (position and yaw, up to ``start_view_tries`` times, then the last draw is kept) until the camera's
+      horizontal field of view, cast on the map file's walls and boxes (:func:`splam_filter.sim.view.faced_surfaces`),
+      falls on plain surfaces for less than this share and on surfaces at a median distance of at least this --
+      the environment placing the robot where a monocular SLAM can start, as one would set a robot down; the robot
+      senses nothing of it.  ``start_view_max_plain = None``: uniform yaw, as before;
     * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward;
     * ``validity_pose = "odometry"``: the pose ``obs["valid"]`` (collision-free arcs on the grid) is checked
       from -- the agent's wheel-odometry belief (training and collection), or ``"true"``: the pose the arc is
@@ -115,6 +121,9 @@ class StepEnvConfig:
     max_start_samples: int = 20
     init_distance_m: float = 0.4
     start_clearance_m: float = 0.4
+    start_view_max_plain: float | None = 0.5
+    start_view_min_distance_m: float = 1.0
+    start_view_tries: int = 30
     grid_resolution_m: float = 0.05
     actions: ActionSet = field(default_factory=ActionSet)
     n3d: N3DConfig = field(default_factory=N3DConfig)
@@ -136,6 +145,15 @@ class StepEnvConfig:
         _pos_int("max_steps_per_episode", self.max_steps_per_episode)
         _pos_int("init_attempts", self.init_attempts)
         _pos_int("max_start_samples", self.max_start_samples)
+        _pos_int("start_view_tries", self.start_view_tries)
+        if self.start_view_max_plain is not None and not (
+                isinstance(self.start_view_max_plain, (int, float)) and 0 < self.start_view_max_plain <= 1):
+            raise ConfigError(f"StepEnvConfig.start_view_max_plain must be None or within (0, 1], "
+                              f"got {self.start_view_max_plain!r}")
+        if not (isinstance(self.start_view_min_distance_m, (int, float)) and math.isfinite(self.start_view_min_distance_m)
+                and self.start_view_min_distance_m >= 0):
+            raise ConfigError(f"StepEnvConfig.start_view_min_distance_m must be a finite number >= 0, "
+                              f"got {self.start_view_min_distance_m!r}")
         if not (isinstance(self.init_distance_m, (int, float)) and 0.05 <= self.init_distance_m <= 2.0):
             raise ConfigError(f"StepEnvConfig.init_distance_m must be within 0.05..2 m, got {self.init_distance_m!r}")
         for name in ("start_clearance_m", "grid_resolution_m"):
@@ -325,8 +343,24 @@ class StepEnv(gym.Env):
 
     # ------------------------------------------------------------ internals
     def _sample_start(self) -> Pose2D:
-        x, y = self._start_xy[int(self.np_random.integers(self._start_xy.shape[0]))]
-        return Pose2D(float(x), float(y), float(self.np_random.uniform(-math.pi, math.pi)))
+        cfg = self.config
+        tries = 1 if cfg.start_view_max_plain is None else cfg.start_view_tries
+        for _ in range(tries):
+            x, y = self._start_xy[int(self.np_random.integers(self._start_xy.shape[0]))]
+            pose = Pose2D(float(x), float(y), float(self.np_random.uniform(-math.pi, math.pi)))
+            if cfg.start_view_max_plain is None or self._start_view_ok(pose):
+                return pose
+        return pose  # no draw faced texture: keep the last one (reset() samples again if SLAM does not start)
+
+    def _start_view_ok(self, pose: Pose2D) -> bool:
+        """Does the camera at ``pose`` face enough texture, far enough away, to start SLAM (from the map file)?"""
+        from splam_filter.sim.view import faced_surfaces
+
+        cam = self.camera_model
+        view = faced_surfaces(self.spec_map, pose, 2.0 * math.atan2(0.5 * cam.width_px, cam.fx))
+        d = view.median_distance_m
+        return (view.plain_fraction < self.config.start_view_max_plain  # type: ignore[operator]
+                and d is not None and d >= self.config.start_view_min_distance_m)
 
     def _close_backend(self) -> None:
         b, self._backend = self._backend, None

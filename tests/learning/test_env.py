@@ -18,7 +18,9 @@ from splam_filter.slam.failure import FailureReason, FailureVerdict  # noqa: E40
 
 @pytest.mark.parametrize("kw", [dict(camera_profile="huge"), dict(backend="ptam"), dict(max_steps_per_episode=0),
                                 dict(init_attempts=0), dict(start_clearance_m=-1.0), dict(init_distance_m=5.0),
-                                dict(failure="strict"), dict(validity_pose="belief")])
+                                dict(failure="strict"), dict(validity_pose="belief"), dict(start_view_max_plain=0.0),
+                                dict(start_view_max_plain=1.5), dict(start_view_min_distance_m=-1.0),
+                                dict(start_view_tries=0)])
 def test_config_validation(kw):
     with pytest.raises(ConfigError):
         StepEnvConfig(**kw)
@@ -183,3 +185,22 @@ def test_reset_tries_every_start_sample_then_names_the_fix():
         assert fake.made == 2  # one backend per manoeuvre, one manoeuvre per start
     finally:
         env.close()
+
+
+def test_random_starts_face_texture_unless_asked_for_a_uniform_yaw():
+    """The env sets the robot down facing texture (judged from the map file), not a plain wall or a near box."""
+    from splam_filter.sim.view import faced_surfaces
+
+    env = StepEnv(StepEnvConfig())
+    uniform = StepEnv(StepEnvConfig(start_view_max_plain=None))
+    try:
+        hfov = 2.0 * math.atan2(0.5 * env.camera_model.width_px, env.camera_model.fx)
+        env.np_random, uniform.np_random = np.random.default_rng(0), np.random.default_rng(0)
+        views = [faced_surfaces(env.spec_map, env._sample_start(), hfov) for _ in range(40)]
+        assert all(v.plain_fraction < 0.5 and v.median_distance_m >= 1.0 for v in views)
+        raw = [faced_surfaces(env.spec_map, uniform._sample_start(), hfov) for _ in range(40)]
+        bad = sum(v.plain_fraction >= 0.5 or (v.median_distance_m or 0.0) < 1.0 for v in raw)
+        assert bad >= 5  # a uniform yaw faces plain walls or near boxes often in this room
+    finally:
+        env.close()
+        uniform.close()
