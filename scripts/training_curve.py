@@ -43,8 +43,9 @@ def curve(log: dict[str, Any]) -> dict[str, Any]:
     wall = float(sum(e.get("wall_s", 0.0) for e in eps))
     total_steps = int(sum(e["steps"] for e in eps))
     return {"episodes": len(eps), "steps": total_steps, "episode_wall_s_sum": wall,
-            "run_wall_s": log.get("wall_s"), "workers": log.get("workers"),
-            "steps_per_s": total_steps / log["wall_s"] if log.get("wall_s") else None, "levels": rows}
+            "run_wall_s": log.get("wall_s_total") or log.get("wall_s"), "workers": log.get("workers"),
+            "steps_per_s": (total_steps / (log.get("wall_s_total") or log["wall_s"])
+                            if (log.get("wall_s_total") or log.get("wall_s")) else None), "levels": rows}
 
 
 def draw_png(c: dict[str, Any], path: Path) -> Path:

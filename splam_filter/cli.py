@@ -129,12 +129,16 @@ def _cmd_train(args) -> int:
                       gamma=args.gamma, terminal=TerminalMode(args.terminal), round_episodes=args.round_episodes)
     out = Path(args.out)
     table = QTable.load(args.resume) if args.resume else None
-    start, previous = 0, []
+    start, previous, wall_before = 0, [], 0.0
     if table is not None:
         start = int(table.metadata.get("episodes") or 0)
         log_path = Path(args.resume).with_name("train_log.json")
         if start and log_path.exists():
             previous = load_episode_log(log_path)[:start]
+            try:  # the wall time of the invocations before this one: a run resumed across sessions sums them
+                wall_before = float(json.loads(log_path.read_text()).get("wall_s_total") or 0.0)
+            except (ValueError, TypeError, AttributeError):
+                wall_before = 0.0
         if start % cfg.round_episodes:
             start = 0  # not saved at a round boundary by this trainer: start the schedule over from this table
     out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +153,8 @@ def _cmd_train(args) -> int:
     def log(status: str) -> None:
         (out / "train_log.json").write_text(json.dumps({
             "status": status, "config": cfg.to_dict(), "env_config": repr(env_cfg), "resumed_from": args.resume,
-            "workers": workers, "wall_s": time.perf_counter() - t0, "episodes": episodes}, indent=2, default=str))
+            "workers": workers, "wall_s": time.perf_counter() - t0,
+            "wall_s_total": wall_before + time.perf_counter() - t0, "episodes": episodes}, indent=2, default=str))
 
     def on_round(recs, q) -> None:  # save as we go: a long run stopped early resumes exactly from here
         episodes.extend(dict(r.__dict__) for r in recs)

@@ -74,7 +74,7 @@ def test_train_one_short_episode_writes_table_and_log(tmp_path):
     from splam_filter.core.qtable import QTable
 
     out = tmp_path / "train"
-    r = _run("train", "--episodes", "1", "--max-steps", "1", "--out", str(out))
+    r = _run("train", "--episodes", "1", "--max-steps", "1", "--round-episodes", "1", "--out", str(out))
     assert r.returncode == 0, r.stderr
     log = json.loads((out / "train_log.json").read_text())
     assert log["status"] == "finished" and len(log["episodes"]) == 1
@@ -92,6 +92,13 @@ def test_train_one_short_episode_writes_table_and_log(tmp_path):
     assert "learning/step/reward" in paths and "learning/episode/steps" in paths and "world/map" in paths
     if ep["updates"]:  # a collision-free step was learned from: exactly one entry moved off the initial 0
         assert int((table.array != 0).sum()) == 1
+    # resumed (a second invocation, as across sessions): the episode log goes on and the wall times add up
+    r = _run("train", "--episodes", "2", "--max-steps", "1", "--round-episodes", "1", "--no-rrd",
+             "--resume", str(out / "qtable.npz"), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    log2 = json.loads((out / "train_log.json").read_text())
+    assert len(log2["episodes"]) == 2 and log2["episodes"][0] == ep
+    assert log2["wall_s_total"] > log["wall_s_total"] + log2["wall_s"] - 1e-6 > log2["wall_s"]
 
 
 # ------------------------------------------------------------------ eval / report
