@@ -565,6 +565,25 @@ def n3d_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def start_sampling_section(lines: list[str]) -> None:
+    """docs/results/start_sampling.json (scripts/start_sampling_check.py): the training env's resets."""
+    d = load(REPO / "docs" / "results" / "start_sampling.json")
+    if not d:
+        return
+    lines += ["## Where the training env starts its episodes (issue 8, section 3)", "",
+              f"Produced by `scripts/start_sampling_check.py` ({machine_line(d.get('machine'))}): `StepEnv.reset` from "
+              f"the same seeds in `{d['map']}` with {d['backend']} SLAM, the random start facing texture by the map file "
+              "(the default: plain surfaces under half of the view, median distance at least 1 m, "
+              "`StepEnvConfig.start_view_max_plain`) and with a uniform yaw (`start_view_max_plain=None`). A start "
+              "where SLAM does not initialise in 3 manoeuvres is replaced by a new one.", "",
+              "| start rule | resets | start poses tried | initialised at the first pose | manoeuvres | wall s |",
+              "|---|---|---|---|---|---|"]
+    for arm, a in d.get("arms", {}).items():
+        lines.append(f"| {arm} | {a['resets']} | {a['start_samples']} | {a['first_start_initialised']} | "
+                     f"{a['init_attempts']} | {a['wall_s']:.0f} |")
+    lines.append("")
+
+
 def _steps_rows(summary: dict, lines: list[str]) -> None:
     lines += ["| scorer | threshold | episodes | steps per episode: mean (sd) [min, max] | SLAM failures | capped | "
               "collisions | distance driven (m) | distance per failure (m) | no-safe steps |",
@@ -1037,6 +1056,7 @@ def main() -> int:
     orbslam3_transfer_section(lines)
     heldout_map_section(lines)
     n3d_section(lines)
+    start_sampling_section(lines)
     baselines_section(lines)
     steps_section(lines)
     navigation_section(lines)

@@ -103,7 +103,10 @@ class StepEnvConfig:
       horizontal field of view, cast on the map file's walls and boxes (:func:`splam_filter.sim.view.faced_surfaces`),
       falls on plain surfaces for less than this share and on surfaces at a median distance of at least this --
       the environment placing the robot where a monocular SLAM can start, as one would set a robot down; the robot
-      senses nothing of it.  ``start_view_max_plain = None``: uniform yaw, as before;
+      senses nothing of it.  ``start_view_max_plain = None``: uniform yaw, as before.  Measured
+      (``scripts/start_sampling_check.py``, ``training``, own SLAM, 20 seeded resets each, 2026-12-18): 31 start
+      poses and 56 manoeuvres with the rule against 36 and 72 with a uniform yaw (12 and 9 resets initialised at
+      the first pose): a modest gain -- most starts that fail to initialise already face texture;
     * ``actions``, ``n3d``, ``reward``: the action set, the N3D visibility test and the paper's reward;
     * ``validity_pose = "odometry"``: the pose ``obs["valid"]`` (collision-free arcs on the grid) is checked
       from -- the agent's wheel-odometry belief (training and collection), or ``"true"``: the pose the arc is
