@@ -1,6 +1,6 @@
 """How well does the robot know where it is?  The metric frame's fit strategies replayed on recorded eval runs.
 
-    python scripts/localisation_study.py [--map training] [--planner bernstein-dir] [--scorer q]
+    python scripts/localisation_study.py [--map training] [--planner bernstein-dir] [--scorer q] [--slam own]
         [--start-facing away_from_route] [--metric-window 3] [--seeds 0,1,2] [--out docs/results/localisation_study.json]
 
 In plain runs the robot localises with SLAM: its believed pose is SLAM's camera pose mapped into the wheel-odometry
@@ -324,6 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scorer", default="q")
     ap.add_argument("--start-facing", default="away_from_route")
     ap.add_argument("--metric-window", type=float, default=3.0)
+    ap.add_argument("--slam", default="own", help="the SLAM backend of the recorded runs (own, orbslam3)")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "localisation_study.json"))
     ap.add_argument("--frames-dir", default=None,
@@ -336,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     for seed in [int(s) for s in args.seeds.split(",") if s.strip()]:
         spec = RunSpec(map=args.map, task=args.task, planner=args.planner, scorer=args.scorer, seed=seed,
-                       start_facing=args.start_facing, metric_window_m=args.metric_window)
+                       slam=args.slam, start_facing=args.start_facing, metric_window_m=args.metric_window)
         rec = Recorder()
         with rec:
             record = run_one(spec, listeners=[rec])
@@ -351,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
         runs.append(row)
         print(json.dumps(row), flush=True)
     doc = {"script": "scripts/localisation_study.py", "machine": machine_info(),
-           "spec": {k: getattr(args, k) for k in ("map", "task", "planner", "scorer", "start_facing", "metric_window")},
+           "spec": {k: getattr(args, k) for k in ("map", "task", "planner", "scorer", "slam", "start_facing",
+                                                  "metric_window")},
            "runs": runs}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")

@@ -929,7 +929,7 @@ def localisation_section(lines: list[str]) -> None:
                       if any(n in r for r in d.get("runs", [])))
         sp = d.get("spec") or {}
         lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {sp.get('map')} {sp.get('task')}, "
-                  f"{sp.get('planner')} / {sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window "
+                  f"{sp.get('slam', 'own')} SLAM, {sp.get('planner')} / {sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window "
                   f"{sp.get('metric_window')} m):", "",
                   "| seed | outcome (success) | path m | odometry error median / end | "
                   + " | ".join(f"{n}: trusted, median / end" for n in names) + " |",
