@@ -584,6 +584,56 @@ def start_sampling_section(lines: list[str]) -> None:
     lines.append("")
 
 
+def online_training_section(lines: list[str]) -> None:
+    """docs/results/train_online/ (splam-filter train, scripts/training_curve.py, scripts/online_table_report.py)."""
+    base = REPO / "docs" / "results" / "train_online"
+    c, h, log = load(base / "training_curve.json"), load(base / "heldout.json"), load(base / "train_log.json")
+    if not c or not log:
+        return
+    cfg = log.get("config") or {}
+    planned = int(cfg.get("random_episodes", 0)) + 9 * int(cfg.get("episodes_per_epsilon", 0))
+    lines += ["## Online training: the paper's Algorithm 1 at its full schedule (issue 8, section 3)", "",
+              f"`splam-filter train --workers {log.get('workers')} --seed {cfg.get('seed')}` in `training` with own "
+              f"SLAM (fast camera; `docs/results/train_online/`, its README gives the machine and date): "
+              f"**{c['episodes']} of {planned} episodes** ({log.get('status')}), {c['steps']} steps in "
+              f"{f(c['run_wall_s'] / 60, 1)} min of wall time over all invocations "
+              f"({f(c['steps_per_s'], 3)} steps/s with {log.get('workers')} workers; target: the full schedule in "
+              "<= 30 min on 2 cores). Per exploitation level (random phase, then epsilon = the probability of a "
+              "Q-filtered step): episodes, steps per episode, and how many ended by a SLAM failure (a capped episode "
+              "counts its cap). Partial runs are shown with their counts, never extrapolated.", "",
+              "| level | episodes | steps per episode: mean (sd) | SLAM failures | steps to failure (mean) | capped |",
+              "|---|---|---|---|---|---|"]
+    for r in c["levels"]:
+        lines.append(f"| {r['level']} | {r['episodes']} | {r['steps_mean']:.1f} ({r['steps_std']:.1f}) | "
+                     f"{r['slam_failures']} | {f(r['steps_to_failure_mean'], 1)} | {r['capped']} |")
+    lines.append("")
+    if h:
+        cov = h.get("coverage") or {}
+        lines += [f"The table it learned beside the shipped (offline) one, on labelled steps neither learned from "
+                  f"(`scripts/online_table_report.py`, {machine_line(h.get('machine'))}; table of "
+                  f"{h['table'].get('episodes')} episodes, {cov.get('cells_updated')} of {cov.get('cells')} cells "
+                  "updated): ROC AUC with 95 % episode-bootstrap intervals.", "",
+                  "| held-out steps | steps | failures | " + " | ".join(h["auc"][next(iter(h["auc"]))]["scorers"])
+                  + " |", "|---|---|---|" + "---|" * len(h["auc"][next(iter(h["auc"]))]["scorers"])]
+        for k, a in h["auc"].items():
+            if "scorers" not in a:
+                continue
+            lines.append(f"| {k} | {a['steps']} | {a['failures']} | " + " | ".join(
+                f"{v['auc']:.3f} [{v['auc_ci95'][0]:.2f}, {v['auc_ci95'][1]:.2f}]" for v in a["scorers"].values()) + " |")
+        lines += ["", "At the thresholds (online tables: chosen by the shipped rule on the `training` calibration "
+                  "part; shipped and n3d: their shipped ones), unsafe steps accepted (FP) and safe steps vetoed (FN):", "",
+                  "| held-out steps | " + " | ".join(f"{n} ({f(t, 3)})" for n, t in h["thresholds"].items()) + " |",
+                  "|---|" + "---|" * len(h["thresholds"])]
+        for k, byname in h.get("at_threshold", {}).items():
+            cells = []
+            for n in h["thresholds"]:
+                m = byname.get(n) or {}
+                cells.append(f"FP {m.get('fp_unsafe_accepted')}/{m.get('n_unsafe')}, "
+                             f"FN {m.get('fn_safe_vetoed')}/{m.get('n_safe')}")
+            lines.append(f"| {k} | " + " | ".join(cells) + " |")
+        lines.append("")
+
+
 def _steps_rows(summary: dict, lines: list[str]) -> None:
     lines += ["| scorer | threshold | episodes | steps per episode: mean (sd) [min, max] | SLAM failures | capped | "
               "collisions | distance driven (m) | distance per failure (m) | no-safe steps |",
@@ -1057,6 +1107,7 @@ def main() -> int:
     heldout_map_section(lines)
     n3d_section(lines)
     start_sampling_section(lines)
+    online_training_section(lines)
     baselines_section(lines)
     steps_section(lines)
     navigation_section(lines)
