@@ -52,6 +52,7 @@ from splam_filter.learning.offline import StepRecord, read_transitions, step_bat
 TR = ROOT / "docs" / "results" / "transitions"
 DEFAULT_LOG = TR / "map1_fast_own_s11.jsonl"
 DEFAULT_OWN = TR / "training_fast_own_s7s8.transitions.jsonl"
+DEFAULT_ORB = TR / "training_fast_orbslam3_s5.transitions.jsonl"
 
 
 def export_log(log: Path) -> tuple[list[StepRecord], dict[str, Any]]:
@@ -69,17 +70,34 @@ def export_log(log: Path) -> tuple[list[StepRecord], dict[str, Any]]:
     return recs, counts
 
 
-def shipped_scorers() -> tuple[dict[str, Any], dict[str, float], dict[str, str]]:
-    """The shipped scorers, their own-SLAM thresholds, and what each one is."""
+def log_backend(log: Path) -> str:
+    """The SLAM backend a collection log (its header) or a transitions file (its first step) was made with."""
+    with open(log) as fh:
+        for line in fh:
+            row = json.loads(line)
+            if row.get("backend") or row.get("slam"):
+                return str(row.get("backend") or row.get("slam"))
+            if row.get("kind") == "header":
+                break
+    return "own"
+
+
+def shipped_scorers(backend: str = "own") -> tuple[dict[str, Any], dict[str, float], dict[str, str]]:
+    """The shipped scorers, their thresholds for ``backend``, and what each one is.  The Q table carries a
+    threshold measured per backend (own; ORB-SLAM3 by ``scripts/orbslam3_transfer.py``); the N3D and SVM
+    baselines were calibrated with own SLAM only, so with another backend their own-SLAM thresholds are used,
+    transferred (said in ``what``)."""
     from splam_filter.core.shipped import default_n3d, default_svm, default_table, default_threshold
 
     table = default_table()
     n3d, svm = default_n3d(), default_svm()
     scorers = {"q": QTableScorer(table), "n3d": n3d.scorer, "svm": svm.scorer,
                "prior": QTableScorer(QTable.from_reward_prior())}
-    thresholds = {"q": default_threshold("own", table), "n3d": n3d.threshold, "svm": svm.threshold}
-    what = {"q": f"shipped Q table ({table.metadata.get('variant_choice', {}).get('shipped', 'table')})",
-            "n3d": n3d.describe(), "svm": svm.describe(),
+    thresholds = {"q": default_threshold(backend, table), "n3d": n3d.threshold, "svm": svm.threshold}
+    moved = "" if backend == "own" else " (own SLAM's threshold, transferred)"
+    what = {"q": f"shipped Q table ({table.metadata.get('variant_choice', {}).get('shipped', 'table')}), "
+                 f"threshold for {backend}",
+            "n3d": n3d.describe() + moved, "svm": svm.describe() + moved,
             "prior": "the reward prior QTable.from_reward_prior() (no learning; AUC only)"}
     return scorers, thresholds, what
 
@@ -129,14 +147,20 @@ def build(log: Path, own: Path, nbv_replay: Path | None, n_boot: int) -> dict[st
     from splam_filter.demo import machine_info
 
     held, counts = export_log(log)
-    own_recs, own_src = own_held_out(own, None)
-    scorers, thresholds, what = shipped_scorers()
+    backend = log_backend(log)
+    if backend == "own":
+        own_recs, own_src = own_held_out(own, None)
+    else:  # the same backend's training-map steps; none of them was learned from (the table is own SLAM's)
+        own_recs = read_transitions(own)
+        own_src = {"file": _rel(own), "parts": "all (nothing was fitted on this backend's steps)",
+                   "steps": len(usable(own_recs)), "failures": sum(r.failed for r in usable(own_recs))}
+    scorers, thresholds, what = shipped_scorers(backend)
     map_name = held[0].map if held else None
     rep: dict[str, Any] = {
         "date_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "commit": _commit(),
         "machine": machine_info(), "command": " ".join(["scripts/heldout_map_report.py", *sys.argv[1:]]),
         "question": "do the scorers fitted and calibrated in `training` predict SLAM failures on a map they never saw?",
-        "scorers": what, "thresholds": thresholds,
+        "backend": backend, "scorers": what, "thresholds": thresholds,
         "inputs": {"held_out_map": {"map": map_name, "file": _rel(log), "sha256_16": _sha(log), "exported": counts},
                    "training_held_out": own_src},
         "collection": collection_speed(log),
@@ -194,7 +218,8 @@ def plot(rep: dict[str, Any], path: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--log", default=str(DEFAULT_LOG))
-    ap.add_argument("--own", default=str(DEFAULT_OWN))
+    ap.add_argument("--own", default=None, help="the training-map steps to compare with (default: own SLAM's held-out "
+                    "parts; for an ORB-SLAM3 log, the ORB-SLAM3 training-map collection)")
     ap.add_argument("--nbv-replay", default=None, help="default: next to --log, .nbv_replay.jsonl, if present")
     ap.add_argument("--out-json", default=None)
     ap.add_argument("--out-png", default=None)
@@ -207,7 +232,10 @@ def main(argv: list[str] | None = None) -> int:
     stem = log.name.replace(".transitions.jsonl", "").replace(".jsonl", "")
     nbv = Path(a.nbv_replay) if a.nbv_replay else log.with_name(stem + ".nbv_replay.jsonl")
     map_name = stem.split("_")[0]
-    out_json = Path(a.out_json or ROOT / "docs" / "results" / f"heldout_{map_name}.json")
+    backend = log_backend(log)
+    own = Path(a.own) if a.own else (DEFAULT_OWN if backend == "own" else DEFAULT_ORB)
+    out_json = Path(a.out_json or ROOT / "docs" / "results" / (
+        f"heldout_{map_name}.json" if backend == "own" else f"heldout_{map_name}_{backend}.json"))
     out_png = Path(a.out_png or out_json.with_suffix(".png"))
     if a.replay_nbv > 0:
         from ship_baselines import replay_nbv
@@ -216,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
 
         held, _ = export_log(log)
         replay_nbv(episodes(usable(held)), held, nbv, log, a.replay_nbv)
-    rep = build(log, Path(a.own), nbv if nbv.exists() else None, a.n_boot)
+    rep = build(log, own, nbv if nbv.exists() else None, a.n_boot)
     out_json.write_text(json.dumps(rep, indent=1) + "\n")
     plot(rep, out_png)
     h = rep["failure_rates"]["held_out_map"]

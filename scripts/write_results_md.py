@@ -487,15 +487,20 @@ def heldout_map_section(lines: list[str]) -> None:
         m = d["inputs"]["held_out_map"]["map"]
         fh, ft = d["failure_rates"]["held_out_map"], d["failure_rates"]["training"]
         c = d.get("collection") or {}
-        lines += [f"## Prediction quality on a map the scorers never saw: `{m}` (issue 8, section 5)", "",
-                  f"Produced by `scripts/heldout_map_report.py` ({machine_line(d.get('machine'))}). Own-SLAM random "
+        be = d.get("backend", "own")
+        bname = "Own-SLAM" if be == "own" else f"{be} (ORB-SLAM3)" if be == "orbslam3" else be
+        lines += [f"## Prediction quality on a map the scorers never saw: `{m}`"
+                  + ("" if be == "own" else f", {be}") + " (issue 8, section 5)", "",
+                  f"Produced by `scripts/heldout_map_report.py` ({machine_line(d.get('machine'))}). {bname} random "
                   f"walks in `{m}` (`{d['inputs']['held_out_map']['file']}`, collected at "
                   f"{', '.join(str(x) for x in c.get('collected_at_commits', []))}; **{fh['steps']} steps, "
                   f"{fh['failures']} failures, {fh['episodes']} episodes** so far, a partial collection reported "
                   "with its counts) scored by the SHIPPED scorers and judged at their SHIPPED thresholds, all fitted "
                   "and calibrated in `training`; nothing is fitted or tuned on this map. Beside it, the "
-                  f"`training` steps the artifacts did not learn from ({ft['steps']} steps, {ft['failures']} failures: the "
-                  "calibration part, on which the thresholds were chosen, and the test part).",
+                  f"`training` steps the artifacts did not learn from ({ft['steps']} steps, {ft['failures']} failures: "
+                  + ("the calibration part, on which the thresholds were chosen, and the test part)." if be == "own" else
+                     f"every {be} step of the training map; the q threshold is the one measured on them, the n3d and svm "
+                     "thresholds own SLAM's, transferred)."),
                   "", f"| | `{m}` steps | failures | rate | `training` steps | failures | rate |",
                   "|---|---|---|---|---|---|---|"]
         band_rows(fh, ft, lines)

@@ -48,3 +48,23 @@ def test_the_report_scores_the_held_out_map_with_the_shipped_scorers_and_thresho
     assert rep["thresholds"]["n3d"] == default_n3d().threshold
     assert rep["at_shipped_threshold"]["held_out_map"]["q"] == confusion(q, y, default_threshold("own", table)).to_dict()
     assert rep["nbv"] is None  # no replay: said, not invented
+
+
+def test_an_orbslam3_log_is_judged_at_the_tables_orbslam3_threshold_beside_orbslam3_training_steps(tmp_path):
+    held = list(record_random_walks(FakeStepEnv(fail_from_bin=12, max_steps=6), 20, seed=6, map="fakemap",
+                                    backend="orbslam3"))
+    orb = list(record_random_walks(FakeStepEnv(fail_from_bin=14, max_steps=6), 20, seed=7, map="training",
+                                   backend="orbslam3"))
+    p_held = write_transitions(held, tmp_path / "fakemap_fast_orbslam3_s6.transitions.jsonl")
+    p_orb = write_transitions(orb, tmp_path / "orb.transitions.jsonl")
+    mod = _load()
+    assert mod.log_backend(p_held) == "orbslam3"
+    out = tmp_path / "heldout_fakemap_orbslam3.json"
+    assert mod.main(["--log", str(p_held), "--own", str(p_orb), "--out-json", str(out), "--n-boot", "20"]) == 0
+    rep = json.loads(out.read_text())
+    table = default_table()
+    assert rep["backend"] == "orbslam3" and rep["thresholds"]["q"] == default_threshold("orbslam3", table)
+    assert default_threshold("orbslam3", table) != default_threshold("own", table)
+    assert "transferred" in rep["scorers"]["n3d"]
+    # every ORB-SLAM3 training step is held out (the table never learned from ORB-SLAM3)
+    assert rep["failure_rates"]["training"]["steps"] == len([r for r in orb if not r.collision])
