@@ -144,6 +144,8 @@ def main() -> int:
     header = {"kind": "header", "map": args.map, "profile": args.profile, "backend": args.backend, "seed": args.seed,
               "max_steps": args.max_steps, "failure": {k: getattr(v, "value", v) for k, v in vars(cfg.failure).items()},
               "n3d": vars(cfg.n3d), "n3d_ray60": vars(RAY), "policy": "uniform over collision-free actions",
+              "start_view": {k: getattr(cfg, k) for k in ("start_view_max_plain", "start_view_min_distance_m",
+                                                           "start_view_tries")},
               "machine": machine_info(), "command": " ".join(sys.argv), **_backend_header(args.backend)}
     if not rows:
         rows = [header]
