@@ -266,14 +266,18 @@ class StepEnv(gym.Env):
                 self._perception = init.perception
                 self._steps, self._return, self._done = 0, 0.0, False
                 self._obs = self._observe()
+                if not self._obs["valid"].any():  # boxed in after the manoeuvre: no episode starts here
+                    self._close_backend()
+                    continue
                 info = {"pose": self.robot.odometry, "start_pose": start, "init_attempts": attempts,
                         "start_samples": k + 1, "backend_seed": seeds[-1]}
                 self.last_wall_s = time.perf_counter() - t0
                 return self._obs, info
             self._close_backend()
         raise SimulationError(
-            f"SLAM did not initialise at {cfg.max_start_samples} random start poses ({cfg.init_attempts} manoeuvres "
-            f"each) in map {self.spec_map.name!r}; check the map's textures, or raise init_attempts / max_start_samples"
+            f"SLAM did not initialise (or left no collision-free action) at {cfg.max_start_samples} random start poses "
+            f"({cfg.init_attempts} manoeuvres each) in map {self.spec_map.name!r}; check the map's textures and free "
+            "space, or raise init_attempts / max_start_samples"
         )
 
     def step(self, action):

@@ -374,6 +374,8 @@ def run_episode(env, table: QTable, config: TrainConfig, index: int, epsilon: fl
     info: dict[str, Any] = {}
     out: list[Transition] = []
     terminated = truncated = False
+    if not np.asarray(obs["valid"], dtype=bool).any():  # an env that starts boxed in: an empty episode, not a crash
+        truncated, info = True, {"truncation": "no_valid_action"}
     while not (terminated or truncated):
         a = policy.random(obs) if epsilon is None else policy.act(obs, table, epsilon)
         n3d_a = float(np.asarray(obs["n3d"], dtype=float)[a])

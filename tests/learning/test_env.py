@@ -180,7 +180,7 @@ def test_reset_tries_every_start_sample_then_names_the_fix():
     fake = FakeNeverInitialises()
     env = StepEnv(StepEnvConfig(max_start_samples=2, init_attempts=1, init_distance_m=0.1), backend_factory=fake)
     try:
-        with pytest.raises(SimulationError, match="did not initialise at 2 random start poses.*raise init_attempts"):
+        with pytest.raises(SimulationError, match="did not initialise .*at 2 random start poses.*raise init_attempts"):
             env.reset(seed=0)
         assert fake.made == 2  # one backend per manoeuvre, one manoeuvre per start
     finally:
@@ -204,3 +204,26 @@ def test_random_starts_face_texture_unless_asked_for_a_uniform_yaw():
     finally:
         env.close()
         uniform.close()
+
+
+@pytest.mark.slow
+def test_a_start_that_leaves_no_collision_free_action_is_replaced(monkeypatch):
+    """After the manoeuvre the robot may be boxed in (no collision-free arc): reset samples another start instead of
+    returning an observation no policy can act on."""
+    env = StepEnv(StepEnvConfig())
+    real = env._observe
+    calls = []
+
+    def boxed_in_first():
+        o = real()
+        calls.append(1)
+        if len(calls) == 1:
+            o = dict(o, valid=np.zeros_like(o["valid"]))
+        return o
+
+    monkeypatch.setattr(env, "_observe", boxed_in_first)
+    try:
+        obs, info = env.reset(seed=1)
+        assert obs["valid"].any() and len(calls) == 2 and info["start_samples"] >= 2
+    finally:
+        env.close()

@@ -326,3 +326,14 @@ def test_a_worker_s_error_reaches_the_caller_typed():
 
     with pytest.raises(SimulationError, match="did not initialise"):
         train(env_factory=_ExplodingEnv, config=TrainConfig(max_episodes=2), workers=2)
+
+
+def test_an_episode_that_starts_with_no_valid_action_is_empty_not_a_crash():
+    """A start boxed in on every side (no collision-free arc): the episode ends at once, truncated, nothing learned
+    (a long training run died on this at its 87th episode before)."""
+    from splam_filter.learning.train import run_episode
+
+    env = FakeStepEnv(valid=np.zeros(ActionSet().n_actions, dtype=bool))
+    out = run_episode(env, QTable.from_reward_prior(), TrainConfig(), 0, 0.5)
+    assert out.record.steps == 0 and out.record.truncation == "no_valid_action" and out.record.termination is None
+    assert out.transitions == () and env.actions_taken == []
