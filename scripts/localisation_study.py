@@ -30,7 +30,11 @@ measured on seeds 0, 2, 4 (``localisation_study_training_d024.json``, 2026-12-18
 0.44 / 0.27; compass, anchored by the first fit, median 0.42 / 0.26 / 0.03),
 because own SLAM's heading is not better than the wheels': it over-rotates at turn onsets and ends 8.7 deg off
 after the training map's reference loop, ORB-SLAM3 0.4-0.7 (``scripts/own_scale_check.py`` reports that drift per
-drive, ``rotation_drift``).  Run it on the TRAINING map: a
+drive, ``rotation_drift``).  With ORB-SLAM3 (``--slam orbslam3``, ``localisation_study_training_orbslam3.json``, seeds
+0-2, f2bdac2, alone on the machine): compass median 0.20 / 0.07 / 0.09 m against path3 0.12 / 0.19 / 0.22 m (at the
+end 0.46 / 0.04 / 0.16 vs 0.17 / 0.20 / 0.50) -- better by 2.6-2.7x in two runs (75 m and 8.5 m), worse in seed 0,
+whose first trusted fit put SLAM's heading 2.9 deg off (the odometry's was 1.2 deg there); compass_avg 0.13 / 0.09 /
+0.14.  With a good SLAM heading the anchor decides; not a tracker mode yet.  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """
