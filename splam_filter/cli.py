@@ -172,7 +172,9 @@ def _cmd_train(args) -> int:
         from splam_filter.rerun_log import RerunLogger
 
         hub = EventHub()
-        logger = RerunLogger(out / "train.rrd").attach(hub, prefix="learning.")
+        # a resumed run logs its own episodes beside the earlier invocation's log, never over it
+        rrd_path = out / ("train.rrd" if start == 0 else f"train_from_{start}.rrd")
+        logger = RerunLogger(rrd_path).attach(hub, prefix="learning.")
     try:
         kw = dict(start_episode=start, previous=previous, on_round=on_round, progress=not args.no_progress)
         if workers == 1:
@@ -193,7 +195,7 @@ def _cmd_train(args) -> int:
     result.table.save(out / "qtable.npz")
     log("finished")
     print(f"wrote {out / 'qtable.npz'} ({result.table.provenance[:60]}...) and {out / 'train_log.json'}"
-          + ("" if logger is None else f", {out / 'train.rrd'}") + f" in {time.perf_counter() - t0:.0f} s")
+          + ("" if logger is None else f", {rrd_path}") + f" in {time.perf_counter() - t0:.0f} s")
     return 0
 
 
