@@ -377,8 +377,6 @@ class FailureMonitor:
             if not math.isnan(step_t):
                 p["t"] = step_t if math.isnan(p["t"]) else max(p["t"], step_t)
             p["r"] = max(p["r"], step_r)
-            if reason is not FailureReason.NONE and p["reason"] is FailureReason.NONE:
-                p["reason"] = reason
             if p["frames"] >= cfg.correction_wait_frames:  # no correction came: the jump was a failure
                 self._pending = None
                 return p["reason"], False, p["t"], p["r"]
@@ -387,12 +385,9 @@ class FailureMonitor:
             return reason, False, step_t, step_r
         jump_t = not math.isnan(step_t) and not math.isnan(prev[0]) and step_t - prev[0] > cfg.correction_jump_m
         jump_r = step_r - prev[1] > cfg.correction_jump_deg
-        if not (jump_t or jump_r):
+        if not (jump_t or jump_r) or cfg.correction_wait_frames <= 1:  # a wait of one frame is this frame
             return reason, False, step_t, step_r
         self._pending = {"reason": reason, "frames": 1, "t": step_t, "r": step_r}
-        if cfg.correction_wait_frames <= 1:
-            self._pending = None
-            return reason, False, step_t, step_r
         return FailureReason.NONE, True, step_t, step_r
 
     def _new_map(self, map_id: int) -> None:
