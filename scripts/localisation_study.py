@@ -169,7 +169,28 @@ def replay(frames: list[dict], bfc: np.ndarray) -> dict:
     out["increments"] = _replay_increments(S, W, G, path, bfc)
     out["compass"] = _replay_compass(S, W, G, bfc, [f["truth"][:3, :3] for f in frames])
     out["compass_avg"] = _replay_compass_avg(S, W, G, bfc, [f["truth"][:3, :3] for f in frames])
+    for mode in mf.TRACKER_MODES:
+        out[f"tracker_{mode}"] = _replay_tracker(S, W, G, bfc, mode)
     return out
+
+
+def _replay_tracker(S, W, G, bfc, mode: str, window_path_m: float = 3.0) -> dict:
+    """``tracker_fit`` / ``tracker_compass``: the deployed :class:`~splam_filter.slam.metric_frame.MetricFrameTracker`
+    itself (the session's 600-pair window, ``window_path_m`` 3 m as the runs use, ``mode``) fed the recorded
+    pairs: what a run with ``--metric-mode`` would have believed on these frames."""
+    from splam_filter.core.protocols import SlamOutput
+    from splam_filter.core.types import TrackingState
+    from splam_filter.slam.session import METRIC_WINDOW
+
+    tr = mf.MetricFrameTracker(bfc, window=METRIC_WINDOW, window_path_m=window_path_m, mode=mode)
+    errs = []
+    for i, (s_, w) in enumerate(zip(S, W)):
+        tr.observe(SlamOutput(float(i), TrackingState.OK, s_, np.zeros((0, 3))), w)
+        est = tr.estimate
+        if est is not None and est.trustworthy:
+            p = est.world_from_slam.apply(s_[:3, 3][None])[0]
+            errs.append(float(np.hypot(*(p[:2] - G[i, :2]))))
+    return {"trusted_share": round(len(errs) / len(S), 3), "error_m": _stats(np.asarray(errs))}
 
 
 def _yaw(R: np.ndarray) -> float:
@@ -333,8 +354,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "localisation_study.json"))
     ap.add_argument("--frames-dir", default=None,
                     help="also save each run's recorded frames (SLAM, odometry, truth; npz) here, for offline replays")
+    ap.add_argument("--replay", default=None, metavar="DIR",
+                    help="no runs: replay the strategies on the frames saved by an earlier --frames-dir DIR "
+                         "(frames_seed<S>.npz for each --seeds)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.replay:
+        return _main_replay(args)
     from splam_filter.experiments.run import run_one
     from splam_filter.experiments.spec import RunSpec
 
@@ -358,6 +384,24 @@ def main(argv: list[str] | None = None) -> int:
     doc = {"script": "scripts/localisation_study.py", "machine": machine_info(),
            "spec": {k: getattr(args, k) for k in ("map", "task", "planner", "scorer", "slam", "start_facing",
                                                   "metric_window")},
+           "runs": runs}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _main_replay(args) -> int:
+    """``--replay DIR``: every strategy on saved frames (the runs' outcomes are in the study that saved them)."""
+    runs = []
+    for seed in [int(s) for s in args.seeds.split(",") if s.strip()]:
+        d = np.load(Path(args.replay) / f"frames_seed{seed}.npz")
+        frames = [{"slam": s_, "odom": w, "truth": g} for s_, w, g in zip(d["slam"], d["odom"], d["truth"])]
+        row = {"seed": seed, **replay(frames, d["base_from_camera"])}
+        runs.append(row)
+        print(json.dumps({"seed": seed, **{k: row[k]["error_m"].get("median") for k in row
+                                          if isinstance(row[k], dict) and "error_m" in row[k]}}), flush=True)
+    doc = {"script": "scripts/localisation_study.py --replay", "machine": machine_info(), "frames": str(args.replay),
            "runs": runs}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")

@@ -11,7 +11,7 @@
     splam-filter eval [table1|table2|steps|demo] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|bernstein-dir|navstack]
                       [--scorer naive,n3d,svm,nbv,q] [--table QTABLE.npz] [--svm-model SVM.npz]
                       [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
-                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--no-safe raise|best_effort] [--metric-window M] [--start-facing task|away_from_route] [--obstacle-layer] [--out DIR] [--workers N]
+                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--no-safe raise|best_effort] [--metric-window M] [--metric-mode fit|compass] [--start-facing task|away_from_route] [--obstacle-layer] [--out DIR] [--workers N]
                       [--ray ADDRESS] [--no-rrd] [--no-progress]
     splam-filter eval steps [--scorer naive,n3d,svm,nbv,q] [--runs 10] [--seed 2] [--max-steps 30]
                       [--max-minutes M] [--map training] [--slam own] [--out DIR] (steps till SLAM failure)
@@ -259,7 +259,8 @@ def _cmd_eval(args) -> int:
                             camera=args.camera, max_time_s=args.max_time, tables=tables or None,
                             thresholds=_thresholds(args.threshold, base_scorers), rrd=False if args.no_rrd else None,
                             no_safe=args.no_safe, metric_window_m=args.metric_window,
-                            start_facing=args.start_facing, obstacle_layer=True if args.obstacle_layer else None)
+                            start_facing=args.start_facing, obstacle_layer=True if args.obstacle_layer else None,
+                            metric_mode=args.metric_mode)
     out = args.out or os.path.join("runs", "eval", cfg.name)
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
     uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
@@ -292,7 +293,8 @@ def _cmd_eval_steps(args) -> int:
 
     for flag, value in (("--task", args.task), ("--planner", args.planner), ("--variant", args.variant),
                         ("--max-time", args.max_time), ("--no-safe", args.no_safe),
-                        ("--metric-window", args.metric_window), ("--start-facing", args.start_facing),
+                        ("--metric-window", args.metric_window), ("--metric-mode", args.metric_mode),
+                        ("--start-facing", args.start_facing),
                         ("--obstacle-layer", args.obstacle_layer or None)):
         if value is not None:
             raise ConfigError(f"{flag} is a navigation flag; eval steps is a filtered random walk (flags: --scorer, "
@@ -421,6 +423,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--metric-window", type=float, default=None, metavar="M",
                    help="fit SLAM's metric frame over only the last M metres of odometry path (default: the last "
                         "600 frames, whatever the path)")
+    e.add_argument("--metric-mode", default=None, choices=["fit", "compass"],
+                   help="how SLAM is mapped into the odometry frame: fit (default: a Sim(3) fitted over the metric "
+                        "window; SLAM's pose takes the wheels' heading drift) or compass (the wheels' distance, "
+                        "SLAM's heading anchored by the map's first trusted fit: for ORB-SLAM3, whose heading "
+                        "drifts less than the wheels')")
     e.add_argument("--start-facing", default=None, choices=["task", "away_from_route"],
                    help="before SLAM starts, keep the task's start heading (task, default) or turn in place to face "
                         "away from the route's first leg (away_from_route: with --planner bernstein-dir the robot "

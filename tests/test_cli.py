@@ -132,7 +132,8 @@ def test_eval_not_built_options_say_so(tmp_path, capsys):
                        (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),
                        (["--quick", "--max-steps", "3"], "flags of eval steps"),
                        (["--map", "map5", "--planner", "navstack", "--obstacle-layer"], "drop --obstacle-layer"),
-                       (["steps", "--obstacle-layer"], "--obstacle-layer is a navigation flag")):
+                       (["steps", "--obstacle-layer"], "--obstacle-layer is a navigation flag"),
+                       (["steps", "--metric-mode", "compass"], "--metric-mode is a navigation flag")):
         assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
         assert text in capsys.readouterr().err
 

@@ -502,12 +502,14 @@ def _failure_decision(res) -> str | None:
 
 def session_metric_window(spec: RunSpec, override: Any = "default") -> dict[str, Any]:
     """The SLAM session's metric-frame keyword for ``spec``: ``run_one``'s ``metric_window_path_m`` when given,
-    else ``RunSpec.metric_window_m`` when set, else nothing (the session default)."""
+    else ``RunSpec.metric_window_m`` when set, else nothing (the session default); with ``RunSpec.metric_mode``
+    set, also the session's ``metric_mode``."""
+    kw: dict[str, Any] = {} if spec.metric_mode is None else {"metric_mode": spec.metric_mode}
     if override != "default":
-        return {"metric_window_path_m": override}
+        return {**kw, "metric_window_path_m": override}
     if spec.metric_window_m is not None:
-        return {"metric_window_path_m": float(spec.metric_window_m)}
-    return {}
+        return {**kw, "metric_window_path_m": float(spec.metric_window_m)}
+    return kw
 
 
 def _direction_switches(gen) -> int | None:

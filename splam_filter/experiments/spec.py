@@ -31,12 +31,17 @@ CAMERA_PROFILES = ("fast", "default")
 OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "planning_failed", "time_limit", "error")
 
 
-def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None, obstacle_layer=None) -> None:
+def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None, obstacle_layer=None,
+                        metric_mode=None) -> None:
     """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
     :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
     ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts); ``start_facing`` None or one of
-    :data:`START_FACINGS`; ``obstacle_layer`` None or a bool."""
-    from splam_filter.slam.metric_frame import MetricFrameConfig
+    :data:`START_FACINGS`; ``obstacle_layer`` None or a bool; ``metric_mode`` None or one of
+    :data:`~splam_filter.slam.metric_frame.TRACKER_MODES`."""
+    from splam_filter.slam.metric_frame import TRACKER_MODES, MetricFrameConfig
+
+    if metric_mode is not None and metric_mode not in TRACKER_MODES:
+        raise UnknownNameError("metric mode", metric_mode, TRACKER_MODES)
 
     if obstacle_layer is not None and not isinstance(obstacle_layer, bool):
         raise ConfigError(f"{owner}obstacle_layer must be None (off) or a bool, got {obstacle_layer!r}")
@@ -85,6 +90,10 @@ class RunSpec:
     ``metric_window_m``: fit SLAM's metric frame over only the last this many metres of odometry path
     (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker` ``window_path_m``; None: the session default,
     :data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M`).  Left out of :meth:`key` when None, as ``no_safe``.
+    ``metric_mode``: how the metric frame maps SLAM into the odometry frame, ``"fit"`` (None: the window fit) or
+    ``"compass"`` (SLAM's heading steering the wheel odometry's distance; for a SLAM whose heading drifts less than
+    the wheels', ORB-SLAM3; :class:`~splam_filter.slam.metric_frame.MetricFrameTracker`).  Left out of :meth:`key`
+    when None.
     """
 
     map: str
@@ -105,12 +114,14 @@ class RunSpec:
     metric_window_m: float | None = None
     start_facing: str | None = None
     obstacle_layer: bool | None = None
+    metric_mode: str | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
-        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing, self.obstacle_layer)
+        check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing, self.obstacle_layer,
+                            self.metric_mode)
         if self.obstacle_layer and self.planner == "navstack":
             raise ConfigError("RunSpec.obstacle_layer lays a scan over the known grid; the navstack planner knows no "
                               "grid (its online costmap is built from the same scans): drop --obstacle-layer")
@@ -145,8 +156,8 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
-        for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer"):  # absent unless set: older
-            if d[name] is None or d[name] is False:                                   # folders keep their keys
+        for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer", "metric_mode"):  # absent unless
+            if d[name] is None or d[name] is False:                                   # set: older folders keep keys
                 del d[name]
         if d.get("metric_window_m") is not None:
             d["metric_window_m"] = float(d["metric_window_m"])

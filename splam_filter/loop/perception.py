@@ -50,11 +50,12 @@ class Perception:
 def slam_perception(backend: SlamBackend, world: Any, *, failure: FailureConfig | None = None,
                     hub: EventHub | None = None, backend_name: str = "slam",
                     metric_window: int | None = METRIC_WINDOW,
-                    metric_window_path_m: float | None = METRIC_WINDOW_PATH_M) -> Perception:
+                    metric_window_path_m: float | None = METRIC_WINDOW_PATH_M, metric_mode: str = "fit") -> Perception:
     """``backend`` in ``world`` (a :class:`~splam_filter.sim.world.World`: its camera mount and model) as a
     :class:`SlamSession` source judged by a :class:`SlamJudge` with ``failure``.  The backend stays the caller's."""
     session = SlamSession(backend, world.camera.base_from_camera(), world.camera_model(), metric_window=metric_window,
-                          metric_window_path_m=metric_window_path_m, hub=hub, backend_name=backend_name)
+                          metric_window_path_m=metric_window_path_m, metric_mode=metric_mode, hub=hub,
+                          backend_name=backend_name)
     return Perception(session, SlamJudge(session, failure))
 
 

@@ -22,6 +22,10 @@ about the line of motion fits).  We use what is known instead:
 
 Quality: RMS position residual [m], number of poses, odometry path length
 [m] and ``trustworthy`` (enough poses and path, small residual).
+
+:class:`MetricFrameTracker` keeps the estimate current as frames arrive, in one of :data:`TRACKER_MODES`:
+``"fit"`` (the Sim(3) refitted over a window of recent pairs: SLAM's pose inherits the wheel odometry's heading
+drift through the fit) or ``"compass"`` (odometry's distance, SLAM's heading: see the class).
 """
 
 from __future__ import annotations
@@ -189,6 +193,14 @@ def perception_from_slam(
     )
 
 
+#: how :class:`MetricFrameTracker` maps SLAM into the odometry frame
+TRACKER_MODES = ("fit", "compass")
+
+
+def _yaw(R: np.ndarray) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
 class MetricFrameTracker:
     """Keeps ``world_from_slam`` current while frames arrive.
 
@@ -199,10 +211,29 @@ class MetricFrameTracker:
     those within the last ``window_path_m`` metres of odometry path: monocular scale drifts along the path, so
     one Sim(3) over a long stretch fits none of it well (:meth:`first_fitted`).
     A degenerate fit (no motion yet) keeps the previous estimate.
+
+    ``mode="compass"``: a wheel-odometry position error is mostly its heading random walk integrated over the
+    path, and a window fit hands that heading error to SLAM's pose.  A SLAM whose heading drifts less than the
+    wheels' (ORB-SLAM3: 0.4-0.7 deg after the training map's reference loop, own SLAM 8.7, the wheels several)
+    can steer the dead reckoning instead, a visual compass.  Until the current map's first trustworthy fit the
+    estimate is the fit, as in ``"fit"``; that fit's rotation (a rotation average over the map's first pairs,
+    while the odometry heading is still close to the truth) then anchors SLAM's frame to the world for the rest
+    of the map.  From there the believed base position moves by each wheel-odometry increment's body-frame
+    translation turned by SLAM's anchored heading at the increment's midpoint, and the estimate is the Sim(3)
+    with the anchored rotation, the window fit's scale, and the translation that puts the current SLAM camera at
+    the believed position -- so the points around the robot and its pose stay one consistent, metric map.
+    Trust is the window fit's (a drifting scale still makes it untrustworthy).  Measured on recorded ORB-SLAM3
+    runs of the training map (``scripts/localisation_study.py``): the believed camera a median 0.07 / 0.09 m off
+    against 0.19 / 0.22 m for a 3 m window fit in two of three runs; the anchor carries the odometry's heading
+    error at the map's first fit (1.5-2.9 deg measured), which no later frame corrects.  Own SLAM's heading is
+    worse than the wheels': keep ``"fit"`` there.
     """
 
     def __init__(self, base_from_camera, config: MetricFrameConfig | None = None, *, refit_every: int = 15,
-                 window: int | None = None, window_path_m: float | None = None) -> None:
+                 window: int | None = None, window_path_m: float | None = None, mode: str = "fit") -> None:
+        if mode not in TRACKER_MODES:
+            raise ConfigError(f"MetricFrameTracker mode must be one of {', '.join(TRACKER_MODES)}, got {mode!r}")
+        self.mode = mode
         self.base_from_camera = np.asarray(base_from_camera, dtype=float)
         self.config = config or MetricFrameConfig()
         self.refit_every = int(refit_every)
@@ -218,6 +249,10 @@ class MetricFrameTracker:
         self._odom: list = []
         self._path: list[float] = []  # odometry path length of the base up to each pair (current map)
         self._since_fit = 0
+        self.fit: MetricFrameEstimate | None = None  # the latest window fit (in "fit" mode also the estimate)
+        self._anchor: np.ndarray | None = None  # compass: world_from_slam rotation of the map's first trusted fit
+        self._pos: np.ndarray | None = None  # compass: the believed base position (x, y)
+        self._heading: float | None = None  # compass: SLAM's anchored base heading at the last pair
 
     @property
     def n_poses(self) -> int:
@@ -239,17 +274,49 @@ class MetricFrameTracker:
         if output.map_id != self.map_id:
             self.map_id = output.map_id
             self._slam, self._odom, self._path, self.estimate = [], [], [], None
+            self.fit, self._anchor, self._pos, self._heading = None, None, None, None
         self._slam.append(np.asarray(output.slam_from_camera))
         T = _world_from_base(odom_world_from_base)
         self._path.append(0.0 if not self._odom else
                           self._path[-1] + float(np.hypot(*(T[:2, 3] - self._odom[-1][:2, 3]))))
         self._odom.append(T)
         self._since_fit += 1
-        if len(self._slam) >= self.config.min_poses and (self.estimate is None or self._since_fit >= self.refit_every):
+        if len(self._slam) >= self.config.min_poses and (self.fit is None or self._since_fit >= self.refit_every):
             self._since_fit = 0
             first = self.first_fitted()
             try:
-                self.estimate = estimate_world_from_slam(self._slam[first:], np.asarray(self._odom[first:]),
-                                                         self.base_from_camera, self.config)
+                self.fit = estimate_world_from_slam(self._slam[first:], np.asarray(self._odom[first:]),
+                                                    self.base_from_camera, self.config)
             except InvalidInputError:
                 pass
+        if self.mode == "compass" and self.fit is not None:
+            self.estimate = self._compass()
+        else:
+            self.estimate = self.fit
+
+    def _compass(self) -> MetricFrameEstimate:
+        """The compass estimate at the pair just added (class docstring); the fit itself until it is trusted."""
+        fit = self.fit
+        assert fit is not None
+        bfc = self.base_from_camera
+        S = self._slam[-1]
+        if self._anchor is None:
+            if not fit.trustworthy:
+                return fit
+            self._anchor = fit.world_from_slam.R
+            B = fit.world_from_slam.transform_pose(S) @ np.linalg.inv(bfc)  # the base pose the fit implies now
+            self._pos = B[:2, 3].copy()
+            self._heading = _yaw(self._anchor @ S[:3, :3] @ bfc[:3, :3].T)
+        else:
+            h = _yaw(self._anchor @ S[:3, :3] @ bfc[:3, :3].T)
+            d = np.linalg.solve(self._odom[-2], self._odom[-1])[:2, 3]  # the odometry's body-frame increment
+            mid = self._heading + 0.5 * math.remainder(h - self._heading, 2 * math.pi)
+            c, s_ = math.cos(mid), math.sin(mid)
+            self._pos = self._pos + np.array([c * d[0] - s_ * d[1], s_ * d[0] + c * d[1]])
+            self._heading = h
+        c, s_ = math.cos(self._heading), math.sin(self._heading)
+        cam = np.array([self._pos[0] + c * bfc[0, 3] - s_ * bfc[1, 3], self._pos[1] + s_ * bfc[0, 3] + c * bfc[1, 3],
+                        (self._odom[-1] @ bfc)[2, 3]])
+        scale = fit.world_from_slam.scale
+        sim = Sim3(scale, self._anchor, cam - scale * (self._anchor @ S[:3, 3]))
+        return MetricFrameEstimate(sim, fit.rms_residual_m, fit.n_poses, fit.path_length_m, fit.trustworthy, "compass")

@@ -50,19 +50,21 @@ class SlamSession:
     ``base_from_camera``: the camera mount (4x4).  ``camera``: the camera model the perception states
     carry (default: none, then :meth:`perception` needs one passed).  ``metric_window``: pairs the metric
     frame is fitted over (None: all of the current map); ``metric_window_path_m``: of those, only the pairs within
-    the last metres of odometry path (:class:`~splam_filter.slam.metric_frame.MetricFrameTracker`).  ``hub`` / ``backend_name``: where ``slam.frame``
+    the last metres of odometry path; ``metric_mode``: ``"fit"`` or ``"compass"`` (SLAM's heading steering the
+    wheel odometry's distance; :class:`~splam_filter.slam.metric_frame.MetricFrameTracker`).  ``hub`` / ``backend_name``: where ``slam.frame``
     events go and the backend's name in them.  The session does not own the backend: close it yourself.
     """
 
     def __init__(self, backend: SlamBackend, base_from_camera, camera: CameraModel | None = None, *,
                  metric_window: int | None = METRIC_WINDOW, metric_window_path_m: float | None = METRIC_WINDOW_PATH_M,
-                 hub: EventHub | None = None, backend_name: str = "slam") -> None:
+                 metric_mode: str = "fit", hub: EventHub | None = None, backend_name: str = "slam") -> None:
         if not hasattr(backend, "track"):
             raise InvalidInputError(f"SlamSession needs a SlamBackend (with track()), got {type(backend).__name__}")
         self.backend = backend
         self.camera = camera
         self.base_from_camera = np.asarray(base_from_camera, dtype=float)
-        self.tracker = MetricFrameTracker(base_from_camera, window=metric_window, window_path_m=metric_window_path_m)
+        self.tracker = MetricFrameTracker(base_from_camera, window=metric_window, window_path_m=metric_window_path_m,
+                                          mode=metric_mode)
         self.hub = hub
         self.backend_name = backend_name
         self.last: SlamOutput | None = None

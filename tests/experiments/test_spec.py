@@ -139,6 +139,37 @@ def test_metric_window_reaches_the_session_and_stays_out_of_old_keys():
     assert "metric_window_m" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
 
 
+def test_metric_mode_reaches_the_session_tracker_and_stays_out_of_old_keys():
+    """``RunSpec.metric_mode`` (``--metric-mode``): None keeps the fit and old keys; "compass" is in the key, in the
+    session's keywords and in the tracker a session built with them runs; an unknown mode lists the valid ones."""
+    import json
+
+    from splam_filter.core.errors import UnknownNameError
+    from splam_filter.core.types import camera_mount
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose, plan_experiment
+    from splam_filter.experiments.run import session_metric_window
+    from splam_filter.slam.session import SlamSession
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "metric_mode" not in json.loads(plain.key())
+    c = RunSpec(map="map1", scorer="q", metric_mode="compass", metric_window_m=3.0)
+    assert json.loads(c.key())["metric_mode"] == "compass" and c.key() != plain.key()
+    kw = session_metric_window(c)
+    assert kw == {"metric_mode": "compass", "metric_window_path_m": 3.0}
+
+    class FakeBackend:  # a fake: the session only needs track()
+        def track(self, image, t):
+            raise AssertionError("not fed")
+
+    assert SlamSession(FakeBackend(), camera_mount(0.1, 0.0, 0.3), **kw).tracker.mode == "compass"
+    with pytest.raises(UnknownNameError, match="fit, compass"):
+        RunSpec(map="map1", metric_mode="gyro")
+    cfg, _ = compose(None, maps="map1", metric_mode="compass")
+    assert cfg.to_dict()["metric_mode"] == "compass"
+    assert {s.metric_mode for s in plan_experiment(cfg, "/nonexistent-out").specs} == {"compass"}
+    assert "metric_mode" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
+
+
 def test_start_facing_reaches_the_navigator_and_stays_out_of_old_keys():
     """``RunSpec.start_facing`` (``--start-facing``): None keeps old keys and the task's heading; away_from_route
     gives the navigator the FaceAwayFromRoute strategy and is in the key; an unknown name lists the valid ones."""

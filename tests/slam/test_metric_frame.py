@@ -158,3 +158,84 @@ def test_path_window_is_validated_and_keeps_min_poses():
         odom = Pose2D(0.1 * i, 0.0, 0.0)
         t.observe(SlamOutput(i / 30, TrackingState.OK, odom.world_from_base() @ mount, np.zeros((0, 3))), odom)
     assert t.first_fitted() == 30 - 10
+
+
+def _drifting_odometry_drive(n=500, step=0.02, bias_rad_per_m=math.radians(0.6)):
+    """A 10 m curving drive: the true base poses, wheel odometry whose heading drifts ``bias_rad_per_m`` per metre
+    (exact distances), and SLAM poses of the true camera in a scaled, rotated frame (a perfect heading)."""
+    mount = camera_mount(0.1, 0.0, 0.3)
+    slam_from_world = Sim3(0.4, project_to_so3(np.array([[0.9, -0.4, 0.1], [0.4, 0.9, 0.0], [0.0, 0.1, 1.0]])),
+                           np.array([0.3, -0.2, 1.0]))
+    truth, odo, slam = [], [], []
+    x = y = 0.0
+    th = 0.2
+    ox, oy, oth = x, y, th
+    for i in range(n):
+        truth.append(Pose2D(x, y, th))
+        odo.append(Pose2D(ox, oy, oth))
+        slam.append(slam_from_world.transform_pose(truth[-1].world_from_base() @ mount))
+        turn = 0.004 * math.sin(i / 60.0)
+        x, y, th = x + step * math.cos(th), y + step * math.sin(th), th + turn
+        ox, oy = ox + step * math.cos(oth), oy + step * math.sin(oth)
+        oth += turn + bias_rad_per_m * step
+    return mount, truth, odo, slam
+
+
+def _believed_camera_errors(tracker, mount, truth, odo, slam):
+    errs = []
+    for i, (t, o, s) in enumerate(zip(truth, odo, slam)):
+        tracker.observe(SlamOutput(i / 30, TrackingState.OK, s, np.zeros((0, 3))), o)
+        est = tracker.estimate
+        if est is not None and est.trustworthy:
+            p = est.world_from_slam.transform_pose(s)[:3, 3]
+            errs.append(float(np.hypot(*(p[:2] - (t.world_from_base() @ mount)[:2, 3]))))
+    return np.asarray(errs)
+
+
+def test_compass_mode_keeps_slams_heading_where_a_window_fit_takes_the_odometrys_drift():
+    """Odometry drifting 0.6 deg per metre over 10 m, SLAM's heading exact: a 3 m window fit carries the
+    odometry's position error (0.5 m at the end); the compass (odometry distances, SLAM's anchored heading)
+    stays within the anchor's small early error."""
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount, truth, odo, slam = _drifting_odometry_drive()
+    fit = _believed_camera_errors(MetricFrameTracker(mount, window_path_m=3.0), mount, truth, odo, slam)
+    comp = _believed_camera_errors(MetricFrameTracker(mount, window_path_m=3.0, mode="compass"), mount, truth, odo, slam)
+    odo_end = float(np.hypot(odo[-1].x - truth[-1].x, odo[-1].y - truth[-1].y))
+    assert odo_end > 0.4  # the drive drifts the wheels' position this much
+    assert fit[-1] > 0.4  # measured 0.51
+    assert np.max(comp) < 0.08  # measured 0.043: the anchor's early heading error (~0.15 deg) over 10 m
+    assert len(comp) == len(fit)  # the same trust (the window fit's)
+
+
+def test_compass_estimate_is_one_consistent_sim3_and_starts_over_on_a_new_map():
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount, truth, odo, slam = _drifting_odometry_drive(n=120)
+    tr = MetricFrameTracker(mount, mode="compass")
+    for i in range(9):
+        tr.observe(SlamOutput(i / 30, TrackingState.OK, slam[i], np.zeros((0, 3))), odo[i])
+    assert tr.estimate is None
+    for i in range(9, 120):
+        tr.observe(SlamOutput(i / 30, TrackingState.OK, slam[i], np.zeros((0, 3))), odo[i])
+    est = tr.estimate
+    assert est.method == "compass" and est.trustworthy
+    assert est.world_from_slam.scale == pytest.approx(tr.fit.world_from_slam.scale)
+    # the believed camera is the pose the SAME Sim(3) maps the SLAM camera to: points and pose agree
+    B = est.world_from_slam.transform_pose(slam[119]) @ np.linalg.inv(mount)
+    assert math.atan2(B[1, 0], B[0, 0]) == pytest.approx(truth[119].yaw, abs=math.radians(0.5))
+    tr.observe(SlamOutput(5.0, TrackingState.OK, slam[0], np.zeros((0, 3)), map_id=1), odo[0])
+    assert tr.estimate is None and tr.fit is None and tr._anchor is None
+
+
+def test_compass_mode_follows_the_fit_until_it_is_trusted_and_mode_is_validated():
+    from splam_filter.slam.metric_frame import MetricFrameTracker
+
+    mount = camera_mount(0.1, 0.0, 0.3)
+    with pytest.raises(ConfigError, match="mode"):
+        MetricFrameTracker(mount, mode="gyro")
+    tr = MetricFrameTracker(mount, mode="compass")
+    for i in range(12):  # 12 pairs 1 mm apart: fitted, not trusted (under min_path_m)
+        odom = Pose2D(0.001 * i, 0.0, 0.0)
+        tr.observe(SlamOutput(i / 30, TrackingState.OK, odom.world_from_base() @ mount, np.zeros((0, 3))), odom)
+    assert tr.estimate is tr.fit and not tr.estimate.trustworthy
