@@ -34,7 +34,13 @@ drive, ``rotation_drift``).  With ORB-SLAM3 (``--slam orbslam3``, ``localisation
 0-2, f2bdac2, alone on the machine): compass median 0.20 / 0.07 / 0.09 m against path3 0.12 / 0.19 / 0.22 m (at the
 end 0.46 / 0.04 / 0.16 vs 0.17 / 0.20 / 0.50) -- better by 2.6-2.7x in two runs (75 m and 8.5 m), worse in seed 0,
 whose first trusted fit put SLAM's heading 2.9 deg off (the odometry's was 1.2 deg there); compass_avg 0.13 / 0.09 /
-0.14.  With a good SLAM heading the anchor decides; not a tracker mode yet.  Run it on the TRAINING map: a
+0.14.  With a good SLAM heading the anchor decides.  It is now the tracker's ``mode="compass"`` (``--metric-mode
+compass``); ``tracker_fit`` / ``tracker_compass`` replay the deployed tracker itself (600 pairs, 3 m path window)
+and ``--replay DIR`` reruns every strategy on frames saved with ``--frames-dir``: on three more ORB-SLAM3 runs
+(``docs/results/localisation_frames_orbslam3_1992b7f``, ``localisation_study_training_orbslam3_b_replay.json``)
+tracker_compass 0.046 / 0.060 / 0.163 m median against tracker_fit 0.041 / 0.174 / 0.238 m (2.35 m, 75 m, 8.6 m
+driven); the anchor carries the odometry's heading error at the map's first frame (1.2-2.2 deg there, after the
+in-place start turn).  Run it on the TRAINING map: a
 strategy chosen on the evaluation maps would be tuned on them.  Own SLAM is deterministic per seed (OpenCV on one
 thread, as eval); the planners' time budgets make runs on a loaded machine differ.
 """
