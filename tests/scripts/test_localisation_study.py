@@ -73,3 +73,23 @@ def test_compass_keeps_the_odometry_distance_and_takes_slams_heading(load_script
     # without odometry drift both are exact
     exact = mod.replay(_frames(drift_rad_per_m=0.0)[0], bfc)
     assert exact["compass_avg"]["error_m"]["max"] < 0.05 and exact["compass"]["error_m"]["max"] < 0.1
+
+
+def test_the_deployed_tracker_replays_as_the_strategies_it_implements(load_script, tmp_path):
+    """``tracker_compass`` is the tracker's compass mode on the same frames: as the ``compass`` replay, far closer
+    than ``tracker_fit``, which follows the drifting odometry as ``path3`` does; ``--replay`` reruns it all from
+    frames saved as ``--frames-dir`` writes them."""
+    mod = load_script("localisation_study")
+    frames, bfc = _frames()
+    out = mod.replay(frames, bfc)
+    fit, comp = out["tracker_fit"], out["tracker_compass"]
+    assert fit["trusted_share"] == comp["trusted_share"] > 0.9
+    assert comp["error_m"]["last"] < 0.2 * fit["error_m"]["last"]
+    assert abs(fit["error_m"]["last"] - out["path3"]["error_m"]["last"]) < 0.05
+    np.savez_compressed(tmp_path / "frames_seed4.npz", base_from_camera=bfc,
+                        **{k: np.asarray([f[k] for f in frames]) for k in ("slam", "odom", "truth")})
+    assert mod.main(["--replay", str(tmp_path), "--seeds", "4", "--out", str(tmp_path / "r.json")]) == 0
+    import json
+
+    again = json.loads((tmp_path / "r.json").read_text())["runs"][0]
+    assert again["seed"] == 4 and again["tracker_compass"] == comp
