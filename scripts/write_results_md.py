@@ -612,6 +612,17 @@ def online_training_section(lines: list[str]) -> None:
         lines.append(f"| {r['level']} | {r['episodes']} | {r['steps_mean']:.1f} ({r['steps_std']:.1f}) | "
                      f"{r['slam_failures']} | {f(r['steps_to_failure_mean'], 1)} | {r['capped']} |")
     lines.append("")
+    sc = load(base / "schedule_check.json")
+    if sc:
+        rp = sc["replayed_min"]
+        lines += [f"Where the wall time goes (`scripts/train_schedule_check.py`, from the log, no new runs): "
+                  f"{sc['fit']['s_per_step']:.2f} s per step and {sc['fit']['s_per_reset']:.1f} s per reset "
+                  f"(resets {100 * sc['fit']['reset_share']:.0f} % of the episodes' time). The same episodes replayed "
+                  f"on {sc['workers']} workers: rounds of {sc['round_episodes']} (as run) "
+                  f"{rp['rounds'][str(sc['round_episodes'])]} min, rounds of 6 {rp['rounds']['6']} min, a lag-3 "
+                  f"pipeline {rp['pipeline_lag']['3']} min, no idle worker at all {rp['floor_no_idle']} min: "
+                  "scheduling alone cannot reach the 30-minute target; the per-step cost (closed loop at ~3x "
+                  "real time per core) has to fall.", ""]
     if h:
         cov = h.get("coverage") or {}
         lines += [f"The table it learned beside the shipped (offline) one, on labelled steps neither learned from "
@@ -977,15 +988,19 @@ def localisation_section(lines: list[str]) -> None:
               "trusted fit, scale from the recent 3 m window: SLAM as visual odometry, the odometry giving the scale "
               "only; compass / compass_avg (files that have them) keep the odometry's distance and take SLAM's heading, "
               "anchored by the first trusted fit's rotation / by a yaw offset averaged over every frame (weighted by the "
-              "odometry heading's expected variance).", ""]
+              "odometry heading's expected variance); tracker_fit / tracker_compass (files that have them) are the "
+              "deployed MetricFrameTracker itself fed the recorded pairs, in its fit and compass modes.", ""]
     for path in files:
         d = load(path) or {}
-        names = tuple(n for n in ("frames600", "path3", "all", "all_weighted", "increments", "compass", "compass_avg")
+        names = tuple(n for n in ("frames600", "path3", "all", "all_weighted", "increments", "compass", "compass_avg",
+                                  "tracker_fit", "tracker_compass")
                       if any(n in r for r in d.get("runs", [])))
         sp = d.get("spec") or {}
-        lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {sp.get('map')} {sp.get('task')}, "
-                  f"{sp.get('slam', 'own')} SLAM, {sp.get('planner')} / {sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window "
-                  f"{sp.get('metric_window')} m):", "",
+        what = (f"a replay of the frames saved in `{Path(d['frames']).name}`: the runs are in that folder's README"
+                if d.get("frames") else
+                f"{sp.get('map')} {sp.get('task')}, {sp.get('slam', 'own')} SLAM, {sp.get('planner')} / "
+                f"{sp.get('scorer')}, start facing {sp.get('start_facing')}, metric window {sp.get('metric_window')} m")
+        lines += [f"`{path.name}` ({machine_line(d.get('machine'))}; {what}):", "",
                   "| seed | outcome (success) | path m | odometry error median / end | "
                   + " | ".join(f"{n}: trusted, median / end" for n in names) + " |",
                   "|---|---|---|---|" + "---|" * len(names)]
@@ -998,7 +1013,8 @@ def localisation_section(lines: list[str]) -> None:
             for n in names:
                 e = r[n]["error_m"]
                 cells.append(f"{100 * r[n]['trusted_share']:.0f} %, {e['median']:.2f} / {e['last']:.2f}" if e.get("n") else "never trusted")
-            lines.append(f"| {r['seed']} | {r['outcome']} ({r['success']}) | {r['path_m']:.1f} | {o['median']:.2f} / "
+            lines.append(f"| {r['seed']} | {r.get('outcome', '-')} ({r.get('success', '-')}) | {r['path_m']:.1f} | "
+                         f"{o['median']:.2f} / "
                          f"{o['last']:.2f} | " + " | ".join(cells) + " |")
         lines.append("")
 
