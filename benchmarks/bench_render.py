@@ -72,6 +72,23 @@ def main() -> dict:
                     sensor.scan(p)
                 results["range_scan_360_us"] = (time.perf_counter() - t) / len(poses) * 1e6
         results[profile] = row
+    # what anti-aliasing costs at the training profile: the two worlds rendered alternately, pose by pose, so load
+    # changes hit both (images differ at edges, so this is a cost, not a free speed-up: SLAM sees other pixels)
+    worlds = {m: World.from_spec(spec, CameraConfig.fast(), WorldConfig(msaa_samples=m)) for m in (4, 0)}
+    try:
+        spent = {m: 0.0 for m in worlds}
+        for w in worlds.values():
+            w.render(poses[0])  # warm-up
+        for p in poses:
+            for m, w in worlds.items():
+                t = time.perf_counter()
+                w.render(p)
+                spent[m] += time.perf_counter() - t
+    finally:
+        for w in worlds.values():
+            w.close()
+    results["fast_320x240_msaa"] = {f"msaa{m}_rgb_fps": len(poses) / v for m, v in spent.items()}
+    results["fast_320x240_msaa"]["speedup_msaa0_over_msaa4"] = spent[4] / spent[0]
     tex = {}
     for kind in ("rich", "sparse", "plain"):
         make_texture(kind, 0, 64, 64)
@@ -93,6 +110,9 @@ if __name__ == "__main__":
         row = r[p]
         print(f"{p:<18}{row['build_s']:>9.2f}{row['rgb_fps']:>10.1f}{row['depth_fps']:>11.1f}{row['drive_fps']:>11.1f}")
     print(f"range scan (360 rays): {r['range_scan_360_us']:.0f} us")
+    ms = r["fast_320x240_msaa"]
+    print(f"fast 320x240 rgb fps, interleaved: msaa 4 {ms['msaa4_rgb_fps']:.1f}, msaa 0 {ms['msaa0_rgb_fps']:.1f} "
+          f"(x{ms['speedup_msaa0_over_msaa4']:.2f})")
     print("texture 1616x816 ms: " + ", ".join(f"{k} {v:.1f}" for k, v in r["texture_ms_1616x816"].items()))
     out = Path(__file__).resolve().parent / "results" / "render.json"
     out.parent.mkdir(parents=True, exist_ok=True)
