@@ -116,7 +116,11 @@ def speed_section(lines: list[str]) -> None:
     r = load(BENCH / "render.json")
     if r:
         lines.append(f"**Rendering** (`bench_render.py`, training map): 640x480 RGB {f(r['default_640x480']['rgb_fps'], 0)} fps, "
-                     f"320x240 {f(r['fast_320x240']['rgb_fps'], 0)} fps; 360-ray range scan {f(r.get('range_scan_360_us'), 0)} µs.\n")
+                     f"320x240 {f(r['fast_320x240']['rgb_fps'], 0)} fps; 360-ray range scan {f(r.get('range_scan_360_us'), 0)} µs"
+                     + (f"; at 320x240, rendered alternately: 4x MSAA (the default) {f(r['fast_320x240_msaa']['msaa4_rgb_fps'], 0)} "
+                        f"fps, none {f(r['fast_320x240_msaa']['msaa0_rgb_fps'], 0)} fps "
+                        f"(x{f(r['fast_320x240_msaa']['speedup_msaa0_over_msaa4'], 2)})" if r.get("fast_320x240_msaa") else "")
+                     + f" ({machine_line(r.get('machine'))}).\n")
     o = load(BENCH / "own_slam.json")
     if o:
         lines.append(f"**Own SLAM tracking** (`bench_own_slam.py`, one thread; target >= 30 fps at 640x480) on "
