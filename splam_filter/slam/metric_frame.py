@@ -223,10 +223,11 @@ class MetricFrameTracker:
     with the anchored rotation, the window fit's scale, and the translation that puts the current SLAM camera at
     the believed position -- so the points around the robot and its pose stay one consistent, metric map.
     Trust is the window fit's (a drifting scale still makes it untrustworthy).  Measured on recorded ORB-SLAM3
-    runs of the training map (``scripts/localisation_study.py``): the believed camera a median 0.07 / 0.09 m off
-    against 0.19 / 0.22 m for a 3 m window fit in two of three runs; the anchor carries the odometry's heading
-    error at the map's first fit (1.5-2.9 deg measured), which no later frame corrects.  Own SLAM's heading is
-    worse than the wheels': keep ``"fit"`` there.
+    runs of the training map (``scripts/localisation_study.py --replay``, this tracker fed the saved frames of
+    ``docs/results/localisation_frames_orbslam3_1992b7f``): the believed camera a median 0.046 / 0.060 / 0.163 m
+    off against 0.041 / 0.174 / 0.238 m with ``"fit"`` (3 m window).  The anchor carries the odometry's heading
+    error when the map starts (1.2-2.2 deg there, after the in-place start turn), which no later frame corrects.
+    Own SLAM's heading is worse than the wheels': keep ``"fit"`` there.
     """
 
     def __init__(self, base_from_camera, config: MetricFrameConfig | None = None, *, refit_every: int = 15,
