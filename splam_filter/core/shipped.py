@@ -11,6 +11,20 @@ profile); the threshold for own SLAM is chosen on the CALIBRATION part by the pa
 accepted while accepting >= 80 % of the safe ones, then fewest safe steps vetoed) and recorded in the metadata.
 The table's metadata states everything else (bins, N3D configuration, camera profile, visits, seed, schedule).
 
+The 640x480 camera (the ``default`` profile, the paper's resolution) has its own artifacts, learned the same
+way from 640x480 random walks (N3D counts points, so a table and its thresholds hold at one resolution; the
+scorer refuses another camera): ``own_default.npz``, ``n3d_own_default.json`` and ``svm_own_default.npz``, from
+
+    python scripts/learning_report.py docs/results/transitions/training_default_own_s21s22.transitions.jsonl \
+        --save-table splam_filter/data/qtables/own_default.npz --out-json docs/results/learning_report_default.json \
+        --out-png docs/results/learning_report_default.png
+    python scripts/ship_baselines.py docs/results/transitions/training_default_own_s21s22.transitions.jsonl \
+        --only n3d --n3d splam_filter/data/baselines/n3d_own_default.json   (and --only svm --svm ..._default.npz)
+
+(no NBV threshold for it yet: that needs the calibration episodes driven again).  ``name_for_camera(profile)``
+names a profile's artifacts (``PROFILE_NAMES``), ``is_shipped(name, kind)`` says which are installed; ``eval``
+picks them by ``--camera``.
+
 What it is worth is measured, not assumed (docs/RESULTS.md, "Labelled random walks and prediction quality"):
 on held-out episodes it orders failing steps below safe ones (ROC AUC well above 0.5), and the N3D threshold
 alone ranks them better on the same data.  ``default_threshold(backend)`` raises for a backend the table has no
@@ -52,8 +66,29 @@ from typing import Any
 from splam_filter.core.qtable import QTable
 
 #: the shipped tables: name -> file in splam_filter/data/qtables
-SHIPPED = {"own_fast": "own_fast.npz"}
+SHIPPED = {"own_fast": "own_fast.npz", "own_default": "own_default.npz"}
 DEFAULT_NAME = "own_fast"
+#: the artifacts (table and baselines) learned with each camera profile: N3D counts points, so a table and its
+#: thresholds hold for the resolution they were learned at only (the scorers refuse another camera)
+PROFILE_NAMES = {"fast": "own_fast", "default": "own_default"}
+
+
+def name_for_camera(profile: str) -> str:
+    """The name of the shipped artifacts learned with camera ``profile`` (``PROFILE_NAMES``); a ConfigError names
+    the profiles that have them."""
+    from splam_filter.core.errors import ConfigError
+
+    if profile not in PROFILE_NAMES:
+        raise ConfigError(f"nothing ships for camera profile {profile!r}; shipped for: {sorted(PROFILE_NAMES)}")
+    return PROFILE_NAMES[profile]
+
+
+def is_shipped(name: str, kind: str = "q") -> bool:
+    """Whether the artifact ``kind`` (``"q"`` the table, or ``"svm"`` / ``"nbv"`` / ``"n3d"``) of ``name`` is in
+    the installed package (a profile may ship a table before all its baselines)."""
+    if kind == "q":
+        return name in SHIPPED and shipped_table_path(name).is_file()
+    return name in SHIPPED_BASELINES and kind in SHIPPED_BASELINES[name] and shipped_baseline_path(kind, name).is_file()
 
 
 def shipped_table_path(name: str = DEFAULT_NAME) -> Path:
@@ -66,7 +101,7 @@ def shipped_table_path(name: str = DEFAULT_NAME) -> Path:
 
 
 def default_table(name: str = DEFAULT_NAME) -> QTable:
-    """The shipped, learned Q table (module docstring)."""
+    """The shipped, learned Q table (module docstring); ``name_for_camera(profile)`` names the one for a camera."""
     return QTable.load(shipped_table_path(name))
 
 
@@ -98,7 +133,8 @@ def threshold_provenance(backend: str = "own", table: QTable | None = None) -> d
 
 # ------------------------------------------------------------------ the baselines
 #: the shipped baselines: name -> (SVM model file, NBV calibration file) in splam_filter/data/baselines
-SHIPPED_BASELINES = {"own_fast": {"svm": "svm_own_fast.npz", "nbv": "nbv_own_fast.json", "n3d": "n3d_own_fast.json"}}
+SHIPPED_BASELINES = {"own_fast": {"svm": "svm_own_fast.npz", "nbv": "nbv_own_fast.json", "n3d": "n3d_own_fast.json"},
+                     "own_default": {"svm": "svm_own_default.npz", "n3d": "n3d_own_default.json"}}
 #: what a shipped baseline's metadata must state (written by scripts/ship_baselines.py)
 BASELINE_FIELDS = ("data", "split", "slam_backend", "map", "camera_profile", "n3d_config", "threshold_rule",
                    "threshold", "machine")
@@ -134,6 +170,8 @@ def shipped_baseline_path(kind: str, name: str = DEFAULT_NAME) -> Path:
         raise ConfigError(f"no shipped baseline of kind {kind!r}; kinds: svm, nbv, n3d")
     if name not in SHIPPED_BASELINES:
         raise ConfigError(f"no shipped baselines named {name!r}; shipped: {sorted(SHIPPED_BASELINES)}")
+    if kind not in SHIPPED_BASELINES[name]:
+        raise ConfigError(f"no {kind} baseline ships for {name!r}; it has: {sorted(SHIPPED_BASELINES[name])}")
     return Path(__file__).resolve().parents[1] / "data" / "baselines" / SHIPPED_BASELINES[name][kind]
 
 
@@ -246,7 +284,7 @@ def default_nbv(name: str = DEFAULT_NAME) -> ShippedBaseline:
     return load_nbv_baseline(shipped_baseline_path("nbv", name))
 
 
-__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "SHIPPED", "SHIPPED_BASELINES", "ShippedBaseline", "default_n3d",
+__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "PROFILE_NAMES", "SHIPPED", "is_shipped", "name_for_camera", "SHIPPED_BASELINES", "ShippedBaseline", "default_n3d",
            "default_nbv", "default_svm", "default_table", "default_threshold", "load_n3d_baseline",
            "load_nbv_baseline", "load_svm_baseline",
            "shipped_baseline_path", "shipped_table_path", "threshold_provenance"]

@@ -160,7 +160,8 @@ def _baseline(spec: RunSpec):
             scorer, th, backend = SvmScorer.load(spec.table), SVM_THRESHOLD, None
             desc = f"svm model {os.path.basename(spec.table)} (no calibrated threshold recorded: decision boundary)"
     else:
-        b = {"svm": shipped.default_svm, "nbv": shipped.default_nbv, "n3d": shipped.default_n3d}[spec.scorer]()
+        b = {"svm": shipped.default_svm, "nbv": shipped.default_nbv,
+             "n3d": shipped.default_n3d}[spec.scorer](shipped.name_for_camera(spec.camera))
         scorer, th, desc, backend = b.scorer, b.threshold, b.describe(), b.backend
     if spec.threshold is not None:
         return scorer, float(spec.threshold), desc
@@ -174,9 +175,9 @@ def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
     it was measured, in the note), else own SLAM's (transferred, said in the note), else the paper's -10 (the
     reward prior, or a table that records none)."""
     if table is None and spec.table != PRIOR:
-        from splam_filter.core.shipped import default_table
+        from splam_filter.core.shipped import default_table, name_for_camera
 
-        table = default_table()
+        table = default_table(name_for_camera(spec.camera))
     if table is not None:
         ths = table.metadata.get("thresholds") or {}
         if ths.get(spec.slam) is not None:
@@ -193,18 +194,26 @@ def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
 
 def unavailable_reason(spec: RunSpec) -> str | None:
     """Why ``spec`` cannot run with what is built and given (None: it can); checked before any run."""
-    if spec.scorer == "svm" and spec.table is None and spec.camera != "fast":
-        return ("the shipped SVM was fitted with the fast camera profile (320x240; N3D depends on the resolution): run "
-                "with camera fast (eval --camera fast), or give a model fitted for this one (eval --svm-model FILE)")
-    if spec.scorer == "q" and spec.table is None and spec.camera != "fast":
-        return ("the shipped Q table was learned with the fast camera profile (320x240) and refuses another camera: "
-                "run with camera fast (eval --camera fast), or give a table learned for this one (eval --table FILE)")
-    if spec.scorer == "n3d" and spec.threshold is None and spec.camera != "fast":
-        return ("the shipped N3D threshold was calibrated with the fast camera profile (320x240; N3D counts points, "
-                "which depends on the resolution): run with camera fast, or give one (eval --threshold n3d=VALUE)")
-    if spec.scorer == "nbv" and spec.threshold is None and spec.camera != "fast":
-        return ("the shipped NBV threshold was calibrated with the fast camera profile (320x240; the score counts "
-                "points, which depends on the resolution): run with camera fast, or give one (eval --threshold nbv=VALUE)")
+    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped
+
+    name = PROFILE_NAMES.get(spec.camera)
+    have = sorted(p for p, n in PROFILE_NAMES.items() if is_shipped(n, spec.scorer)) if spec.scorer != "naive" else []
+    if spec.scorer == "svm" and spec.table is None and not (name and is_shipped(name, "svm")):
+        return (f"no shipped SVM was fitted with the {spec.camera} camera profile (N3D depends on the resolution; "
+                f"shipped for: {', '.join(have) or 'none'}): run with one of those (eval --camera ...), or give a "
+                f"model fitted for this one (eval --svm-model FILE)")
+    if spec.scorer == "q" and spec.table is None and not (name and is_shipped(name, "q")):
+        return (f"no shipped Q table was learned with the {spec.camera} camera profile (a table refuses another "
+                f"camera; shipped for: {', '.join(have) or 'none'}): run with one of those (eval --camera ...), or give "
+                f"a table learned for this one (eval --table FILE)")
+    if spec.scorer == "n3d" and spec.threshold is None and not (name and is_shipped(name, "n3d")):
+        return (f"no shipped N3D threshold was calibrated with the {spec.camera} camera profile (N3D counts points, "
+                f"which depends on the resolution; shipped for: {', '.join(have) or 'none'}): run with one of those, "
+                f"or give one (eval --threshold n3d=VALUE)")
+    if spec.scorer == "nbv" and spec.threshold is None and not (name and is_shipped(name, "nbv")):
+        return (f"no shipped NBV threshold was calibrated with the {spec.camera} camera profile (the score counts "
+                f"points, which depends on the resolution; shipped for: {', '.join(have) or 'none'}): run with one of "
+                f"those, or give one (eval --threshold nbv=VALUE)")
     return None
 
 
@@ -220,9 +229,10 @@ def build_scorer(spec: RunSpec, camera=None):
         if spec.table == PRIOR:
             return QTableScorer(QTable.from_reward_prior()), default_threshold(spec), PRIOR_TABLE
         if spec.table is None:
-            from splam_filter.core.shipped import DEFAULT_NAME, default_table
+            from splam_filter.core.shipped import default_table, name_for_camera
 
-            table, desc = default_table(), f"shipped {DEFAULT_NAME} (learned)"
+            name = name_for_camera(spec.camera)
+            table, desc = default_table(name), f"shipped {name} (learned)"
         else:
             table = QTable.load(spec.table)
             desc = table.provenance

@@ -273,18 +273,40 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
     return out
 
 
+def shipped_table_digests(specs) -> dict[str, str]:
+    """sha256 (16 hex) of the shipped Q table(s) the q runs of ``specs`` without a table file use: one per camera
+    profile (``"q (shipped)"`` for the fast profile's, as folders before other profiles shipped; ``"q (shipped
+    NAME)"`` for another's), so a results folder is tied to the table its runs scored with."""
+    import hashlib
+
+    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped, shipped_table_path
+
+    out = {}
+    for cam in sorted({s.camera for s in specs if s.scorer == "q" and s.table is None}):
+        name = PROFILE_NAMES.get(cam)
+        if name is None or not is_shipped(name, "q"):
+            continue  # not run (unavailable_reason)
+        key = "q (shipped)" if cam == "fast" else f"q (shipped {name})"
+        out[key] = hashlib.sha256(shipped_table_path(name).read_bytes()).hexdigest()[:16]
+    return out
+
+
 def shipped_baseline_digests(specs) -> dict[str, str]:
     """sha256 (16 hex) of the shipped SVM / NBV / N3D files the runs of ``specs`` use (an svm run without a model
     file, an nbv or n3d run without a threshold; a results folder is tied to them as to the shipped Q table)."""
     import hashlib
 
-    from splam_filter.core.shipped import shipped_baseline_path
+    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped, shipped_baseline_path
 
     out = {}
     for kind in ("svm", "nbv", "n3d"):
-        if any(s.scorer == kind and (s.table is None if kind == "svm" else kind == "nbv" or s.threshold is None)
-               for s in specs):
-            out[f"{kind} (shipped)"] = hashlib.sha256(shipped_baseline_path(kind).read_bytes()).hexdigest()[:16]
+        for cam in sorted({s.camera for s in specs if s.scorer == kind and (
+                s.table is None if kind == "svm" else kind == "nbv" or s.threshold is None)}):
+            name = PROFILE_NAMES.get(cam)
+            if name is None or not is_shipped(name, kind):
+                continue  # not run (unavailable_reason)
+            key = f"{kind} (shipped)" if cam == "fast" else f"{kind} (shipped {name})"
+            out[key] = hashlib.sha256(shipped_baseline_path(kind, name).read_bytes()).hexdigest()[:16]
     return out
 
 
@@ -298,10 +320,7 @@ def experiment_config(plan) -> dict[str, Any]:
 
     digests = {scorer: hashlib.sha256(open(path, "rb").read()).hexdigest()[:16] for scorer, path in plan.config.tables
                if path != "prior"}
-    if any(s.scorer == "q" and s.table is None for s in plan.specs):  # a results folder is tied to the shipped table
-        from splam_filter.core.shipped import shipped_table_path
-
-        digests["q (shipped)"] = hashlib.sha256(shipped_table_path().read_bytes()).hexdigest()[:16]
+    digests.update(shipped_table_digests(plan.specs))
     digests.update(shipped_baseline_digests(plan.specs))
     return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
             "n_runs": len(plan.specs),

@@ -129,14 +129,11 @@ def experiment_config(cfg: StepsConfig) -> dict[str, Any]:
     from datetime import datetime, timezone
 
     from splam_filter.demo import machine_info
-    from splam_filter.experiments.runner import shipped_baseline_digests
+    from splam_filter.experiments.runner import shipped_baseline_digests, shipped_table_digests
 
     digests = {s: hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for s, p in cfg.tables if p != "prior"}
     specs = [cfg.run_spec(s) for s in cfg.scorers]
-    if any(s.scorer == "q" and s.table is None for s in specs):
-        from splam_filter.core.shipped import shipped_table_path
-
-        digests["q (shipped)"] = hashlib.sha256(shipped_table_path().read_bytes()).hexdigest()[:16]
+    digests.update(shipped_table_digests(specs))
     digests.update(shipped_baseline_digests(specs))
     return {"experiment": cfg.to_dict(), "artifacts_sha256": digests,
             "planned": {s: cfg.episodes for s in cfg.scorers}, "n_runs": cfg.episodes * len(cfg.scorers),

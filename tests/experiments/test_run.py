@@ -42,7 +42,10 @@ def test_q_scores_with_the_shipped_table_at_its_threshold_the_prior_on_request_o
     assert th == pytest.approx(default_threshold("own")) and "transferred from own (not measured)" in table
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", table="prior"))
     assert isinstance(scorer, QTableScorer) and th == Q_THRESHOLD and table == PRIOR_TABLE == "reward prior"
-    assert "fast camera profile" in unavailable_reason(RunSpec(map="map1", scorer="q", camera="default"))
+    # the 640x480 camera scores with the table learned at 640x480, at its own calibrated threshold
+    scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", camera="default"))
+    assert table.startswith("shipped own_default") and scorer.table.metadata["camera_profile"]["width_px"] == 640
+    assert th == pytest.approx(default_table("own_default").threshold("own")) and th != default_threshold("own")
     scorer, th, table = build_scorer(RunSpec(map="map1", scorer="q", table=str(TABLE)))
     assert table.startswith("learned") and th == pytest.approx(scorer.table.threshold("own"))  # the table's own
     assert build_scorer(RunSpec(map="map1", scorer="q", threshold=-7.0))[1] == -7.0
@@ -55,7 +58,8 @@ def test_n3d_defaults_to_the_shipped_threshold_and_naive_is_no_filter():
     scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="n3d"))
     assert isinstance(scorer, N3DScorer) and th == pytest.approx(shipped.threshold) and th > 0
     assert desc.startswith("shipped n3d_own_fast.json") and "calibration" in desc
-    assert "fast camera profile" in unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default"))
+    at640 = build_scorer(RunSpec(map="map1", scorer="n3d", camera="default"))  # calibrated at 640x480
+    assert at640[2].startswith("shipped n3d_own_default.json") and at640[1] == pytest.approx(default_n3d("own_default").threshold)
     assert unavailable_reason(RunSpec(map="map1", scorer="n3d", camera="default", threshold=300.0)) is None
     assert build_scorer(RunSpec(map="map1", scorer="n3d", threshold=42.0))[1] == 42.0
     gen, th0, table = build_generator(RunSpec(map="map1", scorer="naive"))
@@ -86,12 +90,15 @@ def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresh
         assert build_scorer(RunSpec(map="map1", scorer=sc, threshold=5.0))[1] == 5.0  # spec.threshold overrides
         _, _, d = build_scorer(RunSpec(map="map1", scorer=sc, slam="orbslam3"))
         assert "transferred from own (not measured)" in d
-        other = RunSpec(map="map1", scorer=sc, camera="default")  # calibrated at 320x240: refused before any run
-        assert "fast camera profile" in unavailable_reason(other)
-        with pytest.raises(ScorerUnavailableError):
-            build_scorer(other)
-        with pytest.raises(ScorerUnavailableError):
-            run_one(other)
+    # NBV ships for 320x240 only: refused before any run at 640x480, naming the profile and what ships
+    other = RunSpec(map="map1", scorer="nbv", camera="default")
+    why = unavailable_reason(other)
+    assert "default camera profile" in why and "shipped for: fast" in why
+    with pytest.raises(ScorerUnavailableError):
+        build_scorer(other)
+    with pytest.raises(ScorerUnavailableError):
+        run_one(other)
+    assert build_scorer(RunSpec(map="map1", scorer="svm", camera="default"))[2].startswith("shipped svm_own_default.npz")
     assert unavailable_reason(RunSpec(map="map1", scorer="nbv", camera="default", threshold=5.0)) is None
     # a given SvmModel file: its recorded threshold, or the decision boundary when it records none
     model = SvmModel(np.zeros((1, 3)), np.ones(1), 0.0, 0.5, np.zeros(3), np.ones(3))
@@ -123,6 +130,11 @@ def test_config_json_records_the_sha256_of_every_shipped_artifact_used(tmp_path)
     d = experiment_config(plan_experiment(ExperimentConfig("t", (Group(("map1",), scorers=("naive", "n3d")),),
                                                            thresholds=(("n3d", 100.0),)), tmp_path))["artifacts_sha256"]
     assert d == {}  # a given threshold: no shipped file used
+    # the 640x480 artifacts under their own keys (the 320x240 ones keep theirs, as folders before them did)
+    d = experiment_config(plan_experiment(ExperimentConfig("t", (Group(("map1",), scorers=("naive", "q", "n3d")),),
+                                                           camera="default"), tmp_path))["artifacts_sha256"]
+    assert d == {"q (shipped own_default)": sha(shipped_table_path("own_default")),
+                 "n3d (shipped own_default)": sha(shipped_baseline_path("n3d", "own_default"))}
 
 
 def test_navstack_stack():
