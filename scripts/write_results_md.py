@@ -320,14 +320,15 @@ def rotation_drift_section(lines: list[str]) -> None:
                                                    for p in oracles), ""]
 
 
-def learning_section(lines: list[str]) -> None:
-    d = load(REPO / "docs" / "results" / "learning_report.json")
+def learning_section(lines: list[str], name: str = "learning_report", table: str = "own_fast",
+                     resolution: str = "320x240", title: str = "Labelled random walks and prediction quality") -> None:
+    d = load(REPO / "docs" / "results" / f"{name}.json")
     if not d:
         return
     inp, fr = d["inputs"], d["failure_rates"]
-    lines += ["## Labelled random walks and prediction quality (issue 8, sections 1, 2, 5)", "",
+    lines += [f"## {title} (issue 8, sections 1, 2, 5)", "",
               f"Produced by `scripts/collect_transitions.py` (random walks, uniform over the collision-free actions, "
-              f"in `training` with own SLAM at 320x240; the step failure rule labels) and `scripts/learning_report.py` "
+              f"in `training` with own SLAM at {resolution}; the step failure rule labels) and `scripts/learning_report.py` "
               f"on {d.get('date_utc')}, commit {d.get('commit')}. **Partial data: {inp['steps']} steps in "
               f"{inp['episodes']} episodes, {inp['failures']} failures** ({f(fr['rate'], 1, pct=True)} per step); "
               "the collection is resumable and grows session by session: every figure below is for these counts "
@@ -392,7 +393,7 @@ def learning_section(lines: list[str]) -> None:
                 lines.append(f"| {pair} | {r['auc_diff']:+.3f} | [{r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f}] |")
         from splam_filter.core.shipped import default_table
 
-        vc = default_table().metadata.get("variant_choice") or {}
+        vc = default_table(table).metadata.get("variant_choice") or {}
         name = "q[monotone]" if vc.get("shipped") == "monotone" else "q"
         q, qn = cv["scorers"].get(name), cv["pairs"].get(f"{name} - n3d")
         if vc:
@@ -410,7 +411,7 @@ def learning_section(lines: list[str]) -> None:
                          "has not earned its extra freedom" if worse else
                          f"better (the paired interval of {name} - n3d lies above 0)" if better else
                          f"not distinguishable (the paired interval of {name} - n3d contains 0)") + "."]
-    lines += ["", "Heat maps per direction: `docs/results/learning_report.png`.", ""]
+    lines += ["", f"Heat maps per direction: `docs/results/{name}.png`.", ""]
 
 
 def band_rows(fa: dict, fb: dict, lines: list[str]) -> None:
@@ -1128,6 +1129,8 @@ def main() -> int:
     rotation_drift_section(lines)
     failure_rule_section(lines)
     learning_section(lines)
+    learning_section(lines, "learning_report_default", "own_default", "640x480",
+                     "Labelled random walks at 640x480 (the `default` camera; its own shipped table)")
     orbslam3_transfer_section(lines)
     heldout_map_section(lines)
     n3d_section(lines)

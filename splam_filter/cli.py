@@ -264,11 +264,15 @@ def _cmd_eval(args) -> int:
     out = args.out or os.path.join("runs", "eval", cfg.name)
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
     uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
-    uses_shipped = any(s.scorer == "q" and s.table is None for s in plan.specs)
+    from splam_filter.core.shipped import PROFILE_NAMES
+
+    shipped_names = sorted({PROFILE_NAMES.get(s.camera, "?") for s in plan.specs if s.scorer == "q" and s.table is None})
+    uses_shipped = bool(shipped_names)
     print(f"eval {cfg.name}: {len(plan.specs)} runs ({cfg.runs} per row, seeds {cfg.seed}..{cfg.seed + cfg.runs - 1}), "
           f"{cfg.camera} camera, {cfg.max_time_s:g} s limit, {backend.describe()}; results in {out}"
           + ("; table: reward prior (a prior, not a learned Q table)" if uses_prior else "")
-          + ("; table: shipped own_fast (learned; see docs/RESULTS.md for what it is worth)" if uses_shipped else ""),
+          + (f"; table: shipped {', '.join(shipped_names)} (learned; see docs/RESULTS.md for what it is worth)"
+             if uses_shipped else ""),
           flush=True)
     for what, why in plan.not_run:
         print(f"  not run: {what}: {why}", flush=True)

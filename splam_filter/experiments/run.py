@@ -15,7 +15,8 @@ The stacks (outermost first):
 * variant ``reloc-odom``: ``Relocalise<...>`` outermost (:mod:`splam_filter.planners.relocalise`).
 
 Scorers and their default thresholds (:func:`default_threshold`): ``q`` scores with the shipped, learned
-table (:mod:`splam_filter.core.shipped`; records say ``table: shipped own_fast ...``) unless ``RunSpec.table``
+table of the run's camera profile (:mod:`splam_filter.core.shipped`: ``own_fast`` at 320x240, ``own_default`` at
+640x480; records say ``table: shipped own_fast ...``) unless ``RunSpec.table``
 names a Q table file (or ``prior``: the reward prior, threshold -10, the paper's), with the table's calibrated
 threshold for the run's SLAM backend.  ORB-SLAM3 gets the shipped table's threshold MEASURED on ORB-SLAM3
 transitions (``scripts/orbslam3_transfer.py``; the record says ``threshold measured for orbslam3 (N steps, F
