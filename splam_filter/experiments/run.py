@@ -193,29 +193,31 @@ def _q_threshold(spec: RunSpec, table) -> tuple[float, str]:
 
 
 
+#: per scorer: what a camera profile must ship for it, why that depends on the resolution, and what to give instead
+_SHIPPED_NEEDS = {
+    "svm": ("SVM was fitted", "N3D depends on the resolution", "give a model fitted for this one (eval --svm-model FILE)"),
+    "q": ("Q table was learned", "a table refuses another camera", "give a table learned for this one (eval --table FILE)"),
+    "n3d": ("N3D threshold was calibrated", "N3D counts points, which depends on the resolution",
+            "give one (eval --threshold n3d=VALUE)"),
+    "nbv": ("NBV threshold was calibrated", "the score counts points, which depends on the resolution",
+            "give one (eval --threshold nbv=VALUE)"),
+}
+
+
 def unavailable_reason(spec: RunSpec) -> str | None:
     """Why ``spec`` cannot run with what is built and given (None: it can); checked before any run."""
     from splam_filter.core.shipped import PROFILE_NAMES, is_shipped
 
+    if spec.scorer not in _SHIPPED_NEEDS:
+        return None
+    given = spec.table is not None if spec.scorer in ("svm", "q") else spec.threshold is not None
     name = PROFILE_NAMES.get(spec.camera)
-    have = sorted(p for p, n in PROFILE_NAMES.items() if is_shipped(n, spec.scorer)) if spec.scorer != "naive" else []
-    if spec.scorer == "svm" and spec.table is None and not (name and is_shipped(name, "svm")):
-        return (f"no shipped SVM was fitted with the {spec.camera} camera profile (N3D depends on the resolution; "
-                f"shipped for: {', '.join(have) or 'none'}): run with one of those (eval --camera ...), or give a "
-                f"model fitted for this one (eval --svm-model FILE)")
-    if spec.scorer == "q" and spec.table is None and not (name and is_shipped(name, "q")):
-        return (f"no shipped Q table was learned with the {spec.camera} camera profile (a table refuses another "
-                f"camera; shipped for: {', '.join(have) or 'none'}): run with one of those (eval --camera ...), or give "
-                f"a table learned for this one (eval --table FILE)")
-    if spec.scorer == "n3d" and spec.threshold is None and not (name and is_shipped(name, "n3d")):
-        return (f"no shipped N3D threshold was calibrated with the {spec.camera} camera profile (N3D counts points, "
-                f"which depends on the resolution; shipped for: {', '.join(have) or 'none'}): run with one of those, "
-                f"or give one (eval --threshold n3d=VALUE)")
-    if spec.scorer == "nbv" and spec.threshold is None and not (name and is_shipped(name, "nbv")):
-        return (f"no shipped NBV threshold was calibrated with the {spec.camera} camera profile (the score counts "
-                f"points, which depends on the resolution; shipped for: {', '.join(have) or 'none'}): run with one of "
-                f"those, or give one (eval --threshold nbv=VALUE)")
-    return None
+    if given or (name and is_shipped(name, spec.scorer)):
+        return None
+    what, why, fix = _SHIPPED_NEEDS[spec.scorer]
+    have = sorted(p for p, n in PROFILE_NAMES.items() if is_shipped(n, spec.scorer))
+    return (f"no shipped {what} with the {spec.camera} camera profile ({why}; shipped for: {', '.join(have) or 'none'}):"
+            f" run with one of those (eval --camera ...), or {fix}")
 
 
 def build_scorer(spec: RunSpec, camera=None):
