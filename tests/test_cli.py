@@ -128,8 +128,8 @@ def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
 
 def test_eval_not_built_options_say_so(tmp_path, capsys):
     for args, text in ((["--quick", "--ray", "no-address"], "is not a Ray address"),
-                       (["--quick", "--scorer", "svm", "--camera", "default"], "--svm-model"),
-                       (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),
+                       (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),  # no 640x480 NBV
+                       (["--quick", "--scorer", "nbv", "--camera", "default"], "shipped for: fast"),
                        (["--quick", "--max-steps", "3"], "flags of eval steps"),
                        (["--map", "map5", "--planner", "navstack", "--obstacle-layer"], "drop --obstacle-layer"),
                        (["steps", "--obstacle-layer"], "--obstacle-layer is a navigation flag"),
