@@ -83,12 +83,17 @@ def name_for_camera(profile: str) -> str:
     return PROFILE_NAMES[profile]
 
 
+def shipped_artifact_path(kind: str, name: str = DEFAULT_NAME) -> Path:
+    """The file of the shipped artifact ``kind`` (``"q"`` the table, or ``"svm"`` / ``"nbv"`` / ``"n3d"``) of
+    ``name``; a typed error names what ships."""
+    return shipped_table_path(name) if kind == "q" else shipped_baseline_path(kind, name)
+
+
 def is_shipped(name: str, kind: str = "q") -> bool:
-    """Whether the artifact ``kind`` (``"q"`` the table, or ``"svm"`` / ``"nbv"`` / ``"n3d"``) of ``name`` is in
-    the installed package (a profile may ship a table before all its baselines)."""
-    if kind == "q":
-        return name in SHIPPED and shipped_table_path(name).is_file()
-    return name in SHIPPED_BASELINES and kind in SHIPPED_BASELINES[name] and shipped_baseline_path(kind, name).is_file()
+    """Whether the artifact ``kind`` of ``name`` (:func:`shipped_artifact_path`) is in the installed package (a
+    profile may ship a table before all its baselines)."""
+    listed = name in SHIPPED if kind == "q" else kind in SHIPPED_BASELINES.get(name, {})
+    return listed and shipped_artifact_path(kind, name).is_file()
 
 
 def shipped_table_path(name: str = DEFAULT_NAME) -> Path:
@@ -284,7 +289,7 @@ def default_nbv(name: str = DEFAULT_NAME) -> ShippedBaseline:
     return load_nbv_baseline(shipped_baseline_path("nbv", name))
 
 
-__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "PROFILE_NAMES", "SHIPPED", "is_shipped", "name_for_camera", "SHIPPED_BASELINES", "ShippedBaseline", "default_n3d",
-           "default_nbv", "default_svm", "default_table", "default_threshold", "load_n3d_baseline",
-           "load_nbv_baseline", "load_svm_baseline",
+__all__ = ["BASELINE_FIELDS", "DEFAULT_NAME", "PROFILE_NAMES", "SHIPPED", "SHIPPED_BASELINES", "ShippedBaseline",
+           "default_n3d", "default_nbv", "default_svm", "default_table", "default_threshold", "is_shipped",
+           "load_n3d_baseline", "load_nbv_baseline", "load_svm_baseline", "name_for_camera", "shipped_artifact_path",
            "shipped_baseline_path", "shipped_table_path", "threshold_provenance"]

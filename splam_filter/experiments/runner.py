@@ -273,40 +273,31 @@ def run_specs(specs: Sequence[RunSpec], store: ResultsStore, *, workers: int = 1
     return out
 
 
-def shipped_table_digests(specs) -> dict[str, str]:
-    """sha256 (16 hex) of the shipped Q table(s) the q runs of ``specs`` without a table file use: one per camera
-    profile (``"q (shipped)"`` for the fast profile's, as folders before other profiles shipped; ``"q (shipped
-    NAME)"`` for another's), so a results folder is tied to the table its runs scored with."""
+def _uses_shipped(spec, kind: str) -> bool:
+    """Whether ``spec`` scores with the shipped artifact ``kind``: a q or svm run without a file, an n3d run without a
+    threshold, any nbv run (its NbvConfig comes from the shipped file even at a given threshold)."""
+    if spec.scorer != kind:
+        return False
+    return spec.table is None if kind in ("q", "svm") else kind == "nbv" or spec.threshold is None
+
+
+def shipped_digests(specs) -> dict[str, str]:
+    """sha256 (16 hex) of the shipped artifacts (Q table, SVM, NBV, N3D) the runs of ``specs`` use, one per kind and
+    camera profile, so a results folder is tied to them: ``"q (shipped)"`` etc. for the fast profile's (the keys
+    folders had before other profiles shipped), ``"q (shipped NAME)"`` for another's; an artifact that does not ship
+    is skipped (those runs are not run: :func:`splam_filter.experiments.run.unavailable_reason`)."""
     import hashlib
 
-    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped, shipped_table_path
+    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped, shipped_artifact_path
 
     out = {}
-    for cam in sorted({s.camera for s in specs if s.scorer == "q" and s.table is None}):
-        name = PROFILE_NAMES.get(cam)
-        if name is None or not is_shipped(name, "q"):
-            continue  # not run (unavailable_reason)
-        key = "q (shipped)" if cam == "fast" else f"q (shipped {name})"
-        out[key] = hashlib.sha256(shipped_table_path(name).read_bytes()).hexdigest()[:16]
-    return out
-
-
-def shipped_baseline_digests(specs) -> dict[str, str]:
-    """sha256 (16 hex) of the shipped SVM / NBV / N3D files the runs of ``specs`` use (an svm run without a model
-    file, an nbv or n3d run without a threshold; a results folder is tied to them as to the shipped Q table)."""
-    import hashlib
-
-    from splam_filter.core.shipped import PROFILE_NAMES, is_shipped, shipped_baseline_path
-
-    out = {}
-    for kind in ("svm", "nbv", "n3d"):
-        for cam in sorted({s.camera for s in specs if s.scorer == kind and (
-                s.table is None if kind == "svm" else kind == "nbv" or s.threshold is None)}):
+    for kind in ("q", "svm", "nbv", "n3d"):
+        for cam in sorted({s.camera for s in specs if _uses_shipped(s, kind)}):
             name = PROFILE_NAMES.get(cam)
             if name is None or not is_shipped(name, kind):
-                continue  # not run (unavailable_reason)
+                continue
             key = f"{kind} (shipped)" if cam == "fast" else f"{kind} (shipped {name})"
-            out[key] = hashlib.sha256(shipped_baseline_path(kind, name).read_bytes()).hexdigest()[:16]
+            out[key] = hashlib.sha256(shipped_artifact_path(kind, name).read_bytes()).hexdigest()[:16]
     return out
 
 
@@ -320,8 +311,7 @@ def experiment_config(plan) -> dict[str, Any]:
 
     digests = {scorer: hashlib.sha256(open(path, "rb").read()).hexdigest()[:16] for scorer, path in plan.config.tables
                if path != "prior"}
-    digests.update(shipped_table_digests(plan.specs))
-    digests.update(shipped_baseline_digests(plan.specs))
+    digests.update(shipped_digests(plan.specs))
     return {"experiment": plan.config.to_dict(), "artifacts_sha256": digests, "planned": plan.planned_counts(),
             "n_runs": len(plan.specs),
             # how the robot is placed at the start (RunSpec.start_jitter_*): a folder from before placement
@@ -386,4 +376,4 @@ def run_experiment(plan, out_dir, *, workers: int | None = None, backend: Backen
 
 
 __all__ = ["Backend", "InProcess", "ProcessPool", "execution_backend", "experiment_config", "progress_line",
-           "run_experiment", "run_specs", "shipped_baseline_digests"]
+           "run_experiment", "run_specs", "shipped_digests"]

@@ -129,12 +129,11 @@ def experiment_config(cfg: StepsConfig) -> dict[str, Any]:
     from datetime import datetime, timezone
 
     from splam_filter.demo import machine_info
-    from splam_filter.experiments.runner import shipped_baseline_digests, shipped_table_digests
+    from splam_filter.experiments.runner import shipped_digests
 
     digests = {s: hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for s, p in cfg.tables if p != "prior"}
     specs = [cfg.run_spec(s) for s in cfg.scorers]
-    digests.update(shipped_table_digests(specs))
-    digests.update(shipped_baseline_digests(specs))
+    digests.update(shipped_digests(specs))
     return {"experiment": cfg.to_dict(), "artifacts_sha256": digests,
             "planned": {s: cfg.episodes for s in cfg.scorers}, "n_runs": cfg.episodes * len(cfg.scorers),
             "machine": machine_info(), "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}

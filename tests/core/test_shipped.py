@@ -60,11 +60,10 @@ def test_each_camera_profile_has_its_own_table_and_n3d_threshold_learned_at_its_
 
     tr = Trajectory([0.0, 1.0], [[0, 0, 0], [1, 0, 0]], [1, 1])
     batch = StepBatch([1], [0.0], [300.0], end_poses=np.zeros((1, 3)), trajectories=[tr])
-    for name, other in (("own_default", "fast"), ("own_fast", "default")):
-        cam = (CameraConfig.fast() if other == "fast" else CameraConfig.default()).camera_model()
-        own = "default" if other == "fast" else "fast"
-        with pytest.raises(QTableError, match=f"camera profile '{own}'"):
-            QTableScorer(default_table(name)).score(batch, fake_wall_perception(camera=cam))
+    for name, learned_with, other_camera in (("own_default", "default", CameraConfig.fast()),
+                                             ("own_fast", "fast", CameraConfig.default())):
+        with pytest.raises(QTableError, match=f"camera profile '{learned_with}'"):
+            QTableScorer(default_table(name)).score(batch, fake_wall_perception(camera=other_camera.camera_model()))
 
 
 def test_backends_without_a_threshold_and_unknown_names_are_refused():
