@@ -815,33 +815,48 @@ def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> N
     lines.append("")
 
 
-def table1_combined_section(lines: list[str]) -> None:
-    """Table 1's rows run in several folders of seeds (``docs/results/eval/table1_orbslam3_s*``), beside the paper's."""
+def table1_combined_section(lines: list[str], pattern: str = "table1_orbslam3_s*",
+                            title: str = "Table 1 with ORB-SLAM3 (naive and q), the seed folders together",
+                            what: str = "seeds") -> None:
+    """Table 1's rows run in several folders (``docs/results/eval/<pattern>``: seed folders of one setting, or
+    scorer folders of one setting), beside the paper's."""
     from splam_filter.experiments.store import read_runs
 
-    folders = sorted((REPO / "docs" / "results" / "eval").glob("table1_orbslam3_s*/config.json"))
+    folders = sorted((REPO / "docs" / "results" / "eval").glob(f"{pattern}/config.json"))
     if not folders:
         return
+    settings = set()
+    for f in folders:  # the folders must differ only in their seeds or scorers
+        exp = dict((load(f) or {}).get("experiment", {}))
+        exp.pop("seed", None), exp.pop("runs", None)
+        exp["groups"] = [{k: v for k, v in g.items() if k != "scorers"} for g in exp.get("groups", [])]
+        settings.add(json.dumps(exp, sort_keys=True))
+    if len(settings) > 1:
+        raise SystemExit(f"write_results_md: the folders {pattern} were run with different settings; "
+                         "they cannot be one table")
     runs = [r for f in folders for r in read_runs(f.parent)]
     seeds = sorted({r["seed"] for r in runs})
     commits = sorted({str(r.get("git_commit")) for r in runs})
-    lines += ["### Table 1 with ORB-SLAM3 (naive and q), the seed folders together", "",
-              f"{', '.join('`' + str(f.parent.relative_to(REPO)) + '`' for f in folders)}: seeds {seeds[0]}-{seeds[-1]} "
-              f"({len(runs)} runs, commit(s) {', '.join(commits)}). Successes beside the paper's Table 1 (PTAM there; "
-              "RL = the q scorer), out of the 10 runs per row the paper had; then SLAM alive (mean s) and runs "
-              "without any SLAM failure.", ""]
+    order = ["naive", "n3d", "svm", "nbv", "q"]
+    scorers = sorted({r["scorer"] for r in runs}, key=lambda x: order.index(x) if x in order else 9)
+    lines += [f"### {title}", "",
+              f"{', '.join('`' + str(f.parent.relative_to(REPO)) + '`' for f in folders)} (the {what} together): "
+              f"seeds {seeds[0]}-{seeds[-1]} ({len(runs)} runs, commit(s) {', '.join(commits)}). Successes beside the "
+              "paper's Table 1 (PTAM there; RL = the q scorer), out of the 10 runs per row the paper had; then SLAM "
+              "alive (mean s), runs without any SLAM failure, path driven and recoveries per run.", ""]
     _table1_beside_paper(runs, {"row": 10}, lines)
-    lines += ["| map | scorer | runs | SLAM alive s (mean) | runs without a SLAM failure | path m per run |",
-              "|---|---|---|---|---|---|"]
+    lines += ["| map | scorer | runs | SLAM alive s (mean) | runs without a SLAM failure | path m per run | "
+              "recoveries per run |", "|---|---|---|---|---|---|---|"]
     for m in sorted({r["map"] for r in runs}):
-        for sc in ("naive", "q"):
+        for sc in scorers:
             rs = [r for r in runs if r["map"] == m and r["scorer"] == sc and r.get("outcome") != "error"]
             if not rs:
                 continue
             alive = [r["failure_time_s"] if r.get("failure_time_s") is not None else r["sim_time_s"] for r in rs]
             lines.append(f"| {m} | {sc} | {len(rs)} | {sum(alive) / len(alive):.0f} | "
                          f"{sum(1 for r in rs if not r.get('failure_reason'))} | "
-                         f"{sum(r['path_length_m'] for r in rs) / len(rs):.1f} |")
+                         f"{sum(r['path_length_m'] for r in rs) / len(rs):.1f} | "
+                         f"{sum(r.get('recoveries') or 0 for r in rs) / len(rs):.1f} |")
     lines.append("")
 
 
@@ -1041,6 +1056,8 @@ def navigation_section(lines: list[str]) -> None:
               "(`k/n of N`: k successes in the n runs finished so far, N planned); nothing is extrapolated.", ""]
     route_view_section(lines)
     table1_combined_section(lines)
+    table1_combined_section(lines, "table1_640_*", "Table 1 at 640x480 with own SLAM (every scorer), the scorer "
+                            "folders together", "scorer folders of one setting")
     per_step_risk_section(lines)
     trajectories_section(lines)
     metric_residual_section(lines)
