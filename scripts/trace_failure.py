@@ -1,7 +1,7 @@
 """Trace the step a navigation run's SLAM failed in, frame by frame: how the step rule's errors grew.
 
     python scripts/trace_failure.py --map map3 --seed 0 [--scorer naive] [--slam orbslam3] [--camera fast]
-        [--planner bernstein-dir] [--start-facing away_from_route] [--metric-window 3] [--metric-mode compass]
+        [--planner bernstein-dir] [--start-facing away_from_route] [--metric-window 3] [--metric-mode compass] [--obstacle-layer]
         [--frames 90] [--steps] [--views OUT.png] [--json OUT.json]
 
 The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.run_one`); this script wraps the
@@ -162,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-facing", default="away_from_route")
     ap.add_argument("--metric-window", type=float, default=3.0)
     ap.add_argument("--metric-mode", default=None)
+    ap.add_argument("--obstacle-layer", action="store_true", help="RunSpec.obstacle_layer (eval --obstacle-layer)")
     ap.add_argument("--max-time", type=float, default=300.0)
     ap.add_argument("--frames", type=int, default=90, help="at most this many frames of the failing step")
     ap.add_argument("--steps", action="store_true", help="also print every step's direction error at its end")
@@ -177,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
 
     spec = RunSpec(map=args.map, task=args.task, planner=args.planner, scorer=args.scorer, seed=args.seed,
                    slam=args.slam, camera=args.camera, max_time_s=args.max_time, start_facing=args.start_facing,
-                   metric_window_m=args.metric_window, metric_mode=args.metric_mode)
+                   metric_window_m=args.metric_window, metric_mode=args.metric_mode,
+                   obstacle_layer=True if args.obstacle_layer else None)
     with FrameLog() as log:
         record = run_one(spec)
     rows = failing_step(log.rows, args.frames)
