@@ -126,9 +126,14 @@ def test_eval_bad_map_file_stops_before_any_run_with_the_maps_message(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_eval_not_built_options_say_so(tmp_path, capsys):
+def test_eval_not_built_options_say_so(tmp_path, capsys, monkeypatch):
+    from splam_filter.core import shipped
+
+    # every scorer ships for both camera profiles; a profile without one (here: NBV at 640x480 taken away) is refused
+    monkeypatch.setitem(shipped.SHIPPED_BASELINES, "own_default",
+                        {k: v for k, v in shipped.SHIPPED_BASELINES["own_default"].items() if k != "nbv"})
     for args, text in ((["--quick", "--ray", "no-address"], "is not a Ray address"),
-                       (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),  # no 640x480 NBV
+                       (["--quick", "--scorer", "nbv", "--camera", "default"], "--threshold nbv="),
                        (["--quick", "--scorer", "nbv", "--camera", "default"], "shipped for: fast"),
                        (["--quick", "--max-steps", "3"], "flags of eval steps"),
                        (["--map", "map5", "--planner", "navstack", "--obstacle-layer"], "drop --obstacle-layer"),

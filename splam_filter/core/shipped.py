@@ -139,7 +139,8 @@ def threshold_provenance(backend: str = "own", table: QTable | None = None) -> d
 # ------------------------------------------------------------------ the baselines
 #: the shipped baselines: name -> (SVM model file, NBV calibration file) in splam_filter/data/baselines
 SHIPPED_BASELINES = {"own_fast": {"svm": "svm_own_fast.npz", "nbv": "nbv_own_fast.json", "n3d": "n3d_own_fast.json"},
-                     "own_default": {"svm": "svm_own_default.npz", "n3d": "n3d_own_default.json"}}
+                     "own_default": {"svm": "svm_own_default.npz", "nbv": "nbv_own_default.json",
+                                     "n3d": "n3d_own_default.json"}}
 #: what a shipped baseline's metadata must state (written by scripts/ship_baselines.py)
 BASELINE_FIELDS = ("data", "split", "slam_backend", "map", "camera_profile", "n3d_config", "threshold_rule",
                    "threshold", "machine")

@@ -39,19 +39,19 @@ def test_the_shipped_table_is_learned_and_described():
 def test_each_camera_profile_has_its_own_table_and_n3d_threshold_learned_at_its_resolution():
     """N3D counts points, so a table holds for the resolution it was learned at: the 640x480 (default) profile
     ships its own, learned from 640x480 random walks, and the scorer refuses it with the other camera."""
-    from splam_filter.core.shipped import PROFILE_NAMES, default_n3d, is_shipped, name_for_camera
+    from splam_filter.core.shipped import PROFILE_NAMES, default_n3d, default_nbv, is_shipped, name_for_camera
     from splam_filter.sim.world import CameraConfig
 
     assert name_for_camera("fast") == "own_fast" and name_for_camera("default") == "own_default"
     with pytest.raises(ConfigError, match="shipped for"):
         name_for_camera("fisheye")
     for profile, name in PROFILE_NAMES.items():
-        assert is_shipped(name, "q") and is_shipped(name, "n3d") and is_shipped(name, "svm")
+        assert all(is_shipped(name, kind) for kind in ("q", "n3d", "svm", "nbv"))
         t = default_table(name)
         assert t.metadata["camera_profile"]["name"] == profile and t.metadata["slam_backend"] == "own"
         assert t.visits is not None and int((t.visits > 0).sum()) > 100 and np.isfinite(t.threshold("own"))
         assert default_n3d(name).metadata["camera_profile"]["name"] == profile
-    assert not is_shipped("own_default", "nbv") and is_shipped("own_fast", "nbv")
+    assert default_nbv("own_default").metadata["camera_profile"]["width_px"] == 640
     assert default_table("own_default").metadata["camera_profile"]["width_px"] == 640
     # each table with the other profile's camera: refused, naming the profile it was learned with
     from splam_filter.core.steps import StepBatch

@@ -110,10 +110,12 @@ def local_ray():
 @pytest.mark.ray
 def test_real_runs_through_ray_one_raising_are_stored_and_resume(local_ray, tmp_path):
     """The cheapest real run (map1, naive, 1 s limit: the initialisation manoeuvre alone, ~6 s simulated) and a
-    real run that raises (nbv with the default camera: its threshold ships for the fast one only) in one
+    real run that raises (q with a table file that is not a table: refused when the worker loads it) in one
     evaluation on Ray."""
     real = RunSpec(map="map1", scorer="naive", max_time_s=1.0)
-    raising = RunSpec(map="map1", scorer="nbv", camera="default", max_time_s=1.0)  # nothing ships for it
+    bad = tmp_path / "not_a_table.npz"
+    bad.write_bytes(b"not a table")
+    raising = RunSpec(map="map1", scorer="q", table=str(bad), max_time_s=1.0)
     backend = RayBackend(RayConfig("local"))
     assert backend._connect(local_ray) is False  # this process's connection is used as it is
     store = ResultsStore(tmp_path, {"e": 1})
@@ -121,12 +123,12 @@ def test_real_runs_through_ray_one_raising_are_stored_and_resume(local_ray, tmp_
     recs = {r["scorer"]: r for r in run_specs([real, raising], store, backend=backend,
                                               on_record=lambda r, n, t: seen.append((n, t)))}
     assert seen == [(1, 2), (2, 2)]  # the progress callback, as with the pool
-    assert recs["nbv"]["outcome"] == "error" and recs["nbv"]["message"].startswith("ScorerUnavailableError: ")
+    assert recs["q"]["outcome"] == "error" and recs["q"]["message"].startswith("QTableError: ")
     r = recs["naive"]
     assert r["outcome"] in ("slam_not_initialized", "time_limit", "slam_failed", "reached"), r["message"]
     assert r["key"] == real.key() and r["sim_time_s"] > 0 and r["generator"].startswith("Ruckig<GlobalBernstein")
     lines = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
-    assert sorted(x["scorer"] for x in lines) == ["naive", "nbv"]
+    assert sorted(x["scorer"] for x in lines) == ["naive", "q"]
     assert run_specs([real, raising], ResultsStore(tmp_path, {"e": 1}), backend=backend) == []  # resume: nothing new
     assert local_ray.is_initialized()  # the backend did not close a connection it did not open
 

@@ -74,7 +74,8 @@ def test_n3d_defaults_to_the_shipped_threshold_and_naive_is_no_filter():
         assert g.config.no_safe_policy is NoSafePolicy.BEST_EFFORT
 
 
-def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresholds(tmp_path):
+def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresholds(tmp_path, monkeypatch):
+    from splam_filter.core import shipped
     from splam_filter.core.shipped import default_nbv, default_svm
 
     scorer, th, desc = build_scorer(RunSpec(map="map1", scorer="svm"))
@@ -90,7 +91,10 @@ def test_svm_and_nbv_default_to_the_shipped_baselines_at_their_calibrated_thresh
         assert build_scorer(RunSpec(map="map1", scorer=sc, threshold=5.0))[1] == 5.0  # spec.threshold overrides
         _, _, d = build_scorer(RunSpec(map="map1", scorer=sc, slam="orbslam3"))
         assert "transferred from own (not measured)" in d
-    # NBV ships for 320x240 only: refused before any run at 640x480, naming the profile and what ships
+    assert default_threshold(RunSpec(map="map1", scorer="nbv", camera="default")) == default_nbv("own_default").threshold
+    # a camera profile that ships no NBV (640x480 with it taken away): refused before any run, naming what ships
+    monkeypatch.setitem(shipped.SHIPPED_BASELINES, "own_default",
+                        {k: v for k, v in shipped.SHIPPED_BASELINES["own_default"].items() if k != "nbv"})
     other = RunSpec(map="map1", scorer="nbv", camera="default")
     why = unavailable_reason(other)
     assert "default camera profile" in why and "shipped for: fast" in why
