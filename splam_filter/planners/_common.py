@@ -203,6 +203,24 @@ def resolve_goal(grid: OccupancyGrid | None, goal: Goal, radius_m: float, min_re
                       "distance_m": d, "policy": policy, "reason": why}
 
 
+def _exact_edt_cells(mask: np.ndarray) -> np.ndarray:
+    """(H, W) float64: the exact Euclidean distance, in cells, from each True cell to the nearest False one.
+
+    ``cv2.distanceTransform`` with ``DIST_MASK_PRECISE`` is the exact transform (Felzenszwalb), computed in
+    float32 -- and its last bits depend on the heap and the thread count (measured on OpenCV 5.1: 2-3 variants of
+    the same map's transform, 1,400-10,400 cells apart by one ulp, whichever run the process made before; the
+    Bernstein NLP's parameters inherited them (up to 7e-9 apart), and a navigation run's result depended on which
+    runs its worker process had made before).  The exact squared distance between cell centres is an integer, and
+    float32 misses it by at most 5e-4 on our maps, so rounding the square recovers it exactly: the square root of
+    that integer is the same in every process.  Exact while float32 resolves the square to better than 0.5, i.e.
+    for distances up to about 2,000 cells (100 m at 5 cm); beyond that the snap is still applied.
+    """
+    import cv2  # planners may import cv2; core may not
+
+    d = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    return np.sqrt(np.rint(np.square(d)))
+
+
 # ------------------------------------------------------------ distance field
 @dataclass(frozen=True, eq=False)
 class DistanceField:
@@ -245,12 +263,11 @@ class DistanceField:
         if not occ.any():
             vals = np.full((h, w), cls.FREE_SPACE_M)
         else:
-            free_u8 = (~occ).astype(np.uint8)
-            d_out = cv2.distanceTransform(free_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(float)
+            d_out = _exact_edt_cells(~occ)
             if occ.all():
                 d_in = np.full((h, w), float(max(h, w)))
             else:
-                d_in = cv2.distanceTransform((occ).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(float)
+                d_in = _exact_edt_cells(occ)
             vals = np.where(occ, -(d_in - 0.5), d_out - 0.5) * res
         for a in (xs, ys, vals):
             a.setflags(write=False)

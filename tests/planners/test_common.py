@@ -66,6 +66,36 @@ def test_distance_field_matches_geometry():
     assert df.query(np.zeros((4, 5, 2)) + 1.0).shape == (4, 5)
 
 
+def test_distance_field_is_the_exact_transform_and_the_same_whatever_opencv_threads():
+    """OpenCV's precise transform is float32 and its last bits vary with the heap and the thread count (a map3 grid:
+    1 thread and 2 threads give different bytes); the field snaps it to the exact integer squared distance, so a
+    navigation run does not depend on what its process did before."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    occ = rng.random((70, 90)) < 0.04
+    g = OccupancyGrid(occ, 0.05, (0.0, 0.0))
+    df = DistanceField.from_grid(g, outside_is_occupied=False)
+    oy, ox = np.nonzero(occ)
+    fy, fx = np.nonzero(~occ)
+    brute = np.sqrt(np.min((fy[:, None] - oy[None]) ** 2 + (fx[:, None] - ox[None]) ** 2, axis=1))
+    np.testing.assert_array_equal(df.values_m[~occ], (brute - 0.5) * 0.05)  # exact, not within a tolerance
+
+    from splam_filter.sim.grid import map_to_grid
+    from splam_filter.sim.maps import load_map
+
+    big = map_to_grid(load_map("map3"))
+    before = cv2.getNumThreads()
+    try:
+        fields = []
+        for n in (1, 2):
+            cv2.setNumThreads(n)
+            fields.append(DistanceField.from_grid(big).values_m)
+    finally:
+        cv2.setNumThreads(before)
+    np.testing.assert_array_equal(fields[0], fields[1])
+
+
 def test_distance_field_outside_is_occupied_sees_the_border():
     occ = np.zeros((20, 20), dtype=bool)
     g = OccupancyGrid(occ, 0.1, (0.0, 0.0))
