@@ -1,8 +1,8 @@
 """Trace the step a navigation run's SLAM failed in, frame by frame: how the step rule's errors grew.
 
     python scripts/trace_failure.py --map map3 --seed 0 [--scorer naive] [--slam orbslam3] [--camera fast]
-        [--planner bernstein-dir] [--start-facing away_from_route] [--metric-window 3] [--metric-mode compass] [--obstacle-layer]
-        [--frames 90] [--steps] [--views OUT.png] [--json OUT.json]
+        [--planner bernstein-dir] [--start-facing away_from_route] [--metric-window 3] [--metric-mode compass]
+        [--obstacle-layer] [--frames 90] [--steps] [--views OUT.png] [--json OUT.json]
 
 The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.run_one`); this script wraps the
 run's one failure judgement (:meth:`splam_filter.slam.failure.FailureMonitor.update`) to keep every frame's

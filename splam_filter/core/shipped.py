@@ -137,7 +137,7 @@ def threshold_provenance(backend: str = "own", table: QTable | None = None) -> d
 
 
 # ------------------------------------------------------------------ the baselines
-#: the shipped baselines: name -> (SVM model file, NBV calibration file) in splam_filter/data/baselines
+#: the shipped baselines: profile name -> {scorer: file in splam_filter/data/baselines} (every scorer, both profiles)
 SHIPPED_BASELINES = {"own_fast": {"svm": "svm_own_fast.npz", "nbv": "nbv_own_fast.json", "n3d": "n3d_own_fast.json"},
                      "own_default": {"svm": "svm_own_default.npz", "nbv": "nbv_own_default.json",
                                      "n3d": "n3d_own_default.json"}}
