@@ -792,6 +792,12 @@ def fuzz_section(lines: list[str]) -> None:
 PAPER_TABLE1 = {"map1": {"naive": 2, "q": 9}, "map2": {"naive": 0, "q": 8}, "map3": {"naive": 0, "q": 6}}
 
 
+def _scorer_order(runs: list[dict]) -> list[str]:
+    """The scorers of ``runs`` in the paper's column order (naive, n3d, svm, nbv, q), others last."""
+    order = ["naive", "n3d", "svm", "nbv", "q"]
+    return sorted({r["scorer"] for r in runs}, key=lambda x: order.index(x) if x in order else len(order))
+
+
 def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> None:
     """Successes per map and scorer with the runs they come from, beside the paper's (RL = q, naive)."""
     from collections import defaultdict
@@ -802,8 +808,7 @@ def _table1_beside_paper(runs: list[dict], planned: dict, lines: list[str]) -> N
             continue
         n[(r["map"], r["scorer"])] += 1
         ok[(r["map"], r["scorer"])] += bool(r.get("success"))
-    scorers = sorted({r["scorer"] for r in runs}, key=lambda x: ["naive", "n3d", "svm", "nbv", "q"].index(x)
-                     if x in ("naive", "n3d", "svm", "nbv", "q") else 9)
+    scorers = _scorer_order(runs)
     per_row = max(planned.values()) if planned else None
     lines += ["| map | " + " | ".join(f"{sc} (ours)" for sc in scorers) + " | naive (paper) | RL (paper) |",
               "|---|" + "---|" * (len(scorers) + 2)]
@@ -837,8 +842,7 @@ def table1_combined_section(lines: list[str], pattern: str = "table1_orbslam3_s*
     runs = [r for f in folders for r in read_runs(f.parent)]
     seeds = sorted({r["seed"] for r in runs})
     commits = sorted({str(r.get("git_commit")) for r in runs})
-    order = ["naive", "n3d", "svm", "nbv", "q"]
-    scorers = sorted({r["scorer"] for r in runs}, key=lambda x: order.index(x) if x in order else 9)
+    scorers = _scorer_order(runs)
     lines += [f"### {title}", "",
               f"{', '.join('`' + str(f.parent.relative_to(REPO)) + '`' for f in folders)} (the {what} together): "
               f"seeds {seeds[0]}-{seeds[-1]} ({len(runs)} runs, commit(s) {', '.join(commits)}). Successes beside the "

@@ -249,8 +249,6 @@ class DistanceField:
 
     @classmethod
     def from_grid(cls, grid: OccupancyGrid, *, outside_is_occupied: bool = True) -> "DistanceField":
-        import cv2  # planners may import cv2; core may not
-
         occ = obstacle_mask(grid)
         res = float(grid.resolution_m)
         x0, y0 = grid.origin_xy
