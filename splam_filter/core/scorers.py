@@ -295,18 +295,35 @@ class SvmScorer:
 
     Fit it with :func:`splam_filter.learning.baselines.fit_svm` (scikit-learn, cross-validated, balanced
     classes); scoring needs numpy only (:class:`SvmModel`).
+
+    ``beyond_range_score``: as :class:`QTableScorer`, a step whose heading change lies beyond the action
+    set's 30 deg -- where the SVM has no training data -- scores ``beyond_range_score`` (default ``-inf``,
+    below any threshold); ``None`` evaluates the decision function there anyway.  Why: an RBF decision
+    function far from every support vector decays to its intercept, and the intercept says nothing about
+    the motion.  Measured with the shipped 640x480 model (intercept -1.33, threshold -0.99): an 84-93 deg
+    U-turn towards a blank view (N3D 0), the step that failed most Table 1 naive runs, scored +0.8 to +1.3
+    -- safe -- so the SVM filter let through exactly what the N3D, NBV and Q filters vetoed (Table 1 at
+    848e20f: 3 vetoes in 30 SVM runs, 29 of them on the naive run's path).
     """
 
-    def __init__(self, model: SvmModel) -> None:
+    def __init__(self, model: SvmModel, *, beyond_range_score: float | None = -math.inf) -> None:
         if not isinstance(model, SvmModel):
             raise ConfigError(f"SvmScorer needs an SvmModel, got {type(model).__name__}")
+        if beyond_range_score is not None and (isinstance(beyond_range_score, bool)
+                                               or not isinstance(beyond_range_score, (int, float))
+                                               or math.isnan(beyond_range_score)):
+            raise ConfigError(f"beyond_range_score must be a number (not NaN) or None, got {beyond_range_score!r}")
         self.model = model
+        self.beyond_range_score = beyond_range_score
 
     def score(self, steps: StepBatch, perception: PerceptionState | None) -> np.ndarray:
         if len(steps) == 0:
             return np.zeros(0)
-        return -self.model.decision(svm_features(steps.direction, steps.heading_change_rad, steps.n3d,
-                                                 self.model.n3d_cap))
+        s = -self.model.decision(svm_features(steps.direction, steps.heading_change_rad, steps.n3d,
+                                              self.model.n3d_cap))
+        if self.beyond_range_score is not None:
+            s[np.abs(steps.heading_change_rad) > DTHETA_MAX_RAD + 1e-9] = float(self.beyond_range_score)
+        return s
 
     @classmethod
     def load(cls, path) -> "SvmScorer":

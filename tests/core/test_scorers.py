@@ -215,6 +215,22 @@ def test_svm_scorer_is_the_negated_rbf_decision_function_and_round_trips(tmp_pat
         SvmModel(np.full((1, 3), np.nan), np.ones(1), 0.0, 1.0, np.zeros(3), np.ones(3))
 
 
+def test_svm_scorer_does_not_extrapolate_beyond_the_action_sets_heading_changes():
+    # far from every support vector the RBF decision decays to the intercept: with a "safe-side" intercept a
+    # 90 deg turn into a blank view (N3D 0) would score safe
+    m = _tiny_svm()
+    m = SvmModel(m.support_vectors, m.dual_coef, -1.5, m.gamma, m.mean, m.scale, m.n3d_cap)
+    b = _batch([0, 0, 0], [1, -1, 1], np.radians([90.0, -45.0, 30.0]))
+    raw = SvmScorer(m, beyond_range_score=None).score(b, None)
+    assert raw[0] > 1.4 and raw[1] > 1.4  # what the rule prevents: the intercept's verdict
+    got = SvmScorer(m).score(b, None)
+    assert np.isneginf(got[0]) and np.isneginf(got[1])
+    assert got[2] == raw[2]  # 30 deg is inside the action set: scored by the SVM
+    np.testing.assert_array_equal(SvmScorer(m, beyond_range_score=-7.0).score(b, None)[:2], [-7.0, -7.0])
+    with pytest.raises(ConfigError, match="beyond_range_score"):
+        SvmScorer(m, beyond_range_score=float("nan"))
+
+
 def test_nbv_score_trades_baseline_against_recognisability():
     sc = NbvScorer()
     # poses: stay (no baseline), 1 m forward towards the wall, 1 m sideways, turned 60 deg away
