@@ -110,7 +110,9 @@ def render_report(out_dir: str | os.PathLike) -> str:
               "perception (`unscored`: SLAM not tracking, or its metric frame not trustworthy), so the step passed "
               "unscored, and in brackets the planning cycles without one by why (`RunRecord.blind_cycles`: untrusted "
               "-- the SLAM-to-odometry Sim(3) fits badly, SLAM's scale drifting; not tracking; unfitted -- no fit of "
-              "the current map yet) ('-': no filter, or records from before verdicts were recorded).  Failing motion judged: for the runs "
+              "the current map yet), and in square brackets the cycles given an anchored perception instead "
+              "(`--anchored-perception`: the tracked points placed at the believed camera, `RunRecord.anchored_cycles`) "
+              "('-': no filter, or records from before verdicts were recorded).  Failing motion judged: for the runs "
               "whose SLAM failed, how the motion it failed in was judged by the (outermost) filter (`RunRecord."
               "failure_decision`: `safe` -- scored and passed, `unscored` -- passed blind, `vetoed_recovered` -- "
               "in the recovery arc, `passed_stuck`, `no_filter`, `initialisation` -- before the first plan; '-': no "
@@ -146,6 +148,9 @@ def _blind(rs: list[dict[str, Any]]) -> str:
     if why:  # the planning cycles without a perception, by why (RunRecord.blind_cycles)
         short = {"metric_frame_untrusted": "untrusted", "not_tracking": "not tracking", "no_metric_frame": "unfitted"}
         text += " (" + ", ".join(f"{short.get(k, k)} {c}" for k, c in sorted(why.items())) + ")"
+    anchored = sum(r.get("anchored_cycles") or 0 for r in rs if r.get("verdicts"))
+    if anchored:  # cycles scored with an anchored perception instead (RunRecord.anchored_cycles)
+        text += f" [anchored {anchored}]"
     return text
 
 

@@ -123,6 +123,8 @@ class RunRecord:
     # planning cycles without a usable SLAM perception, by why (not_tracking / no_metric_frame /
     # metric_frame_untrusted: NavResult.blind_cycles)
     blind_cycles: dict[str, int] | None = None
+    # planning cycles given an anchored perception instead (RunSpec.anchored_perception; NavResult.anchored_cycles)
+    anchored_cycles: int | None = None
     start_turn_deg: float | None = None  # RunSpec.start_facing: the in-place turn before SLAM started
     # the first failure verdict's errors (step rule: step_translation_error_m, step_rotation_error_deg; absolute
     # rule: position_error_m, angle_error_deg; None where not computed): how far over its bound a failure was
@@ -372,7 +374,7 @@ def _navigator_config(spec: RunSpec):
         facing = FaceAwayFromRoute()
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S,
-                           start_facing=facing)
+                           start_facing=facing, anchored_perception=bool(spec.anchored_perception))
 
 
 def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_window_path_m="default") -> RunRecord:
@@ -490,7 +492,8 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         failure_pose=None if fp is None else [round(fp.x, 4), round(fp.y, 4), round(math.degrees(fp.yaw), 3)],
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
         direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
-        blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg, failure_errors=_failure_errors(fail))
+        blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg, failure_errors=_failure_errors(fail),
+        anchored_cycles=int(res.anchored_cycles) if spec.anchored_perception else None)
 
 
 def _failure_errors(fail) -> dict[str, float | None] | None:

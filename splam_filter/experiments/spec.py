@@ -32,19 +32,20 @@ OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "plan
 
 
 def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None, obstacle_layer=None,
-                        metric_mode=None) -> None:
+                        metric_mode=None, anchored_perception=None) -> None:
     """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
     :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
     ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts); ``start_facing`` None or one of
-    :data:`START_FACINGS`; ``obstacle_layer`` None or a bool; ``metric_mode`` None or one of
-    :data:`~splam_filter.slam.metric_frame.TRACKER_MODES`."""
+    :data:`START_FACINGS`; ``obstacle_layer`` and ``anchored_perception`` None or a bool; ``metric_mode`` None or one
+    of :data:`~splam_filter.slam.metric_frame.TRACKER_MODES`."""
     from splam_filter.slam.metric_frame import TRACKER_MODES, MetricFrameConfig
 
     if metric_mode is not None and metric_mode not in TRACKER_MODES:
         raise UnknownNameError("metric mode", metric_mode, TRACKER_MODES)
 
-    if obstacle_layer is not None and not isinstance(obstacle_layer, bool):
-        raise ConfigError(f"{owner}obstacle_layer must be None (off) or a bool, got {obstacle_layer!r}")
+    for name, v in (("obstacle_layer", obstacle_layer), ("anchored_perception", anchored_perception)):
+        if v is not None and not isinstance(v, bool):
+            raise ConfigError(f"{owner}{name} must be None (off) or a bool, got {v!r}")
     if start_facing is not None and start_facing not in START_FACINGS:
         raise UnknownNameError("start facing", start_facing, START_FACINGS)
     if no_safe is not None and no_safe not in NO_SAFE_POLICIES:
@@ -94,6 +95,9 @@ class RunSpec:
     ``"compass"`` (SLAM's heading steering the wheel odometry's distance; for a SLAM whose heading drifts less than
     the wheels', ORB-SLAM3; :class:`~splam_filter.slam.metric_frame.MetricFrameTracker`).  Left out of :meth:`key`
     when None.
+    ``anchored_perception``: True plans a cycle whose SLAM tracks but whose metric frame is untrusted with the
+    tracked points placed at the believed camera (``NavigatorConfig.anchored_perception``), so the filter scores it
+    instead of passing it unscored.  Left out of :meth:`key` when None or False.
     """
 
     map: str
@@ -115,13 +119,14 @@ class RunSpec:
     start_facing: str | None = None
     obstacle_layer: bool | None = None
     metric_mode: str | None = None
+    anchored_perception: bool | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
         check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing, self.obstacle_layer,
-                            self.metric_mode)
+                            self.metric_mode, self.anchored_perception)
         if self.obstacle_layer and self.planner == "navstack":
             raise ConfigError("RunSpec.obstacle_layer lays a scan over the known grid; the navstack planner knows no "
                               "grid (its online costmap is built from the same scans): drop --obstacle-layer")
@@ -156,7 +161,8 @@ class RunSpec:
     def key(self) -> str:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
-        for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer", "metric_mode"):  # absent unless
+        for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer", "metric_mode",  # absent unless
+                     "anchored_perception"):
             if d[name] is None or d[name] is False:                                   # set: older folders keep keys
                 del d[name]
         if d.get("metric_window_m") is not None:

@@ -119,7 +119,12 @@ class NavigatorConfig:
     the robot turns in place to face before SLAM starts (the turn is not fed to SLAM; None: keep the start
     heading), e.g. :class:`~splam_filter.planners.global_bernstein.FaceAwayFromRoute`, which turns the camera
     away from the route's first leg so the robot can drive it backwards looking at what it has mapped;
-    recorded in ``NavResult.start_turn_deg``.  None (default): the task's start heading."""
+    recorded in ``NavResult.start_turn_deg``.  None (default): the task's start heading.
+    ``anchored_perception``: when the source has no perception because its metric frame is untrusted while it still
+    tracks (``unusable_reason() == "metric_frame_untrusted"``), plan with the source's ``anchored_perception(belief)``
+    instead (:meth:`~splam_filter.slam.session.SlamSession.anchored_perception`: the tracked points relative to
+    SLAM's camera, placed at the believed camera pose), so the filter scores the cycle rather than passing it
+    unscored; counted in ``NavResult.anchored_cycles``.  False (default): such a cycle is planned without one."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -137,8 +142,11 @@ class NavigatorConfig:
     max_costmap_clears: int = 3
     init_settle: int = 2
     start_facing: Any = None
+    anchored_perception: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.anchored_perception, bool):
+            raise ConfigError(f"NavigatorConfig.anchored_perception must be a bool, got {self.anchored_perception!r}")
         if isinstance(self.init_settle, bool) or not isinstance(self.init_settle, int) or self.init_settle < 0:
             raise ConfigError(f"NavigatorConfig.init_settle must be an integer >= 0, got {self.init_settle!r}")
         if isinstance(self.max_costmap_clears, bool) or not isinstance(self.max_costmap_clears, int) \
@@ -196,6 +204,8 @@ class NavResult:
     # not_tracking / no_metric_frame / metric_frame_untrusted; ``unknown`` for a source that cannot say)
     blind_cycles: dict[str, int] = field(default_factory=dict)
     start_turn_deg: float | None = None  # NavigatorConfig.start_facing: the in-place turn before SLAM started
+    # the planning cycles whose request had an anchored perception instead of none (NavigatorConfig.anchored_perception)
+    anchored_cycles: int = 0
 
     @property
     def success(self) -> bool:
@@ -297,7 +307,8 @@ class Navigator:
                              math.hypot(pose.x - goal.x, pose.y - goal.y), st.vetoes, tuple(st.decisions),
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
                              tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
-                             st.failure_decisions, st.failure_in_init, dict(st.blind_cycles), start_turn)
+                             st.failure_decisions, st.failure_in_init, dict(st.blind_cycles), start_turn,
+                             st.anchored_cycles)
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -366,7 +377,13 @@ class Navigator:
             if perceived is None:
                 why = getattr(st.source, "unusable_reason", None)
                 why = (why() if callable(why) else None) or "unknown"
-                st.blind_cycles[why] = st.blind_cycles.get(why, 0) + 1
+                anchor = getattr(st.source, "anchored_perception", None)
+                if cfg.anchored_perception and why == "metric_frame_untrusted" and callable(anchor):
+                    perceived = anchor(belief)  # the points SLAM tracks now, at the believed camera
+                if perceived is None:
+                    st.blind_cycles[why] = st.blind_cycles.get(why, 0) + 1
+                else:
+                    st.anchored_cycles += 1
             req = PlanningRequest(start=belief, goal=goal, world=world_grid, perception=perceived,
                                   seed=int(rng.integers(2**31)), time_budget_s=cfg.plan_time_budget_s,
                                   vetoes_here=int(place[3]) if place is not None else 0,
@@ -563,6 +580,7 @@ class _State:
         self.failure_decisions: tuple[str, ...] | None = None  # the failing cycle's verdicts (NavResult)
         self.failure_in_init = False
         self.blind_cycles: dict[str, int] = {}  # cycles planned without a perception, by reason (NavResult)
+        self.anchored_cycles = 0  # cycles planned with an anchored perception (NavigatorConfig.anchored_perception)
         self.cycles = 0
         self.vetoes = 0
         self.decisions: list[Any] = []

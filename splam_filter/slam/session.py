@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from splam_filter.core.alignment import Sim3
 from splam_filter.core.errors import InvalidInputError
 from splam_filter.core.events import EventHub, Kinds, emit
 from splam_filter.core.protocols import SlamBackend, SlamOutput
@@ -143,6 +144,36 @@ class SlamSession:
         if not self.usable():
             return None
         return perception_from_slam(self.last, self.metric, cam)  # type: ignore[arg-type]
+
+    def anchored_perception(self, world_from_base: Pose2D, camera: CameraModel | None = None) -> PerceptionState | None:
+        """The points tracked in the last frame placed around a camera pose the CALLER believes: each point relative
+        to SLAM's current camera, at the metric frame's scale, put in front of ``world_from_base`` composed with the
+        camera mount.  None unless the last frame was tracked and the current map has a metric fit (trusted or not).
+
+        For a cycle :meth:`perception` answers None because the fit is untrusted (``metric_frame_untrusted``) while
+        SLAM still tracks: what decides whether a step keeps the map in view is where the points are relative to the
+        camera now, which SLAM still knows; only the fit's mapping of SLAM's pose into the odometry frame is in doubt,
+        and this does not use it (its scale, the one number it takes, is what makes it untrusted when SLAM's scale
+        drifts -- the perception carries the fit's residual, ``alignment_residual_m``, so a filter with
+        ``FilterConfig.max_alignment_residual_m`` still refuses it).  The believed pose keeps the points and the
+        planned step in one frame.  Table 1 at 640x480 (848e20f, first 33 runs): with the perception withheld, 1-3 of each
+        filtered scorer's 5-7 failures came in such a cycle (``failure_decision`` unscored)."""
+        cam = camera or self.camera
+        if cam is None:
+            raise InvalidInputError("SlamSession.anchored_perception needs a CameraModel (pass it here or to the session)")
+        if not isinstance(world_from_base, Pose2D):
+            raise InvalidInputError(f"anchored_perception needs the believed base pose as a Pose2D, "
+                                    f"got {type(world_from_base).__name__}")
+        m = self.metric
+        out = self.last
+        if not self.tracking or m is None or out is None or out.slam_from_camera is None:
+            return None
+        A = world_from_base.world_from_base() @ self.base_from_camera  # world_from_camera, believed
+        C = np.asarray(out.slam_from_camera, dtype=float)
+        camera_from_slam = Sim3(1.0, C[:3, :3].T, -C[:3, :3].T @ C[:3, 3])
+        sim = Sim3(1.0, A[:3, :3], A[:3, 3]) @ Sim3(m.world_from_slam.scale, np.eye(3), np.zeros(3)) @ camera_from_slam
+        est = MetricFrameEstimate(sim, m.rms_residual_m, m.n_poses, m.path_length_m, m.trustworthy, m.method)
+        return perception_from_slam(out, est, cam)
 
     def pose_estimate(self) -> Pose2D | None:
         """The base pose SLAM implies, mapped into the odometry frame by the metric frame; None unless the last

@@ -225,3 +225,25 @@ def test_obstacle_layer_reaches_the_navigator_and_stays_out_of_old_keys():
         assert set(kw) == {"grid", "range_sensor", "obstacle_layer"} and isinstance(kw["obstacle_layer"], ObstacleLayer)
         with pytest.raises(ConfigError, match="known map"):
             map_knowledge(spec, world, known_map=False, obstacle_layer=True)
+
+
+def test_anchored_perception_reaches_the_navigator_and_stays_out_of_old_keys():
+    """``RunSpec.anchored_perception`` (``--anchored-perception``): None / False keep old keys (folders resume);
+    True is in the key and turns ``NavigatorConfig.anchored_perception`` on."""
+    import json
+
+    from splam_filter.experiments.named import ExperimentConfig, Group, compose, plan_experiment
+    from splam_filter.experiments.run import _navigator_config
+
+    plain = RunSpec(map="map1", scorer="q")
+    assert "anchored_perception" not in json.loads(plain.key())
+    assert RunSpec(map="map1", scorer="q", anchored_perception=False).key() == plain.key()
+    on = RunSpec(map="map1", scorer="q", anchored_perception=True)
+    assert json.loads(on.key())["anchored_perception"] is True and RunSpec.from_dict(on.to_dict()) == on
+    assert _navigator_config(on).anchored_perception and not _navigator_config(plain).anchored_perception
+    with pytest.raises(ConfigError, match="bool"):
+        RunSpec(map="map1", anchored_perception="yes")
+    cfg, _ = compose(None, maps="map1", anchored_perception=True)
+    assert cfg.to_dict()["anchored_perception"] is True
+    assert {s.anchored_perception for s in plan_experiment(cfg, "/nonexistent-out").specs} == {True}
+    assert "anchored_perception" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()

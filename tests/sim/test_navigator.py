@@ -164,6 +164,12 @@ def test_a_late_initialisation_settles_before_the_first_plan_so_it_is_scored(wor
     assert settled.decisions[0].verdict is Verdict.SAFE and blind.decisions[0].verdict is Verdict.UNSCORED
     # the blind cycle says why: the metric frame was fitted on too little path to be trusted
     assert settled.blind_cycles == {} and blind.blind_cycles == {"metric_frame_untrusted": 1}
+    # with the anchored perception the same cycle is scored: the tracked points placed at the believed camera
+    anchored = run(init_settle=0, anchored_perception=True)
+    assert anchored.decisions[0].verdict is Verdict.SAFE and anchored.decisions[0].step.n3d > 0
+    assert anchored.blind_cycles == {} and anchored.anchored_cycles == 1 and blind.anchored_cycles == 0
+    with pytest.raises(ConfigError, match="anchored_perception"):
+        NavigatorConfig(anchored_perception=1)
     lost = run(lose_after_s=7.0)  # the first manoeuvre ends at ~5.4 s
     assert lost.outcome is NavOutcome.SLAM_FAILED and "settle manoeuvre" in lost.message
     assert lost.failure is not None and lost.failure.reason.name == "LOST" and lost.cycles == 0

@@ -123,3 +123,38 @@ def test_unusable_reason_says_why_no_perception_is_served():
     for fr in frames[:6]:
         lost.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
     assert lost.unusable_reason() == "not_tracking"
+
+
+def test_anchored_perception_places_the_tracked_points_at_the_believed_camera():
+    frames = [FakeFrame(i, Pose2D(0.03 * i, 0.0, 0.0)) for i in range(120)]
+    s = SlamSession(FakeCollapsingSlam(frames, collapse_from=60), MOUNT, CAM, backend_name="fake")
+    for fr in frames[:60]:
+        s.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+    p = s.perception()  # trusted: at the true pose, the anchored perception is the fitted one
+    a = s.anchored_perception(frames[59].odometry)
+    assert np.allclose(a.points_world, p.points_world, atol=1e-6)
+    assert np.allclose(a.world_from_camera, p.world_from_camera, atol=1e-6)
+    moved = Pose2D(1.0, 0.5, 0.3)  # anywhere else: the same points relative to the camera, the camera there
+    b = s.anchored_perception(moved)
+    assert np.allclose(b.world_from_camera, moved.world_from_base() @ MOUNT, atol=1e-9)
+
+    def rel(q):
+        T = np.linalg.inv(q.world_from_camera)
+        return q.points_world @ T[:3, :3].T + T[:3, 3]
+
+    assert np.allclose(rel(b), rel(p), atol=1e-6)
+    for fr in frames[60:]:  # the scale collapses: no perception, but the anchored one at the fit's scale
+        s.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+    assert s.perception() is None and s.unusable_reason() == "metric_frame_untrusted"
+    c = s.anchored_perception(frames[-1].odometry)
+    m = s.metric
+    assert c.alignment_residual_m == pytest.approx(m.rms_residual_m) and c.alignment_residual_m > 0
+    out = s.last
+    d_slam = np.linalg.norm(out.points_slam - out.slam_from_camera[:3, 3], axis=1)
+    assert np.allclose(np.linalg.norm(rel(c), axis=1), m.world_from_slam.scale * d_slam, atol=1e-6)
+    with pytest.raises(InvalidInputError, match="Pose2D"):
+        s.anchored_perception((0.0, 0.0, 0.0))
+    lost = SlamSession(FakeScriptedSlam(frames, lost_from=30), MOUNT, CAM, backend_name="fake")
+    for fr in frames[:31]:
+        lost.feed(SensorFrame(fr.index, fr.timestamp_s, fr.image, fr.odometry))
+    assert lost.anchored_perception(frames[30].odometry) is None  # not tracking: nothing to place
