@@ -864,6 +864,75 @@ def table1_combined_section(lines: list[str], pattern: str = "table1_orbslam3_s*
     lines.append("")
 
 
+#: one change measured on the same (map, seed) runs: (title, before folder, after folder, scorers, what changed)
+PAIRED_CHANGES = (
+    ("The SVM scores heading changes beyond 30 deg as -inf (0f11396)", "table1_640det_848e20f",
+     "table1_640det_svm_0f11396", ("svm",),
+     "`SvmScorer(beyond_range_score=-inf)`: before it, the RBF's intercept judged the 84-93 deg U-turn steps safe"),
+    ("Anchored perception in cycles with an untrusted metric frame (7f0bdbe, `--anchored-perception`)",
+     "table1_640det_848e20f", "table1_640det_anchored_7f0bdbe", ("n3d", "q"),
+     "a cycle whose SLAM tracks but whose metric frame is untrusted is scored with the tracked points placed at the "
+     "believed camera instead of passing unscored"),
+)
+
+
+def _sign_p(wins: int, losses: int) -> float:
+    """Exact two-sided sign test over the non-tied pairs."""
+    import math
+
+    n, k = wins + losses, min(wins, losses)
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n) if n else 1.0
+
+
+def paired_changes_section(lines: list[str]) -> None:
+    """Each change of :data:`PAIRED_CHANGES` on the runs both folders have (same map, seed, scorer; every other
+    setting equal): successes, SLAM alive, failures in unscored cycles, and sign tests over the differing pairs."""
+    from splam_filter.experiments.store import read_runs
+
+    done = False
+    for title, before, after, scorers, what in PAIRED_CHANGES:
+        db, da = REPO / "docs" / "results" / "eval" / before, REPO / "docs" / "results" / "eval" / after
+        if not ((db / "config.json").exists() and (da / "config.json").exists()):
+            continue
+        rb = {(r["map"], r["scorer"], r["seed"]): r for r in read_runs(db) if r.get("outcome") != "error"}
+        ra = {(r["map"], r["scorer"], r["seed"]): r for r in read_runs(da) if r.get("outcome") != "error"}
+        keys = sorted(k for k in ra if k in rb and k[1] in scorers)
+        if not keys:
+            continue
+        if not done:
+            lines += ["### One change at a time, on the same runs", "",
+                      "Each row pairs the runs two folders both have (same map, scorer and seed, every other setting "
+                      "equal; a run is a function of its spec from 848e20f on), before and after one change. Counts "
+                      "of the pairs finished so far, not rates. SLAM alive: sim time to the first SLAM failure (the "
+                      "whole run without one). Sign tests (exact, two-sided) over the pairs that differ.", "",
+                      "| change | scorer | pairs | successes before -> after (p) | SLAM alive s, mean before -> after | "
+                      "alive longer / same / shorter (p) | failures in an unscored cycle before -> after | "
+                      "blind cycles before -> after |", "|---|---|---|---|---|---|---|---|"]
+            done = True
+        for sc in scorers:
+            ks = [k for k in keys if k[1] == sc]
+            if not ks:
+                continue
+            alive = lambda r: r["failure_time_s"] if r.get("failure_time_s") is not None else r["sim_time_s"]  # noqa: E731
+            sb = sum(bool(rb[k].get("success")) for k in ks)
+            sa = sum(bool(ra[k].get("success")) for k in ks)
+            w = sum(bool(ra[k].get("success")) and not rb[k].get("success") for k in ks)
+            lo = sum(bool(rb[k].get("success")) and not ra[k].get("success") for k in ks)
+            d = [alive(ra[k]) - alive(rb[k]) for k in ks]
+            longer, shorter = sum(x > 0.5 for x in d), sum(x < -0.5 for x in d)
+            ub = sum(rb[k].get("failure_decision") == "unscored" for k in ks)
+            ua = sum(ra[k].get("failure_decision") == "unscored" for k in ks)
+            bb = sum(sum((rb[k].get("blind_cycles") or {}).values()) for k in ks)
+            ba = sum(sum((ra[k].get("blind_cycles") or {}).values()) for k in ks)
+            mb = sum(alive(rb[k]) for k in ks) / len(ks)
+            ma = sum(alive(ra[k]) for k in ks) / len(ks)
+            lines.append(f"| {title} (`{before}` -> `{after}`) | {sc} | {len(ks)} | {sb} -> {sa} ({_sign_p(w, lo):.2f}) | "
+                         f"{mb:.0f} -> {ma:.0f} | {longer} / {len(ks) - longer - shorter} / {shorter} "
+                         f"({_sign_p(longer, shorter):.2f}) | {ub} -> {ua} | {bb} -> {ba} |")
+    if done:
+        lines += [""] + [f"* {t}: {w}." for t, _, _, _, w in PAIRED_CHANGES] + [""]
+
+
 def route_view_section(lines: list[str]) -> None:
     """docs/results/route_view.json (scripts/route_view.py): what a forward-looking camera faces along each route."""
     d = load(REPO / "docs" / "results" / "route_view.json")
@@ -1062,6 +1131,7 @@ def navigation_section(lines: list[str]) -> None:
     table1_combined_section(lines)
     table1_combined_section(lines, "table1_640_*", "Table 1 at 640x480 with own SLAM (every scorer), the scorer "
                             "folders together", "scorer folders of one setting")
+    paired_changes_section(lines)
     per_step_risk_section(lines)
     trajectories_section(lines)
     metric_residual_section(lines)
