@@ -61,6 +61,12 @@ class _WrappedSource:
     def perception(self) -> PerceptionState | None:
         return self.source.perception()
 
+    def anchored_perception(self, world_from_base: Pose2D) -> PerceptionState | None:
+        """The wrapped source's perception placed at a believed pose (``SlamSession.anchored_perception``), or None
+        when it offers none."""
+        anchor = getattr(self.source, "anchored_perception", None)
+        return anchor(world_from_base) if callable(anchor) else None
+
     def unusable_reason(self) -> str | None:
         """The wrapped source's reason for serving no perception (``SlamSession.unusable_reason``), if it has one."""
         why = getattr(self.source, "unusable_reason", None)

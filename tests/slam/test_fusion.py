@@ -146,3 +146,16 @@ def test_ekf_covariance_stays_symmetric_positive_definite_and_turns_are_composed
 def test_fusion_config_is_validated(kw):
     with pytest.raises(ConfigError):
         FusionConfig(**kw)
+
+
+def test_fusions_pass_the_anchored_perception_through():
+    from splam_filter.slam.fusion import OdometryEkf
+
+    class FakeAnchoringSource(FakeSource):
+        def anchored_perception(self, world_from_base):
+            return ("anchored at", world_from_base)
+
+    at = Pose2D(1.0, 2.0, 0.5)
+    for fusion in (OdometryBridge, OdometryEkf):
+        assert fusion(FakeAnchoringSource()).anchored_perception(at) == ("anchored at", at)
+        assert fusion(FakeSource()).anchored_perception(at) is None  # a source without one
