@@ -904,10 +904,12 @@ def paired_changes_section(lines: list[str]) -> None:
                       "Each row pairs the runs two folders both have (same map, scorer and seed, every other setting "
                       "equal; a run is a function of its spec from 848e20f on), before and after one change. Counts "
                       "of the pairs finished so far, not rates. SLAM alive: sim time to the first SLAM failure (the "
-                      "whole run without one). Sign tests (exact, two-sided) over the pairs that differ.", "",
-                      "| change | scorer | pairs | successes before -> after (p) | SLAM alive s, mean before -> after | "
+                      "whole run without one); a run without a SLAM failure counts as alive longer than one with, two without as "
+                      "the same. Sign tests (exact, two-sided) over the pairs that differ.", "",
+                      "| change | scorer | pairs | successes before -> after (p) | reached by belief before -> after | "
+                      "SLAM alive s, mean before -> after | "
                       "alive longer / same / shorter (p) | failures in an unscored cycle before -> after | "
-                      "blind cycles before -> after |", "|---|---|---|---|---|---|---|---|"]
+                      "blind cycles before -> after |", "|---|---|---|---|---|---|---|---|---|"]
             done = True
         for sc in scorers:
             ks = [k for k in keys if k[1] == sc]
@@ -918,16 +920,26 @@ def paired_changes_section(lines: list[str]) -> None:
             sa = sum(bool(ra[k].get("success")) for k in ks)
             w = sum(bool(ra[k].get("success")) and not rb[k].get("success") for k in ks)
             lo = sum(bool(rb[k].get("success")) and not ra[k].get("success") for k in ks)
-            d = [alive(ra[k]) - alive(rb[k]) for k in ks]
+            def gain(k):  # > 0: SLAM alive longer after; a run without a SLAM failure outlives any with one
+                fb, fa = rb[k].get("failure_time_s") is not None, ra[k].get("failure_time_s") is not None
+                if not (fb or fa):
+                    return 0.0
+                if fb != fa:
+                    return 1.0 if fb else -1.0
+                return alive(ra[k]) - alive(rb[k])
+
+            d = [gain(k) for k in ks]
             longer, shorter = sum(x > 0.5 for x in d), sum(x < -0.5 for x in d)
             ub = sum(rb[k].get("failure_decision") == "unscored" for k in ks)
             ua = sum(ra[k].get("failure_decision") == "unscored" for k in ks)
             bb = sum(sum((rb[k].get("blind_cycles") or {}).values()) for k in ks)
             ba = sum(sum((ra[k].get("blind_cycles") or {}).values()) for k in ks)
+            hb = sum(rb[k].get("outcome") == "reached" for k in ks)
+            ha = sum(ra[k].get("outcome") == "reached" for k in ks)
             mb = sum(alive(rb[k]) for k in ks) / len(ks)
             ma = sum(alive(ra[k]) for k in ks) / len(ks)
             lines.append(f"| {title} (`{before}` -> `{after}`) | {sc} | {len(ks)} | {sb} -> {sa} ({_sign_p(w, lo):.2f}) | "
-                         f"{mb:.0f} -> {ma:.0f} | {longer} / {len(ks) - longer - shorter} / {shorter} "
+                         f"{hb} -> {ha} | {mb:.0f} -> {ma:.0f} | {longer} / {len(ks) - longer - shorter} / {shorter} "
                          f"({_sign_p(longer, shorter):.2f}) | {ub} -> {ua} | {bb} -> {ba} |")
     if done:
         lines += [""] + [f"* {t}: {w}." for t, _, _, _, w in PAIRED_CHANGES] + [""]

@@ -224,6 +224,8 @@ def test_eval_quick_end_to_end(tmp_path):
             assert rec["failure_decision"] in ("no_filter", "initialisation")
         if rec["failure_view"] is not None:
             assert len(rec["failure_pose"]) == 3 and "median_distance_m" in rec["failure_view"]
+        # where the robot believed it was at the end: in the goal disc exactly when it reports reached
+        assert rec["final_belief_error_m"] >= 0 and (rec["outcome"] == "reached") <= (rec["final_belief_to_goal_m"] <= 0.3)
     from rerun.chunk import RrdReader
 
     paths = {str(c.entity_path) for c in RrdReader(recs["q"]["rrd"]).stream()}

@@ -125,6 +125,10 @@ class RunRecord:
     blind_cycles: dict[str, int] | None = None
     # planning cycles given an anchored perception instead (RunSpec.anchored_perception; NavResult.anchored_cycles)
     anchored_cycles: int | None = None
+    # at the run's end: the believed pose's distance to the goal and to the true pose (m; ``final_error_m`` is the
+    # true pose's distance to the goal): a goal reached by belief but missed by ground truth is the belief's error
+    final_belief_to_goal_m: float | None = None
+    final_belief_error_m: float | None = None
     start_turn_deg: float | None = None  # RunSpec.start_facing: the in-place turn before SLAM started
     # the first failure verdict's errors (step rule: step_translation_error_m, step_rotation_error_deg; absolute
     # rule: position_error_m, angle_error_deg; None where not computed): how far over its bound a failure was
@@ -493,7 +497,17 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         failure_view=view, verdicts={v.value: int(n) for v, n in sorted(verdicts.items(), key=lambda kv: kv[0].value)},
         direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
         blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg, failure_errors=_failure_errors(fail),
-        anchored_cycles=int(res.anchored_cycles) if spec.anchored_perception else None)
+        anchored_cycles=int(res.anchored_cycles) if spec.anchored_perception else None,
+        **_final_belief(res, task))
+
+
+def _final_belief(res, task) -> dict[str, float | None]:
+    """``RunRecord.final_belief_to_goal_m`` / ``final_belief_error_m`` from ``NavResult.final_belief``."""
+    b, p = res.final_belief, res.final_pose
+    if b is None:
+        return {"final_belief_to_goal_m": None, "final_belief_error_m": None}
+    return {"final_belief_to_goal_m": round(math.hypot(b.x - task.goal_x, b.y - task.goal_y), 4),
+            "final_belief_error_m": round(math.hypot(b.x - p.x, b.y - p.y), 4)}
 
 
 def _failure_errors(fail) -> dict[str, float | None] | None:

@@ -206,6 +206,9 @@ class NavResult:
     start_turn_deg: float | None = None  # NavigatorConfig.start_facing: the in-place turn before SLAM started
     # the planning cycles whose request had an anchored perception instead of none (NavigatorConfig.anchored_perception)
     anchored_cycles: int = 0
+    # where the robot believed it was when the run ended (``NavigatorConfig.localization``): REACHED means this was in
+    # the goal disc; ``final_pose`` is the truth
+    final_belief: Pose2D | None = None
 
     @property
     def success(self) -> bool:
@@ -308,7 +311,7 @@ class Navigator:
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
                              tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
                              st.failure_decisions, st.failure_in_init, dict(st.blind_cycles), start_turn,
-                             st.anchored_cycles)
+                             st.anchored_cycles, st.belief(robot.odometry, cfg.localization))
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)

@@ -108,6 +108,8 @@ def test_reaches_the_goal_in_one_metre_steps(world):
     res = _run(world, line())
     assert res.outcome is NavOutcome.REACHED, res.message
     assert res.final_error_to_goal_m <= 0.3 + 0.05
+    b = res.final_belief  # odometry localisation: the belief is the wheel odometry, in the goal disc
+    assert b is not None and GOAL.reached_by(b)
     straight = 8.5 - 1.2
     assert res.cycles >= int(straight)  # replanned about every metre
     assert res.distance_m == pytest.approx(straight + 0.8, abs=0.5)  # + the init manoeuvre
