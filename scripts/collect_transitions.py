@@ -42,9 +42,14 @@ from splam_filter.learning.env import StepEnv, StepEnvConfig  # noqa: E402
 STEP_FIELDS = (
     "episode", "step", "action", "direction", "dtheta_rad", "n3d", "n3d_ray60", "n3d_all", "n3d_ray60_all", "valid",
     "n_points_now", "failed", "reason", "absolute_failed", "step_translation_error_m", "step_rotation_error_deg",
-    "frames", "overlap", "ids_before", "collision", "terminated", "truncated", "wall_s",
+    "frames", "overlap", "ids_before", "collision", "terminated", "truncated", "wall_s", "n3d_border31",
+    "n3d_border31_all",
 )
 RAY = N3DConfig(max_view_angle_deg=60.0)
+#: the prediction without the image border where OpenCV's ORB detects nothing (``edgeThreshold`` 31 px, own SLAM's
+#: extractor): a point projected there cannot be re-detected, so it cannot be tracked.  Recorded beside the shipped
+#: rule (margin 0) so its worth can be measured against the achieved overlap (files from before 2026-12-25 lack it)
+BORDER = N3DConfig(margin_px=31.0)
 
 
 def _backend_header(backend: str) -> dict:
@@ -143,7 +148,7 @@ def main() -> int:
                         max_steps_per_episode=args.max_steps)
     header = {"kind": "header", "map": args.map, "profile": args.profile, "backend": args.backend, "seed": args.seed,
               "max_steps": args.max_steps, "failure": {k: getattr(v, "value", v) for k, v in vars(cfg.failure).items()},
-              "n3d": vars(cfg.n3d), "n3d_ray60": vars(RAY), "policy": "uniform over collision-free actions",
+              "n3d": vars(cfg.n3d), "n3d_ray60": vars(RAY), "n3d_border31": vars(BORDER), "policy": "uniform over collision-free actions",
               "start_view": {k: getattr(cfg, k) for k in ("start_view_max_plain", "start_view_min_distance_m",
                                                            "start_view_tries")},
               "machine": machine_info(), "command": " ".join(sys.argv), **_backend_header(args.backend)}
@@ -184,6 +189,9 @@ def main() -> int:
                 n3d_ray = (predict_n3d(p.points_world, world_from_cameras(ends, env.camera_model), env.camera_model, RAY,
                                        world_from_camera_now=p.world_from_camera)
                            if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
+                n3d_border = (predict_n3d(p.points_world, world_from_cameras(ends, env.camera_model), env.camera_model,
+                                          BORDER, world_from_camera_now=p.world_from_camera)
+                              if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
                 valid = np.flatnonzero(obs["valid"])
                 if valid.size == 0:  # a start whose every arc collides (the env truncates only after a step)
                     end = "no_valid_action"
@@ -201,6 +209,7 @@ def main() -> int:
                     "kind": "step", "episode": ep, "step": steps, "action": a, "direction": int(info["direction"]),
                     "dtheta_rad": float(info["dtheta_rad"]), "n3d": float(info["n3d"]), "n3d_ray60": int(n3d_ray[a]),
                     "n3d_all": [int(x) for x in obs["n3d"]], "n3d_ray60_all": [int(x) for x in n3d_ray],
+                    "n3d_border31": int(n3d_border[a]), "n3d_border31_all": [int(x) for x in n3d_border],
                     "valid": "".join("1" if v else "0" for v in obs["valid"]),
                     "n_points_now": 0 if p is None else int(len(p.points_world)), "failed": bool(info["failed"]),
                     "reason": info["failure"].reason.value if info["failure"] is not None else "none",

@@ -76,6 +76,19 @@ def report(path: Path) -> dict:
             "median_relative_error": float(np.median(np.abs(o - p) / p)),
             "definition": "map points tracked in the step's last frame that were tracked in its first frame (own SLAM ids)",
         }
+    # the border rule (logs from 2026-12-25 on): the same comparison with the ORB detection border left out
+    ob = [(r["n3d_border31"], r["overlap"]) for r in steps
+          if r.get("n3d_border31") is not None and r.get("overlap") is not None and r["n3d_border31"] > 0]
+    if len(ob) >= 3:
+        pb = np.array([a for a, _ in ob], float)
+        obv = np.array([b for _, b in ob], float)
+        out["overlap_border31"] = {
+            "steps": int(len(pb)), "pearson": float(np.corrcoef(pb, obv)[0, 1]),
+            "spearman": float(np.corrcoef(_ranks(pb), _ranks(obv))[0, 1]),
+            "median_ratio_overlap_over_predicted": float(np.median(obv / pb)),
+            "median_relative_error": float(np.median(np.abs(obv - pb) / pb)),
+            "definition": "as overlap, predicted with N3DConfig(margin_px=31): OpenCV ORB's edgeThreshold",
+        }
     return out
 
 

@@ -70,3 +70,10 @@ def test_n3d_report_counts_the_ray_rule_and_correlates_prediction_with_overlap(t
     o = rep["overlap"]
     assert o["pearson"] == pytest.approx(1.0) and o["median_ratio_overlap_over_predicted"] == pytest.approx(0.2)
     assert rep["predicted_n3d_executed"]["median"] == pytest.approx(250)
+    assert "overlap_border31" not in rep  # a log from before the border rule was recorded
+    for r in rows:
+        if r["kind"] == "step":
+            r["n3d_border31"] = r["n3d"] // 2  # the border rule predicts half: the overlap is 0.4 of it
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    b = _load("n3d_report").report(log)["overlap_border31"]
+    assert b["steps"] == 12 and b["median_ratio_overlap_over_predicted"] == pytest.approx(0.4)
