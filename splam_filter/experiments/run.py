@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -129,6 +129,7 @@ class RunRecord:
     # true pose's distance to the goal): a goal reached by belief but missed by ground truth is the belief's error
     final_belief_to_goal_m: float | None = None
     final_belief_error_m: float | None = None
+    blas_threads: int | None = None  # the BLAS thread count the run was computed with (RUN_BLAS_THREADS)
     start_turn_deg: float | None = None  # RunSpec.start_facing: the in-place turn before SLAM started
     # the first failure verdict's errors (step rule: step_translation_error_m, step_rotation_error_deg; absolute
     # rule: position_error_m, angle_error_deg; None where not computed): how far over its bound a failure was
@@ -381,8 +382,17 @@ def _navigator_config(spec: RunSpec):
                            start_facing=facing, anchored_perception=bool(spec.anchored_perception))
 
 
+#: BLAS threads every run is computed with.  OpenBLAS sums in an order that depends on its thread count, and a
+#: closed-loop run is chaotic (a last-digit difference in a bundle adjustment moves a keyframe, a plan, a step): the
+#: same spec at 848e20f drove 17.26 m with one BLAS thread and 16.81 m with two (map2, q, seed 0; both reached, 0.31 m
+#: off).  The eval's worker processes inherit ``OMP_NUM_THREADS=1``, but a run made in-process, by a script or by a
+#: Ray task need not: :func:`run_one` pins it itself (threadpoolctl), so a run is a function of its spec wherever it runs.
+RUN_BLAS_THREADS = 1
+
+
 def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_window_path_m="default") -> RunRecord:
     """Run ``spec`` once (module docstring).  Raises on a broken setup; the eval runner records that as ``error``.
+    BLAS runs on :data:`RUN_BLAS_THREADS` thread(s) for the run (``RunRecord.blas_threads``).
 
     ``failure``: a :class:`~splam_filter.slam.failure.FailureConfig` that judges the run instead of the
     navigator's default (the rule studies of ``scripts/failure_rule_shadow.py``; ``eval`` never passes one).
@@ -392,6 +402,16 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
     the world, SLAM, filter and navigator; ``scripts/trace_run.py`` prints each filter decision this way).
     ``metric_window_path_m``: the SLAM session's metric-frame path window
     (:data:`~splam_filter.slam.session.METRIC_WINDOW_PATH_M` by default; ``scripts/metric_window_study.py``)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    with threadpool_limits(limits=RUN_BLAS_THREADS, user_api="blas"):
+        blas = sorted({int(p["num_threads"]) for p in threadpool_info() if p.get("user_api") == "blas"})
+        rec = _run_one(spec, failure=failure, shadows=shadows, listeners=listeners,
+                       metric_window_path_m=metric_window_path_m)
+    return replace(rec, blas_threads=blas[0] if len(blas) == 1 else None)
+
+
+def _run_one(spec: RunSpec, *, failure, shadows, listeners, metric_window_path_m) -> RunRecord:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from collections import Counter
 
@@ -411,8 +431,6 @@ def run_one(spec: RunSpec, *, failure=None, shadows=None, listeners=(), metric_w
         raise ScorerUnavailableError(why)
     nav_cfg = _navigator_config(spec)
     if failure is not None:
-        from dataclasses import replace
-
         from splam_filter.core.errors import ConfigError
         from splam_filter.slam.failure import FailureConfig
 

@@ -216,3 +216,25 @@ def test_failure_errors_keep_the_first_verdicts_errors_and_none_where_not_comput
                        step_translation_error_m=0.26123, step_rotation_error_deg=1.5)
     assert _failure_errors(v) == {"step_translation_error_m": 0.2612, "step_rotation_error_deg": 1.5,
                                   "position_error_m": None, "angle_error_deg": 2.5}
+
+
+def test_run_one_pins_blas_to_one_thread_for_the_run_and_records_it(monkeypatch):
+    """A closed-loop run is chaotic and OpenBLAS's sums depend on its thread count (the same spec drove 17.26 m with
+    one thread, 16.81 m with two): run_one computes every run with RUN_BLAS_THREADS, wherever it is called."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from splam_filter.experiments import run as run_mod
+    from splam_filter.testing.fake_runs import fake_run_record
+
+    seen = []
+
+    def fake(spec, **kw):  # a fake run: what BLAS thread count it was computed with
+        seen.append({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+        return fake_run_record(spec)
+
+    monkeypatch.setattr(run_mod, "_run_one", fake)
+    with threadpool_limits(limits=2, user_api="blas"):
+        rec = run_mod.run_one(RunSpec(map="map1", scorer="naive"))
+        after = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+    assert seen == [{run_mod.RUN_BLAS_THREADS}] and rec.blas_threads == run_mod.RUN_BLAS_THREADS == 1
+    assert after == {2} or after == {1}  # the caller's setting is given back (a 1-core machine caps it at 1)
