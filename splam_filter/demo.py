@@ -102,8 +102,27 @@ def _git_commit() -> str | None:
         return None
 
 
+#: the packages whose builds decide a run's numbers (a new numpy / OpenBLAS / OpenCV build can move a chaotic closed-loop
+#: run as a thread count does): their versions go with every results file
+NUMERIC_PACKAGES = ("numpy", "scipy", "opencv-python-headless", "mujoco", "casadi", "ruckig", "ompl", "threadpoolctl")
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of :data:`NUMERIC_PACKAGES` (None: not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in NUMERIC_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
 def machine_info() -> dict[str, Any]:
     return {
+        "packages": package_versions(),
         "git_commit": _git_commit(),
         "load_avg": list(os.getloadavg()),
         "date_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
