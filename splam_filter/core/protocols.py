@@ -149,6 +149,10 @@ class PerceptionSource(Protocol):
     navigator localising from the source then falls back to wheel odometry).
 
     Judging the source against ground truth is a separate object (the loop composes both).
+    Two optional methods the navigator uses when a source has them (``SlamSession`` does; the fusions pass them
+    through): ``unusable_reason() -> str | None``, why :meth:`perception` is None, for reports; and
+    ``anchored_perception(believed_base_pose) -> PerceptionState | None``, the tracked points placed at a pose the
+    caller believes (``NavigatorConfig.anchored_perception``).
     """
 
     def feed(self, frame: SensorFrame) -> None: ...
