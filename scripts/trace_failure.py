@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--task", default="default")
     ap.add_argument("--scorer", default="naive")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--slam", default="orbslam3")
+    ap.add_argument("--slam", default="own", help="the backend (default own, as eval)")
     ap.add_argument("--camera", default="fast")
     ap.add_argument("--planner", default="bernstein-dir")
     ap.add_argument("--start-facing", default="away_from_route")
