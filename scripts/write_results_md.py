@@ -945,6 +945,29 @@ def paired_changes_section(lines: list[str]) -> None:
         lines += [""] + [f"* {t}: {w}." for t, _, _, _, w in PAIRED_CHANGES] + [""]
 
 
+def belief_at_goal_section(lines: list[str], pattern: str = "table1_640det_*") -> None:
+    """Of the runs that ended reached (the belief in the goal disc), how many the truth puts in it, per map: the
+    belief's error at the goal against SLAM failure as what costs successes."""
+    from splam_filter.experiments.store import read_runs
+
+    folders = sorted((REPO / "docs" / "results" / "eval").glob(f"{pattern}/config.json"))
+    runs = [r for f in folders for r in read_runs(f.parent) if r.get("outcome") != "error"]
+    if not runs:
+        return
+    lines += [f"### Reached by belief, missed by ground truth (`{pattern}`)", "",
+              f"{', '.join('`' + f.parent.name + '`' for f in folders)} together ({len(runs)} runs): the runs whose "
+              "robot stopped believing it was in the goal disc (`reached`), how many ground truth puts there too "
+              "(successes, plain runs: no SLAM failure either), and the true final errors of the others.", "",
+              "| map | runs | reached by belief | successes | true final error of the others, m |", "|---|---|---|---|---|"]
+    for m in sorted({r["map"] for r in runs}):
+        rs = [r for r in runs if r["map"] == m]
+        reached = [r for r in rs if r.get("outcome") == "reached"]
+        miss = sorted(r["final_error_m"] for r in reached if not r.get("success"))
+        lines.append(f"| {m} | {len(rs)} | {len(reached)} | {sum(bool(r.get('success')) for r in reached)} | "
+                     + (f"{miss[0]:.2f}-{miss[-1]:.2f} (median {miss[len(miss) // 2]:.2f})" if miss else "-") + " |")
+    lines.append("")
+
+
 def route_view_section(lines: list[str]) -> None:
     """docs/results/route_view.json (scripts/route_view.py): what a forward-looking camera faces along each route."""
     d = load(REPO / "docs" / "results" / "route_view.json")
@@ -1144,6 +1167,7 @@ def navigation_section(lines: list[str]) -> None:
     table1_combined_section(lines, "table1_640_*", "Table 1 at 640x480 with own SLAM (every scorer), the scorer "
                             "folders together", "scorer folders of one setting")
     paired_changes_section(lines)
+    belief_at_goal_section(lines)
     per_step_risk_section(lines)
     trajectories_section(lines)
     metric_residual_section(lines)

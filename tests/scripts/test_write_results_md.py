@@ -44,3 +44,15 @@ def test_paired_changes_skip_a_change_whose_folders_are_missing(load_script, tmp
     lines = []
     m.paired_changes_section(lines)
     assert lines == []
+
+
+def test_belief_at_goal_counts_reached_runs_the_truth_puts_in_the_goal(load_script, tmp_path, monkeypatch):
+    m = load_script("write_results_md")
+    monkeypatch.setattr(m, "REPO", tmp_path)
+    runs = [_run(0, success=True), _run(1, reached=True), _run(2, reached=True), _run(3, failed_at=5.0)]
+    for r, err in zip(runs, (0.1, 0.4, 0.35, 6.0)):
+        r["final_error_m"] = err
+    _folder(tmp_path, "t_a", runs)
+    lines = []
+    m.belief_at_goal_section(lines, "t_*")
+    assert "| map1 | 4 | 3 | 1 | 0.35-0.40 (median 0.40) |" in lines
