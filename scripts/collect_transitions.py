@@ -186,12 +186,15 @@ def main() -> int:
                 before = env.last_slam_output
                 ids_before = None if before is None or before.point_ids is None else set(before.point_ids.tolist())
                 ends = env.action_set.end_poses(env.robot.odometry)
-                n3d_ray = (predict_n3d(p.points_world, world_from_cameras(ends, env.camera_model), env.camera_model, RAY,
+                cams = world_from_cameras(ends, env.camera_model)
+
+                def predicted(rule):  # N3D of every action under one visibility rule (0 without points)
+                    if p is None or not len(p.points_world):
+                        return np.zeros(len(ends), np.int64)
+                    return predict_n3d(p.points_world, cams, env.camera_model, rule,
                                        world_from_camera_now=p.world_from_camera)
-                           if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
-                n3d_border = (predict_n3d(p.points_world, world_from_cameras(ends, env.camera_model), env.camera_model,
-                                          BORDER, world_from_camera_now=p.world_from_camera)
-                              if p is not None and len(p.points_world) else np.zeros(len(ends), np.int64))
+
+                n3d_ray, n3d_border = predicted(RAY), predicted(BORDER)
                 valid = np.flatnonzero(obs["valid"])
                 if valid.size == 0:  # a start whose every arc collides (the env truncates only after a step)
                     end = "no_valid_action"

@@ -156,8 +156,10 @@ class SlamSession:
         and this does not use it (its scale, the one number it takes, is what makes it untrusted when SLAM's scale
         drifts -- the perception carries the fit's residual, ``alignment_residual_m``, so a filter with
         ``FilterConfig.max_alignment_residual_m`` still refuses it).  The believed pose keeps the points and the
-        planned step in one frame.  Table 1 at 640x480 (848e20f, first 33 runs): with the perception withheld, 1-3 of each
-        filtered scorer's 5-7 failures came in such a cycle (``failure_decision`` unscored)."""
+        planned step in one frame.  Measured (Table 1 at 640x480, ``docs/results/eval/table1_640det_anchored_7f0bdbe``
+        paired with ``table1_640det_848e20f``): the failures in such cycles go 3 -> 0 for n3d and for q, but the runs
+        then fail later (successes 1 -> 1, 0 -> 1), so the navigator uses it only when asked
+        (``NavigatorConfig.anchored_perception``)."""
         cam = camera or self.camera
         if cam is None:
             raise InvalidInputError("SlamSession.anchored_perception needs a CameraModel (pass it here or to the session)")
@@ -168,10 +170,9 @@ class SlamSession:
         out = self.last
         if not self.tracking or m is None or out is None or out.slam_from_camera is None:
             return None
-        A = world_from_base.world_from_base() @ self.base_from_camera  # world_from_camera, believed
-        C = np.asarray(out.slam_from_camera, dtype=float)
-        camera_from_slam = Sim3(1.0, C[:3, :3].T, -C[:3, :3].T @ C[:3, 3])
-        sim = Sim3(1.0, A[:3, :3], A[:3, 3]) @ Sim3(m.world_from_slam.scale, np.eye(3), np.zeros(3)) @ camera_from_slam
+        world_from_camera = Sim3.from_matrix(world_from_base.world_from_base() @ self.base_from_camera)  # believed
+        camera_from_slam = Sim3.from_matrix(np.asarray(out.slam_from_camera, dtype=float)).inverse()
+        sim = world_from_camera @ Sim3(m.world_from_slam.scale, np.eye(3), np.zeros(3)) @ camera_from_slam
         est = MetricFrameEstimate(sim, m.rms_residual_m, m.n_poses, m.path_length_m, m.trustworthy, m.method)
         return perception_from_slam(out, est, cam)
 
