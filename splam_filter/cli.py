@@ -11,7 +11,7 @@
     splam-filter eval [table1|table2|steps|demo] [--quick] [--map NAME|FILE[,..]] [--task T] [--planner bernstein|bernstein-dir|navstack]
                       [--scorer naive,n3d,svm,nbv,q] [--table QTABLE.npz] [--svm-model SVM.npz]
                       [--threshold [SCORER=]VALUE[,..]] [--slam own|orbslam3] [--variant plain|odom|reloc-odom]
-                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--no-safe raise|best_effort] [--metric-window M] [--metric-mode fit|compass] [--start-facing task|away_from_route] [--obstacle-layer] [--anchored-perception] [--out DIR] [--workers N]
+                      [--runs N] [--seed S] [--camera fast|default] [--max-time S] [--no-safe raise|best_effort] [--metric-window M] [--metric-mode fit|compass] [--start-facing task|away_from_route] [--obstacle-layer] [--anchored-perception] [--scan-matching] [--out DIR] [--workers N]
                       [--ray ADDRESS] [--no-rrd] [--no-progress]
     splam-filter eval steps [--scorer naive,n3d,svm,nbv,q] [--runs 10] [--seed 2] [--max-steps 30]
                       [--max-minutes M] [--map training] [--slam own] [--out DIR] (steps till SLAM failure)
@@ -261,7 +261,8 @@ def _cmd_eval(args) -> int:
                             no_safe=args.no_safe, metric_window_m=args.metric_window,
                             start_facing=args.start_facing, obstacle_layer=True if args.obstacle_layer else None,
                             metric_mode=args.metric_mode,
-                            anchored_perception=True if args.anchored_perception else None)
+                            anchored_perception=True if args.anchored_perception else None,
+                            scan_matching=True if args.scan_matching else None)
     out = args.out or os.path.join("runs", "eval", cfg.name)
     plan = plan_experiment(cfg, out, explicit=explicit)  # every map file and task checked before any run
     uses_prior = any(s.scorer == "q" and s.table == "prior" for s in plan.specs)
@@ -301,7 +302,8 @@ def _cmd_eval_steps(args) -> int:
                         ("--metric-window", args.metric_window), ("--metric-mode", args.metric_mode),
                         ("--start-facing", args.start_facing),
                         ("--obstacle-layer", args.obstacle_layer or None),
-                        ("--anchored-perception", args.anchored_perception or None)):
+                        ("--anchored-perception", args.anchored_perception or None),
+                        ("--scan-matching", args.scan_matching or None)):
         if value is not None:
             raise ConfigError(f"{flag} is a navigation flag; eval steps is a filtered random walk (flags: --scorer, "
                               "--runs, --seed, --max-steps, --max-minutes, --map, --slam, --camera, --table, "
@@ -446,6 +448,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="when SLAM tracks but its metric frame is untrusted, give the filter the tracked points "
                         "placed at the believed camera pose instead of none (the cycle is scored, not passed "
                         "unscored; NavigatorConfig.anchored_perception)")
+    e.add_argument("--scan-matching", action="store_true",
+                   help="localise against the known map as well: before every plan the range scan is matched to the "
+                        "known grid and an accepted match corrects the belief (needs --obstacle-layer; "
+                        "NavigatorConfig.scan_matching)")
     e.add_argument("--max-steps", type=int, default=None, help="eval steps: step cap per episode (default 30)")
     e.add_argument("--max-minutes", type=float, default=None,
                    help="eval steps: stop after the episode running when this wall-clock budget is spent (resume later)")

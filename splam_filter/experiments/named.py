@@ -56,7 +56,7 @@ class ExperimentConfig:
     ``OUT/rrd/``.  ``no_safe``: every run's ``RunSpec.no_safe`` (None: the variant's default); ``metric_window_m``: every
     run's ``RunSpec.metric_window_m``; ``start_facing``: every run's ``RunSpec.start_facing``; ``obstacle_layer``: every
     run's ``RunSpec.obstacle_layer``; ``metric_mode``: every run's ``RunSpec.metric_mode``; ``anchored_perception``: every
-    run's ``RunSpec.anchored_perception``.
+    run's ``RunSpec.anchored_perception``; ``scan_matching``: every run's ``RunSpec.scan_matching``.
     """
 
     name: str
@@ -74,6 +74,7 @@ class ExperimentConfig:
     obstacle_layer: bool | None = None
     metric_mode: str | None = None
     anchored_perception: bool | None = None
+    scan_matching: bool | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -83,7 +84,7 @@ class ExperimentConfig:
         if self.camera not in CAMERA_PROFILES:
             raise UnknownNameError("camera profile", self.camera, CAMERA_PROFILES)
         check_run_overrides(self.no_safe, self.metric_window_m, "", self.start_facing, self.obstacle_layer,
-                            self.metric_mode, self.anchored_perception)
+                            self.metric_mode, self.anchored_perception, self.scan_matching)
         for s, _ in self.tables + self.thresholds:
             if s not in SCORERS:
                 raise UnknownNameError("scorer", s, SCORERS)
@@ -94,7 +95,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer", "metric_mode",  # absent unless
-                     "anchored_perception"):                                              # set: older folders resume
+                     "anchored_perception", "scan_matching"):                             # set: older folders resume
             if d[name] is None or d[name] is False:
                 del d[name]
         return d
@@ -162,7 +163,8 @@ def _names(value, valid, what: str) -> tuple[str, ...]:
 def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=None, scorers=None, slams=None,
             variants=None, runs=None, seed=None, camera=None, max_time_s=None, tables=None, thresholds=None,
             rrd=None, no_safe=None, metric_window_m=None, start_facing=None,
-            obstacle_layer=None, metric_mode=None, anchored_perception=None) -> tuple[ExperimentConfig, set[str]]:
+            obstacle_layer=None, metric_mode=None, anchored_perception=None,
+            scan_matching=None) -> tuple[ExperimentConfig, set[str]]:
     """``base`` with the given fields replaced (every group); without a base, one group from the flags
     (defaults: task default, planner bernstein, own SLAM, plain, scorers naive and q).  Returns the config
     and the set of fields given explicitly (an explicitly requested run that cannot run is an error)."""
@@ -191,7 +193,8 @@ def compose(base: ExperimentConfig | None, *, maps=None, tasks=None, planners=No
     kw: dict[str, Any] = {"groups": groups}
     for k, v in dict(runs=runs, seed=seed, camera=camera, max_time_s=max_time_s, rrd=rrd, no_safe=no_safe,
                  metric_window_m=metric_window_m, start_facing=start_facing, obstacle_layer=obstacle_layer,
-                 metric_mode=metric_mode, anchored_perception=anchored_perception).items():
+                 metric_mode=metric_mode, anchored_perception=anchored_perception,
+                 scan_matching=scan_matching).items():
         if v is not None:
             kw[k] = v
     if tables is not None:
@@ -216,7 +219,8 @@ def plan_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *, explic
                                slam=sl, variant=v, seed=seed, camera=cfg.camera, max_time_s=float(cfg.max_time_s),
                                no_safe=cfg.no_safe, metric_window_m=cfg.metric_window_m,
                                start_facing=cfg.start_facing, obstacle_layer=cfg.obstacle_layer,
-                               metric_mode=cfg.metric_mode, anchored_perception=cfg.anchored_perception)
+                               metric_mode=cfg.metric_mode, anchored_perception=cfg.anchored_perception,
+                               scan_matching=cfg.scan_matching)
                 why = unavailable_reason(base)
                 if why is not None:
                     if "scorers" in explicit:

@@ -134,6 +134,9 @@ class RunRecord:
     # the first failure verdict's errors (step rule: step_translation_error_m, step_rotation_error_deg; absolute
     # rule: position_error_m, angle_error_deg; None where not computed): how far over its bound a failure was
     failure_errors: dict[str, float | None] | None = None
+    # RunSpec.scan_matching: the cycles' scan matches by status and the accepted corrections' sizes
+    # (NavResult.scan_matches); None without scan matching
+    scan_matches: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -379,7 +382,16 @@ def _navigator_config(spec: RunSpec):
         facing = FaceAwayFromRoute()
     return NavigatorConfig(max_time_s=float(spec.max_time_s), max_cycles=10_000, localization="slam",
                            stop_on_slam_failure=not odom, plan_time_budget_s=EVAL_PLAN_BUDGET_S,
-                           start_facing=facing, anchored_perception=bool(spec.anchored_perception))
+                           start_facing=facing, anchored_perception=bool(spec.anchored_perception),
+                           scan_matching=_scan_matching(spec))
+
+
+def _scan_matching(spec: RunSpec):
+    if not spec.scan_matching:
+        return None
+    from splam_filter.planners.scan_match import ScanMatchConfig
+
+    return ScanMatchConfig()
 
 
 #: BLAS threads every run is computed with.  OpenBLAS sums in an order that depends on its thread count, and a
@@ -516,7 +528,7 @@ def _run_one(spec: RunSpec, *, failure, shadows, listeners, metric_window_path_m
         direction_switches=_direction_switches(gen), failure_decision=_failure_decision(res),
         blind_cycles=dict(res.blind_cycles), start_turn_deg=res.start_turn_deg, failure_errors=_failure_errors(fail),
         anchored_cycles=int(res.anchored_cycles) if spec.anchored_perception else None,
-        **_final_belief(res, task))
+        scan_matches=res.scan_matches, **_final_belief(res, task))
 
 
 def _final_belief(res, task) -> dict[str, float | None]:

@@ -32,18 +32,19 @@ OUTCOMES = ("reached", "slam_failed", "slam_not_initialized", "collision", "plan
 
 
 def check_run_overrides(no_safe, metric_window_m, owner: str, start_facing=None, obstacle_layer=None,
-                        metric_mode=None, anchored_perception=None) -> None:
+                        metric_mode=None, anchored_perception=None, scan_matching=None) -> None:
     """The per-run overrides shared by :class:`RunSpec` and an experiment's config: ``no_safe`` None or one of
     :data:`NO_SAFE_POLICIES`; ``metric_window_m`` None or a finite number of metres at least the metric frame's
     ``min_path_m`` (what ``MetricFrameTracker(window_path_m=)`` accepts); ``start_facing`` None or one of
-    :data:`START_FACINGS`; ``obstacle_layer`` and ``anchored_perception`` None or a bool; ``metric_mode`` None or one
+    :data:`START_FACINGS`; ``obstacle_layer``, ``anchored_perception`` and ``scan_matching`` None or a bool; ``metric_mode`` None or one
     of :data:`~splam_filter.slam.metric_frame.TRACKER_MODES`."""
     from splam_filter.slam.metric_frame import TRACKER_MODES, MetricFrameConfig
 
     if metric_mode is not None and metric_mode not in TRACKER_MODES:
         raise UnknownNameError("metric mode", metric_mode, TRACKER_MODES)
 
-    for name, v in (("obstacle_layer", obstacle_layer), ("anchored_perception", anchored_perception)):
+    for name, v in (("obstacle_layer", obstacle_layer), ("anchored_perception", anchored_perception),
+                    ("scan_matching", scan_matching)):
         if v is not None and not isinstance(v, bool):
             raise ConfigError(f"{owner}{name} must be None (off) or a bool, got {v!r}")
     if start_facing is not None and start_facing not in START_FACINGS:
@@ -98,6 +99,10 @@ class RunSpec:
     ``anchored_perception``: True plans a cycle whose SLAM tracks but whose metric frame is untrusted with the
     tracked points placed at the believed camera (``NavigatorConfig.anchored_perception``), so the filter scores it
     instead of passing it unscored.  Left out of :meth:`key` when None or False.
+    ``scan_matching``: True localises against the known map as well: every cycle's range scan matched to the known
+    grid corrects the belief (``NavigatorConfig.scan_matching`` with the default
+    :class:`~splam_filter.planners.scan_match.ScanMatchConfig`); needs the known grid and its range sensor, i.e. a
+    planner on the known grid with ``obstacle_layer``.  Left out of :meth:`key` when None or False.
     """
 
     map: str
@@ -120,13 +125,17 @@ class RunSpec:
     obstacle_layer: bool | None = None
     metric_mode: str | None = None
     anchored_perception: bool | None = None
+    scan_matching: bool | None = None
 
     def __post_init__(self) -> None:
         from splam_filter.sim.maps import get_task, load_map
         from splam_filter.slam.registry import check_backend
 
         check_run_overrides(self.no_safe, self.metric_window_m, "RunSpec.", self.start_facing, self.obstacle_layer,
-                            self.metric_mode, self.anchored_perception)
+                            self.metric_mode, self.anchored_perception, self.scan_matching)
+        if self.scan_matching and not self.obstacle_layer:
+            raise ConfigError("RunSpec.scan_matching matches the range scan of the obstacle layer to the known grid: "
+                              "add --obstacle-layer (a planner on the known grid), or drop --scan-matching")
         if self.obstacle_layer and self.planner == "navstack":
             raise ConfigError("RunSpec.obstacle_layer lays a scan over the known grid; the navstack planner knows no "
                               "grid (its online costmap is built from the same scans): drop --obstacle-layer")
@@ -162,7 +171,7 @@ class RunSpec:
         """The run's identity in a results folder: canonical JSON of every field but ``rrd``."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rrd"}
         for name in ("no_safe", "metric_window_m", "start_facing", "obstacle_layer", "metric_mode",  # absent unless
-                     "anchored_perception"):
+                     "anchored_perception", "scan_matching"):
             if d[name] is None or d[name] is False:                                   # set: older folders keep keys
                 del d[name]
         if d.get("metric_window_m") is not None:

@@ -124,7 +124,16 @@ class NavigatorConfig:
     tracks (``unusable_reason() == "metric_frame_untrusted"``), plan with the source's ``anchored_perception(belief)``
     instead (:meth:`~splam_filter.slam.session.SlamSession.anchored_perception`: the tracked points relative to
     SLAM's camera, placed at the believed camera pose), so the filter scores the cycle rather than passing it
-    unscored; counted in ``NavResult.anchored_cycles``.  False (default): such a cycle is planned without one."""
+    unscored; counted in ``NavResult.anchored_cycles``.  False (default): such a cycle is planned without one.
+    ``scan_matching``: a :class:`~splam_filter.planners.scan_match.ScanMatchConfig` to localise against the known
+    map as well, as a Nav2 robot with a map runs AMCL: before every plan the range scan is matched to the known grid
+    from the believed pose (:class:`~splam_filter.planners.scan_match.ScanMatcher`); an accepted match replaces the
+    belief, and the correction it implies (an SE(2) from the source's frame to the map's) is kept and applied to
+    the source's later poses and perceptions -- the perception's points move with it, so the filter predicts N3D
+    in the frame it plans in -- until the next accepted match.  SLAM itself is untouched.  Why: the belief (SLAM's
+    pose through the metric frame fitted to wheel odometry) carries the wheels' heading drift; of the map2 runs
+    reached by belief in Table 1 at 640x480 most ended 0.31-0.52 m from the goal by ground truth.  Needs a known
+    grid and a range sensor; counted in ``NavResult.scan_matches``.  None (default): the source alone."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -143,8 +152,15 @@ class NavigatorConfig:
     init_settle: int = 2
     start_facing: Any = None
     anchored_perception: bool = False
+    scan_matching: Any = None
 
     def __post_init__(self) -> None:
+        if self.scan_matching is not None:
+            from splam_filter.planners.scan_match import ScanMatchConfig
+
+            if not isinstance(self.scan_matching, ScanMatchConfig):
+                raise ConfigError(f"NavigatorConfig.scan_matching must be None or a ScanMatchConfig, "
+                                  f"got {self.scan_matching!r}")
         if not isinstance(self.anchored_perception, bool):
             raise ConfigError(f"NavigatorConfig.anchored_perception must be a bool, got {self.anchored_perception!r}")
         if isinstance(self.init_settle, bool) or not isinstance(self.init_settle, int) or self.init_settle < 0:
@@ -209,6 +225,9 @@ class NavResult:
     # where the robot believed it was when the run ended (``NavigatorConfig.localization``): REACHED means this was in
     # the goal disc; ``final_pose`` is the truth
     final_belief: Pose2D | None = None
+    # NavigatorConfig.scan_matching: the cycles' matches by ScanMatchStatus value, and the accepted corrections'
+    # median / largest size (m, deg); None without scan matching
+    scan_matches: dict | None = None
 
     @property
     def success(self) -> bool:
@@ -280,6 +299,15 @@ class Navigator:
         self.grid = grid
         self.hub = hub
         self.backend_name = backend_name
+        self.scan_matcher = None
+        if self.config.scan_matching is not None:
+            if grid is None or range_sensor is None:
+                raise ConfigError("Navigator: NavigatorConfig.scan_matching localises against the known map with the "
+                                  "range sensor: pass grid= and range_sensor= (with an obstacle_layer), or leave "
+                                  "scan_matching None")
+            from splam_filter.planners.scan_match import ScanMatcher
+
+            self.scan_matcher = ScanMatcher(grid, self.config.scan_matching)
 
     def _perception(self) -> Perception:
         """The run's perception: a fresh SLAM session and judge around the backend, or the user's."""
@@ -311,7 +339,8 @@ class Navigator:
                              st.failure, pts, status, init, tuple(st.goal_adjustments),
                              tuple(st.start_adjustments), st.failure_pose, tuple(st.costmap_clears),
                              st.failure_decisions, st.failure_in_init, dict(st.blind_cycles), start_turn,
-                             st.anchored_cycles, st.belief(robot.odometry, cfg.localization))
+                             st.anchored_cycles, st.belief(robot.odometry, cfg.localization),
+                             st.scan_match_summary() if self.scan_matcher is not None else None)
 
         # ---- monocular initialisation: a short translation, retried (failures before it are not navigation's);
         # first a look around toward texture, collision-checked on what the robot knows (grid, or one scan)
@@ -362,6 +391,10 @@ class Navigator:
 
         while True:
             belief = st.belief(robot.odometry, cfg.localization)
+            scan = None
+            if self.scan_matcher is not None:  # localise against the known map (NavigatorConfig.scan_matching)
+                scan = self.range_sensor.scan(robot.pose, rng)
+                belief = self._match(st, belief, scan, robot)
             if goal.reached_by(belief):
                 return finish(NavOutcome.REACHED, f"goal reached after {st.cycles} cycles")
             if robot.clock_s >= cfg.max_time_s or st.cycles >= cfg.max_cycles:
@@ -372,11 +405,12 @@ class Navigator:
                 self.costmap.integrate(belief, scan.angles_rad, scan.ranges_m)
                 world_grid = self.costmap.grid()
             elif self.obstacle_layer is not None:  # the known grid with the scan taken now laid over it
-                scan = self.range_sensor.scan(robot.pose, rng)
+                if scan is None:
+                    scan = self.range_sensor.scan(robot.pose, rng)
                 world_grid = self.obstacle_layer.over(self.grid, belief, scan.angles_rad, scan.ranges_m,
                                                       scan.max_range_m)
             place = st.veto_place(belief, cfg)  # the loop's count of vetoed cycles from here (limit cycles)
-            perceived = st.source.perception()
+            perceived = st.corrected(st.source.perception())
             if perceived is None:
                 why = getattr(st.source, "unusable_reason", None)
                 why = (why() if callable(why) else None) or "unknown"
@@ -445,6 +479,19 @@ class Navigator:
                 return finish(NavOutcome.SLAM_FAILED, out.message if out.status is StepStatus.FAILED else
                               f"SLAM failure: {st.failure.reason.name}")
 
+
+    def _match(self, st: "_State", belief: Pose2D, scan, robot) -> Pose2D:
+        """One scan match from ``belief`` (already corrected by the last accepted match): the new belief."""
+        off = float(getattr(getattr(self.range_sensor, "config", None), "forward_offset_m", 0.0) or 0.0)
+        res = self.scan_matcher.match(belief, scan.angles_rad, scan.ranges_m, forward_offset_m=off)
+        st.scan_results.append(res)
+        if not res.accepted:
+            emit(self.hub, Kinds.TEXT, robot.clock_s, level="info",
+                 text=f"scan matching: {res.status.value} ({res.n_hits} hits, {res.inlier_fraction:.0%} on the map's "
+                      f"walls); belief kept")
+            return belief
+        st.set_correction(res.pose, st.raw_belief(robot.odometry, self.config.localization))
+        return res.pose
 
     def _clear_costmap_and_replan(self, req: PlanningRequest, error: PlanningError, st: "_State", robot, rng,
                                   belief: Pose2D):
@@ -592,6 +639,8 @@ class _State:
         self.costmap_clears: list[dict] = []  # NavigatorConfig.max_costmap_clears
         self.veto_places: list[list[float]] = []  # [x, y, yaw, vetoed cycles] (PlanningRequest.vetoes_here)
         self.avoid_xy: list[tuple[float, float]] = []  # vetoed steps' end points (PlanningRequest.avoid_xy)
+        self.correction: np.ndarray | None = None  # 3x3 SE(2) map_from_source (NavigatorConfig.scan_matching)
+        self.scan_results: list[Any] = []  # every ScanMatchResult, in order
 
     def veto_place(self, pose: Pose2D, cfg: NavigatorConfig) -> list[float] | None:
         """The nearest remembered place within the stuck radius and yaw of ``pose``, or None."""
@@ -612,8 +661,48 @@ class _State:
             else:
                 place[3] += 1.0
 
-    def belief(self, odom: Pose2D, mode: str) -> Pose2D:
+    def raw_belief(self, odom: Pose2D, mode: str) -> Pose2D:
+        """The source's belief (``NavigatorConfig.localization``), before any scan-matching correction."""
         if mode == "odometry":
             return odom
         est = self.source.pose_estimate()
         return odom if est is None else est
+
+    def belief(self, odom: Pose2D, mode: str) -> Pose2D:
+        """The believed pose: the source's, in the map's frame when a scan match has corrected it."""
+        raw = self.raw_belief(odom, mode)
+        if self.correction is None:
+            return raw
+        T = self.correction @ _se2(raw)
+        return Pose2D(float(T[0, 2]), float(T[1, 2]), math.atan2(T[1, 0], T[0, 0]))
+
+    def set_correction(self, matched: Pose2D, raw: Pose2D) -> None:
+        self.correction = _se2(matched) @ np.linalg.inv(_se2(raw))
+
+    def corrected(self, perceived: Any) -> Any:
+        """A source's perception moved into the map's frame by the current correction (unchanged without one)."""
+        if perceived is None or self.correction is None:
+            return perceived
+        C = self.correction
+        T = np.eye(4)
+        T[:2, :2], T[:2, 3] = C[:2, :2], C[:2, 2]
+        pts = np.asarray(perceived.points_world, dtype=float)
+        return replace(perceived, points_world=pts @ T[:3, :3].T + T[:3, 3],
+                       world_from_camera=T @ np.asarray(perceived.world_from_camera, dtype=float))
+
+    def scan_match_summary(self) -> dict:
+        counts: dict[str, int] = {}
+        for r in self.scan_results:
+            counts[r.status.value] = counts.get(r.status.value, 0) + 1
+        acc = [r for r in self.scan_results if r.accepted]
+        out: dict[str, Any] = {"counts": counts}
+        if acc:
+            out["median_correction_m"] = round(float(np.median([r.correction_m for r in acc])), 4)
+            out["max_correction_m"] = round(float(max(r.correction_m for r in acc)), 4)
+            out["median_correction_deg"] = round(float(np.median([r.correction_deg for r in acc])), 3)
+        return out
+
+
+def _se2(p: Pose2D) -> np.ndarray:
+    c, s = math.cos(p.yaw), math.sin(p.yaw)
+    return np.array([[c, -s, p.x], [s, c, p.y], [0.0, 0.0, 1.0]])

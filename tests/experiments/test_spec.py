@@ -247,3 +247,28 @@ def test_anchored_perception_reaches_the_navigator_and_stays_out_of_old_keys():
     assert cfg.to_dict()["anchored_perception"] is True
     assert {s.anchored_perception for s in plan_experiment(cfg, "/nonexistent-out").specs} == {True}
     assert "anchored_perception" not in ExperimentConfig("x", (Group(("map1",)),)).to_dict()
+
+
+def test_scan_matching_needs_the_obstacle_layer_reaches_the_navigator_and_stays_out_of_old_keys():
+    """``RunSpec.scan_matching`` (``--scan-matching``): None / False keep old keys; True is in the key, turns
+    ``NavigatorConfig.scan_matching`` on with the default ScanMatchConfig, and needs ``obstacle_layer`` (the range
+    sensor and the known grid it matches to)."""
+    import json
+
+    from splam_filter.experiments.named import compose, plan_experiment
+    from splam_filter.experiments.run import _navigator_config
+    from splam_filter.planners.scan_match import ScanMatchConfig
+
+    plain = RunSpec(map="map1", scorer="q", obstacle_layer=True)
+    assert "scan_matching" not in json.loads(plain.key())
+    assert RunSpec(map="map1", scorer="q", obstacle_layer=True, scan_matching=False).key() == plain.key()
+    on = RunSpec(map="map1", scorer="q", obstacle_layer=True, scan_matching=True)
+    assert json.loads(on.key())["scan_matching"] is True and RunSpec.from_dict(on.to_dict()) == on
+    assert _navigator_config(on).scan_matching == ScanMatchConfig() and _navigator_config(plain).scan_matching is None
+    with pytest.raises(ConfigError, match="--obstacle-layer"):
+        RunSpec(map="map1", scan_matching=True)
+    with pytest.raises(ConfigError, match="bool"):
+        RunSpec(map="map1", obstacle_layer=True, scan_matching=1)
+    cfg, _ = compose(None, maps="map1", obstacle_layer=True, scan_matching=True)
+    assert cfg.to_dict()["scan_matching"] is True
+    assert {s.scan_matching for s in plan_experiment(cfg, "/nonexistent-out").specs} == {True}

@@ -552,3 +552,89 @@ def test_start_facing_turns_in_place_before_slam_starts(world):
         NavigatorConfig(start_facing=3.0)
     with pytest.raises(ConfigError, match="start_facing returned nan"):
         _run(world, line(), max_cycles=1, start_facing=lambda s, g, grid: float("nan"))
+
+
+class FakeBiasedSource:
+    """A fake perception source for the scan-matching test: its pose is the wheel odometry (noiseless here, so the
+    truth) moved by a fixed SE(2) bias -- a belief off by a drift -- and its perception is a few true wall points in
+    that same biased frame."""
+
+    BIAS = (0.35, -0.25, math.radians(4.0))
+
+    def __init__(self, points_true: np.ndarray, camera) -> None:
+        self.odom = None
+        self.points_true = points_true
+        self.camera = camera
+
+    def _bias(self, x, y):
+        bx, by, byaw = self.BIAS
+        c, s = math.cos(byaw), math.sin(byaw)
+        return c * x - s * y + bx, s * x + c * y + by
+
+    def feed(self, frame):
+        self.odom = frame.odometry
+
+    def pose_estimate(self):
+        if self.odom is None:
+            return None
+        x, y = self._bias(self.odom.x, self.odom.y)
+        return Pose2D(x, y, self.odom.yaw + self.BIAS[2])
+
+    def perception(self):
+        from splam_filter.core.types import PerceptionState
+
+        x, y = self._bias(self.points_true[:, 0], self.points_true[:, 1])
+        return PerceptionState(np.column_stack([x, y, self.points_true[:, 2]]), np.eye(4), self.camera)
+
+    @property
+    def tracking_state(self):
+        return TrackingState.OK
+
+
+def test_scan_matching_localises_a_drifted_belief_against_the_known_map(world):
+    """``scan_matching``: the belief is off by about 0.26 m and 4 deg; without scan matching the robot stops where it
+    believes the goal is, 0.4 m or more from it; with it, every cycle's scan matched to the known grid moves the
+    belief onto the truth, the run ends within a few centimetres, and the perception's points move with the belief
+    (the filter plans with points in the frame it plans in)."""
+    from splam_filter.planners.costmap import ObstacleLayer
+    from splam_filter.planners.scan_match import ScanMatchConfig
+    from splam_filter.sim.robot import RobotConfig
+    from splam_filter.sim.sensors import RangeSensor
+
+    spec = world.spec
+    wall = np.array([[3.0, 9.9, 1.0], [4.0, 9.9, 1.0]])  # on the north wall of the training room
+    seen = []
+
+    class Spy:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def plan(self, request):
+            seen.append((request.start, request.perception))
+            return self.inner.plan(request)
+
+    def run(scan_matching):
+        seen.clear()
+        robot = DiffDriveRobot(world, config=RobotConfig().noiseless())
+        cfg = NavigatorConfig(localization="slam", scan_matching=scan_matching, init_attempts=1)
+        nav = Navigator(robot, Spy(line()), FakeBiasedSource(wall, world.camera_model()), cfg, grid=map_to_grid(spec),
+                        range_sensor=RangeSensor(world), obstacle_layer=ObstacleLayer())
+        return nav.run(START, GOAL, np.random.default_rng(0)), list(seen)
+
+    plain, _ = run(None)
+    assert plain.outcome is NavOutcome.REACHED and plain.final_error_to_goal_m > 0.35
+    assert plain.scan_matches is None
+    matched, requests = run(ScanMatchConfig())
+    assert matched.outcome is NavOutcome.REACHED and matched.final_error_to_goal_m < 0.3
+    b, p = matched.final_belief, matched.final_pose
+    assert math.hypot(b.x - p.x, b.y - p.y) < 0.06
+    assert matched.scan_matches["counts"].get("accepted", 0) == matched.cycles + 1  # every cycle, and the last check
+    assert matched.scan_matches["max_correction_m"] > 0.2  # the first match removed the bias
+    start, perceived = requests[-1]
+    assert perceived.points_world[:, :2] == pytest.approx(wall[:, :2], abs=0.06)  # the points moved with the belief
+    with pytest.raises(ConfigError, match="scan_matching"):
+        NavigatorConfig(scan_matching=True)
+    with pytest.raises(ConfigError, match="grid= and range_sensor="):
+        robot = DiffDriveRobot(world)
+        Navigator(robot, line(), FakeBiasedSource(wall, world.camera_model()), NavigatorConfig(scan_matching=ScanMatchConfig()),
+                  grid=map_to_grid(spec))
