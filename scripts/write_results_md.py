@@ -873,6 +873,10 @@ PAIRED_CHANGES = (
      "table1_640det_848e20f", "table1_640det_anchored_7f0bdbe", ("n3d", "q"),
      "a cycle whose SLAM tracks but whose metric frame is untrusted is scored with the tracked points placed at the "
      "believed camera instead of passing unscored"),
+    ("Scan matching against the known map (7ec871f, `--scan-matching`)", "table1_640det_848e20f",
+     "table1_640det_scan_7ec871f", ("n3d", "q"),
+     "before every plan the range scan is matched to the known grid and an accepted match corrects the belief (and "
+     "the perception's points with it); SLAM is untouched"),
 )
 
 
