@@ -7,18 +7,15 @@ Per map: ``--poses`` seeded random free poses (at least 0.3 m from any wall or b
 :class:`~splam_filter.planners.scan_match.ScanMatcher` from a belief off by N(0, 0.3 m) per axis and N(0, 3 deg) --
 about the belief's error where Table 1 runs end.  Reported: the share accepted, the position / heading error before
 and after (accepted matches; a refused one keeps the belief), and the match's wall time (median, p95).  Writes
-``benchmarks/results/scan_match.json`` (commit, date, machine).
+``benchmarks/results/scan_match.json`` (machine: commit, date, load, package versions).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import math
 import os
-import platform
-import subprocess
 import time
 from pathlib import Path
 
@@ -28,6 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from splam_filter.core.types import Pose2D  # noqa: E402
+from splam_filter.demo import machine_info  # noqa: E402
 from splam_filter.planners.scan_match import ScanMatcher  # noqa: E402
 from splam_filter.sim.grid import map_to_grid  # noqa: E402
 from splam_filter.sim.maps import load_map  # noqa: E402
@@ -82,14 +80,7 @@ def main() -> None:
     args = ap.parse_args()
     maps = ["map1"] if args.quick else [m for m in args.maps.split(",") if m]
     n = 10 if args.quick else args.poses
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                                check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
-    res = {"commit": commit, "date_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-           "machine": {"python": platform.python_version(), "numpy": np.__version__, "platform": platform.platform(),
-                       "cpus": os.cpu_count(), "load_avg_before": os.getloadavg()},
+    res = {"machine": machine_info(),  # commit, date, platform, python, cpus, load, package versions
            "belief_offset": "N(0, 0.3 m) per axis, N(0, 3 deg)", "maps": {}}
     for i, m in enumerate(maps):
         res["maps"][m] = r = run_map(m, n, args.seed + i)
@@ -97,7 +88,6 @@ def main() -> None:
         print(f"{m}: {r['accepted_share']:.0%} accepted {r['statuses']}; position {pe['before_median']:.3f} -> "
               f"{pe['after_median']:.3f} m (p95 {pe['after_p95']:.3f}), heading {he['before_median']:.2f} -> "
               f"{he['after_median']:.2f} deg; {r['match_ms']['median']:.2f} ms median, {r['match_ms']['p95']:.2f} p95")
-    res["machine"]["load_avg_after"] = os.getloadavg()
     if not args.quick:
         out = ROOT / "benchmarks" / "results" / "scan_match.json"
         out.write_text(json.dumps(res, indent=1) + "\n")
