@@ -2,7 +2,7 @@
 
     python scripts/trace_run.py --map map3 --scorer q --seed 0 [--task default] [--slam own] [--planner bernstein]
         [--variant plain] [--max-time 300] [--near-unsafe aligned_margin|best_score] [--start-facing away_from_route]
-        [--metric-window M] [--obstacle-layer] [--camera default] [--jsonl OUT.jsonl]
+        [--metric-window M] [--obstacle-layer] [--scan-matching] [--camera default] [--jsonl OUT.jsonl]
 
 The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.run_one` on a
 :class:`~splam_filter.experiments.spec.RunSpec`); this script only listens to its event hub
@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--metric-window", type=float, default=None, metavar="M",
                     help="RunSpec.metric_window_m (eval --metric-window)")
     ap.add_argument("--obstacle-layer", action="store_true", help="RunSpec.obstacle_layer (eval --obstacle-layer)")
+    ap.add_argument("--scan-matching", action="store_true", help="RunSpec.scan_matching (eval --scan-matching)")
     ap.add_argument("--camera", default=None, help="RunSpec.camera (eval --camera; default: the spec's)")
     ap.add_argument("--jsonl", default=None, help="also write the decision rows and the record here")
     args = ap.parse_args(argv)
@@ -125,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     spec = RunSpec(map=args.map, task=args.task, planner=args.planner, scorer=args.scorer, slam=args.slam,
                    variant=args.variant, seed=args.seed, max_time_s=args.max_time, start_facing=args.start_facing,
                    metric_window_m=args.metric_window, obstacle_layer=True if args.obstacle_layer else None,
+                   scan_matching=True if args.scan_matching else None,
                    **({} if args.camera is None else {"camera": args.camera}))
     if args.near_unsafe is not None:  # the same stack, its filter with the other recovery-choice rule
         from dataclasses import replace
