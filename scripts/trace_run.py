@@ -1,7 +1,7 @@
 """Trace one navigation run: every filter decision with the robot's true pose, the step, its score and the recovery.
 
     python scripts/trace_run.py --map map3 --scorer q --seed 0 [--task default] [--slam own] [--planner bernstein]
-        [--variant plain] [--max-time 300] [--near-unsafe aligned_margin|best_score] [--start-facing away_from_route]
+        [--variant plain] [--max-time 300] [--near-unsafe aligned_margin|best_score] [--max-vetoes-at-pose N] [--start-facing away_from_route]
         [--metric-window M] [--obstacle-layer] [--scan-matching] [--camera default] [--jsonl OUT.jsonl]
 
 The run is exactly ``splam-filter eval``'s (:func:`splam_filter.experiments.run.run_one` on a
@@ -114,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="RunSpec.metric_window_m (eval --metric-window)")
     ap.add_argument("--obstacle-layer", action="store_true", help="RunSpec.obstacle_layer (eval --obstacle-layer)")
     ap.add_argument("--scan-matching", action="store_true", help="RunSpec.scan_matching (eval --scan-matching)")
+    ap.add_argument("--max-vetoes-at-pose", type=int, default=None, metavar="N",
+                    help="run the filter with FilterConfig.max_vetoes_at_pose=N (its way out of a limit cycle)")
     ap.add_argument("--camera", default=None, help="RunSpec.camera (eval --camera; default: the spec's)")
     ap.add_argument("--jsonl", default=None, help="also write the decision rows and the record here")
     args = ap.parse_args(argv)
@@ -128,18 +130,22 @@ def main(argv: list[str] | None = None) -> int:
                    metric_window_m=args.metric_window, obstacle_layer=True if args.obstacle_layer else None,
                    scan_matching=True if args.scan_matching else None,
                    **({} if args.camera is None else {"camera": args.camera}))
-    if args.near_unsafe is not None:  # the same stack, its filter with the other recovery-choice rule
+    if args.near_unsafe is not None or args.max_vetoes_at_pose is not None:  # the same stack, its filter changed
         from dataclasses import replace
 
         from splam_filter.core.filter import NearUnsafeChoice, SlamSafetyFilter
 
-        choice = NearUnsafeChoice(args.near_unsafe)
+        change = {}
+        if args.near_unsafe is not None:  # the other recovery-choice rule
+            change["near_unsafe_choice"] = NearUnsafeChoice(args.near_unsafe)
+        if args.max_vetoes_at_pose is not None:
+            change["max_vetoes_at_pose"] = args.max_vetoes_at_pose
         base = run_mod.build_generator
 
         def build(spec, hub=None):
             gen, thr, table = base(spec, hub)
             if isinstance(gen, SlamSafetyFilter):
-                gen = SlamSafetyFilter(gen.inner, gen.scorer, replace(gen.config, near_unsafe_choice=choice), hub,
+                gen = SlamSafetyFilter(gen.inner, gen.scorer, replace(gen.config, **change), hub,
                                        validity=gen.validity)
             return gen, thr, table
 
@@ -152,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(summary))
     if args.jsonl:
         with open(args.jsonl, "w") as f:
-            f.write(json.dumps({"kind": "spec", **asdict(spec), "near_unsafe": args.near_unsafe}) + "\n")
+            f.write(json.dumps({"kind": "spec", **asdict(spec), "near_unsafe": args.near_unsafe,
+                                "max_vetoes_at_pose": args.max_vetoes_at_pose}) + "\n")
             for r in tracer.rows:
                 f.write(json.dumps({"kind": "decision", **r}, default=float) + "\n")
             f.write(json.dumps({"kind": "record", **asdict(rec)}, default=str) + "\n")
