@@ -8,10 +8,10 @@ interpolated signed distance field of the grid), Huber-weighted against points t
 prior on the correction so a direction the scan does not constrain (a long corridor's axis) stays at the belief.
 The result says whether the match is trusted (:class:`ScanMatchStatus`); an untrusted one changes nothing.
 
-Measured (``benchmarks/bench_scan_match.py``, 2026-12-25, this 2-core machine under load, 200 random free poses
+Measured (``benchmarks/bench_scan_match.py``, 2026-12-25, 2 cores, quiet; ``benchmarks/results/scan_match.json``; 200 random free poses
 per map, beliefs off by N(0, 0.3 m) per axis and N(0, 3 deg), the simulator's 360-ray range sensor): accepted 98 /
 100 / 100 % on map1 / map2 / map3, median position error 0.31-0.36 m -> 0.021-0.022 m (p95 0.03 / 0.11 / 0.13 m),
-heading 1.9-2.2 -> 0.12-0.15 deg, 0.7-1.3 ms per match.  The ~2 cm that remains is the grid: a cell is occupied
+heading 1.9-2.2 -> 0.12-0.15 deg, 0.6-1.2 ms per match (median; p95 under 2 ms).  The ~2 cm that remains is the grid: a cell is occupied
 when it overlaps a wall, so the boundary lies up to one 5 cm cell off the surface.
 
 It corrects where the robot is; it does not touch SLAM.  Used by the navigator's ``scan_matching``
