@@ -135,7 +135,8 @@ class NavigatorConfig:
     reached by belief in Table 1 at 640x480 most ended 0.31-0.52 m from the goal by ground truth.  Measured so far
     (``docs/results/eval/table1_640det_scan_7ec871f``, partial, paired with ``table1_640det_848e20f``; "One change at
     a time" in ``docs/RESULTS.md``): n3d reaches map2 by ground truth in 6 of 7 seeds against 2, but with an exact
-    belief a q run can repeat one limit cycle exactly (map1).  Needs a known grid and a range sensor; counted in ``NavResult.scan_matches``.  None (default): the source alone."""
+    belief a q run can repeat one limit cycle exactly (map1).  Needs a known grid and a range sensor; counted in
+    ``NavResult.scan_matches``.  None (default): the source alone."""
 
     execute_m: float | None = None
     max_time_s: float = 300.0
@@ -392,11 +393,12 @@ class Navigator:
                     return finish(NavOutcome.SLAM_FAILED, f"SLAM failure in a settle manoeuvre: {bad.message}")
 
         while True:
-            belief = st.belief(robot.odometry, cfg.localization)
+            raw = st.raw_belief(robot.odometry, cfg.localization)
+            belief = st.in_map_frame(raw)
             scan = None
             if self.scan_matcher is not None:  # localise against the known map (NavigatorConfig.scan_matching)
                 scan = self.range_sensor.scan(robot.pose, rng)
-                belief = self._match(st, belief, scan, robot)
+                belief = self._match(st, raw, belief, scan, robot)
             if goal.reached_by(belief):
                 return finish(NavOutcome.REACHED, f"goal reached after {st.cycles} cycles")
             if robot.clock_s >= cfg.max_time_s or st.cycles >= cfg.max_cycles:
@@ -481,9 +483,9 @@ class Navigator:
                 return finish(NavOutcome.SLAM_FAILED, out.message if out.status is StepStatus.FAILED else
                               f"SLAM failure: {st.failure.reason.name}")
 
-
-    def _match(self, st: "_State", belief: Pose2D, scan, robot) -> Pose2D:
-        """One scan match from ``belief`` (already corrected by the last accepted match): the new belief."""
+    def _match(self, st: "_State", raw: Pose2D, belief: Pose2D, scan, robot) -> Pose2D:
+        """One scan match from ``belief`` (the source's ``raw`` belief corrected by the last accepted match): the
+        new belief; an accepted match sets the correction from ``raw``."""
         off = float(getattr(getattr(self.range_sensor, "config", None), "forward_offset_m", 0.0) or 0.0)
         res = self.scan_matcher.match(belief, scan.angles_rad, scan.ranges_m, forward_offset_m=off)
         st.scan_results.append(res)
@@ -492,7 +494,7 @@ class Navigator:
                  text=f"scan matching: {res.status.value} ({res.n_hits} hits, {res.inlier_fraction:.0%} on the map's "
                       f"walls); belief kept")
             return belief
-        st.set_correction(res.pose, st.raw_belief(robot.odometry, self.config.localization))
+        st.set_correction(res.pose, raw)
         return res.pose
 
     def _clear_costmap_and_replan(self, req: PlanningRequest, error: PlanningError, st: "_State", robot, rng,
@@ -672,7 +674,10 @@ class _State:
 
     def belief(self, odom: Pose2D, mode: str) -> Pose2D:
         """The believed pose: the source's, in the map's frame when a scan match has corrected it."""
-        raw = self.raw_belief(odom, mode)
+        return self.in_map_frame(self.raw_belief(odom, mode))
+
+    def in_map_frame(self, raw: Pose2D) -> Pose2D:
+        """A pose of the source's frame in the map's (the last accepted scan match's correction; unchanged without)."""
         if self.correction is None:
             return raw
         T = self.correction @ _se2(raw)
