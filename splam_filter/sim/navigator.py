@@ -134,7 +134,7 @@ class NavigatorConfig:
     pose through the metric frame fitted to wheel odometry) carries the wheels' heading drift; of the map2 runs
     reached by belief in Table 1 at 640x480 most ended 0.31-0.52 m from the goal by ground truth.  Measured so far
     (``docs/results/eval/table1_640det_scan_7ec871f``, partial, paired with ``table1_640det_848e20f``; "One change at
-    a time" in ``docs/RESULTS.md``): n3d reaches map2 by ground truth in 6 of 7 seeds against 2, but with an exact
+    a time" in ``docs/RESULTS.md``): n3d reaches map2 by ground truth in 7 of 9 seeds against 2, but with an exact
     belief a q run can repeat one limit cycle exactly (map1).  Needs a known grid and a range sensor; counted in
     ``NavResult.scan_matches``.  None (default): the source alone."""
 
